@@ -1,0 +1,46 @@
+"""Shared fixtures. Tests that need ../shared skip with a clear reason when it is absent
+(a new user's clone) and run when it is present (CI)."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from support import REFERENCE, SHARED
+
+# bpy reads and writes its user resources here instead of the real home directory.
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="amd-blender-user-"))
+
+requires_shared = pytest.mark.skipif(
+    not (SHARED / "data").is_dir(),
+    reason=f"needs the shared data folder at {SHARED} (absent in a fresh clone; CI has it)")
+
+
+@pytest.fixture(scope="session")
+def reference():
+    """The HumanML3D reference clip 012314: features (170, 263), joints (170, 22, 3)."""
+    import numpy as np
+    if not REFERENCE.is_dir():
+        pytest.skip(f"needs {REFERENCE}")
+    return (np.load(REFERENCE / "new_joint_vecs" / "012314.npy"),
+            np.load(REFERENCE / "new_joints" / "012314.npy"))
+
+
+@pytest.fixture(scope="session")
+def extracted_sources(tmp_path_factory):
+    """../shared's mocap archives unpacked once per session into the build cache."""
+    if not (SHARED / "data").is_dir():
+        pytest.skip(f"needs the shared data folder at {SHARED}")
+    from runtime.sources import extract_archives
+    return extract_archives(SHARED / "data")
+
+
+@pytest.fixture
+def blender():
+    """bpy with factory settings and an empty scene, reset after the test."""
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)

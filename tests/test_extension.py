@@ -1,0 +1,64 @@
+"""The repository root as a Blender extension: Blender's own CLI validates and builds it,
+and the built zip installs headless and enables, disables and re-enables cleanly."""
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from support import ROOT
+
+MODULE = "bl_ext.user_default.amd_blender"
+
+
+def _extension_cli() -> Path:
+    bpy = pytest.importorskip("bpy")
+    cli = Path(bpy.utils.system_resource("SCRIPTS")) / "addons_core/bl_pkg/cli/blender_ext.py"
+    assert cli.is_file(), "Blender's extension CLI is missing from the bpy wheel"
+    return cli
+
+
+@pytest.fixture(scope="module")
+def built_zip(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("extension")
+    cli = _extension_cli()
+    subprocess.run([sys.executable, str(cli), "build", "--source-dir", str(ROOT),
+                    "--output-dir", str(out)], check=True, capture_output=True, text=True)
+    zips = list(out.glob("amd_blender-*.zip"))
+    assert len(zips) == 1
+    return zips[0]
+
+
+def test_manifest_validates():
+    result = subprocess.run([sys.executable, str(_extension_cli()), "validate", str(ROOT)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "Success" in result.stdout
+
+
+def test_zip_holds_the_extension_and_nothing_else(built_zip):
+    names = zipfile.ZipFile(built_zip).namelist()
+    assert "blender_manifest.toml" in names and "__init__.py" in names
+    assert "amd_blender/__init__.py" in names and "runtime/features.py" in names
+    for excluded in ("tests/", "scripts/", ".ci/", ".venv/", "build/", "requirements.lock"):
+        assert not any(n.startswith(excluded) for n in names), excluded
+    assert not any("__pycache__" in n for n in names)
+
+
+def test_installs_enables_disables_and_reenables(built_zip, blender):
+    import addon_utils
+    result = blender.ops.extensions.package_install_files(
+        filepath=str(built_zip), repo="user_default", enable_on_install=True)
+    assert result == {"FINISHED"}
+    assert addon_utils.check(MODULE) == (True, True)
+    preferences = type(blender.context.preferences.addons[MODULE].preferences)
+    assert preferences.__name__ == "AMD_AddonPreferences" and preferences.is_registered
+    addon_utils.disable(MODULE, default_set=True)
+    assert addon_utils.check(MODULE)[1] is False
+    assert not preferences.is_registered
+    assert MODULE not in blender.context.preferences.addons
+    addon_utils.enable(MODULE, default_set=True)
+    assert addon_utils.check(MODULE) == (True, True)
+    assert MODULE in blender.context.preferences.addons
+    addon_utils.disable(MODULE, default_set=True)

@@ -124,11 +124,50 @@ def resample(joints: np.ndarray, source_fps: float, target_fps: float = TARGET_F
 def load_mocap(path: str | Path, *, skip_frames: int = 0) -> MocapClip:
     """Read a BVH of a supported rig and return its 22 joints at 20 fps.
 
-    ``skip_frames`` drops leading frames (iClone's CMU conversions prepend a T-pose).
+    ``skip_frames`` drops leading frames; beyond those, a leading frame that is a
+    different pose altogether (iClone's CMU conversions prepend a T-pose to some trials)
+    is detected and dropped, see ``leading_pose_frames``.
     """
     bvh = read_bvh(path)
     family = detect_family(bvh.names)
-    if bvh.num_frames - skip_frames < 2:
-        raise BvhError(f"{path}: too few frames ({bvh.num_frames})")
     joints = map_to_smpl(bvh, family)[skip_frames:]
+    joints = joints[leading_pose_frames(joints):]
+    if len(joints) < 2:
+        raise BvhError(f"{path}: too few frames ({bvh.num_frames})")
+    leg = leg_length(joints)
+    if not LEG_LENGTH_RANGE[0] <= leg <= LEG_LENGTH_RANGE[1]:
+        raise BvhError(f"{path}: legs measure {leg:.2f} m as a {family.name} rig; "
+                       "the file's units are not the family's")
     return MocapClip(resample(joints, bvh.fps), family.name, bvh.fps, bvh.num_frames)
+
+
+# A frame-to-frame jump this large (metres, any joint) is no motion at mocap rates.
+LEADING_POSE_JUMP = 0.5
+
+
+def leading_pose_frames(joints: np.ndarray, max_frames: int = 3) -> int:
+    """How many leading frames (F, 22, 3) are a separate pose, not the motion's start.
+
+    The iClone CMU trials 007_03-12 start with a T-pose 2.4-3 m away from the motion; the
+    other trials' first frame is motion (their frame counts match the CMU index). A jump
+    over LEADING_POSE_JUMP and ten times the clip's median step marks such a frame.
+    """
+    if len(joints) < 8:
+        return 0
+    steps = np.abs(np.diff(joints[:60], axis=0)).max(axis=(1, 2))
+    typical = float(np.median(steps[max_frames:]))
+    count = 0
+    while count < max_frames and steps[count] > max(LEADING_POSE_JUMP, 10 * typical):
+        count += 1
+    return count
+
+
+# Hip to ankle of an adult (or a child's 0.4 m); outside it the units are wrong.
+LEG_LENGTH_RANGE = (0.35, 1.3)
+
+
+def leg_length(joints: np.ndarray) -> float:
+    """Median hip-knee-ankle length (m) over frames of the left leg of (F, 22, 3) joints."""
+    thigh = np.linalg.norm(joints[:, 4] - joints[:, 1], axis=-1)
+    shin = np.linalg.norm(joints[:, 7] - joints[:, 4], axis=-1)
+    return float(np.median(thigh + shin))

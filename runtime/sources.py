@@ -60,7 +60,7 @@ class Take:
     take_id: str          # unique, file-name safe: "bn2_walk_normal_001", "cmu_002_01"
     path: Path
     source: str           # "bandai" | "cmu"
-    skip_frames: int      # leading frames that are not motion (iClone's T-pose)
+    skip_frames: int      # leading frames known not to be motion (more are detected)
     content: str = ""     # Bandai content label
     style: str = ""       # Bandai style label
     description: str = ""  # CMU index description
@@ -95,7 +95,7 @@ def cmu_takes(root: Path) -> list[Take]:
     for path in sorted(root.glob("iclone-cmu/All_BVH/subjects/*/*.bvh")):
         subject, trial = (int(v) for v in path.stem.split("_"))
         if (subject, trial) in index:
-            takes.append(Take(f"cmu_{path.stem}", path, "cmu", 1,
+            takes.append(Take(f"cmu_{path.stem}", path, "cmu", 0,
                               description=index[(subject, trial)].strip()))
     for path in sorted(root.glob("bvh11/resources/*.bvh")):
         subject, trial = (int(v) for v in path.stem.split("_"))

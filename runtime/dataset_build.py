@@ -13,8 +13,8 @@ one split joined by ``runtime.transitions`` with their composite captions and sc
 
 Splits are drawn per take, stratified by content, before anything is derived from the
 takes, so a test take's clip, mirror and composites are all in test. ``complex`` is the
-test composites whose captions have the most scripts (the top quartile of their script
-counts, at least 3: the paper's SLCD, long and compositional texts).
+test composites whose captions have the most scripts (at most the top quartile of them by
+script count, at least 3 scripts: the paper's SLCD, long and compositional texts).
 """
 from __future__ import annotations
 
@@ -301,8 +301,7 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     Normalizer.fit(train_features or [np.load(staging / "new_joint_vecs" / f"{items[0].item_id}.npy")]).save(staging)
 
     composite_tests = [i for i in split_ids["test"] if i.lstrip("M").startswith("cmp_")]
-    counts = [script_counts[i] for i in composite_tests]
-    complex_min = max(3, int(np.percentile(counts, 75))) if counts else 3
+    complex_min = complex_threshold([script_counts[i] for i in composite_tests])
     split_ids["complex"] = [i for i in composite_tests if script_counts[i] >= complex_min]
     split_ids["all"] = [it.item_id for it in items]
     for split in ("train", "val", "test", "complex", "all"):
@@ -335,6 +334,16 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     staging.rename(out)
     stats["reused"] = False
     return stats
+
+
+def complex_threshold(counts: list[int], share: float = 0.25, floor: int = 3) -> int:
+    """Fewest scripts a complex motion has: the smallest count that at most ``share`` of
+    the test composites reach (the top quartile by script count), never below ``floor``."""
+    a = np.asarray(counts)
+    for value in sorted(set(counts)):
+        if value >= floor and (a >= value).mean() <= share:
+            return int(value)
+    return int(max(floor, a.max())) if a.size else floor
 
 
 def _attribution(takes: list[Take]) -> str:

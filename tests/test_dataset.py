@@ -111,6 +111,14 @@ def test_loader_reads_the_build(small_build):
     np.testing.assert_allclose(z, sample.features, atol=1e-5)
 
 
+def test_complex_threshold_is_the_top_quartile():
+    from runtime.dataset_build import complex_threshold
+    counts = [2] * 219 + [3] * 312 + [4] * 114 + [5] * 39 + [6] * 3
+    assert complex_threshold(counts) == 4          # 156 of 687 reach 4 scripts
+    assert complex_threshold([2, 2, 2]) == 3        # never below three scripts
+    assert complex_threshold([5] * 10) == 5
+
+
 def test_splits_are_stratified_and_seeded(tmp_path):
     takes = [Take(f"bn2_{c}_normal_{i:03d}", tmp_path, "bandai", 0, content=c, style="normal")
              for c in ("walk", "run") for i in range(20)]

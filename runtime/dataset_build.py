@@ -5,7 +5,9 @@ Output (the standard layout, so HumanML3D's own loaders read it too):
 recovered from them (as HumanML3D stores them), ``texts/ID.txt`` lines
 ``caption#tokens#0.0#0.0``, ``Mean.npy``/``Std.npy`` (train split only),
 ``train.txt``/``val.txt``/``test.txt``/``complex.txt``/``all.txt``; plus ``scripts/ID.txt``
-(each caption's anatomical scripts, line for line), ``stats.json`` and ``ATTRIBUTION.md``.
+(each caption's anatomical scripts, line for line), ``script_spans.json`` (the feature
+frames of each script, shared by all captions of a motion), ``stats.json`` and
+``ATTRIBUTION.md``.
 
 Items: every take (Bandai-Namco clip or CMU trial), its mirror ("M" prefix, left/right
 swapped in the text too: HumanML3D's augmentation) and composites of 2-4 Bandai clips of
@@ -93,6 +95,23 @@ class Item:
     joints: np.ndarray          # (T, 22, 3) at 20 fps, before feature extraction
     captions: list[Caption]
     kind: str                   # "clip" | "mirror" | "composite"
+    # Frame span of each joined clip and how many of the scripts it carries (one part for
+    # a plain clip); the retrieval database cuts its reference windows with these.
+    parts: list[tuple[int, int, int]] = field(default_factory=list)  # (start, end, scripts)
+
+    def script_spans(self) -> list[tuple[int, int]]:
+        """(start, end) feature frames of every script, in script order.
+
+        Each part's span is shared evenly among its scripts (a "walk forward | turn left"
+        clip: first half, second half), the best the labels allow.
+        """
+        parts = self.parts or [(0, len(self.joints), len(self.captions[0].scripts))]
+        last = len(self.joints) - 1  # features have one frame fewer than joints
+        spans = []
+        for start, end, count in parts:
+            edges = np.linspace(start, min(end, last), count + 1).round().astype(int)
+            spans += [(int(a), int(max(b, a + 1))) for a, b in zip(edges[:-1], edges[1:])]
+        return spans
 
 
 # ---------------------------------------------------------------- takes and their joints
@@ -205,10 +224,12 @@ def make_composites(split: str, clips: list[tuple[Take, np.ndarray, list[Caption
         parts = [_trim(clips[i][1], clips[i][0].content, share, rng) for i in chosen]
         if sum(len(p) for p in parts) > budget or min(len(p) for p in parts) <= 2 * config.blend_frames:
             continue
-        joints, _ = join_clips(parts, config.blend_frames)
+        joints, spans = join_clips(parts, config.blend_frames)
         captions = [composite_caption([rng.choice(clips[i][2]) for i in chosen], rng)
                     for _ in range(config.captions_per_clip)]
-        items.append(Item(f"cmp_{split}_{len(items):05d}", split, joints, captions, "composite"))
+        part_scripts = [len(clips[i][2][0].scripts) for i in chosen]
+        items.append(Item(f"cmp_{split}_{len(items):05d}", split, joints, captions, "composite",
+                          [(a, b, n) for (a, b), n in zip(spans, part_scripts)]))
     return items
 
 
@@ -280,7 +301,7 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
         count = int(round(config.composites_per_take * len(per_split[split])))
         items += make_composites(split, per_split[split], count, config)
     items += [Item("M" + it.item_id, it.split, mirror_joints(it.joints),
-                   [mirror_caption(c) for c in it.captions], "mirror")
+                   [mirror_caption(c) for c in it.captions], "mirror", it.parts)
               for it in list(items)]
 
     staging = out.with_name(out.name + ".building")
@@ -298,6 +319,8 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
         split_ids[item.split].append(item.item_id)
         script_counts[item.item_id] = max(len(c.scripts) for c in item.captions)
         frames[item.item_id] = len(features)
+    spans = {item.item_id: item.script_spans() for item in items}
+    (staging / "script_spans.json").write_text(json.dumps(spans, separators=(",", ":")))
     Normalizer.fit(train_features or [np.load(staging / "new_joint_vecs" / f"{items[0].item_id}.npy")]).save(staging)
 
     composite_tests = [i for i in split_ids["test"] if i.lstrip("M").startswith("cmp_")]

@@ -65,6 +65,13 @@ def test_mirrors_composites_and_captions(small_build):
     assert len(scripts) >= 2
     frames = len(np.load(out / "new_joint_vecs" / f"{composite}.npy"))
     assert frames <= config.max_composite_frames
+    spans = json.loads((out / "script_spans.json").read_text())
+    assert set(spans) == ids
+    assert len(spans[composite]) == len(scripts)
+    starts = [a for a, _ in spans[composite]]
+    assert starts == sorted(starts) and starts[0] == 0 and spans[composite][-1][1] <= frames
+    assert all(b > a for a, b in spans[composite])
+    assert spans["M" + composite] == spans[composite]
 
 
 @requires_shared

@@ -1,0 +1,222 @@
+"""Prompt to motion: decomposition, retrieval, conditioning, sampling, editing, long motions.
+
+``AMDPipeline`` is what the CLI and the Blender add-on call. Everything it returns is in
+raw (de-normalised) HumanML3D features plus the recovered joints.
+
+Long prompts: a motion longer than the model's window is generated window by window; the
+scripts are laid out on one timeline (equal shares, in order), each window is conditioned
+on the scripts that fall in it, and every window after the first is in-betweened from the
+last ``overlap`` frames of the one before, which it keeps exactly, so there is no seam.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .checkpoint import Checkpoint, load_checkpoint
+from .editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
+from .features import FeatureLayout, recover_joints
+from .guidance import Conditioning
+from .sampling import SampleTrace, SamplingConfig, sample
+from .text_encoder import shared_encoder
+
+FPS = 20
+MAX_PROMPT_CHARS = 2000
+MAX_SECONDS = 120.0
+WINDOW_OVERLAP = 40  # frames two neighbouring windows share when a motion is long
+
+
+@dataclass(frozen=True)
+class GenerationRequest:
+    prompt: str
+    seconds: float = 6.0
+    sampling: SamplingConfig = SamplingConfig()
+    scripts: tuple[str, ...] | None = None   # the user's own scripts instead of decomposing
+    decompose: bool = True                   # False: NTD, the prompt is its own single script
+    references: bool = True                  # False: NTDS, no reference motions
+
+    def validate(self) -> None:
+        if not self.prompt or not self.prompt.strip():
+            raise ValueError("the prompt is empty")
+        if len(self.prompt) > MAX_PROMPT_CHARS:
+            raise ValueError(f"the prompt is {len(self.prompt)} characters long; "
+                             f"at most {MAX_PROMPT_CHARS} are accepted")
+        if not 0 < self.seconds <= MAX_SECONDS:
+            raise ValueError(f"the duration must be within (0, {MAX_SECONDS:g}] seconds, "
+                             f"got {self.seconds:g}")
+        if round(self.seconds * FPS) < 2:
+            raise ValueError("the duration is shorter than two frames")
+        self.sampling.validate()
+
+
+@dataclass
+class GenerationResult:
+    features: np.ndarray                     # (T, D) raw
+    joints: np.ndarray                       # (T, J, 3) metres
+    scripts: list[str]
+    references: list = field(default_factory=list)   # database.Retrieved per window script
+    branch_rate: float = 0.0                 # share of steps that ran the reference branch
+
+
+StepCallback = Callable[[int, int, np.ndarray], bool]
+
+
+class AMDPipeline:
+    def __init__(self, checkpoint: Checkpoint, database=None, decomposer=None):
+        self.checkpoint = checkpoint
+        self.model = checkpoint.model.eval()
+        self.database = database
+        self.decomposer = decomposer
+        self.layout = FeatureLayout.for_dim(self.model.config.feature_dim)
+        self.window = self.model.config.max_frames
+
+    @classmethod
+    def from_paths(cls, checkpoint: str | Path, database: str | Path | None = None,
+                   decomposer=None) -> "AMDPipeline":
+        from .database import MotionDatabase
+        db = MotionDatabase.load(database) if database else None
+        return cls(load_checkpoint(checkpoint), db, decomposer)
+
+    # ------------------------------------------------------------------ text side
+    def scripts_for(self, request: GenerationRequest) -> list[str]:
+        if request.scripts:
+            return [s.strip() for s in request.scripts if s.strip()]
+        if not request.decompose:
+            return [request.prompt.strip()]
+        if self.decomposer is not None:
+            return list(self.decomposer(request.prompt))
+        from .decompose import decompose
+        return decompose(request.prompt)
+
+    def _conditioning(self, caption: str, scripts: list[str], frames: int,
+                      use_references: bool):
+        encoder = shared_encoder()
+        text_emb = torch.from_numpy(encoder.encode([caption]))                # (1, 384)
+        scripts = scripts[: self.model.config.max_scripts]
+        script_emb = torch.from_numpy(encoder.encode(scripts))[None]          # (1, S, 384)
+        script_mask = torch.ones(1, len(scripts), dtype=torch.bool)
+        reference = torch.zeros(1, frames, self.layout.dim)
+        reference_mask = torch.zeros(1, frames, dtype=torch.bool)
+        retrieved = []
+        if use_references and self.database is not None:
+            raw, retrieved = self.database.reference_motion(scripts, frames)
+            normalised = self.checkpoint.normalizer.normalize(raw).astype(np.float32)
+            reference[0] = torch.from_numpy(normalised)
+            reference_mask[:] = True
+        mask = torch.ones(1, frames, dtype=torch.bool)
+        return Conditioning(text_emb, mask, script_emb, script_mask, reference,
+                            reference_mask), retrieved
+
+    # ------------------------------------------------------------------ sampling
+    def _sample_window(self, caption: str, scripts: list[str], frames: int,
+                       request: GenerationRequest, generator: torch.Generator,
+                       on_step: StepCallback | None, known_raw: np.ndarray | None = None,
+                       known: np.ndarray | None = None, progress_offset=(0, 1)):
+        cond, retrieved = self._conditioning(caption, scripts, frames, request.references)
+        norm = self.checkpoint.normalizer
+        known_t = known_mask_t = None
+        if known is not None:
+            known_t = torch.from_numpy(norm.normalize(known_raw).astype(np.float32))[None]
+            known_mask_t = torch.from_numpy(known)[None]
+        trace = SampleTrace()
+        window_index, window_count = progress_offset
+
+        def step_callback(step, total, x0):
+            if on_step is None:
+                return True
+            return on_step(window_index * total + step, window_count * total,
+                           norm.denormalize(x0[0].numpy()))
+
+        x0 = sample(self.model, self.checkpoint.schedule, cond, request.sampling, generator,
+                    on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace)
+        raw = norm.denormalize(x0[0].numpy().astype(np.float64)).astype(np.float32)
+        if known is not None:
+            raw = keep_known(raw, known_raw.astype(np.float32), known)
+        rate = float(torch.stack(trace.branches).float().mean()) if trace.branches else 0.0
+        return raw, retrieved, rate
+
+    def generate(self, request: GenerationRequest,
+                 on_step: StepCallback | None = None) -> GenerationResult:
+        request.validate()
+        scripts = self.scripts_for(request)
+        if not scripts:
+            raise ValueError("the prompt gave no actions to generate")
+        total = int(round(request.seconds * FPS))
+        generator = torch.Generator().manual_seed(request.sampling.seed)
+        if total <= self.window:
+            raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
+                                                       generator, on_step)
+            return self._result(raw, scripts, retrieved, rate)
+        return self._generate_long(request, scripts, total, generator, on_step)
+
+    def _generate_long(self, request, scripts, total, generator, on_step) -> GenerationResult:
+        step = self.window - WINDOW_OVERLAP
+        starts = list(range(0, total - self.window, step)) + [total - self.window]
+        edges = np.linspace(0, total, len(scripts) + 1)
+        centres = (edges[:-1] + edges[1:]) / 2
+        pieces, retrieved_all, rates = None, [], []
+        for w, start in enumerate(starts):
+            inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
+            if not inside:  # a window between two long scripts: the nearest one
+                inside = [scripts[int(np.argmin(np.abs(centres - (start + self.window / 2))))]]
+            caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
+            if pieces is None:
+                raw, retrieved, rate = self._sample_window(
+                    caption, inside, self.window, request, generator, on_step, progress_offset=(w, len(starts)))
+                pieces = raw
+            else:
+                shared = len(pieces) - start                       # frames kept from before
+                given = np.zeros((self.window, self.layout.dim), np.float32)
+                given[:shared] = pieces[start:]
+                known = np.zeros_like(given, dtype=bool)
+                known[:shared] = True
+                raw, retrieved, rate = self._sample_window(
+                    caption, inside, self.window, request, generator, on_step,
+                    known_raw=given, known=known, progress_offset=(w, len(starts)))
+                pieces = np.concatenate([pieces, raw[shared:]], axis=0)
+            retrieved_all += retrieved
+            rates.append(rate)
+        return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)))
+
+    def _result(self, raw: np.ndarray, scripts, retrieved, rate) -> GenerationResult:
+        joints = recover_joints(raw.astype(np.float64)).astype(np.float32)
+        return GenerationResult(raw, joints, list(scripts), retrieved, rate)
+
+    # ------------------------------------------------------------------ editing
+    def _edit(self, features: np.ndarray, start: int, end: int, request: GenerationRequest,
+              known: np.ndarray, on_step) -> GenerationResult:
+        request.validate()
+        features = np.asarray(features, np.float32)
+        if features.ndim != 2 or features.shape[1] != self.layout.dim:
+            raise ValueError(f"expected motion features (T, {self.layout.dim}), got {features.shape}")
+        if len(features) > self.window:
+            raise ValueError(f"editing works on at most {self.window} frames at a time "
+                             f"(the motion has {len(features)}); pass a window around the range")
+        scripts = self.scripts_for(request)
+        generator = torch.Generator().manual_seed(request.sampling.seed)
+        raw, retrieved, rate = self._sample_window(request.prompt, scripts, len(features),
+                                                   request, generator, on_step,
+                                                   known_raw=features, known=known)
+        return self._result(raw, scripts, retrieved, rate)
+
+    def inbetween(self, features: np.ndarray, start: int, end: int, request: GenerationRequest,
+                  on_step: StepCallback | None = None) -> GenerationResult:
+        """Regenerate frames [start, end) from the prompt; every other frame is kept exactly,
+        in feature space and, after the root fix, in world space."""
+        known = inbetween_mask(len(features), start, end, self.layout)
+        result = self._edit(features, start, end, request, known, on_step)
+        fixed = match_root_path(result.features, np.asarray(features, np.float32), start, end,
+                                self.layout)
+        fixed = keep_known(fixed, np.asarray(features, np.float32), known)
+        return self._result(fixed, result.scripts, result.references, result.branch_rate)
+
+    def edit_upper_body(self, features: np.ndarray, start: int, end: int,
+                        request: GenerationRequest,
+                        on_step: StepCallback | None = None) -> GenerationResult:
+        """Regenerate the upper body on frames [start, end); the lower body and root are kept."""
+        known = upper_body_mask(len(features), start, end, self.layout)
+        return self._edit(features, start, end, request, known, on_step)

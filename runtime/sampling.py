@@ -1,0 +1,74 @@
+"""The AMD sampling loop: per-step Bernoulli(λ) branch choice, guidance, inpainting.
+
+At every denoising step each sample draws b ~ Bernoulli(λ) from the sampler's seeded
+generator (paper, the fusion f(G_s, λ)): b = 1 runs the guided reference branch B_s, b = 0
+the guided canonical branch A_s; only the chosen branch runs for that sample. Known
+features (in-betweening, upper-body editing) overwrite the predicted x0 before the
+schedule re-noises it (MDM's inpainting), so the last step returns them unchanged.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from .guidance import Conditioning, guided_canonical, guided_reference
+from .network import AMDNetwork
+from .schedule import DiffusionSchedule
+
+
+class Cancelled(Exception):
+    """Raised when ``on_step`` returns False."""
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    lam: float = 0.5            # probability of the reference branch at each step
+    guidance: float = 2.5       # classifier-free guidance scale s
+    steps: int = 50             # DDIM steps (ignored by mode="ddpm", which takes all)
+    mode: str = "ddim"
+    eta: float = 0.0
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not 0.0 <= self.lam <= 1.0:
+            raise ValueError(f"λ must be within [0, 1], got {self.lam}")
+        if self.guidance < 0:
+            raise ValueError(f"the guidance scale s must be >= 0, got {self.guidance}")
+        if self.mode not in ("ddim", "ddpm"):
+            raise ValueError(f"sampling mode must be ddim or ddpm, got {self.mode!r}")
+
+
+@dataclass
+class SampleTrace:
+    branches: list[torch.Tensor] = field(default_factory=list)  # per step (B,) bool, True = B
+
+
+@torch.inference_mode()
+def sample(model: AMDNetwork, schedule: DiffusionSchedule, cond: Conditioning,
+           config: SamplingConfig, generator: torch.Generator, *, on_step=None,
+           known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
+           trace: SampleTrace | None = None) -> torch.Tensor:
+    """Denoise from noise to x0 (B, N, F), normalised. ``known``/``known_mask`` (B, N, F)."""
+    config.validate()
+    b, n = cond.mask.shape
+    shape = (b, n, model.config.feature_dim)
+    timesteps = schedule.set_timesteps(config.steps, config.mode, config.eta)
+    x = torch.randn(shape, generator=generator)                                # x_T
+    for i, t in enumerate(timesteps.tolist()):
+        use_reference = torch.rand(b, generator=generator) < config.lam        # (B,)
+        t_batch = torch.full((b,), t, dtype=torch.long)
+        x0 = torch.empty_like(x)
+        for chosen, guided in ((~use_reference, guided_canonical), (use_reference, guided_reference)):
+            if chosen.any():
+                index = chosen.nonzero()[:, 0]
+                x0[index] = guided(model, x[index], t_batch[index], cond.select(index),
+                                   config.guidance)
+        if known is not None:
+            x0 = torch.where(known_mask, known, x0)
+        if trace is not None:
+            trace.branches.append(use_reference.clone())
+        if on_step is not None and on_step(i, len(timesteps), x0) is False:
+            raise Cancelled()
+        x = schedule.step(x0, t, x, generator)
+    return x

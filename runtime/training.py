@@ -1,0 +1,300 @@
+"""Training AMD: mixture routing, condition dropout, x0 + geometric losses, AdamW, EMA.
+
+Each sample is routed to branch A or B at random (the paper's mixture of p_theta1 and
+p_theta2). Condition dropout for classifier-free guidance: 10% of samples get c_l = ∅.
+For branch B that keeps c_s and m, which is exactly the unconditional term of B_s;
+another ``reference_drop`` share also loses c_s and m (the paper masks "the related
+action information" too), so B also knows what to do when retrieval has nothing.
+
+Runs on CPU, on one GPU, or on several processes/GPUs/machines under ``torchrun``
+(DistributedDataParallel, gloo on CPU, nccl on CUDA): each rank draws its own batches from
+a generator seeded by (seed, rank, step), so a resumed run continues the same stream.
+Only rank 0 logs and writes checkpoints.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from .checkpoint import save_checkpoint
+from .dataset import MotionDataset
+from .losses import LossWeights, diffusion_losses
+from .network import AMDConfig, AMDNetwork
+from .schedule import DiffusionSchedule, ScheduleConfig
+from .text_encoder import shared_encoder
+
+# (motion_id, scripts, frames) -> raw reference features (frames, F) or None
+ReferenceFn = Callable[[str, tuple[str, ...], int], "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    dataset: str
+    out_dir: str
+    model: AMDConfig = AMDConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
+    losses: LossWeights = LossWeights()
+    steps: int = 20_000
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    reference_share: float = 0.5     # share of samples routed to branch B
+    cond_drop: float = 0.1           # c_l = ∅
+    reference_drop: float = 0.05     # c_s and m dropped too (branch B)
+    max_frames: int = 196
+    min_frames: int = 20
+    seed: int = 0
+    log_every: int = 50
+    checkpoint_every: int = 1000
+    device: str = "auto"
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(asdict(self), default=str))
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    losses: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class Batches:
+    """Turns dataset entries into padded tensors with text embeddings and references."""
+
+    def __init__(self, dataset: MotionDataset, reference_fn: ReferenceFn | None,
+                 max_scripts: int):
+        self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
+        encoder = shared_encoder()
+        texts = {e[2].caption for e in dataset.entries}
+        texts |= {s for e in dataset.entries for s in (e[2].scripts or (e[2].caption,))}
+        ordered = sorted(texts)
+        self.embedding = dict(zip(ordered, encoder.encode(ordered)))
+
+    def scripts_of(self, index: int) -> tuple[str, ...]:
+        record = self.dataset.entries[index][2]
+        return (record.scripts or (record.caption,))[: self.max_scripts]
+
+    def make(self, indices: list[int], rng: random.Random) -> dict[str, torch.Tensor]:
+        samples = [self.dataset.random_window(i, rng) for i in indices]
+        n = max(s.length for s in samples)
+        feature_dim = self.dataset.layout.dim
+        b = len(samples)
+        motion = torch.zeros(b, n, feature_dim)
+        mask = torch.zeros(b, n, dtype=torch.bool)
+        s_max = max(len(self.scripts_of(i)) for i in indices)
+        script_emb = torch.zeros(b, s_max, 384)
+        script_mask = torch.zeros(b, s_max, dtype=torch.bool)
+        reference = torch.zeros(b, n, feature_dim)
+        reference_mask = torch.zeros(b, n, dtype=torch.bool)
+        text_emb = torch.zeros(b, 384)
+        for row, (i, sample) in enumerate(zip(indices, samples)):
+            motion[row, :sample.length] = torch.from_numpy(sample.features)
+            mask[row, :sample.length] = True
+            text_emb[row] = torch.from_numpy(self.embedding[sample.text.caption])
+            scripts = self.scripts_of(i)
+            for k, script in enumerate(scripts):
+                script_emb[row, k] = torch.from_numpy(self.embedding[script])
+            script_mask[row, :len(scripts)] = True
+            if self.reference_fn is not None:
+                raw = self.reference_fn(sample.motion_id, scripts, sample.length)
+                if raw is not None:
+                    ref = self.dataset.normalizer.normalize(raw[:sample.length])
+                    reference[row, :len(ref)] = torch.from_numpy(np.asarray(ref, np.float32))
+                    reference_mask[row, :len(ref)] = True
+        return {"motion": motion, "mask": mask, "text_emb": text_emb, "script_emb": script_emb,
+                "script_mask": script_mask, "reference": reference,
+                "reference_mask": reference_mask}
+
+
+def _distributed() -> tuple[int, int]:
+    if "RANK" in os.environ and "WORLD_SIZE" in os.environ:
+        import torch.distributed as dist
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
+                         optimizer: torch.optim.Optimizer, step: int) -> None:
+    """Resumable state without pickle: tensors in safetensors, the rest in JSON."""
+    from safetensors.torch import save_file
+    folder.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+              str(folder / "model.safetensors"))
+    save_file({k: v.detach().cpu().contiguous() for k, v in ema.module.state_dict().items()},
+              str(folder / "ema.safetensors"))
+    tensors, meta = {}, {"step": step, "param_groups": [], "state_steps": {}}
+    for group in optimizer.param_groups:
+        meta["param_groups"].append({k: v for k, v in group.items() if k != "params"})
+    positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
+                                                 for p in g["params"])}
+    for param, state in optimizer.state.items():
+        position = positions[id(param)]
+        for key, value in state.items():
+            if torch.is_tensor(value) and value.dim() > 0:
+                tensors[f"{position}.{key}"] = value.detach().cpu().contiguous()
+            else:
+                meta["state_steps"][f"{position}.{key}"] = float(value)
+    save_file(tensors, str(folder / "optimizer.safetensors"))
+    (folder / "state.json").write_text(json.dumps(meta, indent=2))
+
+
+def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
+                         optimizer: torch.optim.Optimizer, device) -> int:
+    from safetensors.torch import load_file
+    model.load_state_dict(load_file(str(folder / "model.safetensors"), device=str(device)))
+    ema.module.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
+    meta = json.loads((folder / "state.json").read_text())
+    tensors = load_file(str(folder / "optimizer.safetensors"), device=str(device))
+    positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
+                                                 for p in g["params"])}
+    state = {}
+    for key, value in tensors.items():
+        position, name = key.split(".", 1)
+        state.setdefault(int(position), {})[name] = value
+    for key, value in meta["state_steps"].items():
+        position, name = key.split(".", 1)
+        state.setdefault(int(position), {})[name] = torch.tensor(value)
+    optimizer.load_state_dict({"state": state, "param_groups": [
+        {**g, "params": [positions[id(p)] for p in group["params"]]}
+        for g, group in zip(meta["param_groups"], optimizer.param_groups)]})
+    return int(meta["step"])
+
+
+def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
+          progress: bool = True, resume: bool = True) -> TrainResult:
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+    from tqdm import tqdm
+
+    rank, world = _distributed()
+    device = _device(config.device)
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    out = Path(config.out_dir)
+    dataset = MotionDataset(config.dataset, "train", min_length=config.min_frames,
+                            max_length=config.max_frames)
+    if len(dataset) == 0:
+        raise ValueError(f"{config.dataset}: the train split has no motions")
+    model_config = replace(config.model, feature_dim=dataset.layout.dim)
+    torch.manual_seed(config.seed)
+    model = AMDNetwork(model_config).to(device)
+    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
+                                  weight_decay=config.weight_decay)
+    schedule = DiffusionSchedule(config.schedule)
+    batches = Batches(dataset, reference_fn, model_config.max_scripts)
+    mean = torch.as_tensor(dataset.normalizer.mean, device=device)
+    std = torch.as_tensor(dataset.normalizer.std, device=device)
+
+    start = 0
+    state_dir = out / "train_state"
+    if resume and (state_dir / "state.json").is_file():
+        start = _load_training_state(state_dir, model, ema, optimizer, device)
+    trainable: nn.Module = model
+    if world > 1:
+        trainable = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=True)
+
+    log_path = out / "loss.csv"
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        if start == 0 or not log_path.is_file():
+            log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds\n")
+    result = TrainResult(start)
+    began = time.time()
+    bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
+               disable=not progress or rank != 0, unit="step")
+    for step in bar:
+        rng = random.Random(hash((config.seed, rank, step)) & 0xFFFFFFFF)
+        generator = torch.Generator().manual_seed((config.seed * 1_000_003 + rank) * 7919 + step)
+        batch = {k: v.to(device) for k, v in batches.make(
+            [rng.randrange(len(dataset)) for _ in range(config.batch_size)], rng).items()}
+        b = batch["motion"].shape[0]
+        t = torch.randint(0, schedule.num_train_timesteps, (b,), generator=generator).to(device)
+        noise = torch.randn(batch["motion"].shape, generator=generator).to(device)
+        x_t = schedule.add_noise(batch["motion"], noise, t)
+        use_reference = (torch.rand(b, generator=generator) < config.reference_share).to(device)
+        drop_text = (torch.rand(b, generator=generator) < config.cond_drop).to(device)
+        drop_refs = use_reference & (torch.rand(b, generator=generator) < config.reference_drop).to(device)
+        text = model.text_or_null(batch["text_emb"], drop_text | drop_refs)
+        script_mask = batch["script_mask"] & ~drop_refs[:, None]
+        ref_mask = batch["reference_mask"] & ~drop_refs[:, None]
+        pred = trainable(x_t, t, text, batch["mask"], use_reference, batch["script_emb"],
+                         script_mask, batch["reference"] * ref_mask[..., None], ref_mask)
+        terms = diffusion_losses(pred, batch["motion"], batch["mask"], mean, std,
+                                 config.losses, dataset.layout)
+        optimizer.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+        ema.update_parameters(model)
+        loss = float(terms["total"])
+        if not math.isfinite(loss):
+            raise FloatingPointError(f"training diverged at step {step} (loss {loss})")
+        result.losses.append(loss)
+        result.steps = step + 1
+        if rank == 0:
+            bar.set_postfix(loss=f"{loss:.4f}")
+            if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
+                with open(log_path, "a") as handle:
+                    row = [step + 1] + [f"{float(terms.get(k, torch.tensor(0.0))):.6f}" for k in
+                                        ("total", "x0", "joints", "velocity", "foot_contact")]
+                    handle.write(",".join(map(str, row)) + f",{time.time() - began:.1f}\n")
+            if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
+                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config)
+    result.seconds = time.time() - began
+    if world > 1:
+        import torch.distributed as dist
+        dist.barrier()
+    return result
+
+
+def _write_outputs(out: Path, model, ema, optimizer, step: int, dataset: MotionDataset,
+                   config: TrainConfig) -> None:
+    _save_training_state(out / "train_state", model, ema, optimizer, step)
+    info = {"steps": step, "dataset": str(config.dataset), "train": config.to_dict()}
+    save_checkpoint(out / "model", ema.module, dataset.normalizer, config.schedule, info)
+    plot_losses(out / "loss.csv", out / "loss.png")
+
+
+def plot_losses(csv_path: Path, png_path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(csv_path) as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        return
+    steps = [int(r["step"]) for r in rows]
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    for key in ("total", "x0", "joints", "velocity", "foot_contact"):
+        axis.plot(steps, [max(float(r[key]), 1e-8) for r in rows], label=key)
+    axis.set_yscale("log")
+    axis.set_xlabel("step")
+    axis.set_ylabel("loss")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(png_path, dpi=100)
+    plt.close(figure)

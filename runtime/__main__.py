@@ -1,13 +1,21 @@
-"""Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit."""
+"""Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
+
+Commands: build-dataset, build-db, decompose, benchmark-decompose, train, generate,
+inbetween, edit.
+"""
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED_DATA = ROOT.parent / "shared" / "data"
 DEFAULT_DATASET = ROOT / "build" / "dataset"
+DEFAULT_DATABASE = ROOT / "build" / "database"
+DEFAULT_RUN = ROOT / "build" / "train"
+DEFAULT_CHECKPOINT = ROOT / "models" / "default"
 
 
 def _build_dataset(args) -> int:
@@ -20,23 +28,224 @@ def _build_dataset(args) -> int:
     return 0
 
 
+def _build_db(args) -> int:
+    from .database import main as database_main
+    return database_main(["build", "--dataset", args.dataset, "--out", args.out]
+                         + (["--quiet"] if args.quiet else []))
+
+
+def _decompose(args) -> int:
+    from .decompose import decompose
+    scripts = decompose(_prompt(args))
+    for i, script in enumerate(scripts, 1):
+        print(f"{i}. {script}")
+    return 0
+
+
+def _benchmark(args) -> int:
+    from .decompose_benchmark import main as benchmark_main
+    return benchmark_main(["--tsv", args.tsv] if args.tsv else [])
+
+
+def _train(args) -> int:
+    from .network import AMDConfig
+    from .training import TrainConfig, database_references, train
+    model = AMDConfig(latent_dim=args.latent, ff_dim=4 * args.latent, fusion_layers=args.layers,
+                      encoder_layers=max(1, args.layers // 2))
+    config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
+                         batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         device=args.device, max_frames=args.max_frames)
+    references = None
+    if args.database:
+        from .database import MotionDatabase
+        references = database_references(MotionDatabase.load(args.database))
+    result = train(config, references, progress=not args.quiet, resume=not args.fresh)
+    if result.losses:
+        print(f"trained to step {result.steps} in {result.seconds:.0f} s; "
+              f"loss {result.losses[0]:.4f} -> {result.losses[-1]:.4f}")
+    print(f"checkpoint in {Path(args.out) / 'model'}")
+    return 0
+
+
+def _prompt(args) -> str:
+    prompt = " ".join(args.prompt).strip()
+    if not prompt:
+        raise ValueError("the prompt is empty")
+    return prompt
+
+
+def _pipeline(args):
+    from .pipeline import AMDPipeline
+    checkpoint = Path(args.checkpoint)
+    if not (checkpoint / "config.json").is_file():
+        raise FileNotFoundError(f"no checkpoint at {checkpoint} (train one with "
+                                "`python -m runtime train` and pass --checkpoint)")
+    database = Path(args.database) if args.database else None
+    if database is not None and not (database / "database.json").is_file():
+        raise FileNotFoundError(f"no retrieval database at {database} (build one with "
+                                "`python -m runtime build-db`)")
+    return AMDPipeline.from_paths(checkpoint, database)
+
+
+def _request(args, prompt: str):
+    from .pipeline import GenerationRequest
+    from .sampling import SamplingConfig
+    sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
+                              mode=args.mode, seed=args.seed)
+    return GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
+
+
+def _write_outputs(result, out: Path, prompt: str, args) -> None:
+    import numpy as np
+    from .motion_bvh import write_motion_bvh
+    from .preview import write_preview
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "features.npy", result.features)
+    np.save(out / "joints.npy", result.joints)
+    write_motion_bvh(out / "motion.bvh", result.joints)
+    if not args.no_preview:
+        write_preview(out / "preview.gif", result.joints, prompt)
+    summary = {"prompt": prompt, "scripts": result.scripts, "lambda": args.lam,
+               "guidance": args.guidance, "steps": args.steps, "seed": args.seed,
+               "frames": len(result.features), "reference_branch_rate": result.branch_rate,
+               "references": [r.__dict__ for r in result.references]}
+    (out / "generation.json").write_text(json.dumps(summary, indent=2))
+    print("scripts:")
+    for i, script in enumerate(result.scripts, 1):
+        print(f"  {i}. {script}")
+    if result.references:
+        print("references:")
+        for r in result.references:
+            print(f"  {r.script!r} <- {r.motion_id} ({r.length} frames, cos {r.similarity:.2f})")
+    print(f"wrote {out}/features.npy, joints.npy, motion.bvh"
+          + ("" if args.no_preview else ", preview.gif") + ", generation.json")
+
+
+def _progress():
+    from tqdm import tqdm
+    bar = tqdm(total=0, desc="denoising", unit="step")
+
+    def on_step(step, total, _x0):
+        bar.total = total
+        bar.update(step + 1 - bar.n)
+        return True
+
+    return bar, on_step
+
+
+def _generate(args) -> int:
+    prompt = _prompt(args)
+    request = _request(args, prompt)
+    request.validate()
+    pipeline = _pipeline(args)
+    bar, on_step = _progress()
+    result = pipeline.generate(request, on_step=on_step)
+    bar.close()
+    _write_outputs(result, Path(args.out), prompt, args)
+    return 0
+
+
+def _edit_command(args, upper_body: bool) -> int:
+    import numpy as np
+    prompt = _prompt(args)
+    source = Path(args.motion)
+    if not source.is_file():
+        raise FileNotFoundError(f"motion features not found: {source}")
+    try:
+        features = np.load(source)
+    except ValueError as error:
+        raise ValueError(f"{source} is not a .npy feature file ({error})") from None
+    pipeline = _pipeline(args)
+    from dataclasses import replace
+    request = replace(_request(args, prompt), seconds=len(features) / 20.0)
+    bar, on_step = _progress()
+    edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
+    result = edit(features, args.start, args.end, request, on_step=on_step)
+    bar.close()
+    _write_outputs(result, Path(args.out), prompt, args)
+    return 0
+
+
+def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    parser.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None,
+                        help="retrieval database folder (default: build/database if present)")
+    parser.add_argument("--lambda", dest="lam", type=float, default=0.5,
+                        help="probability of the reference branch per step (λ)")
+    parser.add_argument("--guidance", type=float, default=2.5, help="guidance scale s")
+    parser.add_argument("--steps", type=int, default=50, help="DDIM steps")
+    parser.add_argument("--mode", default="ddim", choices=["ddim", "ddpm"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=str(ROOT / "build" / "generated"))
+    parser.add_argument("--no-preview", action="store_true")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m runtime", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
+
     build = commands.add_parser("build-dataset", help="build the training set from mocap")
     build.add_argument("--data", default=str(DEFAULT_SHARED_DATA),
                        help="folder with the mocap archives (default: ../shared/data)")
-    build.add_argument("--out", default=str(DEFAULT_DATASET), help="output folder")
+    build.add_argument("--out", default=str(DEFAULT_DATASET))
     build.add_argument("--seed", type=int, default=0)
     build.add_argument("--limit", type=int, default=None,
                        help="use only this many takes per source (a quick look)")
     build.add_argument("--workers", type=int, default=2)
     build.add_argument("--quiet", action="store_true", help="no progress bars")
     build.set_defaults(run=_build_dataset)
+
+    db = commands.add_parser("build-db", help="build the retrieval database")
+    db.add_argument("--dataset", default=str(DEFAULT_DATASET))
+    db.add_argument("--out", default=str(DEFAULT_DATABASE))
+    db.add_argument("--quiet", action="store_true")
+    db.set_defaults(run=_build_db)
+
+    dec = commands.add_parser("decompose", help="split a prompt into anatomical scripts")
+    dec.add_argument("prompt", nargs="+")
+    dec.set_defaults(run=_decompose)
+
+    bench = commands.add_parser("benchmark-decompose", help="decomposition accuracy")
+    bench.add_argument("--tsv", default=None)
+    bench.set_defaults(run=_benchmark)
+
+    tr = commands.add_parser("train", help="train AMD (torchrun for several processes)")
+    tr.add_argument("--dataset", default=str(DEFAULT_DATASET))
+    tr.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None)
+    tr.add_argument("--out", default=str(DEFAULT_RUN))
+    tr.add_argument("--steps", type=int, default=20000)
+    tr.add_argument("--batch-size", type=int, default=32)
+    tr.add_argument("--lr", type=float, default=1e-4)
+    tr.add_argument("--latent", type=int, default=256)
+    tr.add_argument("--layers", type=int, default=4)
+    tr.add_argument("--max-frames", type=int, default=196)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--device", default="auto")
+    tr.add_argument("--fresh", action="store_true", help="ignore a resumable state in --out")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(run=_train)
+
+    gen = commands.add_parser("generate", help="text to motion")
+    gen.add_argument("prompt", nargs="+")
+    gen.add_argument("--seconds", type=float, default=6.0)
+    _sampling_arguments(gen)
+    gen.set_defaults(run=_generate)
+
+    for name, upper in (("inbetween", False), ("edit", True)):
+        edit = commands.add_parser(name, help=("regenerate the upper body of" if upper else
+                                               "in-between") + " a frame range of a motion")
+        edit.add_argument("motion", help="features .npy (T, 263), e.g. a generate output")
+        edit.add_argument("prompt", nargs="+")
+        edit.add_argument("--start", type=int, required=True)
+        edit.add_argument("--end", type=int, required=True)
+        _sampling_arguments(edit)
+        edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
+
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError, OSError) as error:
+    except (ValueError, FileNotFoundError, OSError, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

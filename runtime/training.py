@@ -59,6 +59,7 @@ class TrainConfig:
     seed: int = 0
     log_every: int = 50
     checkpoint_every: int = 1000
+    eval_samples: int = 32           # fixed evaluation batch size (0: none)
     device: str = "auto"
 
     def to_dict(self) -> dict:
@@ -70,6 +71,10 @@ class TrainResult:
     steps: int
     losses: list[float] = field(default_factory=list)
     seconds: float = 0.0
+    # The same fixed batch (samples, noise and timesteps spread over the whole schedule)
+    # scored before training and with the final EMA weights: a like-for-like measure.
+    initial_eval_loss: float = float("nan")
+    final_eval_loss: float = float("nan")
 
 
 def _device(name: str) -> torch.device:
@@ -126,6 +131,58 @@ class Batches:
                 "reference_mask": reference_mask}
 
 
+def database_references(database, k: int = 8) -> ReferenceFn:
+    """References for training samples from the retrieval database, never from the sample's
+    own take (its motion or its mirror), so branch B learns to use a similar motion rather
+    than to copy the answer."""
+    from .database import fit_window
+
+    def take(motion_id: str) -> str:
+        return motion_id[1:] if motion_id.startswith("M") else motion_id
+
+    def references(motion_id: str, scripts: tuple[str, ...], frames: int):
+        if frames < len(scripts):
+            return None
+        edges = np.linspace(0, frames, len(scripts) + 1).round().astype(int)
+        shares = np.diff(edges).tolist()
+        hits = database.query(list(scripts), k=k, target_lengths=shares)
+        parts = []
+        for candidates, share in zip(hits, shares):
+            chosen = next((c for c in candidates if take(c.motion_id) != take(motion_id)), None)
+            if chosen is None:
+                return None
+            parts.append(fit_window(database.window(chosen.row), share))
+        return np.concatenate(parts, axis=0)
+
+    return references
+
+
+@torch.no_grad()
+def fixed_batch_loss(model: AMDNetwork, batches: Batches, schedule: DiffusionSchedule,
+                     count: int, seed: int, weights: LossWeights, device) -> float:
+    """x0 loss of ``model`` on a fixed batch: the same samples, noise and timesteps (evenly
+    spread over the schedule) every call; half the samples through each branch."""
+    was_training = model.training
+    model.eval()
+    rng = random.Random(seed)
+    dataset = batches.dataset
+    batch = {k: v.to(device) for k, v in batches.make(
+        [rng.randrange(len(dataset)) for _ in range(count)], rng).items()}
+    generator = torch.Generator().manual_seed(seed)
+    t = torch.linspace(0, schedule.num_train_timesteps - 1, count).round().long().to(device)
+    noise = torch.randn(batch["motion"].shape, generator=generator).to(device)
+    x_t = schedule.add_noise(batch["motion"], noise, t)
+    use_reference = (torch.arange(count) % 2 == 1).to(device)
+    pred = model(x_t, t, batch["text_emb"], batch["mask"], use_reference, batch["script_emb"],
+                 batch["script_mask"], batch["reference"], batch["reference_mask"])
+    mean = torch.as_tensor(dataset.normalizer.mean, device=device)
+    std = torch.as_tensor(dataset.normalizer.std, device=device)
+    terms = diffusion_losses(pred, batch["motion"], batch["mask"], mean, std, weights,
+                             dataset.layout)
+    model.train(was_training)
+    return float(terms["total"])
+
+
 def _distributed() -> tuple[int, int]:
     if "RANK" in os.environ and "WORLD_SIZE" in os.environ:
         import torch.distributed as dist
@@ -142,7 +199,8 @@ def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
     folder.mkdir(parents=True, exist_ok=True)
     save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
               str(folder / "model.safetensors"))
-    save_file({k: v.detach().cpu().contiguous() for k, v in ema.module.state_dict().items()},
+    # The whole AveragedModel: its n_averaged counter decides how the next update mixes.
+    save_file({k: v.detach().cpu().contiguous() for k, v in ema.state_dict().items()},
               str(folder / "ema.safetensors"))
     tensors, meta = {}, {"step": step, "param_groups": [], "state_steps": {}}
     for group in optimizer.param_groups:
@@ -164,7 +222,7 @@ def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
                          optimizer: torch.optim.Optimizer, device) -> int:
     from safetensors.torch import load_file
     model.load_state_dict(load_file(str(folder / "model.safetensors"), device=str(device)))
-    ema.module.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
+    ema.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
     meta = json.loads((folder / "state.json").read_text())
     tensors = load_file(str(folder / "optimizer.safetensors"), device=str(device))
     positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
@@ -223,6 +281,9 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         if start == 0 or not log_path.is_file():
             log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds\n")
     result = TrainResult(start)
+    if config.eval_samples and rank == 0:
+        result.initial_eval_loss = fixed_batch_loss(model, batches, schedule, config.eval_samples,
+                                                    config.seed + 1, config.losses, device)
     began = time.time()
     bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
                disable=not progress or rank != 0, unit="step")
@@ -250,7 +311,7 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
         ema.update_parameters(model)
-        loss = float(terms["total"])
+        loss = float(terms["total"].detach())
         if not math.isfinite(loss):
             raise FloatingPointError(f"training diverged at step {step} (loss {loss})")
         result.losses.append(loss)
@@ -259,12 +320,17 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
             bar.set_postfix(loss=f"{loss:.4f}")
             if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
                 with open(log_path, "a") as handle:
-                    row = [step + 1] + [f"{float(terms.get(k, torch.tensor(0.0))):.6f}" for k in
-                                        ("total", "x0", "joints", "velocity", "foot_contact")]
+                    row = [step + 1] + [f"{float(terms[k].detach()) if k in terms else 0.0:.6f}"
+                                        for k in ("total", "x0", "joints", "velocity",
+                                                  "foot_contact")]
                     handle.write(",".join(map(str, row)) + f",{time.time() - began:.1f}\n")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
                 _write_outputs(out, model, ema, optimizer, step + 1, dataset, config)
     result.seconds = time.time() - began
+    if config.eval_samples and rank == 0:
+        result.final_eval_loss = fixed_batch_loss(ema.module, batches, schedule,
+                                                  config.eval_samples, config.seed + 1,
+                                                  config.losses, device)
     if world > 1:
         import torch.distributed as dist
         dist.barrier()
@@ -274,7 +340,9 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
 def _write_outputs(out: Path, model, ema, optimizer, step: int, dataset: MotionDataset,
                    config: TrainConfig) -> None:
     _save_training_state(out / "train_state", model, ema, optimizer, step)
-    info = {"steps": step, "dataset": str(config.dataset), "train": config.to_dict()}
+    world = int(os.environ.get("WORLD_SIZE", 1))
+    info = {"steps": step, "world_size": world, "dataset": str(config.dataset),
+            "train": config.to_dict()}
     save_checkpoint(out / "model", ema.module, dataset.normalizer, config.schedule, info)
     plot_losses(out / "loss.csv", out / "loss.png")
 

@@ -1,0 +1,112 @@
+"""Training on a tiny real dataset (three Bandai-Namco takes and their mirrors): the loss
+falls, the model reproduces a training motion from its caption, training resumes exactly,
+and two CPU processes train together under torchrun (gloo)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import requires_shared
+from runtime.dataset import MotionDataset
+from runtime.dataset_build import BuildConfig, build_dataset
+from runtime.losses import LossWeights
+from runtime.network import AMDConfig
+from runtime.training import TrainConfig, train
+from support import ROOT, SHARED
+
+TAKES = ("bn2_raise-up-left-hand_normal_001", "bn2_run_normal_001",
+         "bn2_walk-turn-right_normal_001")
+TINY = AMDConfig(latent_dim=128, num_heads=2, ff_dim=256, fusion_layers=2, encoder_layers=1,
+                 dropout=0.0, max_frames=66)
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory, extracted_sources):
+    out = tmp_path_factory.mktemp("tiny") / "dataset"
+    build_dataset(BuildConfig(shared_data=SHARED / "data", out_dir=out, takes_filter=TAKES,
+                              test_fraction=0.0, val_fraction=0.0, composites_per_take=0.0),
+                  progress=False)
+    return out
+
+
+def _config(dataset, out, **kw):
+    base = dict(dataset=str(dataset), out_dir=str(out), model=TINY, batch_size=8, lr=2e-3,
+                max_frames=66, ema_decay=0.95, log_every=10,
+                losses=LossWeights(joints=0.0, velocity=0.0, foot_contact=0.0))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@requires_shared
+def test_tiny_model_overfits_and_reproduces_its_motion(tiny_dataset, tmp_path):
+    config = _config(tiny_dataset, tmp_path / "run", steps=500, checkpoint_every=500)
+    result = train(config, progress=False, resume=False)
+    # Scored on one fixed batch (same samples, noise and timesteps) before and after.
+    first, last = result.initial_eval_loss, result.final_eval_loss
+    print(f"fixed-batch loss {first:.4f} -> {last:.4f} ({first / last:.1f}x) "
+          f"in {result.seconds:.0f} s")
+    assert first / last >= 10
+    assert (tmp_path / "run" / "loss.png").is_file()
+    assert (tmp_path / "run" / "loss.csv").read_text().count("\n") == 1 + 50
+
+    from runtime.features import recover_joints
+    from runtime.pipeline import AMDPipeline, GenerationRequest
+    from runtime.sampling import SamplingConfig
+    pipeline = AMDPipeline.from_paths(tmp_path / "run" / "model")
+    data = MotionDataset(tiny_dataset, "train", normalize=False)
+    motions = {mid: feats for mid, feats, _ in data.entries}
+    take = lambda motion_id: motion_id[1:] if motion_id.startswith("M") else motion_id
+    wins = 0
+    for motion_id, features, record in data.entries[::3]:
+        request = GenerationRequest(record.caption, seconds=len(features) / 20,
+                                    sampling=SamplingConfig(lam=0.0, steps=20, seed=0),
+                                    decompose=False, references=False)
+        generated = pipeline.generate(request).joints
+        errors = {}
+        for other, feats in motions.items():
+            n = min(len(feats), len(generated))
+            target = recover_joints(feats[:n].astype(np.float64))
+            errors[other] = np.abs(generated[:n] - target).mean()
+        # A take and its mirror can share a caption word for word ("runs forward"), so the
+        # nearest motion counts when it is the caption's take or that take's mirror.
+        wins += take(min(errors, key=errors.get)) == take(motion_id)
+    # Chance is one take in three; a model that learnt its data finds its own take.
+    trials = len(data.entries[::3])
+    print(f"reproduced {wins} of {trials}")
+    assert wins / trials > 0.5
+
+
+@requires_shared
+def test_resume_continues_exactly(tiny_dataset, tmp_path):
+    straight = train(_config(tiny_dataset, tmp_path / "a", steps=6, checkpoint_every=3),
+                     progress=False, resume=False)
+    first = train(_config(tiny_dataset, tmp_path / "b", steps=3, checkpoint_every=3),
+                  progress=False, resume=False)
+    resumed = train(_config(tiny_dataset, tmp_path / "b", steps=6, checkpoint_every=3),
+                    progress=False, resume=True)
+    assert first.steps == 3 and resumed.steps == 6 and len(resumed.losses) == 3
+    assert resumed.losses == straight.losses[3:]
+    from safetensors.torch import load_file
+    a = load_file(str(tmp_path / "a" / "model" / "model.safetensors"))
+    b = load_file(str(tmp_path / "b" / "model" / "model.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@requires_shared
+def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
+    out = tmp_path / "ddp"
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+               "--nproc_per_node", "2", "-m", "runtime", "train", "--dataset", str(tiny_dataset),
+               "--out", str(out), "--steps", "3", "--batch-size", "2", "--latent", "32",
+               "--layers", "1", "--max-frames", "40", "--device", "cpu", "--quiet", "--fresh",
+               "--database", ""]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True,
+                            timeout=600)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    import json
+    info = json.loads((out / "model" / "config.json").read_text())["info"]
+    assert info["world_size"] == 2 and info["steps"] == 3

@@ -34,9 +34,26 @@ def _build_db(args) -> int:
                          + (["--quiet"] if args.quiet else []))
 
 
+def _llm_backend(args):
+    """The LLM decomposer when --llm-url is given (the key comes from AMD_LLM_API_KEY, so it
+    stays out of shell history), else None: the offline splitter."""
+    if not getattr(args, "llm_url", None):
+        return None
+    import os
+    from .llm_decompose import LLMConfig, LLMDecomposer
+    return LLMDecomposer(LLMConfig(base_url=args.llm_url, model=args.llm_model,
+                                   api_key=os.environ.get("AMD_LLM_API_KEY") or None))
+
+
+def _llm_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--llm-url", default=None,
+                        help="OpenAI-compatible base URL for the LLM decomposer (default: offline)")
+    parser.add_argument("--llm-model", default="default", help="model name on that server")
+
+
 def _decompose(args) -> int:
     from .decompose import decompose
-    scripts = decompose(_prompt(args))
+    scripts = decompose(_prompt(args), backend=_llm_backend(args))
     for i, script in enumerate(scripts, 1):
         print(f"{i}. {script}")
     return 0
@@ -84,7 +101,12 @@ def _pipeline(args):
     if database is not None and not (database / "database.json").is_file():
         raise FileNotFoundError(f"no retrieval database at {database} (build one with "
                                 "`python -m runtime build-db`)")
-    return AMDPipeline.from_paths(checkpoint, database)
+    backend = _llm_backend(args)
+    decomposer = None
+    if backend is not None:
+        from .decompose import decompose
+        decomposer = lambda text: decompose(text, backend=backend)  # noqa: E731
+    return AMDPipeline.from_paths(checkpoint, database, decomposer)
 
 
 def _request(args, prompt: str):
@@ -178,6 +200,7 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(ROOT / "build" / "generated"))
     parser.add_argument("--no-preview", action="store_true")
+    _llm_arguments(parser)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
 
     dec = commands.add_parser("decompose", help="split a prompt into anatomical scripts")
     dec.add_argument("prompt", nargs="+")
+    _llm_arguments(dec)
     dec.set_defaults(run=_decompose)
 
     bench = commands.add_parser("benchmark-decompose", help="decomposition accuracy")
@@ -243,6 +267,9 @@ def main(argv: list[str] | None = None) -> int:
         edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
 
     args = parser.parse_args(argv)
+    import warnings
+    # Warnings (an LLM that fell back to the offline splitter) read as one line each.
+    warnings.formatwarning = lambda message, *_args, **_kw: f"warning: {message}\n"
     try:
         return args.run(args)
     except (ValueError, FileNotFoundError, OSError, RuntimeError) as error:

@@ -83,21 +83,56 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
+DECOMPOSED_FILE = "scripts_decomposed.json"
+
+
+def decomposed_scripts(dataset: MotionDataset) -> dict[str, tuple[str, ...]]:
+    """Scripts for captions the dataset has none for (real HumanML3D, KIT-ML), decomposed
+    once with the offline splitter and cached next to the dataset (or in AMD_CACHE when
+    the dataset folder is read-only)."""
+    missing = sorted({e[2].caption for e in dataset.entries if e[2].scripts is None})
+    if not missing:
+        return {}
+    from .decompose import decompose_many
+    from .sources import cache_dir
+    import hashlib
+    candidates = [dataset.root / DECOMPOSED_FILE,
+                  cache_dir() / "decomposed" / (hashlib.sha256(str(dataset.root.resolve())
+                                                               .encode()).hexdigest()[:16] + ".json")]
+    cached: dict[str, list[str]] = {}
+    for path in candidates:
+        if path.is_file():
+            cached.update(json.loads(path.read_text()))
+    todo = [c for c in missing if c not in cached]
+    if todo:
+        cached.update(zip(todo, decompose_many(todo)))
+        for path in candidates:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps(cached, indent=0))
+                break
+            except OSError:
+                continue
+    return {c: tuple(cached[c]) for c in missing}
+
+
 class Batches:
     """Turns dataset entries into padded tensors with text embeddings and references."""
 
     def __init__(self, dataset: MotionDataset, reference_fn: ReferenceFn | None,
                  max_scripts: int):
         self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
+        self.decomposed = decomposed_scripts(dataset)
         encoder = shared_encoder()
         texts = {e[2].caption for e in dataset.entries}
-        texts |= {s for e in dataset.entries for s in (e[2].scripts or (e[2].caption,))}
+        texts |= {s for i in range(len(dataset.entries)) for s in self.scripts_of(i)}
         ordered = sorted(texts)
         self.embedding = dict(zip(ordered, encoder.encode(ordered)))
 
     def scripts_of(self, index: int) -> tuple[str, ...]:
         record = self.dataset.entries[index][2]
-        return (record.scripts or (record.caption,))[: self.max_scripts]
+        scripts = record.scripts or self.decomposed.get(record.caption) or (record.caption,)
+        return tuple(scripts)[: self.max_scripts]
 
     def make(self, indices: list[int], rng: random.Random) -> dict[str, torch.Tensor]:
         samples = [self.dataset.random_window(i, rng) for i in indices]

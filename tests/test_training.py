@@ -110,3 +110,24 @@ def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
     import json
     info = json.loads((out / "model" / "config.json").read_text())["info"]
     assert info["world_size"] == 2 and info["steps"] == 3
+
+
+def test_captions_without_scripts_are_decomposed_once_and_cached(tmp_path):
+    """A HumanML3D-shaped folder (no scripts/): the training data decomposes its captions
+    with the offline splitter and caches them next to the dataset."""
+    from runtime.training import DECOMPOSED_FILE, decomposed_scripts
+    rng = np.random.default_rng(0)
+    (tmp_path / "new_joint_vecs").mkdir()
+    (tmp_path / "texts").mkdir()
+    np.save(tmp_path / "new_joint_vecs" / "000001.npy", rng.normal(size=(40, 263)).astype(np.float32))
+    (tmp_path / "texts" / "000001.txt").write_text(
+        "a man walks forward and then sits down.#a/DET man/NOUN#0.0#0.0\n")
+    np.save(tmp_path / "Mean.npy", np.zeros(263, np.float32))
+    np.save(tmp_path / "Std.npy", np.ones(263, np.float32))
+    (tmp_path / "train.txt").write_text("000001\n")
+    data = MotionDataset(tmp_path, "train")
+    scripts = decomposed_scripts(data)
+    assert scripts == {"a man walks forward and then sits down.": ("walk forward", "sit down")}
+    import json
+    cached = json.loads((tmp_path / DECOMPOSED_FILE).read_text())
+    assert cached["a man walks forward and then sits down."] == ["walk forward", "sit down"]

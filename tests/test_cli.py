@@ -1,0 +1,104 @@
+"""The command line end to end on a tiny random checkpoint: outputs, and errors that are
+one line and a non-zero exit, never a traceback."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from runtime.__main__ import main
+from runtime.checkpoint import save_checkpoint
+from runtime.features import Normalizer
+from runtime.network import AMDConfig, AMDNetwork
+from runtime.schedule import ScheduleConfig
+from support import ROOT
+
+TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
+                 dropout=0.0, max_frames=60, max_scripts=4)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory, reference):
+    features, _ = reference
+    folder = tmp_path_factory.mktemp("cli") / "ckpt"
+    torch.manual_seed(0)
+    save_checkpoint(folder, AMDNetwork(TINY), Normalizer.fit([features]), ScheduleConfig())
+    return folder
+
+
+def _args(checkpoint, out, *extra):
+    return ["--checkpoint", str(checkpoint), "--database", "", "--out", str(out),
+            "--steps", "3", *extra]
+
+
+def test_generate_writes_everything(checkpoint, tmp_path, capsys):
+    out = tmp_path / "gen"
+    code = main(["generate", "a person walks forward and then waves with the right hand",
+                 "--seconds", "2", "--lambda", "0.3", "--guidance", "2", *_args(checkpoint, out)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "1. walk forward" in printed and "2. wave with the right hand" in printed
+    assert np.load(out / "features.npy").shape == (40, 263)
+    assert np.load(out / "joints.npy").shape == (40, 22, 3)
+    assert (out / "motion.bvh").read_text().startswith("HIERARCHY")
+    gif = (out / "preview.gif").read_bytes()
+    assert gif[:6] in (b"GIF89a", b"GIF87a") and len(gif) > 1000
+    summary = json.loads((out / "generation.json").read_text())
+    assert summary["lambda"] == 0.3 and summary["frames"] == 40
+
+
+def test_inbetween_and_edit_commands(checkpoint, tmp_path):
+    out = tmp_path / "gen"
+    assert main(["generate", "walk", "--seconds", "2", "--no-preview", *_args(checkpoint, out)]) == 0
+    motion = out / "features.npy"
+    for command in ("inbetween", "edit"):
+        target = tmp_path / command
+        code = main([command, str(motion), "jump", "--start", "10", "--end", "30", "--no-preview",
+                     *_args(checkpoint, target)])
+        assert code == 0
+        edited, original = np.load(target / "features.npy"), np.load(motion)
+        np.testing.assert_array_equal(edited[:10], original[:10])
+
+
+def test_decompose_command(capsys):
+    assert main(["decompose", "someone jogs in a circle while waving"]) == 0
+    assert "jog in a circle + wave" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["generate", " "], "the prompt is empty"),
+    (["generate", "walk", "--lambda", "1.5"], "λ must be within [0, 1]"),
+    (["generate", "walk", "--guidance", "-1"], "guidance scale"),
+    (["generate", "walk", "--seconds", "0"], "duration"),
+    (["generate", "walk", "--seconds", "1000"], "duration"),
+    (["generate", "x" * 2500], "characters"),
+])
+def test_bad_inputs_are_one_line(checkpoint, tmp_path, capsys, argv, message):
+    assert main(argv + _args(checkpoint, tmp_path / "x")) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and message in err and "\n" not in err
+
+
+def test_missing_and_corrupt_checkpoints(checkpoint, tmp_path, capsys):
+    assert main(["generate", "walk", *_args(tmp_path / "none", tmp_path / "x")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    import shutil
+    broken = tmp_path / "broken"
+    shutil.copytree(checkpoint, broken)
+    (broken / "model.safetensors").write_bytes(b"junk")
+    assert main(["generate", "walk", *_args(broken, tmp_path / "x")]) == 2
+    assert "corrupt" in capsys.readouterr().err
+    args = _args(checkpoint, tmp_path / "x")
+    args[args.index("--database") + 1] = str(tmp_path / "no-db")
+    assert main(["generate", "walk", *args]) == 2
+    assert "no retrieval database" in capsys.readouterr().err
+
+
+def test_no_traceback_from_a_real_process(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "runtime", "generate", "walk",
+                             "--checkpoint", str(tmp_path / "none")], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr and result.stderr.startswith("error: no checkpoint")

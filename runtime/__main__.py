@@ -71,7 +71,8 @@ def _train(args) -> int:
                       encoder_layers=max(1, args.layers // 2))
     config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         device=args.device, max_frames=args.max_frames)
+                         device=args.device, max_frames=args.max_frames,
+                         checkpoint_every=args.checkpoint_every)
     references = None
     if args.database:
         from .database import MotionDatabase
@@ -188,6 +189,25 @@ def _edit_command(args, upper_body: bool) -> int:
     return 0
 
 
+def _evaluate(args) -> int:
+    from .evaluation import EvaluationConfig, evaluate
+    from .evaluator import load_evaluator
+    evaluator_dir = Path(args.evaluator)
+    if not (evaluator_dir / "config.json").is_file():
+        raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
+                                "`python -m runtime.evaluator train`)")
+    pipeline = _pipeline(args)
+    config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
+        seed=args.seed, lam=args.lam, guidance=args.guidance)
+    document = evaluate(pipeline, load_evaluator(evaluator_dir), args.dataset, args.out, config,
+                        checkpoint=str(args.checkpoint), evaluator_path=str(evaluator_dir),
+                        progress=True)
+    print((Path(args.out) / "report.md").read_text())
+    print(f"wrote {args.out}/report.md, results.json, lambda_sweep.png "
+          f"in {document['wall_seconds']:.0f} s")
+    return 0
+
+
 def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None,
@@ -246,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--max-frames", type=int, default=196)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
+    tr.add_argument("--checkpoint-every", type=int, default=1000)
     tr.add_argument("--fresh", action="store_true", help="ignore a resumable state in --out")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(run=_train)
@@ -265,6 +286,13 @@ def main(argv: list[str] | None = None) -> int:
         edit.add_argument("--end", type=int, required=True)
         _sampling_arguments(edit)
         edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
+
+    ev = commands.add_parser("evaluate", help="the paper's metrics, ablations and λ sweep")
+    ev.add_argument("--evaluator", default=str(ROOT / "build" / "evaluator"))
+    ev.add_argument("--dataset", default=str(DEFAULT_DATASET))
+    ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
+    _sampling_arguments(ev)
+    ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
 
     args = parser.parse_args(argv)
     import warnings

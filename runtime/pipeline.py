@@ -65,6 +65,24 @@ class GenerationResult:
 StepCallback = Callable[[int, int, np.ndarray], bool]
 
 
+def _pad(tensors: list[torch.Tensor], length: int) -> torch.Tensor:
+    """Stack (1, L_i, ...) tensors into (B, length, ...), zero-padded."""
+    out = tensors[0].new_zeros((len(tensors), length) + tuple(tensors[0].shape[2:]))
+    for i, t in enumerate(tensors):
+        out[i, :t.shape[1]] = t[0]
+    return out
+
+
+def _stack(conds: list[Conditioning], frames: int) -> Conditioning:
+    scripts = max(c.script_emb.shape[1] for c in conds)
+    return Conditioning(torch.cat([c.text_emb for c in conds]),
+                        _pad([c.mask for c in conds], frames),
+                        _pad([c.script_emb for c in conds], scripts),
+                        _pad([c.script_mask for c in conds], scripts),
+                        _pad([c.reference for c in conds], frames),
+                        _pad([c.reference_mask for c in conds], frames))
+
+
 class AMDPipeline:
     def __init__(self, checkpoint: Checkpoint, database=None, decomposer=None):
         self.checkpoint = checkpoint
@@ -152,6 +170,34 @@ class AMDPipeline:
                                                        generator, on_step)
             return self._result(raw, scripts, retrieved, rate)
         return self._generate_long(request, scripts, total, generator, on_step)
+
+    def generate_batch(self, requests: list[GenerationRequest]) -> list[GenerationResult]:
+        """Several prompts of at most one window each in one sampling loop (evaluation).
+
+        Motions are padded to the longest and masked; all requests share the first one's
+        sampling settings (λ, s, steps, seed). Each sample still draws its own branch at
+        every step, so results depend on the batch's composition, not only on the seed.
+        """
+        if not requests:
+            return []
+        for request in requests:
+            request.validate()
+        frames = [int(round(r.seconds * FPS)) for r in requests]
+        if max(frames) > self.window:
+            raise ValueError(f"generate_batch takes motions of at most {self.window} frames")
+        scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
+        parts = [self._conditioning(r.prompt, s, n, r.references)
+                 for r, s, n in zip(requests, scripts, frames)]
+        cond = _stack([c for c, _ in parts], max(frames))
+        sampling = requests[0].sampling
+        trace = SampleTrace()
+        x0 = sample(self.model, self.checkpoint.schedule, cond, sampling,
+                    torch.Generator().manual_seed(sampling.seed), trace=trace)
+        branches = torch.stack(trace.branches).float()                         # (steps, B)
+        norm = self.checkpoint.normalizer
+        return [self._result(norm.denormalize(x0[i, :n].numpy().astype(np.float64))
+                             .astype(np.float32), s, retrieved, float(branches[:, i].mean()))
+                for i, (n, s, (_, retrieved)) in enumerate(zip(frames, scripts, parts))]
 
     def _generate_long(self, request, scripts, total, generator, on_step) -> GenerationResult:
         step = self.window - WINDOW_OVERLAP

@@ -231,3 +231,14 @@ def test_long_motion_is_continuous(pipeline):
     seams = [s + overlap - 1 for s in range(window - overlap, 600 - window, window - overlap)]
     assert steps[seams].max() <= np.percentile(steps, 99) * 1.5
     assert np.isfinite(result.joints).all()
+
+
+def test_batched_generation_pads_and_masks(pipeline):
+    requests = [_request(prompt="walk forward then wave", seconds=2.0),
+                _request(prompt="jump", seconds=1.0)]
+    results = pipeline.generate_batch(requests)
+    assert [r.features.shape for r in results] == [(40, 263), (20, 263)]
+    assert results[0].scripts == ["walk forward", "wave"] and results[1].scripts == ["jump"]
+    assert all(np.isfinite(r.joints).all() for r in results)
+    with pytest.raises(ValueError, match="at most"):
+        pipeline.generate_batch([_request(prompt="walk", seconds=30.0)])

@@ -1,0 +1,288 @@
+"""Text-to-motion evaluation metrics, computed as the field computes them, plus physical
+plausibility of generated joints.
+
+The embedding metrics (R-precision, MM-Dist, FID, Diversity, MultiModality) follow Guo et al.
+2022, "Generating Diverse and Natural 3D Human Motions from Text" (Sec. 5, "Evaluation
+metrics"), and the T2M evaluation code that MDM, T2M-GPT and MoMask reuse
+(``utils/metrics.py`` and ``eval_*.py``), so that numbers computed here compare with the
+published tables. Inputs are evaluator embeddings, ``text_emb (N, D)`` and
+``motion_emb (N, D)``, with row i of one matched to row i of the other. Randomness enters only
+through an explicit ``np.random.Generator``.
+
+The physical metrics take joint positions ``joints (T, 22, 3)`` in metres, Y-up, 20 fps, in
+HumanML3D joint order, with the floor at height 0 unless told otherwise.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy import linalg
+from scipy.stats import norm
+
+from .skeleton import HUMANML3D
+
+# HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
+FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))  # (7, 8, 10, 11)
+CONTACT_HEIGHT = 0.05  # m: a foot joint below this is on the ground (GMD's thresh_height)
+# m/s: GMD's foot skating ratio (Karunratanakul et al. 2023, "Guided Motion Diffusion for
+# Controllable Human Motion Synthesis"; its calculate_skating_ratio, copied by later
+# controllable-motion code) calls a contact foot skating above thresh_vel = 0.50 m/s, i.e.
+# 2.5 cm per frame at HumanML3D's 20 fps. Kept as a speed so that the threshold means the same
+# at other frame rates.
+SKATING_SPEED = 0.5
+
+_UP_AXIS = 1              # Y-up
+_GROUND_AXES = (0, 2)     # the horizontal (xz) plane
+_FIELD_Z_95 = 1.96        # T2M's get_metric_statistics hard-codes this two-decimal quantile
+
+
+# --- input checks ------------------------------------------------------------------------
+
+def _finite_array(name: str, value, ndim: int) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim != ndim:
+        raise ValueError(f"{name} must have {ndim} dimensions, got shape {array.shape}")
+    if array.size == 0:
+        raise ValueError(f"{name} is empty (shape {array.shape})")
+    if not np.isfinite(array).all():
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return array
+
+
+def _matched_embeddings(text_emb, motion_emb) -> tuple[np.ndarray, np.ndarray]:
+    text = _finite_array("text_emb", text_emb, 2)       # (N, D)
+    motion = _finite_array("motion_emb", motion_emb, 2)  # (N, D)
+    if text.shape != motion.shape:
+        raise ValueError(f"text_emb {text.shape} and motion_emb {motion.shape} must be matched "
+                         "pairs of the same shape (N, D)")
+    return text, motion
+
+
+def _joint_positions(joints) -> np.ndarray:
+    array = _finite_array("joints", joints, 3)  # (T, J, 3)
+    if array.shape[1:] != (HUMANML3D.num_joints, 3):
+        raise ValueError(f"joints must be (T, {HUMANML3D.num_joints}, 3) HumanML3D positions, "
+                         f"got {array.shape}")
+    return array
+
+
+# --- embedding metrics -------------------------------------------------------------------
+
+def euclidean_distance_matrix(a, b) -> np.ndarray:
+    """Pairwise Euclidean distances (N, M) between the rows of ``a (N, D)`` and ``b (M, D)``.
+
+    Uses T2M's expansion ``|a|^2 - 2 a.b + |b|^2`` so the numbers match the reference; the
+    squared distance is clipped at 0 first, because rounding can make it slightly negative for
+    (near-)identical rows, where the reference would return NaN.
+    """
+    a = _finite_array("a", a, 2)
+    b = _finite_array("b", b, 2)
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"a {a.shape} and b {b.shape} must have the same feature size")
+    squared = (np.sum(a ** 2, axis=1, keepdims=True)   # (N, 1)
+               - 2.0 * a @ b.T                           # (N, M)
+               + np.sum(b ** 2, axis=1))                 # (M,)
+    return np.sqrt(np.maximum(squared, 0.0))             # (N, M)
+
+
+def r_precision(text_emb, motion_emb, *, batch_size: int = 32, top_k: int = 3,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+    """Top-1..top-k retrieval accuracy of each text's matched motion, shape (top_k,).
+
+    As in T2M's ``evaluate_matching_score``: the pairs are shuffled (with ``rng``; kept in
+    order when it is None), cut into consecutive batches of ``batch_size`` with the last
+    incomplete batch dropped (the evaluation loader's ``drop_last=True``), and within each
+    batch every text ranks the batch's motions by distance; a hit at k means the matched motion
+    is among the k nearest, so the accuracies are cumulative. The result is the mean over all
+    texts of the full batches. Ties are ordered by ``np.argsort``, as in the reference.
+    """
+    text, motion = _matched_embeddings(text_emb, motion_emb)
+    count = text.shape[0]
+    if not 1 <= top_k <= batch_size:
+        raise ValueError(f"top_k must be in [1, batch_size={batch_size}], got {top_k}")
+    if count < batch_size:
+        raise ValueError(f"R-precision needs at least one full batch: {count} pairs < "
+                         f"batch_size {batch_size}")
+    order = np.arange(count) if rng is None else rng.permutation(count)
+    full_batches = count // batch_size
+    hits = np.zeros(top_k)
+    for batch in order[:full_batches * batch_size].reshape(full_batches, batch_size):
+        distances = euclidean_distance_matrix(text[batch], motion[batch])   # (B, B)
+        ranking = np.argsort(distances, axis=1)[:, :top_k]                   # (B, top_k)
+        found = ranking == np.arange(batch_size)[:, None]                    # (B, top_k)
+        hits += np.cumsum(found, axis=1).astype(bool).sum(axis=0)
+    return hits / (full_batches * batch_size)
+
+
+def matching_score(text_emb, motion_emb) -> float:
+    """MM-Dist: mean Euclidean distance between matched text and motion embeddings.
+
+    The T2M evaluation sums the trace of each full batch's distance matrix, so it leaves out
+    the pairs of the dropped incomplete batch; here the mean is over all matched pairs, which is
+    the same number whenever N is a multiple of the batch size (and does not depend on the
+    shuffle otherwise).
+    """
+    text, motion = _matched_embeddings(text_emb, motion_emb)
+    return float(np.linalg.norm(text - motion, axis=1).mean())
+
+
+def activation_statistics(emb) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (D,) and covariance (D, D) of embeddings (N, D), as the FID reference computes them
+    (``np.cov`` with ``rowvar=False``, i.e. the unbiased N - 1 estimate)."""
+    emb = _finite_array("emb", emb, 2)
+    if emb.shape[0] < 2:
+        raise ValueError(f"a covariance needs at least 2 embeddings, got {emb.shape[0]}")
+    return emb.mean(axis=0), np.atleast_2d(np.cov(emb, rowvar=False))
+
+
+def frechet_distance(mu1, sigma1, mu2, sigma2, *, eps: float = 1e-6) -> float:
+    """Fréchet distance between N(mu1, sigma1) and N(mu2, sigma2):
+    ``|mu1 - mu2|^2 + Tr(sigma1 + sigma2 - 2 (sigma1 sigma2)^(1/2))`` (Heusel et al. 2017,
+    Eq. 6; Dowson & Landau 1982).
+
+    Follows pytorch-fid / T2M ``calculate_frechet_distance`` step by step: when the matrix
+    square root of a near-singular product is not finite, ``eps`` is added to both diagonals
+    and the root taken again (a warning says so, where the reference prints); an imaginary part
+    from rounding is dropped unless the diagonal's exceeds 1e-3, which raises ValueError.
+    """
+    mu1 = _finite_array("mu1", np.atleast_1d(mu1), 1)
+    mu2 = _finite_array("mu2", np.atleast_1d(mu2), 1)
+    sigma1 = _finite_array("sigma1", np.atleast_2d(sigma1), 2)
+    sigma2 = _finite_array("sigma2", np.atleast_2d(sigma2), 2)
+    dim = mu1.shape[0]
+    if mu2.shape != (dim,) or sigma1.shape != (dim, dim) or sigma2.shape != (dim, dim):
+        raise ValueError(f"shapes disagree: mu1 {mu1.shape}, mu2 {mu2.shape}, "
+                         f"sigma1 {sigma1.shape}, sigma2 {sigma2.shape}")
+    diff = mu1 - mu2
+    with warnings.catch_warnings():
+        # The reference asks sqrtm for no message (disp=False) and checks finiteness itself.
+        warnings.simplefilter("ignore", linalg.LinAlgWarning)
+        covmean = linalg.sqrtm(sigma1 @ sigma2)
+    if not np.isfinite(covmean).all():
+        warnings.warn(f"fid calculation produces singular product; adding {eps} to diagonal "
+                      "of cov estimates", RuntimeWarning, stacklevel=2)
+        offset = np.eye(dim) * eps
+        covmean = linalg.sqrtm((sigma1 + offset) @ (sigma2 + offset))
+    if np.iscomplexobj(covmean):
+        if not np.allclose(np.diagonal(covmean).imag, 0, atol=1e-3):
+            raise ValueError(f"imaginary component {np.max(np.abs(covmean.imag))} in the "
+                             "covariance square root: the covariances are not valid")
+        covmean = covmean.real
+    return float(diff @ diff + np.trace(sigma1) + np.trace(sigma2) - 2.0 * np.trace(covmean))
+
+
+def fid(real_emb, generated_emb) -> float:
+    """FID between real and generated motion embeddings (N, D) and (M, D) (Guo et al. 2022,
+    Sec. 5): the Fréchet distance between Gaussians fitted to each set."""
+    real_mu, real_sigma = activation_statistics(real_emb)
+    generated_mu, generated_sigma = activation_statistics(generated_emb)
+    return frechet_distance(real_mu, real_sigma, generated_mu, generated_sigma)
+
+
+def diversity(emb, *, pairs: int = 300, rng: np.random.Generator) -> float:
+    """Mean distance between ``pairs`` random pairs of embeddings (N, D).
+
+    T2M's ``calculate_diversity``: two index sets of size ``pairs`` are drawn independently,
+    each without replacement, and row i of one is paired with row i of the other (so a row can
+    be paired with itself). Like the reference, N must exceed ``pairs``.
+    """
+    emb = _finite_array("emb", emb, 2)
+    count = emb.shape[0]
+    if count <= pairs:
+        raise ValueError(f"diversity needs more embeddings than pairs: {count} <= {pairs}")
+    first = rng.choice(count, pairs, replace=False)
+    second = rng.choice(count, pairs, replace=False)
+    return float(np.linalg.norm(emb[first] - emb[second], axis=1).mean())
+
+
+def multimodality(emb, *, pairs: int = 10, rng: np.random.Generator) -> float:
+    """Mean distance between pairs of generations for the same text, emb (T, R, D).
+
+    T2M's ``calculate_multimodality``: two index sets of size ``pairs`` are drawn from range(R),
+    each without replacement, once, and the same pairs are used for every text; the result is
+    the mean over texts and pairs. Like the reference (which asserts R > pairs), R must exceed
+    ``pairs``.
+    """
+    emb = _finite_array("emb", emb, 3)
+    repeats = emb.shape[1]
+    if repeats <= pairs:
+        raise ValueError(f"multimodality needs more generations per text than pairs: "
+                         f"{repeats} <= {pairs}")
+    first = rng.choice(repeats, pairs, replace=False)
+    second = rng.choice(repeats, pairs, replace=False)
+    return float(np.linalg.norm(emb[:, first] - emb[:, second], axis=2).mean())   # (T, pairs)
+
+
+def confidence_interval(values, confidence: float = 0.95) -> tuple[float, float]:
+    """(mean, half-width) of a metric over repeated evaluation runs.
+
+    The field's convention (T2M's ``get_metric_statistics``, reported as "mean ± x" in MDM,
+    T2M-GPT and MoMask) is ``z * std / sqrt(n)`` with the population std (ddof=0) and z = 1.96
+    at 95 %; other levels use the exact normal quantile. One run gives a half-width of 0.
+    """
+    values = _finite_array("values", np.ravel(values), 1)
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    z = _FIELD_Z_95 if confidence == 0.95 else float(norm.ppf(0.5 + confidence / 2.0))
+    return float(values.mean()), float(z * values.std() / np.sqrt(values.size))
+
+
+# --- physical plausibility ---------------------------------------------------------------
+
+def foot_skating_ratio(joints, *, fps: float = 20.0, height: float = CONTACT_HEIGHT,
+                       speed: float = SKATING_SPEED) -> float:
+    """Share of foot contacts that slide.
+
+    A (frame pair, foot joint) is a contact when the joint is below ``height`` in both frames;
+    it skates when its horizontal (xz) speed between the two frames exceeds ``speed`` (m/s,
+    default GMD's 0.5). The denominator is the number of contacts, not of all frame pairs, so
+    a figure that seldom touches the ground is not rewarded for it; 0.0 when there is no
+    contact. GMD's ratio is a different number with the same thresholds: it divides frames
+    where either foot skates by all frame pairs, looks at joints 10 and 11 only, and also
+    requires a 5-frame mean speed above the threshold.
+    """
+    joints = _joint_positions(joints)
+    if joints.shape[0] < 2:
+        raise ValueError("foot skating needs at least 2 frames")
+    feet = joints[:, FOOT_JOINTS]                                            # (T, 4, 3)
+    low = feet[..., _UP_AXIS] < height                                       # (T, 4)
+    contact = low[1:] & low[:-1]                                             # (T-1, 4)
+    step = np.diff(feet[..., _GROUND_AXES], axis=0)                          # (T-1, 4, 2)
+    sliding = np.linalg.norm(step, axis=-1) * fps > speed                    # (T-1, 4)
+    contacts = contact.sum()
+    return float((contact & sliding).sum() / contacts) if contacts else 0.0
+
+
+def floor_penetration(joints, *, floor: float = 0.0) -> float:
+    """Mean over frames of how far the lowest joint is below ``floor``, in metres
+    (``max(0, floor - min_j y)``), so 0 means never below the floor."""
+    joints = _joint_positions(joints)
+    lowest = joints[..., _UP_AXIS].min(axis=1)                               # (T,)
+    return float(np.maximum(floor - lowest, 0.0).mean())
+
+
+def floating(joints, *, height: float = CONTACT_HEIGHT) -> float:
+    """Share of frames in which even the lowest foot joint is at or above ``height`` over the
+    floor at 0: a figure hanging in the air (a foot below the floor is not floating)."""
+    joints = _joint_positions(joints)
+    lowest_foot = joints[:, FOOT_JOINTS, _UP_AXIS].min(axis=1)               # (T,)
+    return float((lowest_foot >= height).mean())
+
+
+def jerk(joints, *, fps: float = 20.0) -> float:
+    """Mean magnitude of the third time derivative of joint positions, m/s^3, by third forward
+    differences (``Δ³x · fps³``, exact for cubic trajectories), over frames and joints."""
+    joints = _joint_positions(joints)
+    if joints.shape[0] < 4:
+        raise ValueError("jerk needs at least 4 frames")
+    third = np.diff(joints, n=3, axis=0) * fps ** 3                          # (T-3, J, 3)
+    return float(np.linalg.norm(third, axis=-1).mean())
+
+
+def physical_metrics(joints, *, fps: float = 20.0) -> dict[str, float]:
+    """All four physical metrics with their default thresholds."""
+    return {"foot_skating": foot_skating_ratio(joints, fps=fps),
+            "floor_penetration": floor_penetration(joints),
+            "floating": floating(joints),
+            "jerk": jerk(joints, fps=fps)}

@@ -1,0 +1,277 @@
+"""The evaluation report: the paper's metrics for AMD, its ablations and baselines.
+
+``evaluate`` runs, on each split (``test`` and ``complex``): real motions; AMD at the
+default λ and s; λ = 0 (the canonical branch alone, an MDM-like baseline) and λ = 1; NTD
+(no decomposition: the prompt is its own single script); NTDS (no reference motions); a
+retrieval-only baseline (the database motion whose caption is nearest the prompt, no
+diffusion). Every figure is repeated ``repeats`` times over freshly drawn texts and
+reported as mean ± the 95% interval (1.96 σ / √n, the field's convention). Then a λ sweep
+from 0 to 1 with FID and Multimodality, drawn like the paper's trade-off figure.
+
+Quick and full mode share this code path; they differ only in counts (``EvaluationConfig``).
+Outputs in ``out_dir``: ``report.md`` (the table, machine, settings, checkpoint, wall time),
+``results.json`` (every figure of every repeat), ``lambda_sweep.png``.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .dataset import MotionDataset
+from .pipeline import FPS, AMDPipeline, GenerationRequest
+from .sampling import SamplingConfig
+
+
+EVERY_TEXT = 1_000_000  # more than any split holds: every caption of the split
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    mode: str = "quick"
+    repeats: int = 2
+    texts: int = 32                 # texts per repeat (R-Precision needs batches of 32)
+    mm_texts: int = 4               # Multimodality: texts ...
+    mm_generations: int = 6         # ... generations per text ...
+    mm_pairs: int = 3               # ... and pairs per text
+    diversity_pairs: int = 16
+    steps: int = 10
+    lam: float = 0.5
+    guidance: float = 2.5
+    sweep: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
+    sweep_repeats: int = 1
+    splits: tuple[str, ...] = ("test", "complex")
+    batch: int = 32
+    seed: int = 0
+
+    @classmethod
+    def quick(cls, **overrides) -> "EvaluationConfig":
+        return replace(cls(), **overrides)
+
+    @classmethod
+    def full(cls, **overrides) -> "EvaluationConfig":
+        """The paper's counts (Guo et al.'s protocol): 20 repeats, Diversity over 300 pairs,
+        Multimodality over 100 texts x 30 generations x 10 pairs, 50 DDIM steps."""
+        base = cls(mode="full", repeats=20, texts=EVERY_TEXT, mm_texts=100, mm_generations=30,
+                   mm_pairs=10, diversity_pairs=300, steps=50, sweep_repeats=3)
+        return replace(base, **overrides)
+
+
+METHODS = ("real", "amd", "lambda_0", "lambda_1", "ntd", "ntds", "retrieval")
+LABELS = {"real": "Real motions", "amd": "AMD (λ={lam}, s={guidance})",
+          "lambda_0": "λ = 0 (canonical only, MDM-like)", "lambda_1": "λ = 1 (reference only)",
+          "ntd": "NTD (no decomposition)", "ntds": "NTDS (no reference motions)",
+          "retrieval": "Retrieval only (nearest database motion)"}
+
+
+def _request(method: str, caption: str, frames: int, config: EvaluationConfig, seed: int,
+             lam: float | None = None) -> GenerationRequest:
+    lam = {"lambda_0": 0.0, "lambda_1": 1.0}.get(method, config.lam if lam is None else lam)
+    sampling = SamplingConfig(lam=lam, guidance=config.guidance, steps=config.steps, seed=seed)
+    return GenerationRequest(caption, seconds=frames / FPS, sampling=sampling,
+                             decompose=method != "ntd", references=method != "ntds")
+
+
+class Evaluation:
+    def __init__(self, pipeline: AMDPipeline, evaluator, dataset_root: str | Path,
+                 config: EvaluationConfig, progress: bool = True):
+        self.pipeline, self.evaluator, self.config = pipeline, evaluator, config
+        self.root = Path(dataset_root)
+        self.progress = progress
+        self.window = pipeline.window
+
+    # ------------------------------------------------------------------ motions
+    def _generate(self, method: str, records, lengths, seed: int, lam=None) -> list[np.ndarray]:
+        if method == "retrieval":
+            return [self._retrieve(r.caption, n) for r, n in zip(records, lengths)]
+        out = []
+        for start in range(0, len(records), self.config.batch):
+            chunk = [_request(method, r.caption, n, self.config, seed + start, lam)
+                     for r, n in zip(records[start:start + self.config.batch],
+                                     lengths[start:start + self.config.batch])]
+            out += [g.features for g in self.pipeline.generate_batch(chunk)]
+        return out
+
+    def _retrieve(self, caption: str, frames: int) -> np.ndarray:
+        from .database import fit_window
+        from .text_encoder import shared_encoder
+        database = self.pipeline.database
+        if database is None:
+            raise ValueError("the retrieval baseline needs a retrieval database")
+        similarity = database.caption_embeddings @ shared_encoder().encode([caption])[0]
+        return fit_window(database.window(int(np.argmax(similarity))), frames)
+
+    def _draw(self, data: MotionDataset, count: int, rng: np.random.Generator):
+        index = rng.choice(len(data), size=min(count, len(data)), replace=False)
+        entries = [data.entries[i] for i in index]
+        motions = [m[: self.window] for _, m, _ in entries]
+        return [r for _, _, r in entries], motions
+
+    # ------------------------------------------------------------------ figures
+    def _figures(self, records, motions, real) -> dict[str, float]:
+        texts = self.evaluator.embed_texts([(r.caption, r.tokens) for r in records])
+        emb = self.evaluator.embed_motions(motions)
+        real_emb = self.evaluator.embed_motions(real)
+        rng = np.random.default_rng(self.config.seed)
+        top = metrics.r_precision(texts, emb, batch_size=32, top_k=3, rng=rng)
+        figures = {"r_precision_top1": float(top[0]), "r_precision_top2": float(top[1]),
+                   "r_precision_top3": float(top[2]), "fid": metrics.fid(real_emb, emb),
+                   "mm_dist": metrics.matching_score(texts, emb),
+                   "diversity": metrics.diversity(emb, pairs=min(self.config.diversity_pairs,
+                                                                 len(emb) - 1), rng=rng)}
+        from .features import recover_joints
+        physical = [metrics.physical_metrics(recover_joints(m.astype(np.float64))) for m in motions]
+        for key in physical[0]:
+            figures[key] = float(np.mean([p[key] for p in physical]))
+        return figures
+
+    def _multimodality(self, method: str, data: MotionDataset, seed: int, lam=None) -> float:
+        if method == "real":
+            return float("nan")  # one motion per text: nothing to vary
+        rng = np.random.default_rng(seed)
+        records, motions = self._draw(data, self.config.mm_texts, rng)
+        embeddings = []
+        for r, m in zip(records, motions):
+            copies = [r] * self.config.mm_generations
+            generated = self._generate(method, copies, [len(m)] * len(copies), seed, lam)
+            embeddings.append(self.evaluator.embed_motions(generated))
+        return metrics.multimodality(np.stack(embeddings), pairs=self.config.mm_pairs, rng=rng)
+
+    def run_split(self, split: str, methods=METHODS) -> dict:
+        data = MotionDataset(self.root, split, normalize=False, max_length=self.window)
+        if len(data) < 32:
+            raise ValueError(f"the {split} split has {len(data)} captions; R-Precision needs 32")
+        results = {}
+        for method in methods:
+            runs = []
+            for repeat in range(self.config.repeats):
+                seed = self.config.seed + 1000 * repeat
+                records, real = self._draw(data, max(32, self.config.texts),
+                                           np.random.default_rng(seed))
+                motions = real if method == "real" else self._generate(
+                    method, records, [len(m) for m in real], seed)
+                figures = self._figures(records, motions, real)
+                figures["multimodality"] = self._multimodality(method, data, seed + 1)
+                runs.append(figures)
+                if self.progress:
+                    print(f"[evaluate] {split} {method} repeat {repeat + 1}/{self.config.repeats}",
+                          flush=True)
+            results[method] = {"runs": runs, "summary": _summarise(runs)}
+        return results
+
+    def run_sweep(self, split: str = "test") -> dict:
+        data = MotionDataset(self.root, split, normalize=False, max_length=self.window)
+        sweep = {}
+        for lam in self.config.sweep:
+            runs = []
+            for repeat in range(self.config.sweep_repeats):
+                seed = self.config.seed + 1000 * repeat
+                records, real = self._draw(data, max(32, self.config.texts),
+                                           np.random.default_rng(seed))
+                motions = self._generate("amd", records, [len(m) for m in real], seed, lam)
+                emb = self.evaluator.embed_motions(motions)
+                runs.append({"fid": metrics.fid(self.evaluator.embed_motions(real), emb),
+                             "multimodality": self._multimodality("amd", data, seed + 1, lam)})
+            sweep[f"{lam:.1f}"] = _summarise(runs)
+        return sweep
+
+
+def _summarise(runs: list[dict]) -> dict:
+    out = {}
+    for key in runs[0]:
+        values = [r[key] for r in runs if np.isfinite(r[key])]
+        if values:
+            mean, half = metrics.confidence_interval(values)
+            out[key] = {"mean": mean, "ci95": half}
+        else:
+            out[key] = {"mean": float("nan"), "ci95": float("nan")}
+    return out
+
+
+COLUMNS = (("r_precision_top1", "R@1 ↑"), ("r_precision_top2", "R@2 ↑"),
+           ("r_precision_top3", "R@3 ↑"), ("fid", "FID ↓"), ("mm_dist", "MM-Dist ↓"),
+           ("diversity", "Diversity →"), ("multimodality", "MModality ↑"),
+           ("foot_skating", "Skate ↓"), ("floor_penetration", "Penetr. m ↓"),
+           ("floating", "Float ↓"), ("jerk", "Jerk m/s³ ↓"))
+
+
+def _cell(figure: dict) -> str:
+    if not np.isfinite(figure["mean"]):
+        return "–"
+    return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
+
+
+def markdown_table(results: dict, config: EvaluationConfig) -> str:
+    head = "| method | " + " | ".join(label for _, label in COLUMNS) + " |"
+    rule = "|---" * (len(COLUMNS) + 1) + "|"
+    rows = [head, rule]
+    for method, result in results.items():
+        label = LABELS[method].format(lam=config.lam, guidance=config.guidance)
+        rows.append(f"| {label} | " + " | ".join(_cell(result["summary"][k])
+                                                 for k, _ in COLUMNS) + " |")
+    return "\n".join(rows)
+
+
+def plot_sweep(sweep: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    lams = [float(k) for k in sweep]
+    figure, left = plt.subplots(figsize=(5.5, 3.5))
+    left.errorbar(lams, [sweep[k]["fid"]["mean"] for k in sweep],
+                  yerr=[sweep[k]["fid"]["ci95"] for k in sweep], color="tab:blue", marker="o")
+    left.set_xlabel("λ (probability of the reference branch)")
+    left.set_ylabel("FID ↓", color="tab:blue")
+    right = left.twinx()
+    right.errorbar(lams, [sweep[k]["multimodality"]["mean"] for k in sweep],
+                   yerr=[sweep[k]["multimodality"]["ci95"] for k in sweep], color="tab:red",
+                   marker="s")
+    right.set_ylabel("Multimodality ↑", color="tab:red")
+    left.set_title("Fidelity / diversity trade-off over λ")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir: str | Path,
+             config: EvaluationConfig, *, checkpoint: str = "", evaluator_path: str = "",
+             progress: bool = True) -> dict:
+    began = time.time()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run = Evaluation(pipeline, evaluator, dataset_root, config, progress)
+    methods = METHODS if pipeline.database is not None else tuple(m for m in METHODS
+                                                                  if m != "retrieval")
+    results = {split: run.run_split(split, methods) for split in config.splits}
+    sweep = run.run_sweep(config.splits[0])
+    plot_sweep(sweep, out / "lambda_sweep.png")
+    seconds = time.time() - began
+    import torch
+    machine = {"platform": platform.platform(), "python": platform.python_version(),
+               "torch": torch.__version__, "cpu_count": __import__("os").cpu_count(),
+               "threads": torch.get_num_threads()}
+    document = {"machine": machine, "config": asdict(config), "checkpoint": checkpoint,
+                "evaluator": evaluator_path, "dataset": str(dataset_root),
+                "wall_seconds": round(seconds, 1), "results": results, "lambda_sweep": sweep}
+    (out / "results.json").write_text(json.dumps(document, indent=2, default=float))
+    lines = [f"# AMD evaluation ({config.mode} mode)", "",
+             f"- checkpoint: `{checkpoint}`", f"- evaluator: `{evaluator_path}`",
+             f"- dataset: `{dataset_root}`", f"- machine: {machine['platform']}, "
+             f"{machine['cpu_count']} CPUs, torch {machine['torch']}",
+             f"- settings: {config.repeats} repeats × {config.texts} texts, {config.steps} DDIM "
+             f"steps, Multimodality {config.mm_texts} texts × {config.mm_generations} "
+             f"generations × {config.mm_pairs} pairs, Diversity {config.diversity_pairs} pairs",
+             f"- wall time: {seconds:.0f} s", "",
+             "Figures are mean ± 95% interval over the repeats (1.96 σ/√n).", ""]
+    for split, result in results.items():
+        lines += [f"## {split}", "", markdown_table(result, config), ""]
+    lines += ["## λ sweep", "", "| λ | FID | Multimodality |", "|---|---|---|"]
+    lines += [f"| {k} | {_cell(v['fid'])} | {_cell(v['multimodality'])} |" for k, v in sweep.items()]
+    lines += ["", "![λ sweep](lambda_sweep.png)", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return document

@@ -1,0 +1,77 @@
+"""The evaluation report end to end in quick mode on a tiny model and a tiny evaluator
+(random weights: this checks the protocol and the outputs, not the numbers)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from runtime.checkpoint import load_checkpoint, save_checkpoint
+from runtime.evaluation import EvaluationConfig, evaluate
+from runtime.evaluator import Evaluator, EvaluatorConfig, EvaluatorNetworks
+from runtime.features import Normalizer, extract_features
+from runtime.network import AMDConfig, AMDNetwork
+from runtime.pipeline import AMDPipeline
+from runtime.schedule import ScheduleConfig
+from runtime.word_vectors import MiniLMWordVectors
+
+CAPTIONS = ["a person walks forward.#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0",
+            "someone waves the left hand.#someone/PRON wave/VERB the/DET left/ADJ hand/NOUN#0.0#0.0",
+            "a man jumps and then sits down.#a/DET man/NOUN jump/VERB and/CCONJ then/ADV sit/VERB down/ADV#0.0#0.0"]
+
+
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory):
+    """A HumanML3D-layout folder with 36 test motions (real-shaped features from a simple
+    walking skeleton, so joints and physical metrics are meaningful), a tiny random
+    model and a tiny random evaluator."""
+    from test_transitions import _walk
+    root = tmp_path_factory.mktemp("eval") / "dataset"
+    for sub in ("new_joint_vecs", "texts", "scripts"):
+        (root / sub).mkdir(parents=True)
+    ids, motions = [], []
+    for i in range(36):
+        features = extract_features(_walk(41 + i % 5, speed=0.02 + 0.001 * i, phase=i))
+        motion_id = f"m{i:03d}"
+        np.save(root / "new_joint_vecs" / f"{motion_id}.npy", features)
+        (root / "texts" / f"{motion_id}.txt").write_text(CAPTIONS[i % 3] + "\n")
+        (root / "scripts" / f"{motion_id}.txt").write_text("walk forward\n")
+        ids.append(motion_id)
+        motions.append(features)
+    normalizer = Normalizer.fit(motions)
+    normalizer.save(root)
+    for split in ("test", "complex", "train"):
+        (root / f"{split}.txt").write_text("\n".join(ids) + "\n")
+    torch.manual_seed(0)
+    model = AMDNetwork(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+                                 encoder_layers=1, dropout=0.0, max_frames=48, max_scripts=4))
+    checkpoint = tmp_path_factory.mktemp("eval") / "ckpt"
+    save_checkpoint(checkpoint, model, normalizer, ScheduleConfig())
+    config = EvaluatorConfig(text_hidden=16, movement_hidden=16, movement_latent=16,
+                             motion_hidden=16, embedding_dim=8, min_motion_length=20)
+    evaluator = Evaluator(config, EvaluatorNetworks(config), MiniLMWordVectors(), normalizer)
+    return root, checkpoint, evaluator
+
+
+def test_quick_report_end_to_end(tiny_world, tmp_path):
+    root, checkpoint, evaluator = tiny_world
+    pipeline = AMDPipeline(load_checkpoint(checkpoint), database=None)
+    config = EvaluationConfig.quick(repeats=2, texts=32, steps=2, mm_texts=2,
+                                    mm_generations=4, mm_pairs=2, diversity_pairs=8,
+                                    sweep=(0.0, 0.5, 1.0))
+    document = evaluate(pipeline, evaluator, root, tmp_path, config,
+                        checkpoint=str(checkpoint), progress=False)
+    table = (tmp_path / "report.md").read_text()
+    for label in ("Real motions", "AMD (λ=0.5, s=2.5)", "λ = 0", "λ = 1", "NTD", "NTDS",
+                  "FID", "R@1", "MModality", "Skate", "wall time", "## complex"):
+        assert label in table, label
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["machine"]["torch"] == torch.__version__
+    real = saved["results"]["test"]["real"]["summary"]
+    assert real["fid"]["mean"] == pytest.approx(0.0, abs=1e-6)   # real against itself
+    assert len(saved["results"]["test"]["amd"]["runs"]) == 2
+    assert saved["results"]["test"]["amd"]["summary"]["fid"]["mean"] > 0
+    assert set(saved["lambda_sweep"]) == {"0.0", "0.5", "1.0"}
+    assert (tmp_path / "lambda_sweep.png").stat().st_size > 1000
+    assert 0.0 <= real["foot_skating"]["mean"] <= 1.0
+    assert "retrieval" not in saved["results"]["test"]  # no database: no retrieval baseline

@@ -298,14 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     # Warnings (an LLM that fell back to the offline splitter) read as one line each.
     warnings.formatwarning = lambda message, *_args, **_kw: f"warning: {message}\n"
-    try:
-        return args.run(args)
-    except (ValueError, FileNotFoundError, OSError, RuntimeError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    from .cli import run_command
+    return run_command(args)
 
 
 if __name__ == "__main__":

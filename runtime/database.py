@@ -396,11 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     query.add_argument("scripts", nargs="+")
     query.set_defaults(run=_query_command)
     args = parser.parse_args(argv)
-    try:
-        return args.run(args)
-    except (ValueError, OSError, RuntimeError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    from .cli import run_command
+    return run_command(args)
 
 
 if __name__ == "__main__":

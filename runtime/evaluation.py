@@ -187,9 +187,9 @@ def _summarise(runs: list[dict]) -> dict:
         values = [r[key] for r in runs if np.isfinite(r[key])]
         if values:
             mean, half = metrics.confidence_interval(values)
-            out[key] = {"mean": mean, "ci95": half}
+            out[key] = {"mean": mean, "ci95": half, "n": len(values)}
         else:
-            out[key] = {"mean": float("nan"), "ci95": float("nan")}
+            out[key] = {"mean": float("nan"), "ci95": float("nan"), "n": 0}
     return out
 
 
@@ -203,6 +203,8 @@ COLUMNS = (("r_precision_top1", "R@1 ↑"), ("r_precision_top2", "R@2 ↑"),
 def _cell(figure: dict) -> str:
     if not np.isfinite(figure["mean"]):
         return "–"
+    if figure.get("n", 2) < 2:
+        return f"{figure['mean']:.3f} (1 run)"  # no interval from a single run
     return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
 
 

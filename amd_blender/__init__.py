@@ -1,14 +1,14 @@
 """The Blender side of AMD for Blender: panel, operators, retargeting.
 
-Its modules register in order and unregister in reverse. The panel and operators arrive
-with the extension issue; today the add-on registers a single preferences class so that
-enabling, disabling and re-enabling it is exercised from the start.
+Its modules register in order and unregister in reverse. Today: preferences, the scene
+settings (``Scene.amd``) and the sidebar panel; the operators arrive with the extension
+issue.
 """
 from __future__ import annotations
 
-from . import preferences
+from . import gui, preferences, properties
 
-_MODULES = (preferences,)
+_MODULES = (preferences, properties, gui)
 
 
 def register() -> None:

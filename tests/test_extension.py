@@ -54,11 +54,38 @@ def test_installs_enables_disables_and_reenables(built_zip, blender):
     assert addon_utils.check(MODULE) == (True, True)
     preferences = type(blender.context.preferences.addons[MODULE].preferences)
     assert preferences.__name__ == "AMD_AddonPreferences" and preferences.is_registered
+    panel = blender.types.AMD_PT_generate
+    assert panel.is_registered and panel.bl_category == "AMD" and panel.bl_region_type == "UI"
+    assert hasattr(blender.types.Scene, "amd")
     addon_utils.disable(MODULE, default_set=True)
     assert addon_utils.check(MODULE)[1] is False
-    assert not preferences.is_registered
+    assert not preferences.is_registered and not panel.is_registered
+    assert not hasattr(blender.types.Scene, "amd")  # no leftover properties
     assert MODULE not in blender.context.preferences.addons
     addon_utils.enable(MODULE, default_set=True)
     assert addon_utils.check(MODULE) == (True, True)
     assert MODULE in blender.context.preferences.addons
     addon_utils.disable(MODULE, default_set=True)
+
+
+def test_panel_settings_become_one_request(built_zip, blender):
+    """The scene's settings reach the runtime as one frozen GenerationRequest."""
+    import addon_utils
+    import importlib
+    blender.ops.extensions.package_install_files(filepath=str(built_zip), repo="user_default",
+                                                 enable_on_install=True)
+    try:
+        settings = blender.context.scene.amd
+        settings.prompt, settings.lam, settings.guidance = "a man jumps twice", 0.3, 4.0
+        settings.seconds, settings.seed, settings.steps = 3.0, 7, 20
+        properties = importlib.import_module(MODULE + ".amd_blender.properties")
+        request = properties.generation_request(blender.context)
+        assert request.prompt == "a man jumps twice" and request.seconds == 3.0
+        assert (request.sampling.lam, request.sampling.guidance) == (pytest.approx(0.3), 4.0)
+        assert (request.sampling.seed, request.sampling.steps) == (7, 20)
+        mesh = blender.data.objects.new("not an armature", None)
+        assert not properties._armature_only(None, mesh)
+        settings.lam = 2.0  # the property's range keeps λ a probability
+        assert settings.lam == 1.0
+    finally:
+        addon_utils.disable(MODULE, default_set=True)

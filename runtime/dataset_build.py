@@ -88,6 +88,14 @@ class BuildConfig:
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+MIRROR_PREFIX = "M"  # HumanML3D's name for a mirrored copy: "M" + the motion's id
+
+
+def unmirrored_id(motion_id: str) -> str:
+    """The id of the motion a mirrored copy was made from (itself if not mirrored)."""
+    return motion_id[len(MIRROR_PREFIX):] if motion_id.startswith(MIRROR_PREFIX) else motion_id
+
+
 @dataclass
 class Item:
     item_id: str
@@ -300,7 +308,7 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     for split in ("train", "val", "test"):
         count = int(round(config.composites_per_take * len(per_split[split])))
         items += make_composites(split, per_split[split], count, config)
-    items += [Item("M" + it.item_id, it.split, mirror_joints(it.joints),
+    items += [Item(MIRROR_PREFIX + it.item_id, it.split, mirror_joints(it.joints),
                    [mirror_caption(c) for c in it.captions], "mirror", it.parts)
               for it in list(items)]
 
@@ -323,7 +331,7 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     (staging / "script_spans.json").write_text(json.dumps(spans, separators=(",", ":")))
     Normalizer.fit(train_features or [np.load(staging / "new_joint_vecs" / f"{items[0].item_id}.npy")]).save(staging)
 
-    composite_tests = [i for i in split_ids["test"] if i.lstrip("M").startswith("cmp_")]
+    composite_tests = [i for i in split_ids["test"] if unmirrored_id(i).startswith("cmp_")]
     complex_min = complex_threshold([script_counts[i] for i in composite_tests])
     split_ids["complex"] = [i for i in composite_tests if script_counts[i] >= complex_min]
     split_ids["all"] = [it.item_id for it in items]

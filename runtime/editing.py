@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from .features import FeatureLayout, recover_root
+from .quaternion import qrot
 from .skeleton import LOWER_BODY_JOINTS
 
 
@@ -75,7 +76,6 @@ def match_root_path(generated: np.ndarray, original: np.ndarray, start: int, end
     r_rot, _ = recover_root(torch.from_numpy(out))
     per_step = torch.zeros(end - start, 3, dtype=torch.float64)
     per_step[:, 0], per_step[:, 2] = missing[0] / (end - start), missing[1] / (end - start)
-    from .quaternion import qrot
     local = qrot(r_rot[start + 1:end + 1], per_step).numpy()                    # world -> local
     out[start:end, layout.root_lin_vel.start] += local[:, 0]
     out[start:end, layout.root_lin_vel.start + 1] += local[:, 2]

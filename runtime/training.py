@@ -171,9 +171,7 @@ def database_references(database, k: int = 8) -> ReferenceFn:
     own take (its motion or its mirror), so branch B learns to use a similar motion rather
     than to copy the answer."""
     from .database import fit_window
-
-    def take(motion_id: str) -> str:
-        return motion_id[1:] if motion_id.startswith("M") else motion_id
+    from .dataset_build import unmirrored_id as take
 
     def references(motion_id: str, scripts: tuple[str, ...], frames: int):
         if frames < len(scripts):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from support import REFERENCE, SHARED
+from support import ADDON_MODULE, REFERENCE, SHARED, build_extension
 
 # bpy reads and writes its user resources here instead of the real home directory.
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="amd-blender-user-"))
@@ -44,3 +44,37 @@ def blender():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     yield bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.fixture(scope="session")
+def extension_zip(tmp_path_factory) -> Path:
+    """The extension built once per session with Blender's own ``extension build``."""
+    pytest.importorskip("bpy")
+    return build_extension(tmp_path_factory.mktemp("extension"))
+
+
+@pytest.fixture(scope="session")
+def installed_extension(extension_zip) -> str:
+    """The built zip installed (not enabled) into the user repo; returns the module name."""
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    result = bpy.ops.extensions.package_install_files(
+        filepath=str(extension_zip), repo="user_default", enable_on_install=False)
+    assert result == {"FINISHED"}
+    return ADDON_MODULE
+
+
+@pytest.fixture
+def addon(installed_extension, blender):
+    """The installed add-on enabled on an empty factory scene; disabled afterwards.
+
+    Yields the add-on's ``amd_blender`` package as Blender imported it from the zip, so
+    tests call the very code an animator runs."""
+    import importlib
+
+    import addon_utils
+    addon_utils.enable(installed_extension, default_set=True)
+    try:
+        yield importlib.import_module(installed_extension + ".amd_blender")
+    finally:
+        addon_utils.disable(installed_extension, default_set=True)

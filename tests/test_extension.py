@@ -3,35 +3,20 @@ and the built zip installs headless and enables, disables and re-enables cleanly
 import subprocess
 import sys
 import zipfile
-from pathlib import Path
 
 import pytest
 
-from support import ROOT
-
-MODULE = "bl_ext.user_default.amd_blender"
+from support import ADDON_MODULE as MODULE, ROOT, extension_cli
 
 
-def _extension_cli() -> Path:
-    bpy = pytest.importorskip("bpy")
-    cli = Path(bpy.utils.system_resource("SCRIPTS")) / "addons_core/bl_pkg/cli/blender_ext.py"
-    assert cli.is_file(), "Blender's extension CLI is missing from the bpy wheel"
-    return cli
-
-
-@pytest.fixture(scope="module")
-def built_zip(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("extension")
-    cli = _extension_cli()
-    subprocess.run([sys.executable, str(cli), "build", "--source-dir", str(ROOT),
-                    "--output-dir", str(out)], check=True, capture_output=True, text=True)
-    zips = list(out.glob("amd_blender-*.zip"))
-    assert len(zips) == 1
-    return zips[0]
+@pytest.fixture
+def built_zip(extension_zip):
+    return extension_zip
 
 
 def test_manifest_validates():
-    result = subprocess.run([sys.executable, str(_extension_cli()), "validate", str(ROOT)],
+    pytest.importorskip("bpy")
+    result = subprocess.run([sys.executable, str(extension_cli()), "validate", str(ROOT)],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "Success" in result.stdout

@@ -1,14 +1,13 @@
 """The Blender side of AMD for Blender: panel, operators, retargeting.
 
-Its modules register in order and unregister in reverse. Today: preferences, the scene
-settings (``Scene.amd``) and the sidebar panel; the operators arrive with the extension
-issue.
+Its modules register in order and unregister in reverse: preferences, the data
+(``Scene.amd``, ``Object.amd``), Create Armature, the generation operators, the panel.
 """
 from __future__ import annotations
 
-from . import gui, preferences, properties
+from . import character, gui, operators, preferences, properties
 
-_MODULES = (preferences, properties, gui)
+_MODULES = (preferences, properties, character, operators, gui)
 
 
 def register() -> None:

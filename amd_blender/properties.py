@@ -1,7 +1,9 @@
-"""The panel's settings: one PropertyGroup on the scene (``Scene.amd``), as Hydra Storm does.
+"""The add-on's data: one PropertyGroup on the scene (``Scene.amd``, the panel's settings)
+and one on objects (``Object.amd``, an armature's bone map), as Hydra Storm does.
 
-``generation_request(context)`` turns them into the runtime's frozen request in one place
-(Dream Textures' ``generate_args``), so operators never read loose properties.
+``generation_request(context)`` turns the scene's settings into the runtime's frozen
+request in one place (Dream Textures' ``generate_args``), so operators never read loose
+properties.
 """
 from __future__ import annotations
 
@@ -12,10 +14,43 @@ def _armature_only(_self, obj) -> bool:
     return obj.type == "ARMATURE"
 
 
+class AMD_PG_script(bpy.types.PropertyGroup):
+    text: bpy.props.StringProperty(
+        name="Script", description="One anatomical script: a single action of one body part")
+
+
+class AMD_PG_reference(bpy.types.PropertyGroup):
+    script: bpy.props.StringProperty(name="Script", description="The script it was found for")
+    motion: bpy.props.StringProperty(name="Motion", description="Motion id in the database")
+    caption: bpy.props.StringProperty(name="Caption", description="The motion's own caption")
+    similarity: bpy.props.FloatProperty(name="Similarity",
+                                        description="Cosine similarity of the script and the row")
+
+
+class AMD_PG_bone(bpy.types.PropertyGroup):
+    joint: bpy.props.StringProperty(name="Joint", description="HumanML3D joint")
+    bone: bpy.props.StringProperty(name="Bone",
+                                   description="The armature's bone that follows this joint "
+                                   "(empty: none)")
+
+
+class AMD_PG_rig(bpy.types.PropertyGroup):
+    bone_map: bpy.props.CollectionProperty(type=AMD_PG_bone, name="Bone Map",
+                                           description="Which bone follows which joint")
+    bone_map_index: bpy.props.IntProperty(name="Active Joint", description="Selected row")
+    root_bone: bpy.props.StringProperty(
+        name="Root Bone", description="Bone above the hips that carries root motion "
+        "when root motion goes to the root")
+    rig_kind: bpy.props.StringProperty(name="Rig", description="What the bone map was detected as")
+
+
 class AMD_PG_settings(bpy.types.PropertyGroup):
     prompt: bpy.props.StringProperty(
         name="Prompt", description="What the character should do, in plain English",
         default="a person walks forward, then waves with the right hand")
+    prompt_text: bpy.props.PointerProperty(
+        name="Prompt Text", description="Read the prompt from this text block instead (for "
+        "long, multi-line prompts written in the Text Editor)", type=bpy.types.Text)
     lam: bpy.props.FloatProperty(
         name="λ", description="Probability of the reference branch at each denoising step: "
         "0 follows the prompt alone, 1 follows the retrieved reference motions",
@@ -35,6 +70,26 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     target: bpy.props.PointerProperty(
         name="Armature", description="The armature that receives the animation",
         type=bpy.types.Object, poll=_armature_only)
+    root_motion: bpy.props.EnumProperty(
+        name="Root Motion", description="Which bone carries the travel through the scene",
+        items=(("HIPS", "Hips", "The hips bone moves; the root bone stays put"),
+               ("ROOT", "Root", "The root bone travels along the ground, the hips ride on it")),
+        default="HIPS")
+    range_source: bpy.props.EnumProperty(
+        name="Range", description="Which frames in-betweening and upper-body editing change",
+        items=(("PREVIEW", "Preview Range", "The scene's preview range (Timeline › "
+                "Playback › Preview Range)"),
+               ("KEYS", "Selected Keys", "From the first to the last selected keyframe of "
+                "the target's action; those two keys are kept")),
+        default="PREVIEW")
+    use_scripts: bpy.props.BoolProperty(
+        name="Use Edited Scripts", description="Generate from the scripts below instead of "
+        "decomposing the prompt again", default=False)
+    scripts: bpy.props.CollectionProperty(type=AMD_PG_script, name="Scripts",
+                                          description="Anatomical scripts of the prompt")
+    scripts_index: bpy.props.IntProperty(name="Active Script", description="Selected row")
+    references: bpy.props.CollectionProperty(type=AMD_PG_reference, name="References",
+                                             description="Reference motions found for the scripts")
 
 
 def generation_request(context):
@@ -44,18 +99,25 @@ def generation_request(context):
     settings = context.scene.amd
     sampling = SamplingConfig(lam=settings.lam, guidance=settings.guidance,
                               steps=settings.steps, seed=settings.seed)
-    return GenerationRequest(prompt=settings.prompt, seconds=settings.seconds, sampling=sampling)
+    scripts = None
+    if settings.use_scripts:
+        scripts = tuple(s.text.strip() for s in settings.scripts if s.text.strip()) or None
+    prompt = settings.prompt_text.as_string() if settings.prompt_text else settings.prompt
+    return GenerationRequest(prompt=" ".join(prompt.split()), seconds=settings.seconds,
+                             sampling=sampling, scripts=scripts)
 
 
-classes = (AMD_PG_settings,)
+classes = (AMD_PG_script, AMD_PG_reference, AMD_PG_bone, AMD_PG_rig, AMD_PG_settings)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 
 def register() -> None:
     _register_classes()
     bpy.types.Scene.amd = bpy.props.PointerProperty(type=AMD_PG_settings)
+    bpy.types.Object.amd = bpy.props.PointerProperty(type=AMD_PG_rig)
 
 
 def unregister() -> None:
+    del bpy.types.Object.amd
     del bpy.types.Scene.amd
     _unregister_classes()

@@ -1,0 +1,605 @@
+"""The panel's operators: Decompose, Generate, In-between, Edit Upper Body, Detect Bones, Cancel.
+
+Generation runs as a modal operator over a worker thread (``jobs``): invoked from the
+panel it returns at once, shows progress in the panel and the status bar, and Esc or
+Cancel stops it. Run with ``execute`` (scripts, tests, the headless main job) the same
+job runs to its end before returning. Either way the scene is touched only after the
+model has finished, in one ``apply`` on the main thread, and an apply that fails puts
+back what it changed, so a cancelled or failed run leaves the scene as it was. Each
+operator is one undo step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+import bpy
+
+from . import jobs, keyframes, preferences, rig
+from .properties import generation_request
+
+MODEL_FPS = 20
+CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
+JOIN_SECONDS = 0.3             # how long the joins at the ends of an edited range blend
+NAME_CHARS = 48
+
+
+class UserError(Exception):
+    """A problem with the user's input or scene, reported as it is (no traceback)."""
+
+
+@dataclass
+class Plan:
+    label: str
+    work: Callable[[jobs.Job], Any]          # worker thread: runtime only, no bpy
+    apply: Callable[[Any, Any], str]         # main thread: (context, result) -> report
+
+
+# --------------------------------------------------------------------------- shared checks
+def _scene_fps(scene) -> float:
+    return scene.render.fps / scene.render.fps_base
+
+
+def _target(context):
+    target = context.scene.amd.target
+    if target is None:
+        raise UserError("Choose a target armature in the AMD panel (or Create Armature)")
+    if target.type != "ARMATURE":
+        raise UserError(f"{target.name!r} is not an armature")
+    if target.name not in context.scene.objects:
+        raise UserError(f"{target.name!r} is not in this scene")
+    return target
+
+
+def _bone_map(target):
+    mapping, root, kind = rig.bone_map_of(target)
+    problems = rig.check_bone_map(target, mapping)
+    if problems:
+        raise UserError(f"Bone map of {target.name!r}: " + "; ".join(problems)
+                        + " (fix it in the AMD panel's Bone Map list)")
+    return mapping, root, kind
+
+
+def _model_paths(context):
+    checkpoint = preferences.checkpoint_path(context)
+    if not (checkpoint / "config.json").is_file():
+        raise UserError(f"No AMD model at {checkpoint} (set the checkpoint in the add-on's "
+                        "preferences)")
+    try:
+        database = preferences.database_path(context)
+        decomposer = preferences.llm_decomposer(context)
+    except ValueError as error:
+        raise UserError(str(error)) from None
+    if database is not None and not (database / "database.json").is_file():
+        raise UserError(f"No retrieval database at {database} (set it in the preferences "
+                        "or turn the database off)")
+    return checkpoint, database, decomposer
+
+
+def _request(context):
+    request = generation_request(context)
+    try:
+        request.validate()
+    except ValueError as error:
+        raise UserError(f"Cannot generate: {error}") from None
+    return request
+
+
+def _loader(job, checkpoint, database, decomposer):
+    def load():
+        def loading():
+            job.message = "Loading the AMD model (first run after start-up)…"
+        return jobs.pipeline_for(checkpoint, database, decomposer, on_loading=loading)
+    return load
+
+
+def _action_name(prompt: str) -> str:
+    words = " ".join(prompt.split())
+    return "AMD " + (words if len(words) <= NAME_CHARS else words[:NAME_CHARS - 1] + "…")
+
+
+def _remember_scripts(context, result) -> None:
+    settings = context.scene.amd
+    if not settings.use_scripts:
+        settings.scripts.clear()
+        for text in result.scripts:
+            settings.scripts.add().text = text
+    settings.references.clear()
+    for hit in result.references:
+        item = settings.references.add()
+        item.script, item.motion, item.caption = hit.script, hit.motion_id, hit.caption
+        item.similarity = hit.similarity
+
+
+def _keep_previous(action) -> None:
+    """An action the user had on the target stays in the file after we replace it."""
+    if action is not None and not action.use_fake_user and action.users <= 1:
+        action.use_fake_user = True
+
+
+@dataclass
+class _Solve:
+    """Everything the main thread reads from the rig before the worker starts."""
+    target: Any
+    rest: Any
+    joint_bones: dict
+    root_bone: int | None
+    kind: str
+    evaluate: bool
+    fps: float
+
+
+def _solve_inputs(context, target) -> _Solve:
+    mapping, root, kind = _bone_map(target)
+    rest = rig.rig_rest(target)
+    joint_bones = rig.joint_indices(target, rest, mapping)
+    settings = context.scene.amd
+    root_index = None
+    if settings.root_motion == "ROOT":
+        if not root or root not in rest.names:
+            raise UserError(f"{target.name!r} has no root bone above the hips for root motion; "
+                            "choose Root Motion: Hips or name a Root Bone")
+        root_index = rest.index(root)
+    return _Solve(target, rest, joint_bones, root_index, kind,
+                  rig.needs_evaluation(target, mapping.values()), _scene_fps(context.scene))
+
+
+def _channel_values(context, solve: _Solve, retargeted, bones: list[int], frames):
+    if solve.evaluate:
+        return rig.evaluated_channels(context, solve.target, solve.rest, retargeted, bones,
+                                      frames)
+    return retargeted.rotations[:, bones], retargeted.locations[:, bones]
+
+
+# --------------------------------------------------------------------------- the job mixin
+class _GenerationOperator:
+    bl_options = {"REGISTER", "UNDO"}
+    _plan: Plan | None = None
+    _job: jobs.Job | None = None
+    _timer = None
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        if jobs.current() is not None:
+            cls.poll_message_set("A generation is already running (Esc or Cancel stops it)")
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        return True
+
+    def plan(self, context) -> Plan:
+        raise NotImplementedError
+
+    def _start(self, context) -> bool:
+        try:
+            self._plan = self.plan(context)
+            self._job = jobs.Job(self._plan.label, self._plan.work).start()
+        except UserError as error:
+            self.report({"ERROR"}, str(error))
+            return False
+        except RuntimeError as error:  # another job is running
+            self.report({"ERROR"}, str(error))
+            return False
+        return True
+
+    def execute(self, context) -> set[str]:
+        if not self._start(context):
+            return {"CANCELLED"}
+        return self._finish(context, self._job.wait())
+
+    def invoke(self, context, _event) -> set[str]:
+        if not self._start(context):
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        _status(context, self._job.message)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event) -> set[str]:
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.cancel()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        _status(context, self._job.message)
+        _redraw(context)
+        if not self._job.done:
+            return {"PASS_THROUGH"}
+        context.window_manager.event_timer_remove(self._timer)
+        _status(context, None)
+        return self._finish(context, self._job)
+
+    def _finish(self, context, job: jobs.Job) -> set[str]:
+        from ..runtime.sampling import Cancelled
+        if job.cancelled or isinstance(job.error, Cancelled):
+            self.report({"WARNING"}, f"{job.label} cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if job.error is not None:
+            message = str(job.error) or type(job.error).__name__
+            self.report({"ERROR"}, f"{job.label} failed: {message}")
+            return {"CANCELLED"}
+        try:
+            self.report({"INFO"}, self._plan.apply(context, job.result))
+            jobs.last_output = job.result
+        except UserError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+def _status(context, text) -> None:
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        workspace.status_text_set(text)
+
+
+def _redraw(context) -> None:
+    screen = getattr(context, "screen", None)
+    for area in (screen.areas if screen else ()):
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
+
+
+# --------------------------------------------------------------------------- generate
+class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
+    """Generate a new action on the target armature from the prompt, starting at the
+    current frame (the armature's current action is kept)"""
+    bl_idname = "amd.generate"
+    bl_label = "Generate"
+
+    def plan(self, context) -> Plan:
+        request = _request(context)
+        target = _target(context)
+        solve = _solve_inputs(context, target)
+        checkpoint, database, decomposer = _model_paths(context)
+        root_motion = context.scene.amd.root_motion
+        start = context.scene.frame_current
+
+        def work(job):
+            from ..runtime.retarget import resample, retarget
+            pipeline = _loader(job, checkpoint, database, decomposer)()
+            result = pipeline.generate(request, on_step=job.step)
+            joints = resample(result.joints, MODEL_FPS, solve.fps)
+            return result, retarget(joints, solve.rest, solve.joint_bones,
+                                    root_motion=root_motion, root_bone=solve.root_bone)
+
+        def apply(context, output):
+            result, retargeted = output
+            if solve.target.name not in context.scene.objects:
+                raise UserError(f"{solve.target.name!r} was removed while generating")
+            action = _write_new_action(context, solve, retargeted, _action_name(request.prompt),
+                                       start)
+            _remember_scripts(context, result)
+            frames = len(retargeted.rotations)
+            return (f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
+                    f"{len(result.scripts)} script(s) onto {solve.target.name!r} as action "
+                    f"{action.name!r}")
+        return Plan("Generate", work, apply)
+
+
+def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int):
+    target = solve.target
+    previous = target.animation_data.action if target.animation_data else None
+    switches = _rigify_switches(target) if solve.kind == "Rigify rig" else {}
+    action = keyframes.new_action(target, name)
+    try:
+        rig.prepare_rigify(target) if switches else None
+        bones = sorted(set(solve.joint_bones.values()) | set(retargeted.moved))
+        frames = start + np.arange(len(retargeted.rotations), dtype=np.float64)
+        quats, locs = _channel_values(context, solve, retargeted, bones, frames)
+        keyframes.write_channels(action, target, rig.channels_for(
+            target, solve.rest, bones, frames, quats, locs, retargeted.moved))
+    except BaseException:
+        _put_back(target, previous, action, switches)
+        raise
+    _keep_previous(previous)
+    return action
+
+
+def _rigify_switches(target) -> dict:
+    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
+    return {n: target.pose.bones[n]["IK_FK"] for n in RIGIFY_FK_SWITCHES
+            if n in target.pose.bones and "IK_FK" in target.pose.bones[n].keys()}
+
+
+def _put_back(target, previous, action, switches) -> None:
+    if previous is not None:
+        keyframes.assign_action(target, previous)
+    elif target.animation_data is not None:
+        target.animation_data.action = None
+    for name, value in switches.items():
+        target.pose.bones[name]["IK_FK"] = value
+    if action is not None and action.users == 0:
+        bpy.data.actions.remove(action)
+
+
+# --------------------------------------------------------------------------- editing
+def _edit_range(context, target) -> tuple[int, int]:
+    """First and last scene frame (inclusive) to regenerate."""
+    settings, scene = context.scene.amd, context.scene
+    action = target.animation_data.action if target.animation_data else None
+    if action is None:
+        raise UserError(f"{target.name!r} has no action to edit; Generate one first")
+    if settings.range_source == "PREVIEW":
+        if not scene.use_preview_range:
+            raise UserError("Set a preview range on the timeline (or choose Range: Selected Keys)")
+        first, last = scene.frame_preview_start, scene.frame_preview_end
+    else:
+        selected = sorted({k.co[0] for fc in (keyframes.fcurves_for(action, target) or ())
+                           for k in fc.keyframe_points if k.select_control_point})
+        if len(selected) < 2:
+            raise UserError("Select at least two keyframes: the range lies between the first "
+                            "and the last")
+        first, last = int(round(selected[0])) + 1, int(round(selected[-1])) - 1
+    if first > last:
+        raise UserError(f"The range {first}..{last} is inverted or empty")
+    low, high = (int(round(v)) for v in action.frame_range)
+    if first <= low or last >= high:
+        raise UserError(f"The range {first}..{last} must lie inside the action's keys "
+                        f"({low}..{high}) with animation on both sides to join")
+    return first, last
+
+
+def _read_window(context, solve: _Solve, first: int, last: int):
+    """The rig's own animation around the range as HumanML3D features, and how to put
+    the model's joints back where the rig is."""
+    from ..runtime.features import extract_features, recover_joints
+    from ..runtime.retarget import complete_joints, resample, to_humanml3d
+    action = solve.target.animation_data.action
+    low, high = (int(round(v)) for v in action.frame_range)
+    margin = int(round(CONTEXT_SECONDS * solve.fps))
+    window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
+    model_frames = int(round((len(window) - 1) * MODEL_FPS / solve.fps)) + 1
+    if model_frames - 1 > 196:
+        raise UserError(f"The range with its context is {len(window) / solve.fps:.1f} s; "
+                        f"edit at most about {196 / MODEL_FPS - 2 * CONTEXT_SECONDS:.0f} s at once")
+    bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
+    heads = rig.evaluated_heads(context, solve.target, bone_names, window)    # (F, K, 3)
+    partial = np.full((len(window), 22, 3), np.nan)
+    partial[:, list(solve.joint_bones)] = to_humanml3d(heads)
+    joints = complete_joints(partial)                                        # (F, 22, 3)
+    joints20 = resample(joints, solve.fps, MODEL_FPS, model_frames)
+    features = extract_features(joints20)                                    # (T, 263)
+    start = int(round((first - window[0]) * MODEL_FPS / solve.fps))
+    end = int(round((last + 1 - window[0]) * MODEL_FPS / solve.fps))
+    start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
+    canonical = recover_joints(features.astype(np.float64))
+    return window, features, (start, end), canonical, joints20[:len(features)]
+
+
+def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
+    from ..runtime.skeleton import LOWER_BODY_JOINTS
+    request = _request(context)
+    target = _target(context)
+    solve = _solve_inputs(context, target)
+    checkpoint, database, decomposer = _model_paths(context)
+    first, last = _edit_range(context, target)
+    window, features, (start, end), canonical, original = _read_window(context, solve, first, last)
+    written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
+    written = sorted({solve.joint_bones[j] for j in written_joints})
+    if not upper_body:
+        written = sorted(set(written) | {solve.joint_bones[0]})
+    kept = [b for b in set(solve.joint_bones.values()) if b not in written]
+    kept_world = (rig.evaluated_orientations(context, target, [solve.rest.names[b] for b in kept],
+                                             window) if kept else None)
+    low, high = (int(round(v)) for v in target.animation_data.action.frame_range)
+    border = rig.evaluated_basis(context, target, [solve.rest.names[b] for b in written],
+                                 [max(first - 2, low), first - 1, last + 1, min(last + 2, high)])
+
+    def work(job):
+        from ..runtime.retarget import fit_ground_similarity, resample, retarget
+        pipeline = _loader(job, checkpoint, database, decomposer)()
+        edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
+        result = edit(features, start, end, request, on_step=job.step)
+        placed = fit_ground_similarity(canonical, original)(result.joints)
+        joints = resample(placed, MODEL_FPS, solve.fps, len(window))
+        return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True)
+
+    def apply(context, output):
+        from ..runtime.retarget import basis_rotations, propagate_unmapped
+        result, retargeted = output
+        if kept:
+            world = retargeted.world.copy()
+            world[:, kept] = kept_world
+            propagate_unmapped(solve.rest, world, set(solve.joint_bones.values()))
+            retargeted.rotations = basis_rotations(solve.rest, world)
+        moved = () if upper_body else retargeted.moved
+        retargeted.moved = moved
+        action = target.animation_data.action
+        copy = action.copy()
+        copy.name = f"{action.name} {label}"
+        try:
+            keyframes.assign_action(target, copy)
+            frames = window.astype(np.float64)
+            quats, locs = _channel_values(context, solve, retargeted, written, frames)
+            inside = (window >= first) & (window <= last)
+            quats, locs = _join_borders(window, first, last, quats, locs, border,
+                                        int(round(JOIN_SECONDS * solve.fps)))
+            keyframes.write_channels(copy, target, rig.channels_for(
+                target, solve.rest, written, frames[inside], quats[inside], locs[inside],
+                moved))
+        except BaseException:
+            _put_back(target, action, copy, {})
+            raise
+        _keep_previous(action)
+        _remember_scripts(context, result)
+        return (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
+                f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+    return Plan(label, work, apply)
+
+
+def _join_borders(window, first, last, quats, locs, border, span: int):
+    """Inertialized joins (Bollo, GDC 2016): at each end of the range the new curves start
+    where the kept animation, continued at its own velocity, would be, and the difference
+    decays smoothly to nothing over ``span`` frames. The model keeps the frames outside
+    the range, but nothing forces its first new frame to continue them; this does."""
+    (q_a, l_a), (q_b, l_b), (q_c, l_c), (q_d, l_d) = border      # first-2, first-1, last+1, last+2
+    frames = len(window)
+    i0, i1 = int(np.searchsorted(window, first)), int(np.searchsorted(window, last))
+    quats, locs = quats.copy(), locs.copy()
+    q_a, q_b = _same_hemisphere(q_a, quats[i0]), _same_hemisphere(q_b, quats[i0])
+    q_c, q_d = _same_hemisphere(q_c, quats[i1]), _same_hemisphere(q_d, quats[i1])
+    span = max(1, min(span, i1 - i0 + 1))
+    fade = 1.0 - _smoothstep(np.arange(span) / span)                       # (span,) 1 -> 0
+    start_q, start_l = 2 * q_b - q_a - quats[i0], 2 * l_b - l_a - locs[i0]
+    end_q, end_l = 2 * q_c - q_d - quats[i1], 2 * l_c - l_d - locs[i1]
+    quats[i0:i0 + span] += fade[:, None, None] * start_q
+    locs[i0:i0 + span] += fade[:, None, None] * start_l
+    quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
+    locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    return quats, locs
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    return x * x * (3 - 2 * x)
+
+
+def _same_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    return np.where(((q * reference).sum(-1) < 0)[:, None], -q, q)
+
+
+class AMD_OT_inbetween(_GenerationOperator, bpy.types.Operator):
+    """Regenerate the selected frame range of the target's action from the prompt; keys
+    outside the range are kept exactly (the result is a copy of the action)"""
+    bl_idname = "amd.inbetween"
+    bl_label = "In-between"
+
+    def plan(self, context) -> Plan:
+        return _edit_plan(self, context, "In-between", upper_body=False)
+
+
+class AMD_OT_edit_upper_body(_GenerationOperator, bpy.types.Operator):
+    """Regenerate the upper body on the selected frame range from the prompt; the lower
+    body keeps its animation exactly (the result is a copy of the action)"""
+    bl_idname = "amd.edit_upper_body"
+    bl_label = "Edit Upper Body"
+
+    def plan(self, context) -> Plan:
+        return _edit_plan(self, context, "Upper Body", upper_body=True)
+
+
+# --------------------------------------------------------------------------- small ones
+class AMD_OT_cancel(bpy.types.Operator):
+    """Stop the running generation; nothing is changed"""
+    bl_idname = "amd.cancel"
+    bl_label = "Cancel"
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        if jobs.current() is None:
+            cls.poll_message_set("Nothing is running")
+            return False
+        return True
+
+    def execute(self, context) -> set[str]:
+        jobs.cancel_current()
+        return {"FINISHED"}
+
+
+class AMD_OT_decompose(bpy.types.Operator):
+    """Split the prompt into anatomical scripts (editable below) and look up the reference
+    motion for each"""
+    bl_idname = "amd.decompose"
+    bl_label = "Decompose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context) -> set[str]:
+        settings = context.scene.amd
+        try:
+            request = _request(context)
+            checkpoint, database, decomposer = _model_paths(context)
+            pipeline = jobs.pipeline_for(checkpoint, database, decomposer)
+            scripts = pipeline.scripts_for(
+                type(request)(prompt=request.prompt, seconds=request.seconds))
+            hits = pipeline.database.query(scripts) if pipeline.database is not None else []
+        except UserError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        except ValueError as error:
+            self.report({"ERROR"}, f"Cannot decompose: {error}")
+            return {"CANCELLED"}
+        settings.scripts.clear()
+        for text in scripts:
+            settings.scripts.add().text = text
+        settings.references.clear()
+        for top in hits:
+            item, hit = settings.references.add(), top[0]
+            item.script, item.motion, item.caption = hit.script, hit.motion_id, hit.caption
+            item.similarity = hit.similarity
+        settings.use_scripts = True
+        self.report({"INFO"}, f"{len(scripts)} script(s): " + " | ".join(scripts))
+        return {"FINISHED"}
+
+
+class AMD_OT_detect_bones(bpy.types.Operator):
+    """Fill the target's bone map from its bone names (editable afterwards)"""
+    bl_idname = "amd.detect_bones"
+    bl_label = "Detect Bones"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context) -> set[str]:
+        try:
+            target = _target(context)
+        except UserError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        detected = rig.detect(target)
+        rig.store_bone_map(target, detected)
+        missing = rig.check_bone_map(target, detected.bones)
+        level = {"WARNING"} if missing else {"INFO"}
+        self.report(level, f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
+                    "joints mapped" + ("; " + "; ".join(missing) if missing else ""))
+        return {"FINISHED"}
+
+
+class AMD_OT_script_add(bpy.types.Operator):
+    """Add an anatomical script"""
+    bl_idname = "amd.script_add"
+    bl_label = "Add Script"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context) -> set[str]:
+        settings = context.scene.amd
+        settings.scripts.add().text = "a person waves with the right hand"
+        settings.scripts_index = len(settings.scripts) - 1
+        settings.use_scripts = True
+        return {"FINISHED"}
+
+
+class AMD_OT_script_remove(bpy.types.Operator):
+    """Remove the selected script"""
+    bl_idname = "amd.script_remove"
+    bl_label = "Remove Script"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        return len(context.scene.amd.scripts) > 0
+
+    def execute(self, context) -> set[str]:
+        settings = context.scene.amd
+        settings.scripts.remove(settings.scripts_index)
+        settings.scripts_index = max(0, min(settings.scripts_index, len(settings.scripts) - 1))
+        return {"FINISHED"}
+
+
+classes = (AMD_OT_generate, AMD_OT_inbetween, AMD_OT_edit_upper_body, AMD_OT_cancel,
+           AMD_OT_decompose, AMD_OT_detect_bones, AMD_OT_script_add, AMD_OT_script_remove)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+def register() -> None:
+    _register_classes()
+
+
+def unregister() -> None:
+    jobs.cancel_current()
+    job = jobs.current()
+    if job is not None:
+        job.wait(5.0)
+    jobs.forget_pipelines()
+    _unregister_classes()

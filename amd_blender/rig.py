@@ -1,0 +1,268 @@
+"""The target armature as the runtime sees it: rest pose, bone map, evaluated joints, keys.
+
+Reading and writing Blender data happens only here and in the operators; the maths is
+``runtime.retarget``. Two ways to turn the retargeted world orientations into channels:
+
+* analytic (rigs whose bones have no constraints above the mapped ones: the add-on's
+  armature, Rigify's metarig, Mixamo, most game rigs): Blender's pose rule in numpy;
+* evaluated (rigs driven through constraints, like Rigify's generated rig, whose FK
+  controls sit under mechanism bones that copy other bones): per frame, parents before
+  children, ``pose_bone.matrix`` is set and the view layer updated, so Blender's own
+  evaluation of the constraints decides each basis.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import bpy
+
+from . import keyframes
+
+ROTATION = "rotation_quaternion"
+
+
+# --------------------------------------------------------------------------- rest pose
+def hierarchy_order(armature: bpy.types.Armature) -> list[bpy.types.Bone]:
+    order = [b for b in armature.bones if b.parent is None]
+    for bone in order:
+        order.extend(bone.children)
+    return order
+
+
+def rig_rest(obj: bpy.types.Object):
+    """``runtime.retarget.RigRest`` of an armature object (armature space)."""
+    from ..runtime.retarget import RigRest
+    bones = hierarchy_order(obj.data)
+    index = {b.name: i for i, b in enumerate(bones)}
+    heads = np.array([b.head_local for b in bones], np.float64).reshape(-1, 3)
+    orient = np.array([np.array(b.matrix_local.to_3x3().normalized()) for b in bones],
+                      np.float64).reshape(-1, 3, 3)
+    parents = tuple(index[b.parent.name] if b.parent else -1 for b in bones)
+    return RigRest(tuple(b.name for b in bones), parents, heads, orient,
+                   tuple(bool(b.use_connect) for b in bones))
+
+
+# --------------------------------------------------------------------------- bone map
+def detect(obj: bpy.types.Object):
+    from ..runtime.rig_map import detect_bone_map
+    return detect_bone_map([(b.name, b.parent.name if b.parent else None)
+                            for b in obj.data.bones])
+
+
+def store_bone_map(obj: bpy.types.Object, bone_map) -> None:
+    """Write a detected map into the object's editable list (``Object.amd``)."""
+    from ..runtime.skeleton import HUMANML3D
+    items = obj.amd.bone_map
+    items.clear()
+    for joint in HUMANML3D.names:
+        item = items.add()
+        item.joint = joint
+        item.bone = bone_map.bones.get(joint, "")
+    obj.amd.root_bone = bone_map.root or ""
+    obj.amd.rig_kind = bone_map.kind
+
+
+def bone_map_of(obj: bpy.types.Object) -> tuple[dict[str, str], str | None, str]:
+    """The object's (joint -> bone) map, root bone and kind; detected if never stored."""
+    items = obj.amd.bone_map
+    if not len(items):
+        detected = detect(obj)
+        return dict(detected.bones), detected.root, detected.kind
+    mapping = {i.joint: i.bone for i in items if i.bone}
+    return mapping, obj.amd.root_bone or None, obj.amd.rig_kind
+
+
+def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
+    """Problems with a map, in words (empty list: usable)."""
+    from ..runtime.retarget import REQUIRED_JOINTS
+    from ..runtime.skeleton import HUMANML3D
+    problems = []
+    missing = [HUMANML3D.names[j] for j in REQUIRED_JOINTS if not mapping.get(HUMANML3D.names[j])]
+    if missing:
+        problems.append("no bone for " + ", ".join(missing))
+    absent = sorted({b for b in mapping.values() if b not in obj.data.bones})
+    if absent:
+        problems.append("the armature has no bone " + ", ".join(repr(b) for b in absent))
+    used = [b for b in mapping.values()]
+    twice = sorted({b for b in used if used.count(b) > 1})
+    if twice:
+        problems.append("bones mapped to two joints: " + ", ".join(twice))
+    return problems
+
+
+def joint_indices(obj, rest, mapping: dict[str, str]) -> dict[int, int]:
+    from ..runtime.skeleton import HUMANML3D
+    return {HUMANML3D.names.index(j): rest.index(b) for j, b in mapping.items()
+            if b in rest.names}
+
+
+def needs_evaluation(obj: bpy.types.Object, bone_names) -> bool:
+    """True when a constraint on a mapped bone or any of its ancestors shapes the pose."""
+    for name in bone_names:
+        pose_bone = obj.pose.bones.get(name)
+        while pose_bone is not None:
+            if any(c.enabled and c.influence > 0 for c in pose_bone.constraints):
+                return True
+            pose_bone = pose_bone.parent
+    return False
+
+
+def prepare_rigify(obj: bpy.types.Object) -> None:
+    """Rigify's limbs play their FK controls only with the IK/FK switches at FK (1.0)."""
+    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
+    for name in RIGIFY_FK_SWITCHES:
+        pose_bone = obj.pose.bones.get(name)
+        if pose_bone is not None and "IK_FK" in pose_bone.keys():
+            pose_bone["IK_FK"] = 1.0
+
+
+# --------------------------------------------------------------------------- evaluation
+def evaluated_heads(context, obj, bone_names: list[str], frames) -> np.ndarray:
+    """Armature-space heads (F, K, 3) and orientations of bones at scene frames, evaluated."""
+    scene = context.scene
+    keep = scene.frame_current, scene.frame_subframe
+    out = np.zeros((len(frames), len(bone_names), 3))
+    try:
+        for f, frame in enumerate(frames):
+            scene.frame_set(int(frame))
+            for k, name in enumerate(bone_names):
+                out[f, k] = obj.pose.bones[name].head
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
+    return out
+
+
+def evaluated_orientations(context, obj, bone_names: list[str], frames) -> np.ndarray:
+    scene = context.scene
+    keep = scene.frame_current, scene.frame_subframe
+    out = np.zeros((len(frames), len(bone_names), 3, 3))
+    try:
+        for f, frame in enumerate(frames):
+            scene.frame_set(int(frame))
+            for k, name in enumerate(bone_names):
+                out[f, k] = np.array(obj.pose.bones[name].matrix.to_3x3().normalized())
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
+    return out
+
+
+def _snapshot_pose(obj):
+    return {pb.name: (tuple(pb.location), tuple(pb.rotation_quaternion),
+                      tuple(pb.rotation_euler), tuple(pb.rotation_axis_angle), tuple(pb.scale))
+            for pb in obj.pose.bones}
+
+
+def _restore_pose(obj, snapshot) -> None:
+    for pb in obj.pose.bones:
+        loc, quat, euler, axis_angle, scale = snapshot[pb.name]
+        pb.location, pb.rotation_quaternion, pb.rotation_euler = loc, quat, euler
+        pb.rotation_axis_angle, pb.scale = axis_angle, scale
+
+
+def evaluated_basis(context, obj, bone_names: list[str], frames):
+    """Per frame, the (K, 4) basis quaternions and (K, 3) locations the animation gives."""
+    scene = context.scene
+    keep = scene.frame_current, scene.frame_subframe
+    out = []
+    try:
+        for frame in frames:
+            scene.frame_set(int(frame))
+            bones = [obj.pose.bones[n] for n in bone_names]
+            out.append((np.array([tuple(b.matrix_basis.to_quaternion()) for b in bones]),
+                        np.array([tuple(b.location) for b in bones])))
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
+    return out
+
+
+def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> tuple[np.ndarray, np.ndarray]:
+    """Basis quaternions (T, K, 4) and locations (T, K, 3) of ``bones`` found by letting
+    Blender evaluate the rig's constraints, level by level, for every frame. The scene is
+    stepped through ``frames`` so the bones that are not solved play their animation."""
+    from mathutils import Matrix
+    depth = {}
+    for b in bones:
+        d, p = 0, rest.parents[b]
+        while p >= 0:
+            d, p = d + 1, rest.parents[p]
+        depth[b] = d
+    levels = sorted(set(depth.values()))
+    frame_numbers, frames = frames, len(result.world)
+    quats = np.zeros((frames, len(bones), 4))
+    locs = np.zeros((frames, len(bones), 3))
+    pose_bones = [obj.pose.bones[rest.names[b]] for b in bones]
+    snapshot = _snapshot_pose(obj)
+    modes = {pb.name: pb.rotation_mode for pb in pose_bones}
+    layer = context.view_layer
+    scene = context.scene
+    keep = scene.frame_current, scene.frame_subframe
+    try:
+        for pb in pose_bones:
+            pb.rotation_mode = "QUATERNION"
+            pb.location = (0, 0, 0)
+            pb.rotation_quaternion = (1, 0, 0, 0)
+        for t in range(frames):
+            scene.frame_set(int(frame_numbers[t]))
+            for level in levels:
+                for k, b in enumerate(bones):
+                    if depth[b] != level:
+                        continue
+                    m = Matrix.Identity(4)
+                    m.col[0][:3], m.col[1][:3], m.col[2][:3] = result.world[t, b].T
+                    head = result.heads[t, b] if b in result.moved else pose_bones[k].head
+                    m.translation = tuple(head)
+                    pose_bones[k].matrix = m
+                    if b not in result.moved:
+                        pose_bones[k].location = (0, 0, 0)
+                layer.update()
+            for k, pb in enumerate(pose_bones):
+                quats[t, k] = tuple(pb.rotation_quaternion)
+                locs[t, k] = tuple(pb.location)
+    finally:
+        for pb in pose_bones:
+            pb.rotation_mode = modes[pb.name]
+        _restore_pose(obj, snapshot)
+        scene.frame_set(keep[0], subframe=keep[1])
+    for t in range(1, frames):
+        flip = (quats[t] * quats[t - 1]).sum(-1) < 0
+        quats[t, flip] *= -1
+    return quats, locs
+
+
+# --------------------------------------------------------------------------- writing keys
+def _rotation_channels(pose_bone, quats: np.ndarray):
+    """(data_path property, (T, n) values) in the pose bone's own rotation mode."""
+    mode = pose_bone.rotation_mode
+    if mode == "QUATERNION":
+        return ROTATION, quats
+    from mathutils import Quaternion
+    if mode == "AXIS_ANGLE":
+        values = []
+        for q in quats:
+            axis, angle = Quaternion(q).to_axis_angle()
+            values.append((angle, *axis))
+        return "rotation_axis_angle", np.array(values)
+    values, previous = [], None
+    for q in quats:
+        euler = Quaternion(q).to_euler(mode, previous) if previous else Quaternion(q).to_euler(mode)
+        values.append(tuple(euler))
+        previous = euler
+    return "rotation_euler", np.array(values)
+
+
+def channels_for(obj, rest, bones: list[int], frames: np.ndarray, quats: np.ndarray,
+                 locs: np.ndarray, moved: tuple[int, ...]) -> list:
+    """``keyframes.Channel`` list: rotations for ``bones``, locations for the moved ones."""
+    out = []
+    for k, b in enumerate(bones):
+        name = rest.names[b]
+        pose_bone = obj.pose.bones[name]
+        prop, values = _rotation_channels(pose_bone, quats[:, k])
+        path = keyframes.pose_bone_path(name, prop)
+        for i in range(values.shape[1]):
+            out.append(keyframes.Channel(path, i, name, frames, values[:, i]))
+        if b in moved:
+            path = keyframes.pose_bone_path(name, "location")
+            for i in range(3):
+                out.append(keyframes.Channel(path, i, name, frames, locs[:, k, i]))
+    return out

@@ -1,0 +1,453 @@
+"""Generate, in-between and upper-body editing on rigs of every kind, on the real add-on
+installed from its zip, with the shipped model (few denoising steps keep it quick).
+
+What "follows" means here: the shipped model is small and its skeletons are not rigid
+(bone lengths vary by ~15% over a clip), so no rig can put every joint exactly where the
+model did. What a retarget can and must do is (1) point every single-child bone exactly
+along the generated bone and (2) leave the rig where the retargeting maths says, which
+Blender's own evaluation is checked against. Positions on real mocap (rigid bones) are
+checked to 1 cm in test_retarget.py; the world-space error here is printed.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from runtime.retarget import resample, to_blender
+from runtime.skeleton import HUMANML3D
+
+SINGLE_CHILD_BONES = [j for j in range(1, 22)
+                      if j not in (1, 2, 3, 13, 14, 12)]  # bones leaving the pelvis or spine3
+
+
+def _settings(bpy, target, seconds=2.0, steps=4, prompt="a person walks forward"):
+    s = bpy.context.scene.amd
+    s.prompt, s.seconds, s.steps, s.seed, s.target = prompt, seconds, steps, 3, target
+    s.use_scripts = False
+    return s
+
+
+def _fps(bpy):
+    return bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+
+
+def _heads(bpy, obj, names, frames):
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f))
+        out.append([tuple(obj.matrix_world @ obj.pose.bones[n].head) for n in names])
+    return np.array(out)                                                     # (F, K, 3)
+
+
+def _check_follows(bpy, addon, obj, start, *, heads_of=None):
+    """Angles (deg) between the rig's and the model's single-child bones, and positions."""
+    result, retargeted = addon.jobs.last_output
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    heads_of = heads_of or {}         # rigs whose deforming bones are not the mapped ones
+    names = [heads_of.get(j) or mapping[j] for j in HUMANML3D.names]
+    frames = start + np.arange(len(retargeted.rotations))
+    rig = _heads(bpy, obj, names, frames)
+    generated = to_blender(resample(result.joints, 20, _fps(bpy)))          # (F, 22, 3)
+    angles = []
+    for j in SINGLE_CHILD_BONES:
+        p = HUMANML3D.parents[j]
+        a, b = rig[:, j] - rig[:, p], generated[:, j] - generated[:, p]
+        cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+        angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    angles = np.array(angles)
+    scale = retargeted.scale * obj.matrix_world.to_scale()[0]
+    placed = generated * scale
+    offset = (rig[:, 0] - placed[:, 0]).mean(0)
+    error = np.linalg.norm(rig - placed - offset, axis=-1) / scale           # motion metres
+    print(f"{obj.name}: single-child bone angle max {angles.max():.3f}°, joint positions "
+          f"mean {error.mean() * 100:.1f} cm, max {error.max() * 100:.1f} cm (model scale)")
+    worst = {HUMANML3D.names[j]: round(float(a), 1) for j, a in zip(SINGLE_CHILD_BONES, angles.max(1))
+             if a.max() > 1.0}
+    if worst:
+        print(f"  bones over 1°: {worst}")
+    return angles, error, rig
+
+
+def _predicted(addon, obj, frames_first):
+    """The retargeter's own armature-space heads for the mapped bones."""
+    _, retargeted = addon.jobs.last_output
+    rest = addon.rig.rig_rest(obj)
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    return retargeted.heads[:, [rest.index(mapping[j]) for j in HUMANML3D.names]]
+
+
+def _armature_heads(bpy, obj, names, frames):
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f))
+        out.append([tuple(obj.pose.bones[n].head) for n in names])
+    return np.array(out)
+
+
+# --------------------------------------------------------------------------- rigs
+def _mixamo_rig(bpy):
+    """A Mixamo-named rig as an FBX import gives it: A-pose arms, 'mixamorig:' prefix,
+    bones in centimetres under an object scaled 0.01, every bone's Y axis along the bone
+    but rolled differently from Blender's defaults."""
+    from runtime.retarget import to_blender as tb
+    from runtime.pose import rest_offsets
+    from runtime.rig_map import MIXAMO
+    offsets = tb(rest_offsets(np.asarray(HUMANML3D.bone_lengths))) * 100.0
+    heads = np.zeros((22, 3))
+    for j, p in enumerate(HUMANML3D.parents):
+        if p >= 0:
+            heads[j] = heads[p] + offsets[j]
+    heads[:, 2] += 94.0
+    for chain, sign in (((16, 18, 20), 1), ((17, 19, 21), -1)):        # arms 40° down
+        c, s = math.cos(math.radians(40)), math.sin(math.radians(40))
+        base = heads[chain[0]].copy()
+        for j in chain:
+            d = heads[j] - base
+            heads[j] = base + [d[0] * c, d[1], -abs(d[0]) * s * 1 + d[2]]
+    data = bpy.data.armatures.new("Mixamo")
+    obj = bpy.data.objects.new("Mixamo", data)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.scale = (0.01, 0.01, 0.01)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    children = {j: [c for c, p in enumerate(HUMANML3D.parents) if p == j] for j in range(22)}
+    bones = {}
+    for j, name in enumerate(HUMANML3D.names):
+        bone = data.edit_bones.new("mixamorig:" + MIXAMO[name])
+        bone.head = heads[j]
+        kid = children[j][0] if children[j] else None
+        tail = heads[kid] if kid is not None else heads[j] + (heads[j] - heads[HUMANML3D.parents[j]]) * 0.5
+        bone.tail = tail if np.linalg.norm(tail - heads[j]) > 1e-3 else heads[j] + [0, 0, 5]
+        bone.roll = 0.3 * j
+        bones[j] = bone
+    for j, p in enumerate(HUMANML3D.parents):
+        if p >= 0:
+            bones[j].parent = bones[p]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return obj
+
+
+def _rigify(bpy, generate: bool):
+    import addon_utils
+    addon_utils.enable("rigify", default_set=True)
+    bpy.ops.object.armature_human_metarig_add()
+    metarig = bpy.context.object
+    if not generate:
+        return metarig
+    bpy.ops.pose.rigify_generate()
+    return bpy.data.objects["rig"]
+
+
+# --------------------------------------------------------------------------- generate
+def test_generate_onto_the_builtin_armature(addon):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    _settings(bpy, target)
+    bpy.context.scene.frame_set(10)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    action = target.animation_data.action
+    assert action is not None and action.name.startswith("AMD a person walks")
+    fcurves = addon.keyframes.fcurves_for(action, target)
+    frames = sorted({k.co[0] for fc in fcurves for k in fc.keyframe_points})
+    assert frames[0] == 10 and len(frames) == round(2.0 * _fps(bpy))
+    assert {fc.group.name for fc in fcurves} == set(HUMANML3D.names)
+    angles, error, _ = _check_follows(bpy, addon, target, 10)
+    assert angles.max() < 0.5
+    rig = _armature_heads(bpy, target, list(HUMANML3D.names), 10 + np.arange(len(frames)))
+    np.testing.assert_allclose(rig, _predicted(addon, target, 10), atol=1e-5)
+    # feet on the floor: the lowest foot joint over the clip is at the rest sole height
+    feet = rig[:, [7, 8, 10, 11], 2].min()
+    assert feet == pytest.approx(target.data.bones["l_foot"].head_local[2], abs=1e-4)
+
+
+def test_generate_keeps_the_users_action(addon):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    target.animation_data_create()
+    mine = bpy.data.actions.new("My Walk")
+    addon.keyframes.assign_action(target, mine)
+    target.pose.bones["pelvis"].location = (0, 0, 0.1)
+    target.pose.bones["pelvis"].keyframe_insert("location", frame=1)
+    before = [tuple(k.co) for fc in addon.keyframes.fcurves_for(mine, target)
+              for k in fc.keyframe_points]
+    _settings(bpy, target)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert target.animation_data.action != mine
+    assert "My Walk" in bpy.data.actions and mine.use_fake_user  # survives saving
+    after = [tuple(k.co) for fc in addon.keyframes.fcurves_for(mine, target)
+             for k in fc.keyframe_points]
+    assert after == before
+    assert bpy.ops.amd.generate() == {"FINISHED"}   # a second run: a second, new action
+    assert len([a for a in bpy.data.actions if a.name.startswith("AMD a person walks")]) == 2
+
+
+def test_generate_onto_a_mixamo_rig(addon):
+    import bpy
+    target = _mixamo_rig(bpy)
+    _settings(bpy, target)
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert target.amd.rig_kind == "Mixamo"
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    angles, error, _ = _check_follows(bpy, addon, target, bpy.context.scene.frame_current)
+    assert angles.max() < 0.5
+
+
+def test_generate_onto_a_rigify_metarig(addon):
+    import bpy
+    target = _rigify(bpy, generate=False)
+    _settings(bpy, target)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert addon.rig.bone_map_of(target)[2] == "Rigify metarig"
+    angles, error, _ = _check_follows(bpy, addon, target, bpy.context.scene.frame_current)
+    # spine.005 sits between neck and head unmapped, so the head bone's direction is
+    # the neck's: compare only the limbs and the spine below the neck
+    assert angles[:12].max() < 0.5 and np.median(angles) < 0.5
+
+
+def test_generate_onto_a_rigify_generated_rig(addon):
+    """The generated rig plays through constraints; its deforming bones must follow."""
+    import bpy
+    target = _rigify(bpy, generate=True)
+    _settings(bpy, target)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert addon.rig.bone_map_of(target)[2] == "Rigify rig"
+    assert target.pose.bones["upper_arm_parent.L"]["IK_FK"] == 1.0
+    deform = {"pelvis": "DEF-spine", "l_hip": "DEF-thigh.L", "r_hip": "DEF-thigh.R",
+              "l_knee": "DEF-shin.L", "r_knee": "DEF-shin.R", "l_ankle": "DEF-foot.L",
+              "r_ankle": "DEF-foot.R", "l_foot": "DEF-toe.L", "r_foot": "DEF-toe.R",
+              "l_shoulder": "DEF-upper_arm.L", "r_shoulder": "DEF-upper_arm.R",
+              "l_elbow": "DEF-forearm.L", "r_elbow": "DEF-forearm.R",
+              "l_wrist": "DEF-hand.L", "r_wrist": "DEF-hand.R", "l_collar": "DEF-shoulder.L",
+              "r_collar": "DEF-shoulder.R", "spine1": "DEF-spine.001",
+              "spine2": "DEF-spine.002", "spine3": "DEF-spine.003", "neck": "DEF-spine.004",
+              "head": "DEF-spine.006"}
+    angles, error, _ = _check_follows(bpy, addon, target, bpy.context.scene.frame_current,
+                                      heads_of=deform)
+    limbs = [SINGLE_CHILD_BONES.index(j) for j in (4, 5, 7, 8, 10, 11, 18, 19, 20, 21)]
+    assert angles[limbs].max() < 2.0
+
+
+# --------------------------------------------------------------------------- undo, cancel
+def test_one_undo_step_removes_the_result(addon):
+    """Background bpy pushes no undo steps for operators (there is no window manager event
+    loop), so the test pushes the steps the UI would push around the operator itself."""
+    import bpy
+    assert "UNDO" in bpy.types.AMD_OT_generate.bl_options
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    name = target.name
+    _settings(bpy, target)
+    bpy.ops.ed.undo_push(message="before")
+    actions_before = set(bpy.data.actions.keys())
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    bpy.ops.ed.undo_push(message="Generate")
+    assert set(bpy.data.actions.keys()) != actions_before
+    bpy.ops.ed.undo()
+    assert set(bpy.data.actions.keys()) == actions_before
+    target = bpy.data.objects[name]      # undo rebuilds the data: look it up again
+    assert target.animation_data is None or target.animation_data.action is None
+
+
+def test_cancel_leaves_the_scene_unchanged(addon):
+    """Cancel is what the panel's button calls (jobs.cancel_current), here from another
+    thread while the operator waits for its job, as the modal timer would."""
+    import threading
+    import time
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    _settings(bpy, target, seconds=6.0, steps=200)
+    actions = set(bpy.data.actions.keys())
+
+    def cancel_when_running():
+        for _ in range(600):
+            job = addon.jobs.current()
+            if job is not None and job.fraction > 0:
+                addon.jobs.cancel_current()
+                return
+            time.sleep(0.05)
+    threading.Thread(target=cancel_when_running, daemon=True).start()
+    assert bpy.ops.amd.generate() == {"CANCELLED"}
+    assert set(bpy.data.actions.keys()) == actions
+    assert target.animation_data is None or target.animation_data.action is None
+    assert addon.jobs.current() is None
+
+
+# --------------------------------------------------------------------------- bad input
+def test_bad_inputs_are_reported_and_change_nothing(addon, tmp_path):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    settings = _settings(bpy, target)
+    before = set(bpy.data.actions.keys())
+
+    def refused(match):
+        with pytest.raises(RuntimeError, match=match):
+            bpy.ops.amd.generate()
+        assert set(bpy.data.actions.keys()) == before
+
+    settings.prompt = "   "
+    refused("prompt is empty")
+    settings.prompt = "a person jumps"
+    settings.target = None
+    refused("Choose a target armature")
+    mesh = bpy.data.objects.new("Box", bpy.data.meshes.new("Box"))
+    bpy.context.scene.collection.objects.link(mesh)
+    try:
+        settings.target = mesh
+    except (TypeError, ValueError):
+        pass  # the property's poll already refuses it
+    else:
+        refused("not an armature")
+    settings.target = target
+    bpy.ops.amd.detect_bones()
+    next(i for i in target.amd.bone_map if i.joint == "l_elbow").bone = ""
+    refused("no bone for l_elbow")
+    next(i for i in target.amd.bone_map if i.joint == "l_elbow").bone = "nonexistent"
+    refused("no bone 'nonexistent'")
+    next(i for i in target.amd.bone_map if i.joint == "l_elbow").bone = "l_elbow"
+    prefs = addon.preferences.addon_preferences(bpy.context)
+    prefs.checkpoint = str(tmp_path)
+    refused("No AMD model at")
+    prefs.checkpoint = ""
+    settings.root_motion = "ROOT"
+    refused("no root bone")
+    settings.root_motion = "HIPS"
+    assert bpy.ops.amd.generate() == {"FINISHED"}   # and it works again once fixed
+
+
+# --------------------------------------------------------------------------- editing
+def _animated_character(bpy, seconds=5.0):
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    _settings(bpy, target, seconds=seconds, prompt="a person walks forward")
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    return target, target.animation_data.action
+
+
+def _curves(addon, action, target):
+    out = {}
+    for fc in addon.keyframes.fcurves_for(action, target):
+        n = len(fc.keyframe_points)
+        co, left, right = (np.zeros(2 * n, np.float32) for _ in range(3))
+        fc.keyframe_points.foreach_get("co", co)
+        fc.keyframe_points.foreach_get("handle_left", left)
+        fc.keyframe_points.foreach_get("handle_right", right)
+        out[(fc.data_path, fc.array_index)] = (co.reshape(-1, 2), left.reshape(-1, 2),
+                                               right.reshape(-1, 2))
+    return out
+
+
+def test_inbetween_keeps_keys_outside_and_joins_smoothly(addon):
+    import bpy
+    target, original = _animated_character(bpy)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
+    settings = scene.amd
+    settings.prompt, settings.range_source = "a person jumps", "PREVIEW"
+    before = _curves(addon, original, target)
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    edited = target.animation_data.action
+    assert edited != original and original.use_fake_user
+    after = _curves(addon, edited, target)
+    changed = 0
+    for key, (co, left, right) in before.items():
+        outside = (co[:, 0] < 40) | (co[:, 0] > 80)
+        co2, left2, right2 = after[key]
+        outside2 = (co2[:, 0] < 40) | (co2[:, 0] > 80)
+        np.testing.assert_array_equal(co2[outside2], co[outside])     # bit-exact
+        np.testing.assert_array_equal(left2[outside2][1:-1], left[outside][1:-1])
+        inside = ~outside2
+        assert inside.sum() == 41
+        changed += not np.array_equal(co2[inside], co[~outside])
+        # continuity: the step into and out of the range is no bigger than the largest
+        # step the kept animation itself takes
+        values = co2[:, 1]
+        steps = np.abs(np.diff(values))
+        kept_steps = np.abs(np.diff(co[:, 1]))
+        border = [np.searchsorted(co2[:, 0], 40) - 1, np.searchsorted(co2[:, 0], 80)]
+        assert steps[border].max() <= max(kept_steps.max() * 2.0, 1e-3), key
+    assert changed > 10
+    for key, value in _curves(addon, original, target).items():   # the original action
+        for a, b in zip(value, before[key]):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_upper_body_edit_keeps_the_lower_body_bit_exact(addon):
+    import bpy
+    target, original = _animated_character(bpy)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 30, 90
+    scene.amd.prompt = "a person waves with the right hand"
+    before = _curves(addon, original, target)
+    assert bpy.ops.amd.edit_upper_body() == {"FINISHED"}
+    after = _curves(addon, target.animation_data.action, target)
+    lower = {HUMANML3D.names[j] for j in (0, 1, 2, 4, 5, 7, 8, 10, 11)}
+    upper_changed = 0
+    for key, value in before.items():
+        bone = key[0].split('"')[1]
+        if bone in lower:
+            for a, b in zip(after[key], value):
+                np.testing.assert_array_equal(a, b)
+        else:
+            upper_changed += not np.array_equal(after[key][0], value[0])
+    assert upper_changed >= 20
+
+
+def test_edit_range_problems_are_reported(addon):
+    import bpy
+    target, original = _animated_character(bpy, seconds=3.0)
+    scene = bpy.context.scene
+    keys = set(bpy.data.actions.keys())
+    scene.use_preview_range = False
+    with pytest.raises(RuntimeError, match="preview range"):
+        bpy.ops.amd.inbetween()
+    scene.use_preview_range = True
+    scene.frame_preview_start, scene.frame_preview_end = 200, 260
+    with pytest.raises(RuntimeError, match="inside the action"):
+        bpy.ops.amd.inbetween()
+    scene.frame_preview_start, scene.frame_preview_end = 1, 30
+    with pytest.raises(RuntimeError, match="inside the action"):
+        bpy.ops.amd.edit_upper_body()
+    scene.amd.range_source = "KEYS"
+    for fc in addon.keyframes.fcurves_for(original, target):
+        for k in fc.keyframe_points:
+            k.select_control_point = False
+    with pytest.raises(RuntimeError, match="Select at least two keyframes"):
+        bpy.ops.amd.inbetween()
+    for fc in addon.keyframes.fcurves_for(original, target):    # neighbours: nothing between
+        for k in fc.keyframe_points:
+            k.select_control_point = k.co[0] in (10.0, 11.0)
+    with pytest.raises(RuntimeError, match="inverted or empty"):
+        bpy.ops.amd.inbetween()
+    assert set(bpy.data.actions.keys()) == keys
+    assert target.animation_data.action == original
+
+
+def test_real_mocap_lands_on_the_builtin_armature_within_a_centimetre(addon, reference):
+    """The Blender half of Generate (solve inputs, retarget, bulk keys, evaluation) on a
+    rigid real motion, HumanML3D's reference clip, instead of the model's output. The scene
+    runs at the clip's 20 fps so that no resampling blurs the comparison."""
+    import bpy
+    from runtime.retarget import retarget
+    _, joints = reference
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 20, 1.0
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    _settings(bpy, target)
+    fps = _fps(bpy)
+    solve = addon.operators._solve_inputs(bpy.context, target)
+    moved = resample(joints, 20, fps)
+    result = retarget(moved, solve.rest, solve.joint_bones)
+    addon.operators._write_new_action(bpy.context, solve, result, "AMD reference", 1)
+    names = list(HUMANML3D.names)
+    rig = _armature_heads(bpy, target, names, 1 + np.arange(len(moved)))
+    placed = to_blender(moved) * result.scale
+    offset = (rig[:, 0] - placed[:, 0]).mean(0)
+    error = np.linalg.norm(rig - placed - offset, axis=-1)
+    print(f"reference clip on the built-in armature: mean {error.mean() * 1000:.1f} mm, "
+          f"max {error.max() * 1000:.1f} mm")
+    assert error.max() < 0.01

@@ -1,14 +1,14 @@
 """Create armature: the 22-joint HumanML3D armature with a simple skinned body mesh.
 
 The armature has one bone per HumanML3D joint, named after it, in the runtime's T-pose
-(``runtime.pose.REST_DIRECTIONS`` times the template bone lengths), so a generated motion
+(``runtime.skeleton.REST_DIRECTIONS`` times the template bone lengths), so a generated motion
 plays on it without any bone mapping. The body is a low-poly mannequin: a capsule per bone,
 a box per foot, every vertex weighted 1.0 to the one bone it rides on.
 
 Conventions (used by whatever retargets a motion onto this armature):
 
 * HumanML3D is Y-up with the character facing +Z; Blender is Z-up with the character
-  facing -Y, so ``(x, y, z)_blender = (x_h, -z_h, y_h)`` (:func:`humanml3d_to_blender`).
+  facing -Y, so ``(x, y, z)_blender = (x_h, -z_h, y_h)`` (``runtime.skeleton.to_blender``).
 * The armature's origin is on the floor under the pelvis. The lowest foot joint (the
   ``l_foot``/``r_foot`` toe joints, ankles level with them in the T-pose) sits
   :data:`SOLE_HEIGHT` above the floor, the thickness of the mesh's soles, so the feet
@@ -22,7 +22,7 @@ from __future__ import annotations
 import bpy
 
 # numpy ships with every Blender build, and runtime.skeleton needs nothing else.
-from ..runtime.skeleton import HUMANML3D
+from ..runtime.skeleton import HUMANML3D, REST_DIRECTIONS, rest_offsets, to_blender
 
 JOINT_BONES: tuple[str, ...] = HUMANML3D.names
 
@@ -39,23 +39,15 @@ _SEGMENTS = 12    # around each capsule
 _CAP_RINGS = 3    # per hemispherical end
 
 
-def humanml3d_to_blender(points):
-    """HumanML3D points (..., 3), Y-up facing +Z, as Blender points, Z-up facing -Y."""
-    import numpy as np
-    points = np.asarray(points, np.float64)
-    return np.stack([points[..., 0], -points[..., 2], points[..., 1]], axis=-1)
-
-
 def rest_joint_positions():
     """T-pose joint positions (22, 3) in the armature's space (Blender axes, floor z = 0)."""
     import numpy as np
-    from ..runtime.pose import rest_offsets
     offsets = rest_offsets(np.asarray(HUMANML3D.bone_lengths))             # (J, 3)
     joints = np.zeros_like(offsets)                                         # (J, 3)
     for j, parent in enumerate(HUMANML3D.parents):
         if parent >= 0:  # parents precede their children in HumanML3D's order
             joints[j] = joints[parent] + offsets[j]
-    joints = humanml3d_to_blender(joints)
+    joints = to_blender(joints)
     feet = [HUMANML3D.index("l_foot"), HUMANML3D.index("r_foot")]
     joints[:, 2] += SOLE_HEIGHT - joints[feet, 2].min()
     return joints
@@ -64,7 +56,6 @@ def rest_joint_positions():
 def _rest_bones():
     """(heads, tails) per joint (22, 3) each, in the armature's space."""
     import numpy as np
-    from ..runtime.pose import REST_DIRECTIONS
     heads = rest_joint_positions()
     children = {name: [] for name in JOINT_BONES}
     for j, parent in enumerate(HUMANML3D.parents):
@@ -73,7 +64,7 @@ def _rest_bones():
     tails = np.empty_like(heads)
     for j, name in enumerate(JOINT_BONES):
         if name in _LEAF_LENGTH:
-            direction = humanml3d_to_blender(REST_DIRECTIONS[j])
+            direction = to_blender(REST_DIRECTIONS[j])
             tails[j] = heads[j] + direction * _LEAF_LENGTH[name]
         else:
             (child,) = [_TAIL_CHILD[name]] if name in _TAIL_CHILD else children[name]
@@ -283,11 +274,9 @@ class AMD_OT_create_armature(bpy.types.Operator):
         return True
 
     def execute(self, context) -> set[str]:
-        try:
-            rig = create_character(context)
-        except ImportError as error:  # runtime.pose needs PyTorch
-            self.report({"ERROR"}, f"Create Armature needs the add-on's dependencies: {error}")
-            return {"CANCELLED"}
+        # Needs only numpy (runtime.skeleton), which every Blender ships: works before the
+        # model's dependencies are installed.
+        rig = create_character(context)
         context.scene.amd.target = rig
         self.report({"INFO"}, f"Created {rig.name} with {len(rig.data.bones)} bones")
         return {"FINISHED"}

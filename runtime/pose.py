@@ -23,31 +23,7 @@ import numpy as np
 import torch
 
 from .quaternion import qbetween, qmul, qinv, qrot, quaternion_to_matrix, matrix_to_quaternion
-from .skeleton import HUMANML3D, Skeleton
-
-_X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-_NEG_X, _NEG_Y = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)
-
-REST_DIRECTIONS = np.array([
-    (0.0, 0.0, 0.0),                 # pelvis
-    (0.5265, -0.8148, -0.2426),      # l_hip     (SMPL pelvis configuration)
-    (-0.6033, -0.7643, -0.2276),     # r_hip
-    (0.0249, 0.9997, 0.0),           # spine1
-    _NEG_Y, _NEG_Y,                  # knees
-    _Y,                              # spine2
-    _NEG_Y, _NEG_Y,                  # ankles
-    _Y,                              # spine3
-    _Z, _Z,                          # feet
-    (-0.0304, 0.9995, 0.0),          # neck      (SMPL spine3 configuration)
-    (0.4811, 0.8698, -0.1101),       # l_collar
-    (-0.5416, 0.834, -0.1055),       # r_collar
-    _Y,                              # head
-    _X, _NEG_X,                      # shoulders
-    _X, _NEG_X,                      # elbows
-    _X, _NEG_X,                      # wrists
-])
-REST_DIRECTIONS[1:] /= np.linalg.norm(REST_DIRECTIONS[1:], axis=-1, keepdims=True)
-
+from .skeleton import HUMANML3D, REST_DIRECTIONS, Skeleton, rest_offsets  # noqa: F401 (re-exported)
 
 def children_of(skeleton: Skeleton) -> list[list[int]]:
     children: list[list[int]] = [[] for _ in range(skeleton.num_joints)]
@@ -69,11 +45,6 @@ def bone_lengths(joints: np.ndarray, skeleton: Skeleton = HUMANML3D) -> np.ndarr
     parents = np.array(skeleton.parents[1:])
     lengths = np.linalg.norm(joints[:, 1:] - joints[:, parents], axis=-1).mean(axis=0)
     return np.concatenate([[0.0], lengths])
-
-
-def rest_offsets(lengths: np.ndarray) -> np.ndarray:
-    """T-pose offsets (J, 3) from the parent, in the units of ``lengths``."""
-    return REST_DIRECTIONS * np.asarray(lengths)[:, None]
 
 
 def _kabsch(rest: torch.Tensor, current: torch.Tensor) -> torch.Tensor:

@@ -29,10 +29,7 @@ import numpy as np
 import torch
 
 from .quaternion import matrix_to_quaternion
-from .skeleton import HUMANML3D
-
-# HumanML3D (x left, y up, z forward) -> Blender (x left, y backward, z up).
-HML_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
 RIGHT_LEG = (2, 5, 8)
@@ -68,14 +65,6 @@ class Retargeted:
     heads: np.ndarray                # (T, B, 3) posed heads, armature space
     moved: tuple[int, ...]           # bones whose location channels carry the root motion
     scale: float                     # rig metres per motion metre
-
-
-def to_blender(points: np.ndarray) -> np.ndarray:
-    return np.asarray(points, np.float64) @ HML_TO_BLENDER.T
-
-
-def to_humanml3d(points: np.ndarray) -> np.ndarray:
-    return np.asarray(points, np.float64) @ HML_TO_BLENDER
 
 
 def missing_joints(joint_bones: dict[int, int]) -> list[str]:

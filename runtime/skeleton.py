@@ -77,6 +77,54 @@ HUMANML3D = Skeleton(
     leg_scale_joints=(5, 8),
 )
 
+# The rig rest pose (a T-pose) as unit bone directions, HumanML3D axes: spine, neck and
+# head up, arms along +-X, legs down, feet forward, with the SMPL configuration of the
+# pelvis's and spine3's children (measured on the HumanML3D reference clip, where they are
+# rigid to 1e-6). ``runtime.pose`` fits rotations against it; the add-on builds its
+# armature from it.
+_X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+_NEG_X, _NEG_Y = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)
+
+REST_DIRECTIONS = np.array([
+    (0.0, 0.0, 0.0),                 # pelvis
+    (0.5265, -0.8148, -0.2426),      # l_hip     (SMPL pelvis configuration)
+    (-0.6033, -0.7643, -0.2276),     # r_hip
+    (0.0249, 0.9997, 0.0),           # spine1
+    _NEG_Y, _NEG_Y,                  # knees
+    _Y,                              # spine2
+    _NEG_Y, _NEG_Y,                  # ankles
+    _Y,                              # spine3
+    _Z, _Z,                          # feet
+    (-0.0304, 0.9995, 0.0),          # neck      (SMPL spine3 configuration)
+    (0.4811, 0.8698, -0.1101),       # l_collar
+    (-0.5416, 0.834, -0.1055),       # r_collar
+    _Y,                              # head
+    _X, _NEG_X,                      # shoulders
+    _X, _NEG_X,                      # elbows
+    _X, _NEG_X,                      # wrists
+])
+REST_DIRECTIONS[1:] /= np.linalg.norm(REST_DIRECTIONS[1:], axis=-1, keepdims=True)
+
+
+def rest_offsets(lengths: np.ndarray) -> np.ndarray:
+    """T-pose offsets (J, 3) from the parent, in the units of ``lengths``."""
+    return REST_DIRECTIONS * np.asarray(lengths)[:, None]
+
+
+
+# HumanML3D (x left, y up, z forward) -> Blender (x left, y backward, z up): a proper
+# rotation, +90 degrees about x.
+HML_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def to_blender(points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, np.float64) @ HML_TO_BLENDER.T
+
+
+def to_humanml3d(points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, np.float64) @ HML_TO_BLENDER
+
+
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").
 LOWER_BODY_JOINTS = (0, 1, 2, 4, 5, 7, 8, 10, 11)

@@ -55,6 +55,7 @@ class Job:
     result: Any = None
     error: BaseException | None = None
     started: float = field(default_factory=time.monotonic)
+    history: list = field(default_factory=list)    # every message shown, oldest first
     _cancel: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
 
@@ -73,15 +74,20 @@ class Job:
         except BaseException as error:  # reported on the main thread, never raised there
             self.error = error
 
+    def say(self, message: str) -> None:
+        """What the panel and the status bar show now."""
+        self.message = message
+        self.history.append(message)
+
     def step(self, step: int, total: int, _x0=None) -> bool:
         """The sampler's ``on_step``: records progress; False asks it to stop."""
         self.fraction = step / max(total, 1)
-        self.message = f"{self.label}: step {step} of {total}"
+        self.say(f"{self.label}: step {step} of {total}")
         return not self._cancel.is_set()
 
     def cancel(self) -> None:
         self._cancel.set()
-        self.message = f"{self.label}: cancelling…"
+        self.say(f"{self.label}: cancelling…")
 
     @property
     def cancelled(self) -> bool:

@@ -90,7 +90,7 @@ def _request(context):
 def _loader(job, checkpoint, database, decomposer):
     def load():
         def loading():
-            job.message = "Loading the AMD model (first run after start-up)…"
+            job.say("Loading the AMD model (first run after start-up)…")
         return jobs.pipeline_for(checkpoint, database, decomposer, on_loading=loading)
     return load
 

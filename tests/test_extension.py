@@ -31,8 +31,14 @@ def test_zip_holds_the_extension_and_nothing_else(built_zip):
     assert not any("__pycache__" in n for n in names)
 
 
+def _addon_types(blender):
+    return {name for name in dir(blender.types) if name.startswith("AMD_")}
+
+
 def test_installs_enables_disables_and_reenables(built_zip, blender):
     import addon_utils
+    import sys
+    builtin_types = _addon_types(blender)
     result = blender.ops.extensions.package_install_files(
         filepath=str(built_zip), repo="user_default", enable_on_install=True)
     assert result == {"FINISHED"}
@@ -41,14 +47,31 @@ def test_installs_enables_disables_and_reenables(built_zip, blender):
     assert preferences.__name__ == "AMD_AddonPreferences" and preferences.is_registered
     panel = blender.types.AMD_PT_generate
     assert panel.is_registered and panel.bl_category == "AMD" and panel.bl_region_type == "UI"
-    assert hasattr(blender.types.Scene, "amd")
+    registered = _addon_types(blender) - builtin_types
+    for expected in ("AMD_OT_generate", "AMD_OT_inbetween", "AMD_OT_edit_upper_body",
+                     "AMD_OT_decompose", "AMD_OT_create_armature", "AMD_OT_cancel",
+                     "AMD_OT_install_dependencies", "AMD_UL_bone_map", "AMD_PT_rig"):
+        assert expected in registered, expected
+    assert hasattr(blender.types.Scene, "amd") and hasattr(blender.types.Object, "amd")
+    for idname in ("amd.generate", "amd.inbetween", "amd.edit_upper_body", "amd.decompose",
+                   "amd.create_armature", "amd.detect_bones", "amd.cancel"):
+        module, name = idname.split(".")
+        assert hasattr(getattr(blender.ops, module), name)
     addon_utils.disable(MODULE, default_set=True)
     assert addon_utils.check(MODULE)[1] is False
     assert not preferences.is_registered and not panel.is_registered
-    assert not hasattr(blender.types.Scene, "amd")  # no leftover properties
+    assert _addon_types(blender) == builtin_types          # no leftover classes
+    assert not hasattr(blender.types.Scene, "amd")          # no leftover properties
+    assert not hasattr(blender.types.Object, "amd")
+    assert not [p for p in sys.path if "amd_blender" in p]    # no extension site-packages
     assert MODULE not in blender.context.preferences.addons
+    for name in dir(blender.app.handlers):                  # no leftover handlers
+        handlers = getattr(blender.app.handlers, name)
+        if isinstance(handlers, list):
+            assert not [h for h in handlers if getattr(h, "__module__", "").startswith(MODULE)]
     addon_utils.enable(MODULE, default_set=True)
     assert addon_utils.check(MODULE) == (True, True)
+    assert _addon_types(blender) - builtin_types == registered
     assert MODULE in blender.context.preferences.addons
     addon_utils.disable(MODULE, default_set=True)
 

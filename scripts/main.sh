@@ -1,12 +1,11 @@
 #!/usr/bin/env bash
-# The README's main command: set up the venv if needed, then run the most complete
-# pipeline that needs no trained weights: build the training dataset from ../shared and
-# print its statistics, then build the retrieval database from its train split. (There
-# is no embedded default model yet; `python -m runtime train` makes one.)
+# The README's main command: set up the venv if needed, then build the extension, install
+# it into a headless Blender, generate a prompt onto the add-on's armature and a Rigify
+# rig with the shipped default model, save build/demo/amd_demo.blend and render a preview
+# (build/demo/frames/*.png and the contact sheet build/demo/preview.png).
+# Arguments go to scripts/blender_demo.py: ["a prompt"] [--seconds S] [--steps N] [--out DIR].
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 "$root/scripts/bootstrap.sh"
 cd "$root"
-python="${AMD_VENV:-$root/.venv}/bin/python"
-"$python" -m runtime build-dataset "$@"
-"$python" -m runtime build-db --quiet
+exec "${AMD_VENV:-$root/.venv}/bin/python" scripts/blender_demo.py "$@"

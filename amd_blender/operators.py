@@ -106,10 +106,18 @@ def _remember_scripts(context, result) -> None:
         settings.scripts.clear()
         for text in result.scripts:
             settings.scripts.add().text = text
+    # One reference per script for a single window; a long motion has one per window's
+    # script, and then the row's own script names what was found.
+    queries = (result.scripts if len(result.references) == len(result.scripts)
+               else [hit.script for hit in result.references])
+    _show_references(settings, queries, result.references)
+
+
+def _show_references(settings, queries, hits) -> None:
     settings.references.clear()
-    for hit in result.references:
+    for query, hit in zip(queries, hits):
         item = settings.references.add()
-        item.script, item.motion, item.caption = hit.script, hit.motion_id, hit.caption
+        item.script, item.motion, item.caption = query, hit.motion_id, hit.caption
         item.similarity = hit.similarity
 
 
@@ -525,11 +533,7 @@ class AMD_OT_decompose(bpy.types.Operator):
         settings.scripts.clear()
         for text in scripts:
             settings.scripts.add().text = text
-        settings.references.clear()
-        for top in hits:
-            item, hit = settings.references.add(), top[0]
-            item.script, item.motion, item.caption = hit.script, hit.motion_id, hit.caption
-            item.similarity = hit.similarity
+        _show_references(settings, scripts, [top[0] for top in hits])
         settings.use_scripts = True
         self.report({"INFO"}, f"{len(scripts)} script(s): " + " | ".join(scripts))
         return {"FINISHED"}

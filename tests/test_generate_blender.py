@@ -451,3 +451,21 @@ def test_real_mocap_lands_on_the_builtin_armature_within_a_centimetre(addon, ref
     print(f"reference clip on the built-in armature: mean {error.mean() * 1000:.1f} mm, "
           f"max {error.max() * 1000:.1f} mm")
     assert error.max() < 0.01
+
+
+def test_decompose_shows_editable_scripts_and_references(addon):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    settings = _settings(bpy, target, prompt="a person walks forward, then waves with the right hand")
+    assert bpy.ops.amd.decompose() == {"FINISHED"}
+    scripts = [s.text for s in settings.scripts]
+    assert len(scripts) == 2 and "walk" in scripts[0] and "wave" in scripts[1]
+    assert settings.use_scripts and len(settings.references) == 2
+    assert all(r.motion and r.similarity > 0.3 for r in settings.references)
+    settings.scripts[1].text = "jump on both feet"              # the animator's edit
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    result, _ = addon.jobs.last_output
+    assert result.scripts == [scripts[0], "jump on both feet"]
+    assert [s.text for s in settings.scripts] == result.scripts   # kept as edited
+    assert {r.script for r in settings.references} <= set(result.scripts)

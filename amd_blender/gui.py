@@ -46,12 +46,16 @@ def _progress(layout) -> bool:
     return True
 
 
-class AMD_PT_generate(bpy.types.Panel):
-    bl_idname = "AMD_PT_generate"
-    bl_label = "Text to Motion"
+class _SidebarPanel:
+    """Where every AMD panel lives: View3D › Sidebar › AMD."""
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "AMD"
+
+
+class AMD_PT_generate(_SidebarPanel, bpy.types.Panel):
+    bl_idname = "AMD_PT_generate"
+    bl_label = "Text to Motion"
 
     def draw(self, context) -> None:
         settings = context.scene.amd
@@ -77,12 +81,9 @@ class AMD_PT_generate(bpy.types.Panel):
             layout.operator("amd.generate", icon="PLAY")
 
 
-class AMD_PT_scripts(bpy.types.Panel):
+class AMD_PT_scripts(_SidebarPanel, bpy.types.Panel):
     bl_idname = "AMD_PT_scripts"
     bl_label = "Anatomical Scripts"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "AMD"
     bl_parent_id = "AMD_PT_generate"
     bl_options = {"DEFAULT_CLOSED"}
 
@@ -106,12 +107,9 @@ class AMD_PT_scripts(bpy.types.Panel):
                     box.label(text=f"    “{ref.caption}”")
 
 
-class AMD_PT_edit(bpy.types.Panel):
+class AMD_PT_edit(_SidebarPanel, bpy.types.Panel):
     bl_idname = "AMD_PT_edit"
     bl_label = "Edit Existing Animation"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "AMD"
     bl_parent_id = "AMD_PT_generate"
 
     def draw(self, context) -> None:
@@ -128,12 +126,9 @@ class AMD_PT_edit(bpy.types.Panel):
         row.operator("amd.edit_upper_body", icon="MOD_ARMATURE")
 
 
-class AMD_PT_rig(bpy.types.Panel):
+class AMD_PT_rig(_SidebarPanel, bpy.types.Panel):
     bl_idname = "AMD_PT_rig"
     bl_label = "Retargeting"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "AMD"
     bl_parent_id = "AMD_PT_generate"
     bl_options = {"DEFAULT_CLOSED"}
 

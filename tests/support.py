@@ -29,3 +29,49 @@ def build_extension(out_dir: Path) -> Path:
     zips = list(Path(out_dir).glob("amd_blender-*.zip"))
     assert len(zips) == 1, zips
     return zips[0]
+
+
+class Recorder:
+    """Stands in for ``UILayout`` so ``draw()`` runs headless; keeps what it was asked to show
+    as ``(text, alert)`` labels, prop names and operator ids."""
+
+    def __init__(self, log=None, parent=None):
+        self.log = log if log is not None else {"labels": [], "props": [], "operators": [],
+                                                "lists": [], "progress": []}
+        self.parent, self.alert, self.active = parent, False, True
+        self.use_property_split = self.use_property_decorate = self.enabled = True
+
+    def _child(self, *_args, **_kwargs):
+        return Recorder(self.log, self)
+
+    box = row = column = _child
+
+    def _chain(self):
+        node = self
+        while node is not None:
+            yield node
+            node = node.parent
+
+    def label(self, text="", **_kwargs):
+        self.log["labels"].append((text, any(node.alert for node in self._chain())))
+
+    def prop(self, data, name, **_kwargs):
+        assert name in data.bl_rna.properties, f"{type(data).__name__} has no property {name!r}"
+        self.log["props"].append((name, all(node.active for node in self._chain())))
+
+    def prop_search(self, data, name, search_data, search_name, **_kwargs):
+        assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
+        self.log["props"].append((name, True))
+
+    def template_list(self, list_type, _list_id, data, name, active_data, active_name, **_kw):
+        assert name in data.bl_rna.properties and active_name in active_data.bl_rna.properties
+        self.log["lists"].append(list_type)
+
+    def progress(self, factor=0.0, text="", **_kwargs):
+        self.log["progress"].append((factor, text))
+
+    def operator(self, idname, **_kwargs):
+        import bpy
+        module, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, module), name), f"no operator {idname}"
+        self.log["operators"].append(idname)

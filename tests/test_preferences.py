@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from support import Recorder
+
 from support import ADDON_MODULE
 
 KEY = "sk-amd-test-0123456789abcdef"
@@ -23,35 +25,6 @@ def prefs(addon, blender):
     preferences = addon.preferences.addon_preferences(blender.context)
     yield preferences
     preferences.llm_key = ""  # the key file outlives the add-on: leave none behind
-
-
-class Recorder:
-    """Stands in for ``UILayout`` so ``draw()`` runs headless; keeps what it was asked to show
-    as ``(text, alert)`` labels, prop names and operator ids."""
-
-    def __init__(self, log=None, parent=None):
-        self.log = log if log is not None else {"labels": [], "props": [], "operators": []}
-        self.parent, self.alert, self.active = parent, False, True
-
-    def _child(self, *_args, **_kwargs):
-        return Recorder(self.log, self)
-
-    box = row = column = _child
-
-    def _chain(self):
-        node = self
-        while node is not None:
-            yield node
-            node = node.parent
-
-    def label(self, text="", **_kwargs):
-        self.log["labels"].append((text, any(node.alert for node in self._chain())))
-
-    def prop(self, _data, name, **_kwargs):
-        self.log["props"].append((name, all(node.active for node in self._chain())))
-
-    def operator(self, idname, **_kwargs):
-        self.log["operators"].append(idname)
 
 
 def draw(prefs) -> dict:

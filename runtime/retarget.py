@@ -229,12 +229,14 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     if root_motion == "ROOT":
         if root_bone is None:
             raise ValueError("root motion on the root bone needs a root bone")
-        ancestor = rest.parents[hips]
-        while ancestor >= 0 and ancestor != root_bone:
-            ancestor = rest.parents[ancestor]
-        if ancestor != root_bone:
-            raise ValueError(f"bone {rest.names[root_bone]!r} is not above the hips bone "
-                             f"{rest.names[hips]!r}")
+        # Usually the root is the hips' top ancestor; in constraint rigs (Rigify) it carries
+        # the hips through a constraint instead. Either way it must not ride on the hips.
+        below = root_bone
+        while below >= 0 and below != hips:
+            below = rest.parents[below]
+        if below == hips:
+            raise ValueError(f"bone {rest.names[root_bone]!r} is the hips bone "
+                             f"{rest.names[hips]!r} or below it, not a root")
     joints = to_blender(joints)                                                  # (T, 22, 3)
     frames = len(joints)
     rest_joints = np.zeros((22, 3))

@@ -77,14 +77,15 @@ def _mixamo_prefix(names: set[str]) -> str:
 
 
 def _root_above(bones: dict[str, str], parents: dict[str, str | None], root: str | None):
-    """The named root, else the top bone above the hips (if the hips are not the top)."""
+    """The preset's root bone when the rig has it (Rigify's ``root`` carries the torso
+    through a constraint, not as a parent), else the top bone above the hips, if any."""
+    if root is not None and root in parents:
+        return root
     hips = bones.get("pelvis")
     chain, p = [], parents.get(hips)
     while p is not None:
         chain.append(p)
         p = parents.get(p)
-    if root in chain:
-        return root
     return chain[-1] if chain else None
 
 

@@ -211,6 +211,7 @@ def test_generate_onto_a_rigify_generated_rig(addon):
     import bpy
     target = _rigify(bpy, generate=True)
     _settings(bpy, target)
+    bpy.context.scene.frame_set(1)
     assert bpy.ops.amd.generate() == {"FINISHED"}
     assert addon.rig.bone_map_of(target)[2] == "Rigify rig"
     assert target.pose.bones["upper_arm_parent.L"]["IK_FK"] == 1.0
@@ -227,6 +228,20 @@ def test_generate_onto_a_rigify_generated_rig(addon):
                                       heads_of=deform)
     limbs = [SINGLE_CHILD_BONES.index(j) for j in (4, 5, 7, 8, 10, 11, 18, 19, 20, 21)]
     assert angles[limbs].max() < 2.0
+    # root motion on the rig's root bone: the root travels on the ground, the torso rides
+    frames = 1 + np.arange(len(addon.jobs.last_output[1].rotations))
+    hips_path = _heads(bpy, target, ["DEF-spine"], frames)
+    bpy.context.scene.amd.root_motion = "ROOT"
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    action = target.animation_data.action
+    paths = {fc.data_path for fc in addon.keyframes.fcurves_for(action, target)}
+    assert 'pose.bones["root"].location' in paths
+    root = _heads(bpy, target, ["root"], frames)[:, 0]
+    assert np.abs(root[:, 2]).max() < 1e-5                          # on the ground
+    assert np.linalg.norm(root[-1, :2] - root[0, :2]) > 0.05        # and travelling
+    again = _heads(bpy, target, ["DEF-spine"], frames)
+    np.testing.assert_allclose(again, hips_path, atol=2e-3)         # the same motion
 
 
 # --------------------------------------------------------------------------- undo, cancel

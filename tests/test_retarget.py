@@ -142,9 +142,9 @@ def test_unmapped_required_joints_are_named():
         retarget(np.zeros((3, 22, 3)), rest, mapping)
 
 
-def test_root_bone_must_be_above_the_hips():
+def test_root_bone_must_not_ride_on_the_hips():
     rest, mapping = _rig(_tpose_heads())
-    with pytest.raises(ValueError, match="not above the hips"):
+    with pytest.raises(ValueError, match="or below it, not a root"):
         retarget(np.zeros((3, 22, 3)), rest, mapping, root_motion="ROOT", root_bone=5)
 
 

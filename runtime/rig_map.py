@@ -70,10 +70,15 @@ class BoneMap:
 
 
 def _mixamo_prefix(names: set[str]) -> str:
+    """"mixamorig:", "mixamorig1:", "mixamorig_" or "" (as the FBX or its exporter named it)."""
     for name in names:
-        if name.endswith("Hips") and (name == "Hips" or name[:-4].endswith(":")):
+        if name.endswith("Hips") and (name == "Hips" or name[:-4].endswith((":", "_"))):
             return name[:-4]
     return ""
+
+
+# Bones a preset may lack and still be that rig (Mixamo exports without toes exist).
+_OPTIONAL = {"l_foot", "r_foot"}
 
 
 def _root_above(bones: dict[str, str], parents: dict[str, str | None], root: str | None):
@@ -92,12 +97,16 @@ def _root_above(bones: dict[str, str], parents: dict[str, str | None], root: str
 # --------------------------------------------------------------------------- guessing
 _SIDE = re.compile(r"(^|[^a-z])(l|left)([^a-z]|$)|^left|left$", re.I)
 _RIGHT = re.compile(r"(^|[^a-z])(r|right)([^a-z]|$)|^right|right$", re.I)
+# Helper bones that carry a limb's name but are not the limb: IK targets, twist/roll
+# and share bones, end nubs.
+_HELPER = re.compile(r"^(ik|fk|ctrl|pole|target|mch|twist)|twist|roll|share|end$|nub$")
 
 
 def _tokens(name: str) -> tuple[str, str | None]:
     """A bone name without prefix and side, lower-case, and its side ('l', 'r' or None)."""
     base = name.rsplit(":", 1)[-1]
-    base = re.sub(r"^(def|org|mch|drv|cc_base|bip0?1|b)[_\-. ]", "", base, flags=re.I)
+    base = re.sub(r"^(mixamorig\d*|def|org|mch|drv|cc_base|bip0?1|b)[_\-. ]", "", base,
+                  flags=re.I)
     spaced = re.sub(r"([a-z])([A-Z])", r"\1 \2", base)
     side = "l" if _SIDE.search(spaced) else "r" if _RIGHT.search(spaced) else None
     plain = re.sub(r"(^|[^a-z])(l|r|left|right)([^a-z]|$)", " ", spaced.lower())
@@ -105,7 +114,8 @@ def _tokens(name: str) -> tuple[str, str | None]:
     return re.sub(r"[^a-z0-9]", "", plain), side
 
 
-# Per joint kind: names that mean it (checked in order; first hit wins per bone).
+# Per joint kind: names that mean it. A whole-name match beats a suffix match, a longer
+# suffix a shorter one ("upperleg" is a hip, not a knee, though it ends in "leg").
 _LIMB_WORDS = (
     ("foot", ("toebase", "toes", "toe", "ball")),
     ("ankle", ("foot", "ankle")),
@@ -118,37 +128,67 @@ _LIMB_WORDS = (
 )
 
 
+def _score(plain: str, words) -> int:
+    best = 0
+    for word in words:
+        if plain == word:
+            best = max(best, 100 + len(word))
+        elif plain.endswith(word):
+            best = max(best, len(word))
+    return best
+
+
+def _ancestors(name: str, parents: dict[str, str | None]) -> list[str]:
+    out, p = [], parents.get(name)
+    while p is not None:
+        out.append(p)
+        p = parents.get(p)
+    return out
+
+
 def _guess(names: list[str], parents: dict[str, str | None]) -> dict[str, str]:
     out: dict[str, str] = {}
+    score: dict[str, int] = {}
     info = {n: _tokens(n) for n in names}
     for name in names:
         plain, side = info[name]
         if side is None:
-            if plain in ("hips", "pelvis") and "pelvis" not in out:
+            if plain in ("hips", "pelvis", "hip") and "pelvis" not in out:
                 out["pelvis"] = name
-            elif plain in ("neck", "neck1", "neck01") and "neck" not in out:
+            elif re.fullmatch(r"neck(twist)?0*1?", plain) and "neck" not in out:
                 out["neck"] = name
             elif plain == "head" and "head" not in out:
                 out["head"] = name
             continue
-        for kind, words in _LIMB_WORDS:
+        if _HELPER.search(plain):
+            continue
+        candidates = [(_score(plain, words), kind) for kind, words in _LIMB_WORDS]
+        candidates = [(s, k) for s, k in candidates
+                      if s and not (k == "collar" and plain.endswith("arm"))]
+        for s, kind in sorted(candidates, reverse=True):
             joint = f"{side}_{kind}"
-            if joint in out or not any(plain == w or plain.endswith(w) for w in words):
-                continue
-            if kind == "collar" and plain.endswith("arm"):
-                continue
-            out[joint] = name
-            break
+            if score.get(joint, 0) < s:
+                out[joint], score[joint] = name, s
+                break
     # "shoulder" names a collar when the same side also has an upper arm.
     for side in "lr":
         upper = out.get(f"{side}_shoulder")
-        if upper and _tokens(upper)[0].endswith("shoulder"):
+        if upper and info[upper][0].endswith("shoulder"):
             arms = [n for n in names if info[n][1] == side and info[n][0].endswith("arm")
-                    and not info[n][0].endswith(("forearm", "lowerarm"))]
+                    and not info[n][0].endswith(("forearm", "lowerarm"))
+                    and not _HELPER.search(info[n][0])]
             if arms:
                 out[f"{side}_collar"], out[f"{side}_shoulder"] = upper, arms[0]
+    # The pelvis is the deepest bone above both thighs and the upper body, whatever its name
+    # (Character Creator's Hip carries Pelvis, which carries only the legs).
+    top = out.get("neck") or out.get("l_collar") or out.get("head")
+    legs = [out.get("l_hip"), out.get("r_hip")]
+    if top and all(legs):
+        above = [a for a in _ancestors(legs[0], parents)
+                 if a in _ancestors(legs[1], parents) and a in _ancestors(top, parents)]
+        if above:
+            out["pelvis"] = above[0]
     # Spine: the chain between the neck (or the collars' parent) and the pelvis.
-    top = out.get("neck") or out.get("l_collar")
     chain, p = [], parents.get(top) if top else None
     while p is not None and p != out.get("pelvis"):
         chain.append(p)
@@ -172,7 +212,8 @@ def detect_bone_map(bones: list[tuple[str, str | None]]) -> BoneMap:
     for kind, table, root in PRESETS:
         if kind == "Mixamo":
             table = {j: prefix + b for j, b in table.items()}
-        if all(b in present for b in table.values()):
-            return BoneMap(kind, dict(table), _root_above(table, parents, root))
+        found = {j: b for j, b in table.items() if b in present}
+        if set(table) - set(found) <= _OPTIONAL:
+            return BoneMap(kind, found, _root_above(found, parents, root))
     guessed = _guess(names, parents)
     return BoneMap("guessed", guessed, _root_above(guessed, parents, None))

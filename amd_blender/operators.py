@@ -10,6 +10,7 @@ operator is one undo step.
 """
 from __future__ import annotations
 
+import traceback
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -129,7 +130,9 @@ def _keep_previous(action) -> None:
 
 @dataclass
 class _Solve:
-    """Everything the main thread reads from the rig before the worker starts."""
+    """Everything the main thread reads from the rig before the worker starts. Blender
+    data is held by name: undo, a file load or a deletion while the job runs would leave
+    a reference dangling, so ``resolve`` looks the target up again before applying."""
     target: Any
     rest: Any
     joint_bones: dict
@@ -137,21 +140,45 @@ class _Solve:
     kind: str
     evaluate: bool
     fps: float
+    target_name: str = ""
+    scene_name: str = ""
+    action_name: str | None = None
+
+    def resolve(self, context):
+        scene = context.scene
+        target = scene.objects.get(self.target_name) if scene.name == self.scene_name else None
+        if target is None or target.type != "ARMATURE":
+            raise UserError(f"{self.target_name!r} or its scene changed while generating; "
+                            "nothing was applied")
+        if context.mode not in {"OBJECT", "POSE"}:
+            raise UserError("Leave Edit Mode to apply the generated motion; nothing was applied")
+        if self.action_name is not None:
+            action = target.animation_data.action if target.animation_data else None
+            if action is None or action.name != self.action_name:
+                raise UserError(f"The action of {self.target_name!r} changed while generating; "
+                                "nothing was applied")
+        self.target = target
+        return target
 
 
-def _solve_inputs(context, target) -> _Solve:
+def _solve_inputs(context, target, *, for_edit: bool = False) -> _Solve:
     mapping, root, kind = _bone_map(target)
     rest = rig.rig_rest(target)
     joint_bones = rig.joint_indices(target, rest, mapping)
     settings = context.scene.amd
     root_index = None
-    if settings.root_motion == "ROOT":
+    if settings.root_motion == "ROOT" and not for_edit:
         if not root or root not in rest.names:
             raise UserError(f"{target.name!r} has no root bone above the hips for root motion; "
                             "choose Root Motion: Hips or name a Root Bone")
         root_index = rest.index(root)
-    return _Solve(target, rest, joint_bones, root_index, kind,
-                  rig.needs_evaluation(target, mapping.values()), _scene_fps(context.scene))
+    # Edits always let Blender evaluate: the kept animation (an animated root, the lower
+    # body) plays underneath the bones being solved, which the rest-pose maths cannot know.
+    evaluate = for_edit or rig.needs_evaluation(target, mapping.values())
+    action = target.animation_data.action if for_edit and target.animation_data else None
+    return _Solve(target, rest, joint_bones, root_index, kind, evaluate,
+                  _scene_fps(context.scene), target.name, context.scene.name,
+                  action.name if action is not None else None)
 
 
 def _channel_values(context, solve: _Solve, retargeted, bones: list[int], frames):
@@ -167,6 +194,7 @@ class _GenerationOperator:
     _plan: Plan | None = None
     _job: jobs.Job | None = None
     _timer = None
+    _workspace = None
 
     @classmethod
     def poll(cls, context) -> bool:
@@ -199,26 +227,49 @@ class _GenerationOperator:
         return self._finish(context, self._job.wait())
 
     def invoke(self, context, _event) -> set[str]:
+        if context.window is None:  # no window to drive a modal loop (scripts, timers)
+            return self.execute(context)
         if not self._start(context):
             return {"CANCELLED"}
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
+        self._workspace = context.workspace
         wm.modal_handler_add(self)
-        _status(context, self._job.message)
+        self._status(self._job.message)
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event) -> set[str]:
         if event.type == "ESC" and event.value == "PRESS":
             self._job.cancel()
+            return {"RUNNING_MODAL"}  # Esc was for us: do not also stop playback etc.
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        _status(context, self._job.message)
+        self._status(self._job.message)
         _redraw(context)
         if not self._job.done:
-            return {"PASS_THROUGH"}
-        context.window_manager.event_timer_remove(self._timer)
-        _status(context, None)
+            return {"PASS_THROUGH"}  # TIMER events of other operators must go on
+        self._stop(context)
         return self._finish(context, self._job)
+
+    def cancel(self, context) -> None:
+        """Blender ends the modal loop itself (file load, window closed): stop the job."""
+        if self._job is not None:
+            self._job.cancel()
+        self._stop(context)
+
+    def _stop(self, context) -> None:
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        self._status(None)
+
+    def _status(self, text) -> None:
+        workspace = getattr(self, "_workspace", None)
+        if workspace is not None:
+            try:
+                workspace.status_text_set(text)
+            except ReferenceError:  # the workspace went away with a file load
+                self._workspace = None
 
     def _finish(self, context, job: jobs.Job) -> set[str]:
         from ..runtime.sampling import Cancelled
@@ -235,13 +286,12 @@ class _GenerationOperator:
         except UserError as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
+        except Exception as error:  # a bug, not bad input: the console gets the traceback
+            traceback.print_exc()
+            self.report({"ERROR"}, f"{job.label} could not be applied ({error}); "
+                        "the scene was left as it was")
+            return {"CANCELLED"}
         return {"FINISHED"}
-
-
-def _status(context, text) -> None:
-    workspace = getattr(context, "workspace", None)
-    if workspace is not None:
-        workspace.status_text_set(text)
 
 
 def _redraw(context) -> None:
@@ -276,8 +326,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
 
         def apply(context, output):
             result, retargeted = output
-            if solve.target.name not in context.scene.objects:
-                raise UserError(f"{solve.target.name!r} was removed while generating")
+            solve.resolve(context)
             action = _write_new_action(context, solve, retargeted, _action_name(request.prompt),
                                        start)
             _remember_scripts(context, result)
@@ -288,9 +337,17 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         return Plan("Generate", work, apply)
 
 
+def _current_action(target):
+    """(action, slot): slot is None before Blender 4.4's layered actions."""
+    data = target.animation_data
+    if data is None or data.action is None:
+        return None, None
+    return data.action, getattr(data, "action_slot", None) if keyframes.LAYERED else None
+
+
 def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int):
     target = solve.target
-    previous = target.animation_data.action if target.animation_data else None
+    previous = _current_action(target)
     switches = _rigify_switches(target) if solve.kind == "Rigify rig" else {}
     action = keyframes.new_action(target, name)
     try:
@@ -303,7 +360,7 @@ def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int)
     except BaseException:
         _put_back(target, previous, action, switches)
         raise
-    _keep_previous(previous)
+    _keep_previous(previous[0])
     return action
 
 
@@ -314,8 +371,10 @@ def _rigify_switches(target) -> dict:
 
 
 def _put_back(target, previous, action, switches) -> None:
-    if previous is not None:
-        keyframes.assign_action(target, previous)
+    """Undo a failed apply: the previous (action, slot) back, Rigify switches back, ours gone."""
+    previous_action, previous_slot = previous
+    if previous_action is not None:
+        keyframes.assign_action(target, previous_action, slot=previous_slot)
     elif target.animation_data is not None:
         target.animation_data.action = None
     for name, value in switches.items():
@@ -325,6 +384,19 @@ def _put_back(target, previous, action, switches) -> None:
 
 
 # --------------------------------------------------------------------------- editing
+def _same_slot(copy, slot):
+    """The copied action's counterpart of ``slot`` (a copy gets its own slots)."""
+    if slot is None:
+        return None
+    return next((s for s in copy.slots if s.identifier == slot.identifier), None)
+
+
+def _keyed_range(action) -> tuple[int, int]:
+    """First and last keyed frame (``frame_range`` is the manual range when one is set)."""
+    frames = getattr(action, "curve_frame_range", None) or action.frame_range
+    return int(round(frames[0])), int(round(frames[1]))
+
+
 def _edit_range(context, target) -> tuple[int, int]:
     """First and last scene frame (inclusive) to regenerate."""
     settings, scene = context.scene.amd, context.scene
@@ -344,7 +416,7 @@ def _edit_range(context, target) -> tuple[int, int]:
         first, last = int(round(selected[0])) + 1, int(round(selected[-1])) - 1
     if first > last:
         raise UserError(f"The range {first}..{last} is inverted or empty")
-    low, high = (int(round(v)) for v in action.frame_range)
+    low, high = _keyed_range(action)
     if first <= low or last >= high:
         raise UserError(f"The range {first}..{last} must lie inside the action's keys "
                         f"({low}..{high}) with animation on both sides to join")
@@ -356,8 +428,7 @@ def _read_window(context, solve: _Solve, first: int, last: int):
     the model's joints back where the rig is."""
     from ..runtime.features import extract_features, recover_joints
     from ..runtime.retarget import complete_joints, resample, to_humanml3d
-    action = solve.target.animation_data.action
-    low, high = (int(round(v)) for v in action.frame_range)
+    low, high = _keyed_range(solve.target.animation_data.action)
     margin = int(round(CONTEXT_SECONDS * solve.fps))
     window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
     model_frames = int(round((len(window) - 1) * MODEL_FPS / solve.fps)) + 1
@@ -382,20 +453,20 @@ def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
     from ..runtime.skeleton import LOWER_BODY_JOINTS
     request = _request(context)
     target = _target(context)
-    solve = _solve_inputs(context, target)
+    solve = _solve_inputs(context, target, for_edit=True)
+    if solve.kind == "Rigify rig" and any(v != 1.0 for v in _rigify_switches(target).values()):
+        raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
+                        "edit reads and writes the FK controls")
     checkpoint, database, decomposer = _model_paths(context)
     first, last = _edit_range(context, target)
     window, features, (start, end), canonical, original = _read_window(context, solve, first, last)
     written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
     written = sorted({solve.joint_bones[j] for j in written_joints})
-    if not upper_body:
-        written = sorted(set(written) | {solve.joint_bones[0]})
-    kept = [b for b in set(solve.joint_bones.values()) if b not in written]
-    kept_world = (rig.evaluated_orientations(context, target, [solve.rest.names[b] for b in kept],
-                                             window) if kept else None)
-    low, high = (int(round(v)) for v in target.animation_data.action.frame_range)
-    border = rig.evaluated_basis(context, target, [solve.rest.names[b] for b in written],
+    low, high = _keyed_range(target.animation_data.action)
+    written_names = [solve.rest.names[b] for b in written]
+    border = rig.evaluated_basis(context, target, written_names,
                                  [max(first - 2, low), first - 1, last + 1, min(last + 2, high)])
+    eulers = rig.evaluated_eulers(context, target, written_names, first - 1)
 
     def work(job):
         from ..runtime.retarget import fit_ground_similarity, resample, retarget
@@ -407,20 +478,17 @@ def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True)
 
     def apply(context, output):
-        from ..runtime.retarget import basis_rotations, propagate_unmapped
         result, retargeted = output
-        if kept:
-            world = retargeted.world.copy()
-            world[:, kept] = kept_world
-            propagate_unmapped(solve.rest, world, set(solve.joint_bones.values()))
-            retargeted.rotations = basis_rotations(solve.rest, world)
-        moved = () if upper_body else retargeted.moved
-        retargeted.moved = moved
-        action = target.animation_data.action
+        target = solve.resolve(context)
+        # The upper body moves no bone; the in-between moves the hips (HIPS root motion,
+        # under whatever the user's root bone does).
+        retargeted.moved = () if upper_body else retargeted.moved
+        previous = _current_action(target)
+        action = previous[0]
         copy = action.copy()
         copy.name = f"{action.name} {label}"
         try:
-            keyframes.assign_action(target, copy)
+            keyframes.assign_action(target, copy, slot=_same_slot(copy, previous[1]))
             frames = window.astype(np.float64)
             quats, locs = _channel_values(context, solve, retargeted, written, frames)
             inside = (window >= first) & (window <= last)
@@ -428,9 +496,9 @@ def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
                                         int(round(JOIN_SECONDS * solve.fps)))
             keyframes.write_channels(copy, target, rig.channels_for(
                 target, solve.rest, written, frames[inside], quats[inside], locs[inside],
-                moved))
+                retargeted.moved, previous_eulers=eulers))
         except BaseException:
-            _put_back(target, action, copy, {})
+            _put_back(target, previous, copy, {})
             raise
         _keep_previous(action)
         _remember_scripts(context, result)
@@ -445,19 +513,27 @@ def _join_borders(window, first, last, quats, locs, border, span: int):
     decays smoothly to nothing over ``span`` frames. The model keeps the frames outside
     the range, but nothing forces its first new frame to continue them; this does."""
     (q_a, l_a), (q_b, l_b), (q_c, l_c), (q_d, l_d) = border      # first-2, first-1, last+1, last+2
-    frames = len(window)
     i0, i1 = int(np.searchsorted(window, first)), int(np.searchsorted(window, last))
     quats, locs = quats.copy(), locs.copy()
-    q_a, q_b = _same_hemisphere(q_a, quats[i0]), _same_hemisphere(q_b, quats[i0])
-    q_c, q_d = _same_hemisphere(q_c, quats[i1]), _same_hemisphere(q_d, quats[i1])
-    span = max(1, min(span, i1 - i0 + 1))
-    fade = 1.0 - _smoothstep(np.arange(span) / span)                       # (span,) 1 -> 0
+    # The kept keys' signs are the curve's own: turn each new block to their hemisphere so
+    # no key pair straddles q and -q (interpolation through zero between them).
+    flip = (quats[i0] * q_b).sum(-1) < 0                                     # (K,)
+    quats[:, flip] *= -1
+    q_a, q_c, q_d = (_same_hemisphere(q, r) for q, r in ((q_a, q_b), (q_c, quats[i1]),
+                                                         (q_d, quats[i1])))
     start_q, start_l = 2 * q_b - q_a - quats[i0], 2 * l_b - l_a - locs[i0]
     end_q, end_l = 2 * q_c - q_d - quats[i1], 2 * l_c - l_d - locs[i1]
-    quats[i0:i0 + span] += fade[:, None, None] * start_q
-    locs[i0:i0 + span] += fade[:, None, None] * start_l
-    quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
-    locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
+    length = i1 - i0 + 1
+    if length == 1:  # one frame between kept keys: halfway between both continuations
+        quats[i0] += 0.5 * (start_q + end_q)
+        locs[i0] += 0.5 * (start_l + end_l)
+    else:
+        span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
+        fade = 1.0 - _smoothstep(np.arange(span) / span)                   # (span,) 1 -> 0
+        quats[i0:i0 + span] += fade[:, None, None] * start_q
+        locs[i0:i0 + span] += fade[:, None, None] * start_l
+        quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
+        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
     quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
     return quats, locs
 
@@ -514,6 +590,13 @@ class AMD_OT_decompose(bpy.types.Operator):
     bl_idname = "amd.decompose"
     bl_label = "Decompose"
     bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context) -> bool:
+        if jobs.current() is not None:  # it would wait for the model the job is loading
+            cls.poll_message_set("A generation is running")
+            return False
+        return True
 
     def execute(self, context) -> set[str]:
         settings = context.scene.amd
@@ -596,11 +679,26 @@ classes = (AMD_OT_generate, AMD_OT_inbetween, AMD_OT_edit_upper_body, AMD_OT_can
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 
+@bpy.app.handlers.persistent
+def _cancel_on_data_change(*_args) -> None:
+    """A file load, undo or redo replaces the data a running job was read from."""
+    jobs.cancel_current()
+
+
+_HANDLERS = ("load_pre", "undo_pre", "redo_pre")
+
+
 def register() -> None:
     _register_classes()
+    for name in _HANDLERS:
+        getattr(bpy.app.handlers, name).append(_cancel_on_data_change)
 
 
 def unregister() -> None:
+    for name in _HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if _cancel_on_data_change in handlers:
+            handlers.remove(_cancel_on_data_change)
     jobs.cancel_current()
     job = jobs.current()
     if job is not None:

@@ -132,20 +132,6 @@ def evaluated_heads(context, obj, bone_names: list[str], frames) -> np.ndarray:
     return out
 
 
-def evaluated_orientations(context, obj, bone_names: list[str], frames) -> np.ndarray:
-    scene = context.scene
-    keep = scene.frame_current, scene.frame_subframe
-    out = np.zeros((len(frames), len(bone_names), 3, 3))
-    try:
-        for f, frame in enumerate(frames):
-            scene.frame_set(int(frame))
-            for k, name in enumerate(bone_names):
-                out[f, k] = np.array(obj.pose.bones[name].matrix.to_3x3().normalized())
-    finally:
-        scene.frame_set(keep[0], subframe=keep[1])
-    return out
-
-
 def _snapshot_pose(obj):
     return {pb.name: (tuple(pb.location), tuple(pb.rotation_quaternion),
                       tuple(pb.rotation_euler), tuple(pb.rotation_axis_angle), tuple(pb.scale))
@@ -159,6 +145,14 @@ def _restore_pose(obj, snapshot) -> None:
         pb.rotation_axis_angle, pb.scale = axis_angle, scale
 
 
+def _basis_quaternion(pose_bone) -> tuple:
+    """The bone's rotation as its curves hold it: a quaternion bone's own sign (the
+    matrix would always give w >= 0), any other mode through its matrix."""
+    if pose_bone.rotation_mode == "QUATERNION":
+        return tuple(pose_bone.rotation_quaternion.normalized())
+    return tuple(pose_bone.matrix_basis.to_quaternion())
+
+
 def evaluated_basis(context, obj, bone_names: list[str], frames):
     """Per frame, the (K, 4) basis quaternions and (K, 3) locations the animation gives."""
     scene = context.scene
@@ -168,11 +162,23 @@ def evaluated_basis(context, obj, bone_names: list[str], frames):
         for frame in frames:
             scene.frame_set(int(frame))
             bones = [obj.pose.bones[n] for n in bone_names]
-            out.append((np.array([tuple(b.matrix_basis.to_quaternion()) for b in bones]),
+            out.append((np.array([_basis_quaternion(b) for b in bones]),
                         np.array([tuple(b.location) for b in bones])))
     finally:
         scene.frame_set(keep[0], subframe=keep[1])
     return out
+
+
+def evaluated_eulers(context, obj, bone_names: list[str], frame: int) -> dict:
+    """Euler values of Euler-mode bones at ``frame``: new keys continue them without 2π jumps."""
+    scene = context.scene
+    keep = scene.frame_current, scene.frame_subframe
+    try:
+        scene.frame_set(int(frame))
+        return {n: tuple(obj.pose.bones[n].rotation_euler) for n in bone_names
+                if obj.pose.bones[n].rotation_mode not in ("QUATERNION", "AXIS_ANGLE")}
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
 
 
 def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> tuple[np.ndarray, np.ndarray]:
@@ -230,8 +236,9 @@ def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> 
 
 
 # --------------------------------------------------------------------------- writing keys
-def _rotation_channels(pose_bone, quats: np.ndarray):
-    """(data_path property, (T, n) values) in the pose bone's own rotation mode."""
+def _rotation_channels(pose_bone, quats: np.ndarray, previous=None):
+    """(data_path property, (T, n) values) in the pose bone's own rotation mode; Euler
+    values continue ``previous`` (the kept key before them) without 2π jumps."""
     mode = pose_bone.rotation_mode
     if mode == "QUATERNION":
         return ROTATION, quats
@@ -242,22 +249,26 @@ def _rotation_channels(pose_bone, quats: np.ndarray):
             axis, angle = Quaternion(q).to_axis_angle()
             values.append((angle, *axis))
         return "rotation_axis_angle", np.array(values)
-    values, previous = [], None
+    from mathutils import Euler
+    values = []
+    previous = Euler(previous, mode) if previous is not None else None
     for q in quats:
-        euler = Quaternion(q).to_euler(mode, previous) if previous else Quaternion(q).to_euler(mode)
+        euler = (Quaternion(q).to_euler(mode, previous) if previous is not None
+                 else Quaternion(q).to_euler(mode))
         values.append(tuple(euler))
         previous = euler
     return "rotation_euler", np.array(values)
 
 
 def channels_for(obj, rest, bones: list[int], frames: np.ndarray, quats: np.ndarray,
-                 locs: np.ndarray, moved: tuple[int, ...]) -> list:
+                 locs: np.ndarray, moved: tuple[int, ...], previous_eulers=None) -> list:
     """``keyframes.Channel`` list: rotations for ``bones``, locations for the moved ones."""
     out = []
+    previous_eulers = previous_eulers or {}
     for k, b in enumerate(bones):
         name = rest.names[b]
         pose_bone = obj.pose.bones[name]
-        prop, values = _rotation_channels(pose_bone, quats[:, k])
+        prop, values = _rotation_channels(pose_bone, quats[:, k], previous_eulers.get(name))
         path = keyframes.pose_bone_path(name, prop)
         for i in range(values.shape[1]):
             out.append(keyframes.Channel(path, i, name, frames, values[:, i]))

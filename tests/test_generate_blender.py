@@ -484,3 +484,54 @@ def test_decompose_shows_editable_scripts_and_references(addon):
     assert result.scripts == [scripts[0], "jump on both feet"]
     assert [s.text for s in settings.scripts] == result.scripts   # kept as edited
     assert {r.script for r in settings.references} <= set(result.scripts)
+
+
+def _with_root_bone(bpy, target):
+    """The add-on's armature with a root bone on the floor above the pelvis."""
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.mode_set(mode="EDIT")
+    root = target.data.edit_bones.new("root")
+    root.head, root.tail = (0, 0, 0), (0, 0.3, 0)
+    target.data.edit_bones["pelvis"].parent = root
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return target
+
+
+def test_inbetween_under_an_animated_root_does_not_double_the_travel(addon):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = _with_root_bone(bpy, bpy.context.scene.amd.target)
+    settings = _settings(bpy, target, seconds=5.0)
+    settings.root_motion = "ROOT"
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert addon.rig.bone_map_of(target)[1] == "root"
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    _, retargeted = addon.jobs.last_output            # armature-space targets of the window
+    rest = addon.rig.rig_rest(target)
+    window_start = max(1, 40 - round(2.0 * _fps(bpy)))    # 2 s of context, from frame 1 on
+    for frame in (50, 60, 70):
+        scene.frame_set(frame)
+        pelvis = np.array(target.pose.bones["pelvis"].head)
+        wanted = retargeted.heads[frame - window_start, rest.index("pelvis")]
+        assert np.linalg.norm(pelvis - wanted) < 1e-3, frame
+
+
+def test_edits_keep_the_curves_own_quaternion_signs_and_euler_turns(addon):
+    import bpy
+    target, original = _animated_character(bpy)
+    kf = addon.keyframes
+    for fc in kf.fcurves_for(original, target):          # same rotations, other sign
+        if fc.data_path == kf.pose_bone_path("spine1", "rotation_quaternion"):
+            for k in fc.keyframe_points:
+                k.co[1] = -k.co[1]
+                k.handle_left[1], k.handle_right[1] = -k.handle_left[1], -k.handle_right[1]
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    edited = target.animation_data.action
+    path = kf.pose_bone_path("spine1", "rotation_quaternion")
+    q = np.stack([kf.read_channel(edited, target, path, i)[1] for i in range(4)], axis=1)
+    assert ((q[1:] * q[:-1]).sum(-1) > 0.9).all()        # no pair of keys across q / -q

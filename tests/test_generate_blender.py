@@ -127,9 +127,18 @@ def _mixamo_rig(bpy):
     return obj
 
 
-def _rigify(bpy, generate: bool):
+@pytest.fixture
+def rigify():
+    """Blender's bundled Rigify, enabled for one test. Disabling it again matters: bpy 4.5
+    hangs at exit (audio thread) in processes that leave it on, 4.2 crashes at exit either
+    way (scripts/test_lts.sh ends its processes with os._exit for that)."""
     import addon_utils
     addon_utils.enable("rigify", default_set=True)
+    yield
+    addon_utils.disable("rigify", default_set=True)
+
+
+def _rigify(bpy, generate: bool):
     bpy.ops.object.armature_human_metarig_add()
     metarig = bpy.context.object
     if not generate:
@@ -194,7 +203,7 @@ def test_generate_onto_a_mixamo_rig(addon):
     assert angles.max() < 0.5
 
 
-def test_generate_onto_a_rigify_metarig(addon):
+def test_generate_onto_a_rigify_metarig(addon, rigify):
     import bpy
     target = _rigify(bpy, generate=False)
     _settings(bpy, target)
@@ -206,7 +215,7 @@ def test_generate_onto_a_rigify_metarig(addon):
     assert angles[:12].max() < 0.5 and np.median(angles) < 0.5
 
 
-def test_generate_onto_a_rigify_generated_rig(addon):
+def test_generate_onto_a_rigify_generated_rig(addon, rigify):
     """The generated rig plays through constraints; its deforming bones must follow."""
     import bpy
     target = _rigify(bpy, generate=True)

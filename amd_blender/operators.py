@@ -11,7 +11,7 @@ operator is one undo step.
 from __future__ import annotations
 
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -65,17 +65,19 @@ def _bone_map(target):
 
 def _model_paths(context):
     checkpoint = preferences.checkpoint_path(context)
-    if not (checkpoint / "config.json").is_file():
-        raise UserError(f"No AMD model at {checkpoint} (set the checkpoint in the add-on's "
-                        "preferences)")
+    problem = preferences.folder_problem(checkpoint, preferences.CHECKPOINT_FILES)
+    if problem:
+        raise UserError(f"No AMD model at {checkpoint}: {problem} (set the checkpoint in the "
+                        "add-on's preferences)")
     try:
         database = preferences.database_path(context)
         decomposer = preferences.llm_decomposer(context)
     except ValueError as error:
         raise UserError(str(error)) from None
-    if database is not None and not (database / "database.json").is_file():
-        raise UserError(f"No retrieval database at {database} (set it in the preferences "
-                        "or turn the database off)")
+    problem = database and preferences.folder_problem(database, preferences.DATABASE_FILES)
+    if problem:
+        raise UserError(f"No retrieval database at {database}: {problem} (set it in the "
+                        "preferences or turn the database off)")
     return checkpoint, database, decomposer
 
 
@@ -164,7 +166,7 @@ class _Solve:
 def _solve_inputs(context, target, *, for_edit: bool = False) -> _Solve:
     mapping, root, kind = _bone_map(target)
     rest = rig.rig_rest(target)
-    joint_bones = rig.joint_indices(target, rest, mapping)
+    joint_bones = rig.joint_indices(rest, mapping)
     settings = context.scene.amd
     root_index = None
     if settings.root_motion == "ROOT" and not for_edit:
@@ -348,10 +350,11 @@ def _current_action(target):
 def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int):
     target = solve.target
     previous = _current_action(target)
-    switches = _rigify_switches(target) if solve.kind == "Rigify rig" else {}
+    switches = rig.rigify_switches(target) if solve.kind == "Rigify rig" else {}
     action = keyframes.new_action(target, name)
     try:
-        rig.prepare_rigify(target) if switches else None
+        if switches:
+            rig.prepare_rigify(target)
         bones = sorted(set(solve.joint_bones.values()) | set(retargeted.moved))
         frames = start + np.arange(len(retargeted.rotations), dtype=np.float64)
         quats, locs = _channel_values(context, solve, retargeted, bones, frames)
@@ -362,12 +365,6 @@ def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int)
         raise
     _keep_previous(previous[0])
     return action
-
-
-def _rigify_switches(target) -> dict:
-    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
-    return {n: target.pose.bones[n]["IK_FK"] for n in RIGIFY_FK_SWITCHES
-            if n in target.pose.bones and "IK_FK" in target.pose.bones[n].keys()}
 
 
 def _put_back(target, previous, action, switches) -> None:
@@ -427,7 +424,8 @@ def _read_window(context, solve: _Solve, first: int, last: int):
     """The rig's own animation around the range as HumanML3D features, and how to put
     the model's joints back where the rig is."""
     from ..runtime.features import extract_features, recover_joints
-    from ..runtime.retarget import complete_joints, resample, to_humanml3d
+    from ..runtime.retarget import complete_joints, resample
+    from ..runtime.skeleton import to_humanml3d
     low, high = _keyed_range(solve.target.animation_data.action)
     margin = int(round(CONTEXT_SECONDS * solve.fps))
     window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
@@ -449,12 +447,12 @@ def _read_window(context, solve: _Solve, first: int, last: int):
     return window, features, (start, end), canonical, joints20[:len(features)]
 
 
-def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
+def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     from ..runtime.skeleton import LOWER_BODY_JOINTS
     request = _request(context)
     target = _target(context)
     solve = _solve_inputs(context, target, for_edit=True)
-    if solve.kind == "Rigify rig" and any(v != 1.0 for v in _rigify_switches(target).values()):
+    if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
         raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
                         "edit reads and writes the FK controls")
     checkpoint, database, decomposer = _model_paths(context)
@@ -480,23 +478,25 @@ def _edit_plan(self, context, label: str, upper_body: bool) -> Plan:
     def apply(context, output):
         result, retargeted = output
         target = solve.resolve(context)
-        # The upper body moves no bone; the in-between moves the hips (HIPS root motion,
-        # under whatever the user's root bone does).
-        retargeted.moved = () if upper_body else retargeted.moved
         previous = _current_action(target)
         action = previous[0]
         copy = action.copy()
         copy.name = f"{action.name} {label}"
         try:
             keyframes.assign_action(target, copy, slot=_same_slot(copy, previous[1]))
-            frames = window.astype(np.float64)
-            quats, locs = _channel_values(context, solve, retargeted, written, frames)
+            # Only the range is written, so only the range is solved (the context frames
+            # were the model's to see).
             inside = (window >= first) & (window <= last)
-            quats, locs = _join_borders(window, first, last, quats, locs, border,
+            frames = window[inside].astype(np.float64)
+            in_range = replace(retargeted, rotations=retargeted.rotations[inside],
+                               locations=retargeted.locations[inside],
+                               world=retargeted.world[inside], heads=retargeted.heads[inside])
+            quats, locs = _channel_values(context, solve, in_range, written, frames)
+            quats, locs = _join_borders(window[inside], first, last, quats, locs, border,
                                         int(round(JOIN_SECONDS * solve.fps)))
             keyframes.write_channels(copy, target, rig.channels_for(
-                target, solve.rest, written, frames[inside], quats[inside], locs[inside],
-                retargeted.moved, previous_eulers=eulers))
+                target, solve.rest, written, frames, quats, locs, retargeted.moved,
+                previous_eulers=eulers))
         except BaseException:
             _put_back(target, previous, copy, {})
             raise
@@ -553,7 +553,7 @@ class AMD_OT_inbetween(_GenerationOperator, bpy.types.Operator):
     bl_label = "In-between"
 
     def plan(self, context) -> Plan:
-        return _edit_plan(self, context, "In-between", upper_body=False)
+        return _edit_plan(context, "In-between", upper_body=False)
 
 
 class AMD_OT_edit_upper_body(_GenerationOperator, bpy.types.Operator):
@@ -563,7 +563,7 @@ class AMD_OT_edit_upper_body(_GenerationOperator, bpy.types.Operator):
     bl_label = "Edit Upper Body"
 
     def plan(self, context) -> Plan:
-        return _edit_plan(self, context, "Upper Body", upper_body=True)
+        return _edit_plan(context, "Upper Body", upper_body=True)
 
 
 # --------------------------------------------------------------------------- small ones

@@ -13,6 +13,7 @@ Reading and writing Blender data happens only here and in the operators; the mat
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 import bpy
 
@@ -90,7 +91,7 @@ def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
     return problems
 
 
-def joint_indices(obj, rest, mapping: dict[str, str]) -> dict[int, int]:
+def joint_indices(rest, mapping: dict[str, str]) -> dict[int, int]:
     from ..runtime.skeleton import HUMANML3D
     return {HUMANML3D.names.index(j): rest.index(b) for j, b in mapping.items()
             if b in rest.names}
@@ -107,18 +108,22 @@ def needs_evaluation(obj: bpy.types.Object, bone_names) -> bool:
     return False
 
 
+def rigify_switches(obj: bpy.types.Object) -> dict[str, float]:
+    """The IK/FK switch values of a Rigify rig's limbs (empty for other rigs)."""
+    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
+    return {n: obj.pose.bones[n]["IK_FK"] for n in RIGIFY_FK_SWITCHES
+            if n in obj.pose.bones and "IK_FK" in obj.pose.bones[n].keys()}
+
+
 def prepare_rigify(obj: bpy.types.Object) -> None:
     """Rigify's limbs play their FK controls only with the IK/FK switches at FK (1.0)."""
-    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
-    for name in RIGIFY_FK_SWITCHES:
-        pose_bone = obj.pose.bones.get(name)
-        if pose_bone is not None and "IK_FK" in pose_bone.keys():
-            pose_bone["IK_FK"] = 1.0
+    for name in rigify_switches(obj):
+        obj.pose.bones[name]["IK_FK"] = 1.0
 
 
 # --------------------------------------------------------------------------- evaluation
 def evaluated_heads(context, obj, bone_names: list[str], frames) -> np.ndarray:
-    """Armature-space heads (F, K, 3) and orientations of bones at scene frames, evaluated."""
+    """Armature-space heads (F, K, 3) of bones at scene frames, evaluated."""
     scene = context.scene
     keep = scene.frame_current, scene.frame_subframe
     out = np.zeros((len(frames), len(bone_names), 3))
@@ -181,11 +186,14 @@ def evaluated_eulers(context, obj, bone_names: list[str], frame: int) -> dict:
         scene.frame_set(keep[0], subframe=keep[1])
 
 
-def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> tuple[np.ndarray, np.ndarray]:
+def evaluated_channels(context, obj, rest, result, bones: list[int],
+                       frames) -> tuple[np.ndarray, np.ndarray]:
     """Basis quaternions (T, K, 4) and locations (T, K, 3) of ``bones`` found by letting
     Blender evaluate the rig's constraints, level by level, for every frame. The scene is
     stepped through ``frames`` so the bones that are not solved play their animation."""
     from mathutils import Matrix
+
+    from ..runtime.quaternion import qfix
     depth = {}
     for b in bones:
         d, p = 0, rest.parents[b]
@@ -194,6 +202,8 @@ def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> 
         depth[b] = d
     levels = sorted(set(depth.values()))
     frame_numbers, frames = frames, len(result.world)
+    if len(frame_numbers) != frames:
+        raise ValueError(f"{len(frame_numbers)} frame numbers for {frames} solved frames")
     quats = np.zeros((frames, len(bones), 4))
     locs = np.zeros((frames, len(bones), 3))
     pose_bones = [obj.pose.bones[rest.names[b]] for b in bones]
@@ -229,10 +239,7 @@ def evaluated_channels(context, obj, rest, result, bones: list[int], frames) -> 
             pb.rotation_mode = modes[pb.name]
         _restore_pose(obj, snapshot)
         scene.frame_set(keep[0], subframe=keep[1])
-    for t in range(1, frames):
-        flip = (quats[t] * quats[t - 1]).sum(-1) < 0
-        quats[t, flip] *= -1
-    return quats, locs
+    return qfix(torch.from_numpy(quats)).numpy(), locs
 
 
 # --------------------------------------------------------------------------- writing keys
@@ -269,11 +276,7 @@ def channels_for(obj, rest, bones: list[int], frames: np.ndarray, quats: np.ndar
         name = rest.names[b]
         pose_bone = obj.pose.bones[name]
         prop, values = _rotation_channels(pose_bone, quats[:, k], previous_eulers.get(name))
-        path = keyframes.pose_bone_path(name, prop)
-        for i in range(values.shape[1]):
-            out.append(keyframes.Channel(path, i, name, frames, values[:, i]))
+        out += keyframes.bone_channels(name, prop, frames, values)
         if b in moved:
-            path = keyframes.pose_bone_path(name, "location")
-            for i in range(3):
-                out.append(keyframes.Channel(path, i, name, frames, locs[:, k, i]))
+            out += keyframes.bone_channels(name, "location", frames, locs[:, k])
     return out

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .quaternion import matrix_to_quaternion
+from .quaternion import matrix_to_quaternion, qfix
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
@@ -200,12 +200,8 @@ def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
             local[:, b] = rb.T @ world[:, b]
         else:
             local[:, b] = rb.T @ rest.orientations[p] @ np.swapaxes(world[:, p], -1, -2) @ world[:, b]
-    quats = matrix_to_quaternion(torch.from_numpy(local)).numpy()                # (T, B, 4)
     # Neighbouring keys on the same hemisphere, so interpolation takes the short way.
-    for t in range(1, len(quats)):
-        flip = (quats[t] * quats[t - 1]).sum(-1) < 0
-        quats[t, flip] *= -1
-    return quats
+    return qfix(matrix_to_quaternion(torch.from_numpy(local))).numpy()           # (T, B, 4)
 
 
 def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,

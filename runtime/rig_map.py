@@ -65,9 +65,6 @@ class BoneMap:
     bones: dict[str, str]              # joint name -> bone name (mapped joints only)
     root: str | None                   # a bone above the hips for root motion, if any
 
-    def missing(self) -> list[str]:
-        return [j for j in JOINTS if j not in self.bones]
-
 
 def _mixamo_prefix(names: set[str]) -> str:
     """"mixamorig:", "mixamorig1:", "mixamorig_" or "" (as the FBX or its exporter named it)."""

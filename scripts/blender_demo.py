@@ -113,9 +113,10 @@ def stage(bpy, frames: int) -> None:
     scene = bpy.context.scene
     camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(camera)
-    camera.location = (3.2, -6.0, 1.7)
-    camera.rotation_euler = (Vector((0.2, 0.0, 0.85)) - camera.location).to_track_quat("-Z", "Y").to_euler()
-    camera.data.lens = 32
+    # Three-quarter view from the front: the characters walk towards -Y (HumanML3D's +Z).
+    camera.location = (7.0, -11.0, 2.4)
+    camera.rotation_euler = (Vector((0.0, -2.0, 0.9)) - camera.location).to_track_quat("-Z", "Y").to_euler()
+    camera.data.lens = 35
     scene.camera = camera
     floor = bpy.data.objects.new("Floor", bpy.data.meshes.new("Floor"))
     floor.data.from_pydata([(-8, -8, 0), (8, -8, 0), (8, 8, 0), (-8, 8, 0)], [], [(0, 1, 2, 3)])

@@ -116,7 +116,7 @@ def stage(bpy, frames: int) -> None:
     # Three-quarter view from the front: the characters walk towards -Y (HumanML3D's +Z).
     camera.location = (7.0, -11.0, 2.4)
     camera.rotation_euler = (Vector((0.0, -2.0, 0.9)) - camera.location).to_track_quat("-Z", "Y").to_euler()
-    camera.data.lens = 35
+    camera.data.lens = 50
     scene.camera = camera
     floor = bpy.data.objects.new("Floor", bpy.data.meshes.new("Floor"))
     floor.data.from_pydata([(-8, -8, 0), (8, -8, 0), (8, 8, 0), (-8, 8, 0)], [], [(0, 1, 2, 3)])

@@ -47,7 +47,7 @@ def bone_lengths(joints: np.ndarray, skeleton: Skeleton = HUMANML3D) -> np.ndarr
     return np.concatenate([[0.0], lengths])
 
 
-def _kabsch(rest: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+def kabsch(rest: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
     """Rotation matrices (T, 3, 3) best mapping rest (K, 3) onto current (T, K, 3)."""
     h = torch.einsum("ka,tkb->tab", rest, current)                      # (T, 3, 3)
     u, _, vt = torch.linalg.svd(h)
@@ -71,7 +71,7 @@ def global_rotations(joints: np.ndarray, skeleton: Skeleton = HUMANML3D) -> np.n
         if len(kids) > 1:
             current = pos[:, kids] - pos[:, j:j + 1]                       # (T, K, 3)
             current = current / current.norm(dim=-1, keepdim=True)
-            out[:, j] = matrix_to_quaternion(_kabsch(rest[kids], current))
+            out[:, j] = matrix_to_quaternion(kabsch(rest[kids], current))
         elif len(kids) == 1:
             k = kids[0]
             predicted = qrot(inherited, rest[k].expand(frames, 3))

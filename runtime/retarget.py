@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .quaternion import matrix_to_quaternion, qfix
+from .pose import kabsch
+from .quaternion import matrix_to_quaternion, qbetween, qfix, quaternion_to_matrix
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
@@ -77,33 +78,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotations (T, 3, 3) best taking rest directions (K, 3) onto current ones (T, K, 3)."""
-    h = np.einsum("ka,tkb->tab", rest, current)                              # (T, 3, 3)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
-    fix = np.zeros_like(h)
-    fix[:, 0, 0] = fix[:, 1, 1] = 1.0
-    fix[:, 2, 2] = d
-    return np.swapaxes(vt, -1, -2) @ fix @ np.swapaxes(u, -1, -2)
+    return kabsch(torch.from_numpy(rest), torch.from_numpy(current)).numpy()
 
 
 def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (T, 3, 3) turning unit vectors a (T, 3) onto b (T, 3) the shortest way."""
-    a, b = _unit(a), _unit(b)
-    axis = np.cross(a, b)                                                    # (T, 3)
-    angle = np.arctan2(np.linalg.norm(axis, axis=-1), np.clip((a * b).sum(-1), -1.0, 1.0))
-    # (Nearly) opposite vectors have no cross product to turn about: any axis
-    # perpendicular to a does, through half a turn.
-    opposite = (np.linalg.norm(axis, axis=-1) < 1e-9) & ((a * b).sum(-1) < 0)
-    if opposite.any():
-        helper = np.where(np.abs(a[opposite, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-        axis[opposite] = np.cross(a[opposite], helper)
-        angle[opposite] = np.pi
-    k = _unit(axis)
-    kx = np.zeros(a.shape[:-1] + (3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    return np.eye(3) + s * kx + (1 - c) * kx @ kx
+    """Rotations (T, 3, 3) turning directions a (T, 3) onto b (T, 3) the shortest way."""
+    return quaternion_to_matrix(qbetween(torch.from_numpy(a), torch.from_numpy(b))).numpy()
 
 
 def _mapped_children(joint_bones: dict[int, int]) -> dict[int, list[int]]:

@@ -12,6 +12,8 @@ Reading and writing Blender data happens only here and in the operators; the mat
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import torch
 
@@ -122,18 +124,24 @@ def prepare_rigify(obj: bpy.types.Object) -> None:
 
 
 # --------------------------------------------------------------------------- evaluation
+@contextmanager
+def frame_kept(scene):
+    """Step the scene through frames inside; its current frame is back afterwards."""
+    keep = scene.frame_current, scene.frame_subframe
+    try:
+        yield scene
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
+
+
 def evaluated_heads(context, obj, bone_names: list[str], frames) -> np.ndarray:
     """Armature-space heads (F, K, 3) of bones at scene frames, evaluated."""
-    scene = context.scene
-    keep = scene.frame_current, scene.frame_subframe
     out = np.zeros((len(frames), len(bone_names), 3))
-    try:
+    with frame_kept(context.scene) as scene:
         for f, frame in enumerate(frames):
             scene.frame_set(int(frame))
             for k, name in enumerate(bone_names):
                 out[f, k] = obj.pose.bones[name].head
-    finally:
-        scene.frame_set(keep[0], subframe=keep[1])
     return out
 
 
@@ -160,30 +168,22 @@ def _basis_quaternion(pose_bone) -> tuple:
 
 def evaluated_basis(context, obj, bone_names: list[str], frames):
     """Per frame, the (K, 4) basis quaternions and (K, 3) locations the animation gives."""
-    scene = context.scene
-    keep = scene.frame_current, scene.frame_subframe
     out = []
-    try:
+    with frame_kept(context.scene) as scene:
         for frame in frames:
             scene.frame_set(int(frame))
             bones = [obj.pose.bones[n] for n in bone_names]
             out.append((np.array([_basis_quaternion(b) for b in bones]),
                         np.array([tuple(b.location) for b in bones])))
-    finally:
-        scene.frame_set(keep[0], subframe=keep[1])
     return out
 
 
 def evaluated_eulers(context, obj, bone_names: list[str], frame: int) -> dict:
     """Euler values of Euler-mode bones at ``frame``: new keys continue them without 2π jumps."""
-    scene = context.scene
-    keep = scene.frame_current, scene.frame_subframe
-    try:
+    with frame_kept(context.scene) as scene:
         scene.frame_set(int(frame))
         return {n: tuple(obj.pose.bones[n].rotation_euler) for n in bone_names
                 if obj.pose.bones[n].rotation_mode not in ("QUATERNION", "AXIS_ANGLE")}
-    finally:
-        scene.frame_set(keep[0], subframe=keep[1])
 
 
 def evaluated_channels(context, obj, rest, result, bones: list[int],
@@ -210,35 +210,33 @@ def evaluated_channels(context, obj, rest, result, bones: list[int],
     snapshot = _snapshot_pose(obj)
     modes = {pb.name: pb.rotation_mode for pb in pose_bones}
     layer = context.view_layer
-    scene = context.scene
-    keep = scene.frame_current, scene.frame_subframe
-    try:
-        for pb in pose_bones:
-            pb.rotation_mode = "QUATERNION"
-            pb.location = (0, 0, 0)
-            pb.rotation_quaternion = (1, 0, 0, 0)
-        for t in range(frames):
-            scene.frame_set(int(frame_numbers[t]))
-            for level in levels:
-                for k, b in enumerate(bones):
-                    if depth[b] != level:
-                        continue
-                    m = Matrix.Identity(4)
-                    m.col[0][:3], m.col[1][:3], m.col[2][:3] = result.world[t, b].T
-                    head = result.heads[t, b] if b in result.moved else pose_bones[k].head
-                    m.translation = tuple(head)
-                    pose_bones[k].matrix = m
-                    if b not in result.moved:
-                        pose_bones[k].location = (0, 0, 0)
-                layer.update()
-            for k, pb in enumerate(pose_bones):
-                quats[t, k] = tuple(pb.rotation_quaternion)
-                locs[t, k] = tuple(pb.location)
-    finally:
-        for pb in pose_bones:
-            pb.rotation_mode = modes[pb.name]
-        _restore_pose(obj, snapshot)
-        scene.frame_set(keep[0], subframe=keep[1])
+    with frame_kept(context.scene) as scene:
+        try:
+            for pb in pose_bones:
+                pb.rotation_mode = "QUATERNION"
+                pb.location = (0, 0, 0)
+                pb.rotation_quaternion = (1, 0, 0, 0)
+            for t in range(frames):
+                scene.frame_set(int(frame_numbers[t]))
+                for level in levels:
+                    for k, b in enumerate(bones):
+                        if depth[b] != level:
+                            continue
+                        m = Matrix.Identity(4)
+                        m.col[0][:3], m.col[1][:3], m.col[2][:3] = result.world[t, b].T
+                        head = result.heads[t, b] if b in result.moved else pose_bones[k].head
+                        m.translation = tuple(head)
+                        pose_bones[k].matrix = m
+                        if b not in result.moved:
+                            pose_bones[k].location = (0, 0, 0)
+                    layer.update()
+                for k, pb in enumerate(pose_bones):
+                    quats[t, k] = tuple(pb.rotation_quaternion)
+                    locs[t, k] = tuple(pb.location)
+        finally:
+            for pb in pose_bones:
+                pb.rotation_mode = modes[pb.name]
+            _restore_pose(obj, snapshot)
     return qfix(torch.from_numpy(quats)).numpy(), locs
 
 

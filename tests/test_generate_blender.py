@@ -373,7 +373,9 @@ def test_inbetween_keeps_keys_outside_and_joins_smoothly(addon):
     settings = scene.amd
     settings.prompt, settings.range_source = "a person jumps", "PREVIEW"
     before = _curves(addon, original, target)
+    scene.frame_set(57)
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert scene.frame_current == 57          # stepping through the range leaves no trace
     edited = target.animation_data.action
     assert edited != original and original.use_fake_user
     after = _curves(addon, edited, target)

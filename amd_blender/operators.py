@@ -394,8 +394,8 @@ def _keyed_range(action) -> tuple[int, int]:
     return int(round(frames[0])), int(round(frames[1]))
 
 
-def _edit_range(context, target) -> tuple[int, int]:
-    """First and last scene frame (inclusive) to regenerate."""
+def _edit_range(context, target) -> tuple[int, int, int, int]:
+    """First and last scene frame (inclusive) to regenerate, and the action's keyed range."""
     settings, scene = context.scene.amd, context.scene
     action = target.animation_data.action if target.animation_data else None
     if action is None:
@@ -417,16 +417,15 @@ def _edit_range(context, target) -> tuple[int, int]:
     if first <= low or last >= high:
         raise UserError(f"The range {first}..{last} must lie inside the action's keys "
                         f"({low}..{high}) with animation on both sides to join")
-    return first, last
+    return first, last, low, high
 
 
-def _read_window(context, solve: _Solve, first: int, last: int):
+def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int):
     """The rig's own animation around the range as HumanML3D features, and how to put
     the model's joints back where the rig is."""
     from ..runtime.features import extract_features, recover_joints
     from ..runtime.retarget import complete_joints, resample
     from ..runtime.skeleton import to_humanml3d
-    low, high = _keyed_range(solve.target.animation_data.action)
     margin = int(round(CONTEXT_SECONDS * solve.fps))
     window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
     model_frames = int(round((len(window) - 1) * MODEL_FPS / solve.fps)) + 1
@@ -456,11 +455,11 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
                         "edit reads and writes the FK controls")
     checkpoint, database, decomposer = _model_paths(context)
-    first, last = _edit_range(context, target)
-    window, features, (start, end), canonical, original = _read_window(context, solve, first, last)
+    first, last, low, high = _edit_range(context, target)
+    window, features, (start, end), canonical, original = _read_window(context, solve, first,
+                                                                       last, low, high)
     written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
     written = sorted({solve.joint_bones[j] for j in written_joints})
-    low, high = _keyed_range(target.animation_data.action)
     written_names = [solve.rest.names[b] for b in written]
     border = rig.evaluated_basis(context, target, written_names,
                                  [max(first - 2, low), first - 1, last + 1, min(last + 2, high)])

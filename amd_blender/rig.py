@@ -77,17 +77,18 @@ def bone_map_of(obj: bpy.types.Object) -> tuple[dict[str, str], str | None, str]
 
 def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
     """Problems with a map, in words (empty list: usable)."""
-    from ..runtime.retarget import REQUIRED_JOINTS
+    from collections import Counter
+
+    from ..runtime.retarget import missing_joints
     from ..runtime.skeleton import HUMANML3D
     problems = []
-    missing = [HUMANML3D.names[j] for j in REQUIRED_JOINTS if not mapping.get(HUMANML3D.names[j])]
+    missing = missing_joints({HUMANML3D.index(j): b for j, b in mapping.items() if b})
     if missing:
         problems.append("no bone for " + ", ".join(missing))
     absent = sorted({b for b in mapping.values() if b not in obj.data.bones})
     if absent:
         problems.append("the armature has no bone " + ", ".join(repr(b) for b in absent))
-    used = [b for b in mapping.values()]
-    twice = sorted({b for b in used if used.count(b) > 1})
+    twice = sorted(b for b, n in Counter(mapping.values()).items() if b and n > 1)
     if twice:
         problems.append("bones mapped to two joints: " + ", ".join(twice))
     return problems

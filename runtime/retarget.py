@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .pose import kabsch
+from .pose import children_of, kabsch
 from .quaternion import matrix_to_quaternion, qbetween, qfix, quaternion_to_matrix
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 
@@ -186,13 +186,13 @@ def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
 
 def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
-             origin: np.ndarray | None = None, in_rig_space: bool = False) -> Retargeted:
+             in_rig_space: bool = False) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
     pelvis bone; "ROOT" moves ``root_bone`` (an unmapped ancestor of the pelvis bone)
-    along the ground and the pelvis bone above it. ``origin`` (3,) is where the motion's
-    first pelvis position lands on the ground plane (default: the rig's rest hips).
+    along the ground and the pelvis bone above it. The motion's first pelvis position lands
+    on the ground plane under the rig's rest hips.
     ``in_rig_space``: the joints are already where the rig's bones should be (HumanML3D
     axes, rig units), as when editing the rig's own animation: no scale, shift or floor.
     """
@@ -221,7 +221,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     scale = 1.0 if in_rig_space else _leg_length(rest_joints) / max(_leg_length(joints), 1e-9)
     joints = joints * scale
     if not in_rig_space:
-        start = rest.heads[hips] if origin is None else np.asarray(origin, np.float64)
+        start = rest.heads[hips]
         joints[..., :2] += start[:2] - joints[0, 0, :2]
 
     deltas = joint_deltas(joints, rest, joint_bones)
@@ -299,7 +299,7 @@ def complete_joints(partial: np.ndarray) -> np.ndarray:
     joints = np.array(partial, np.float64)
     known = ~np.isnan(joints).any(axis=(0, 2))
     lengths = np.asarray(HUMANML3D.bone_lengths)
-    children = {j: [c for c, p in enumerate(HUMANML3D.parents) if p == j] for j in range(22)}
+    children = children_of(HUMANML3D)
     for j in range(22):
         if known[j]:
             continue

@@ -1,0 +1,62 @@
+"""Can the denoiser undo its own noise? x0 reconstruction error per noise level.
+
+Real motions are noised to step t with fixed noise and denoised in one call of the
+canonical branch (and, when references are given, of the reference branch). A trained x0
+model is near 0 at small t, where x_t is almost x0, and rises towards the data variance at
+t = T-1, where x_t is almost pure noise. A flat curve means the network ignores the noise
+level: the first thing to check before blaming the amount of training.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .network import AMDNetwork
+from .schedule import DiffusionSchedule
+
+CHECK_TIMESTEPS = (0, 10, 50, 200, 500, 999)
+
+
+@dataclass(frozen=True)
+class CleanBatch:
+    """Real motions to reconstruct, normalised: motion (B, N, F), mask (B, N), text (B, 384)."""
+    motion: torch.Tensor
+    mask: torch.Tensor
+    text_emb: torch.Tensor
+    script_emb: torch.Tensor | None = None       # (B, S, 384)
+    script_mask: torch.Tensor | None = None      # (B, S)
+    reference: torch.Tensor | None = None        # (B, R, F)
+    reference_mask: torch.Tensor | None = None   # (B, R)
+
+
+@torch.inference_mode()
+def x0_errors(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch,
+              timesteps=CHECK_TIMESTEPS, seed: int = 0,
+              branch: str = "canonical") -> dict[int, float]:
+    """Mean squared x0 error over valid frames and features, per timestep."""
+    was_training = model.training
+    model.eval()
+    generator = torch.Generator().manual_seed(seed)
+    noise = torch.randn(batch.motion.shape, generator=generator)             # (B, N, F)
+    valid = batch.mask[..., None].float()                                    # (B, N, 1)
+    errors = {}
+    for t in timesteps:
+        t_batch = torch.full((batch.motion.shape[0],), int(t), dtype=torch.long)
+        x_t = schedule.add_noise(batch.motion, noise, t_batch)               # (B, N, F)
+        if branch == "canonical":
+            x0 = model.forward_canonical(x_t, t_batch, batch.text_emb, batch.mask)
+        elif branch == "reference":
+            x0 = model.forward_reference(x_t, t_batch, batch.text_emb, batch.mask,
+                                         batch.script_emb, batch.script_mask,
+                                         batch.reference, batch.reference_mask)
+        else:
+            raise ValueError(f"branch must be canonical or reference, got {branch!r}")
+        squared = (x0 - batch.motion) ** 2 * valid                           # (B, N, F)
+        errors[int(t)] = float(squared.sum() / (valid.sum() * batch.motion.shape[-1]))
+    model.train(was_training)
+    return errors
+
+
+def format_errors(errors: dict[int, float]) -> str:
+    return "  ".join(f"t={t}: {e:.4f}" for t, e in errors.items())

@@ -68,11 +68,13 @@ def _train(args) -> int:
     from .network import AMDConfig
     from .training import TrainConfig, database_references, train
     model = AMDConfig(latent_dim=args.latent, ff_dim=4 * args.latent, fusion_layers=args.layers,
-                      encoder_layers=max(1, args.layers // 2))
+                      encoder_layers=args.encoder_layers, frames_per_token=args.frames_per_token)
     config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          device=args.device, max_frames=args.max_frames,
-                         checkpoint_every=args.checkpoint_every)
+                         checkpoint_every=args.checkpoint_every, subset=args.subset,
+                         bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
+                         init_from=args.init)
     references = None
     if args.database:
         from .database import MotionDatabase
@@ -261,8 +263,19 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--steps", type=int, default=20000)
     tr.add_argument("--batch-size", type=int, default=32)
     tr.add_argument("--lr", type=float, default=1e-4)
+    tr.add_argument("--warmup", type=int, default=500, help="learning-rate warm-up steps")
     tr.add_argument("--latent", type=int, default=256)
-    tr.add_argument("--layers", type=int, default=4)
+    tr.add_argument("--layers", type=int, default=4, help="Fusion Block layers")
+    tr.add_argument("--encoder-layers", type=int, default=1, help="E_s and E_l layers each")
+    tr.add_argument("--frames-per-token", type=int, default=4)
+    tr.add_argument("--subset", type=int, default=0,
+                    help="train on the first N motions only (the sanity check)")
+    tr.add_argument("--bf16", action="store_true", help="bfloat16 autocast")
+    tr.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    tr.add_argument("--init", default=None,
+                    help="continue from this checkpoint's weights and step count when --out "
+                         "has no training state (e.g. assets/default_model: a fresh clone "
+                         "resumes the shipped model's run); its model config is used")
     tr.add_argument("--max-frames", type=int, default=196)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")

@@ -58,3 +58,18 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
         raise ValueError(f"{folder / 'config.json'}: bad schedule config ({error})") from None
     return Checkpoint(model, schedule, Normalizer(stats["mean"], stats["std"]),
                       config.get("info", {}))
+
+
+def export_checkpoint(source: str | Path, target: str | Path) -> None:
+    """Copy a checkpoint with its weights in float16: what the repository ships and what
+    ``train --init`` resumes from (half the size; loading upcasts to float32)."""
+    import shutil
+    from safetensors.torch import load_file, save_file
+    source, target = Path(source), Path(target)
+    load_checkpoint(source)  # refuse to ship what does not load
+    target.mkdir(parents=True, exist_ok=True)
+    state = load_file(str(source / "model.safetensors"))
+    save_file({k: v.half() if v.is_floating_point() else v for k, v in state.items()},
+              str(target / "model.safetensors"), metadata={"format": "amd"})
+    for name in ("config.json", "normalizer.safetensors"):
+        shutil.copyfile(source / name, target / name)

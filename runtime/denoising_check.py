@@ -60,3 +60,16 @@ def x0_errors(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch,
 
 def format_errors(errors: dict[int, float]) -> str:
     return "  ".join(f"t={t}: {e:.4f}" for t, e in errors.items())
+
+
+def held_out_batch(dataset, count: int, references=None) -> CleanBatch:
+    """The first ``count`` samples of a split (each motion's first window and caption),
+    with their caption and script embeddings and, when ``references`` is a ReferenceFn,
+    their reference motions: the same batch every call, so checkpoints compare."""
+    from .training import Batches
+    import random
+    count = min(count, len(dataset))
+    batches = Batches(dataset, references, max_scripts=16, subset=range(count))
+    made = batches.make(list(range(count)), random.Random(0), crop=False)
+    return CleanBatch(made["motion"], made["mask"], made["text_emb"], made["script_emb"],
+                      made["script_mask"], made["reference"], made["reference_mask"])

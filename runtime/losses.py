@@ -20,33 +20,54 @@ class LossWeights:
     joints: float = 1.0
     velocity: float = 1.0
     foot_contact: float = 1.0
+    # Per-timestep weight clamp(SNR(t), 1, snr_cap) on every term (0: uniform, as MDM).
+    # Truncated-SNR weighting (Salimans & Ho 2022, Sec. 4: max(SNR, 1) in x0 space) capped
+    # as in Min-SNR-γ (Hang et al. 2023, γ = 5): with uniform weights the large errors of
+    # the noisiest steps drown the small-t steps, and the network learns to read x_t
+    # (the copy that makes samples sharp and smooth at the end of sampling) very slowly.
+    snr_cap: float = 5.0
 
 
-def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of values (B, N, ...) over valid frames (B, N)."""
+def snr_weights(alphas_cumprod: torch.Tensor, t: torch.Tensor, cap: float) -> torch.Tensor:
+    """clamp(SNR(t), 1, cap) per sample (B,); ones when cap is 0."""
+    if not cap:
+        return torch.ones(t.shape, dtype=torch.float32, device=t.device)
+    ab = alphas_cumprod.to(t.device)[t]
+    return (ab / (1 - ab)).clamp(1.0, cap).float()                            # (B,)
+
+
+def masked_mean(values: torch.Tensor, mask: torch.Tensor,
+                sample_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean of values (B, N, ...) over valid frames (B, N), each sample weighted (B,)."""
     per_frame = values.reshape(values.shape[0], values.shape[1], -1).mean(-1)  # (B, N)
+    mask = mask.float()
+    if sample_weight is not None:
+        per_frame = per_frame * sample_weight[:, None]
     return (per_frame * mask).sum() / mask.sum().clamp(min=1)
 
 
 def diffusion_losses(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                      mean: torch.Tensor, std: torch.Tensor, weights: LossWeights,
-                     layout: FeatureLayout) -> dict[str, torch.Tensor]:
-    """pred, target (B, N, F) normalised; mask (B, N). Returns named terms and 'total'."""
-    terms = {"x0": masked_mean((pred - target) ** 2, mask)}
+                     layout: FeatureLayout,
+                     sample_weight: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """pred, target (B, N, F) normalised; mask (B, N); sample_weight (B,) from
+    ``snr_weights``. Returns named terms and 'total'."""
+    w = sample_weight
+    terms = {"x0": masked_mean((pred - target) ** 2, mask, w)}
     if weights.joints or weights.velocity or weights.foot_contact:
         joints_pred = recover_joints(pred * std + mean, layout)               # (B, N, J, 3)
         joints_true = recover_joints(target * std + mean, layout)
-        terms["joints"] = masked_mean((joints_pred - joints_true) ** 2, mask)
+        terms["joints"] = masked_mean((joints_pred - joints_true) ** 2, mask, w)
         pair = mask[:, 1:] & mask[:, :-1]                                      # (B, N-1)
         vel_pred = joints_pred[:, 1:] - joints_pred[:, :-1]                    # (B, N-1, J, 3)
         vel_true = joints_true[:, 1:] - joints_true[:, :-1]
-        terms["velocity"] = masked_mean((vel_pred - vel_true) ** 2, pair)
+        terms["velocity"] = masked_mean((vel_pred - vel_true) ** 2, pair, w)
         if layout.num_joints == HUMANML3D.num_joints:
             # Contact channels are (l_ankle, l_foot, r_ankle, r_foot), the joints' order here.
             feet = [*HUMANML3D.feet_left, *HUMANML3D.feet_right]
             contact = (target * std + mean)[:, :-1, layout.foot_contact] > 0.5  # (B, N-1, 4)
             foot_vel = vel_pred[:, :, feet]                                     # (B, N-1, 4, 3)
-            terms["foot_contact"] = masked_mean((foot_vel * contact[..., None]) ** 2, pair)
+            terms["foot_contact"] = masked_mean((foot_vel * contact[..., None]) ** 2, pair, w)
     total = sum(getattr(weights, name) * value for name, value in terms.items())
     terms["total"] = total
     return terms

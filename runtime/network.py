@@ -5,22 +5,31 @@ Shapes follow the project's convention: motion ``x_t (B, N, F)`` normalised feat
 reference motion ``ref (B, R, F)`` with ``ref_mask (B, R)``, ``mask (B, N)``; masks are True
 where valid.
 
-Paper, Fig. 2 and Sec. 3.2:
+Paper, Fig. 2 and Sec. 3.2, in the network's terms:
 * ``F_t`` projects (text, timestep) to tokens: ``z_tk^l`` from c_l and t, ``z_tk^s`` from
   each script of c_s and t.
-* Branch A (canonical, p_theta1): ``F_l^1(x_t)`` frame tokens after ``z_tk^l``, positional
+* Branch A (canonical, p_theta1): ``F_l^1(x_t)`` motion tokens after ``z_tk^l``, positional
   encoding, into the Fusion Block.
 * Branch B (reference, p_theta2): ``E_s`` encodes [z_tk^s ; F_s(m)] into decomposed-text
   and reference-action features; ``E_l`` encodes [z_tk^l ; F_l^2(x_t)] into canonical-text
   and diffused-motion features; cross-attention from the diffused-motion features (query)
   to the reference-action features (key/value) is added to the motion features; all of it,
   with positional and token-type embeddings, goes into the Fusion Block.
-* The Fusion Block is Transformer encoder layers (residual connections inside each layer).
-  The figure draws one Fusion Block fed by both branches, so it is shared: theta1 and
-  theta2 differ in their input encoders, and the canonical data also trains the block the
-  reference branch uses. A branch embedding tells the block which branch it serves.
-* Unconditional text (classifier-free guidance) is a learned null embedding, so ``∅`` is a
-  real input the model was trained on rather than zeros it never saw.
+* The Fusion Block is shared by both branches (the figure draws one block fed by both); a
+  branch embedding tells it which branch it serves.
+* Unconditional text (classifier-free guidance) is a learned null embedding.
+
+What changed from the session-1 network (``network_v1``), and why — that network learned
+too little per CPU-hour to leave the "predict the mean" regime (x0 error flat in t):
+* **Several frames per token** (``frames_per_token``, 4; references 8): 49 motion tokens
+  and 25 reference tokens for a 196-frame window instead of 196 + 196, so a training step
+  costs about a fifth. Each token's frames are read and written by one linear map, which
+  also makes a token's frames move together instead of flickering independently.
+* **AdaLN-Zero conditioning** (Peebles & Xie 2023, DiT, Sec. 3.2): the timestep, caption
+  and branch modulate every block (shift, scale, gate from one vector), instead of the
+  network having to route them from one token by attention. DiT measured adaLN-Zero the
+  best of its conditioning variants per unit of compute; blocks start as the identity.
+* The ``z_tk`` tokens stay in the sequences, so the paper's token structure is unchanged.
 """
 from __future__ import annotations
 
@@ -30,9 +39,10 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -43,10 +53,12 @@ class AMDConfig:
     num_heads: int = 4
     ff_dim: int = 1024
     fusion_layers: int = 4          # the shared Fusion Block
-    encoder_layers: int = 2         # E_s and E_l each
-    dropout: float = 0.1
+    encoder_layers: int = 1         # E_s and E_l each
+    dropout: float = 0.0            # under-trained, not over-fitted: no dropout by default
     max_frames: int = 196           # longest window (motion and reference)
     max_scripts: int = 16
+    frames_per_token: int = 4       # motion frames read and written by one token
+    reference_frames_per_token: int = 8
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -60,13 +72,6 @@ class AMDConfig:
         return cls(**data)
 
 
-def _encoder(config: AMDConfig, layers: int) -> nn.TransformerEncoder:
-    layer = nn.TransformerEncoderLayer(config.latent_dim, config.num_heads, config.ff_dim,
-                                       config.dropout, activation="gelu", batch_first=True,
-                                       norm_first=True)
-    return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
-
-
 def sinusoidal(positions: torch.Tensor, dim: int) -> torch.Tensor:
     """Transformer sinusoids for integer or real positions (...,) -> (..., dim)."""
     half = dim // 2
@@ -75,8 +80,76 @@ def sinusoidal(positions: torch.Tensor, dim: int) -> torch.Tensor:
     return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """x (B, L, D) shifted and scaled per sample by (B, D) vectors."""
+    return x * (1 + scale[:, None]) + shift[:, None]
+
+
+def patchify(x: torch.Tensor, mask: torch.Tensor, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frames (B, N, F) -> tokens (B, M, frames * (F + 1)), M = ceil(N / frames).
+
+    Each frame carries its validity as one more channel, so a token half past the end of
+    a motion knows which of its frames are real; invalid frames are zeroed. A token is
+    valid when any of its frames is."""
+    b, n, _ = x.shape
+    m = -(-n // frames)
+    valid = mask[..., None].to(x.dtype)                                        # (B, N, 1)
+    x = torch.cat([x * valid, valid], dim=-1)                                  # (B, N, F+1)
+    x = F.pad(x, (0, 0, 0, m * frames - n))                                    # (B, M*p, F+1)
+    token_valid = F.pad(mask, (0, m * frames - n)).reshape(b, m, frames).any(-1)  # (B, M)
+    return x.reshape(b, m, -1), token_valid                                    # (B, M, p*(F+1))
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block with adaLN-Zero modulation (DiT); self-attention, or
+    cross-attention to ``context`` when given."""
+
+    def __init__(self, config: AMDConfig, cross: bool = False):
+        super().__init__()
+        d = config.latent_dim
+        self.heads, self.dropout, self.cross = config.num_heads, config.dropout, cross
+        self.norm1 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.query = nn.Linear(d, d)
+        self.key_value = nn.Linear(d, 2 * d)
+        self.out = nn.Linear(d, d)
+        self.norm2 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.mlp = nn.Sequential(nn.Linear(d, config.ff_dim), nn.GELU(approximate="tanh"),
+                                 nn.Dropout(config.dropout), nn.Linear(config.ff_dim, d))
+        self.modulation = nn.Linear(d, 6 * d)
+        nn.init.zeros_(self.modulation.weight)  # adaLN-Zero: the block starts as identity
+        nn.init.zeros_(self.modulation.bias)
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor, keys_valid: torch.Tensor,
+                context: torch.Tensor | None = None) -> torch.Tensor:
+        """x (B, L, D), c (B, D), keys_valid (B, K) over x (or over ``context`` (B, K, D))."""
+        b, length, d = x.shape
+        h = self.heads
+        shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(F.silu(c)).chunk(6, -1)
+        normed = modulate(self.norm1(x), shift1, scale1)                       # (B, L, D)
+        source = normed if context is None else context
+        q = self.query(normed).view(b, length, h, d // h).transpose(1, 2)      # (B, H, L, d)
+        k, v = self.key_value(source).view(b, source.shape[1], 2, h, d // h).permute(2, 0, 3, 1, 4)
+        attended = F.scaled_dot_product_attention(
+            q, k, v, attn_mask=keys_valid[:, None, None, :],
+            dropout_p=self.dropout if self.training else 0.0)                 # (B, H, L, d)
+        attended = attended.transpose(1, 2).reshape(b, length, d)              # (B, L, D)
+        x = x + gate1[:, None] * self.out(attended)
+        return x + gate2[:, None] * self.mlp(modulate(self.norm2(x), shift2, scale2))
+
+
+class Stack(nn.Module):
+    def __init__(self, config: AMDConfig, layers: int):
+        super().__init__()
+        self.blocks = nn.ModuleList(Block(config) for _ in range(layers))
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        for block in self.blocks:
+            x = block(x, c, valid)
+        return x
+
+
 class TokenProjection(nn.Module):
-    """F_t: (text embedding, timestep) -> token."""
+    """F_t: (text embedding, timestep) -> token; also the per-sample conditioning vector."""
 
     def __init__(self, config: AMDConfig):
         super().__init__()
@@ -101,23 +174,26 @@ class AMDNetwork(nn.Module):
     def __init__(self, config: AMDConfig = AMDConfig()):
         super().__init__()
         self.config = config
-        d = config.latent_dim
-        self.tokens = TokenProjection(config)                       # F_t
-        self.null_text = nn.Parameter(torch.zeros(config.text_dim))  # c_l = ∅
-        self.motion_in_a = nn.Linear(config.feature_dim, d)          # F_l^1
-        self.motion_in_b = nn.Linear(config.feature_dim, d)          # F_l^2
-        self.reference_in = nn.Linear(config.feature_dim, d)         # F_s
-        self.encode_scripts = _encoder(config, config.encoder_layers)  # E_s
-        self.encode_canonical = _encoder(config, config.encoder_layers)  # E_l
-        self.cross = nn.MultiheadAttention(d, config.num_heads, dropout=config.dropout,
-                                           batch_first=True)
-        self.cross_norm = nn.LayerNorm(d)
+        d, p, pr = config.latent_dim, config.frames_per_token, config.reference_frames_per_token
+        width = config.feature_dim + 1                                 # features + validity
+        self.tokens = TokenProjection(config)                          # F_t
+        self.null_text = nn.Parameter(torch.zeros(config.text_dim))     # c_l = ∅
+        self.motion_in_a = nn.Linear(p * width, d)                      # F_l^1
+        self.motion_in_b = nn.Linear(p * width, d)                      # F_l^2
+        self.reference_in = nn.Linear(pr * width, d)                    # F_s
+        self.encode_scripts = Stack(config, config.encoder_layers)      # E_s
+        self.encode_canonical = Stack(config, config.encoder_layers)    # E_l
+        self.cross = Block(config, cross=True)
         self.token_type = nn.Embedding(4, d)
         self.branch = nn.Embedding(2, d)
         self.script_index = nn.Embedding(config.max_scripts, d)
-        self.fusion = _encoder(config, config.fusion_layers)         # the Fusion Block
-        self.out_norm = nn.LayerNorm(d)
-        self.motion_out = nn.Linear(d, config.feature_dim)
+        self.fusion = Stack(config, config.fusion_layers)               # the Fusion Block
+        self.out_norm = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.out_modulation = nn.Linear(d, 2 * d)
+        self.motion_out = nn.Linear(d, p * config.feature_dim)
+        for layer in (self.out_modulation, self.motion_out):            # DiT's zero final layer
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
 
     # ------------------------------------------------------------------ helpers
     def text_or_null(self, text_emb: torch.Tensor, drop: torch.Tensor | None) -> torch.Tensor:
@@ -126,17 +202,27 @@ class AMDNetwork(nn.Module):
             return text_emb
         return torch.where(drop[:, None], self.null_text.expand_as(text_emb), text_emb)
 
-    def _frames(self, n: int, device) -> torch.Tensor:
-        return sinusoidal(torch.arange(n, device=device), self.config.latent_dim)  # (N, D)
+    def _positions(self, tokens: int, frames_per_token: int, device) -> torch.Tensor:
+        """Sinusoids at each token's centre on the motion tokens' time axis, so reference
+        tokens (more frames each) line up with the motion frames they were laid out for."""
+        centre = (torch.arange(tokens, device=device) + 0.5) * frames_per_token
+        return sinusoidal(centre / self.config.frames_per_token, self.config.latent_dim)  # (M, D)
 
-    def _typed(self, tokens: torch.Tensor, kind: int) -> torch.Tensor:
-        return tokens + self.token_type.weight[kind]
+    def _motion_tokens(self, stem: nn.Linear, x_t: torch.Tensor, mask: torch.Tensor):
+        p = self.config.frames_per_token
+        tokens, valid = patchify(x_t, mask, p)                                 # (B, M, p*(F+1))
+        tokens = stem(tokens) + self._positions(tokens.shape[1], p, x_t.device)  # (B, M, D)
+        return tokens + self.token_type.weight[self.TYPE_MOTION], valid
 
-    def _fuse(self, sequence: torch.Tensor, valid: torch.Tensor, branch: int,
-              motion_slice: slice) -> torch.Tensor:
-        sequence = sequence + self.branch.weight[branch]
-        out = self.fusion(sequence, src_key_padding_mask=~valid)                # (B, L, D)
-        return self.motion_out(self.out_norm(out[:, motion_slice]))            # (B, N, F)
+    def _condition(self, t_token: torch.Tensor, text_emb: torch.Tensor, branch: int):
+        return t_token + self.tokens.text(text_emb) + self.branch.weight[branch]  # (B, D)
+
+    def _decode(self, motion: torch.Tensor, c: torch.Tensor, frames: int) -> torch.Tensor:
+        """Motion tokens (B, M, D) -> x0 (B, frames, F)."""
+        shift, scale = self.out_modulation(F.silu(c)).chunk(2, -1)
+        out = self.motion_out(modulate(self.out_norm(motion), shift, scale))    # (B, M, p*F)
+        b = out.shape[0]
+        return out.reshape(b, -1, self.config.feature_dim)[:, :frames]         # (B, N, F)
 
     # ------------------------------------------------------------------ branches
     def forward_canonical(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,
@@ -144,12 +230,13 @@ class AMDNetwork(nn.Module):
         """G_A(x_t, c_l, t) -> x0 (B, N, F)."""
         b, n, _ = x_t.shape
         t_token = self.tokens.timestep(t)                                      # (B, D)
-        text = self._typed(self.tokens(text_emb, t_token), self.TYPE_TEXT)[:, None]  # (B, 1, D)
-        motion = self.motion_in_a(x_t) + self._frames(n, x_t.device)            # (B, N, D)
-        motion = self._typed(motion, self.TYPE_MOTION)
-        sequence = torch.cat([text, motion], dim=1)                            # (B, 1+N, D)
-        valid = torch.cat([mask.new_ones(b, 1), mask], dim=1)                  # (B, 1+N)
-        return self._fuse(sequence, valid, 0, slice(1, None))
+        c = self._condition(t_token, text_emb, 0)                              # (B, D)
+        text = (self.tokens(text_emb, t_token) + self.token_type.weight[self.TYPE_TEXT])[:, None]
+        motion, motion_valid = self._motion_tokens(self.motion_in_a, x_t, mask)  # (B, M, D)
+        sequence = torch.cat([text, motion], dim=1)                            # (B, 1+M, D)
+        valid = torch.cat([motion_valid.new_ones(b, 1), motion_valid], dim=1)  # (B, 1+M)
+        out = self.fusion(sequence, c, valid)
+        return self._decode(out[:, 1:], c, n)
 
     def forward_reference(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,
                           mask: torch.Tensor, script_emb: torch.Tensor,
@@ -157,54 +244,61 @@ class AMDNetwork(nn.Module):
                           ref_mask: torch.Tensor) -> torch.Tensor:
         """G_B(x_t, c_l, c_s, m, t) -> x0 (B, N, F)."""
         b, n, _ = x_t.shape
-        s, r = script_emb.shape[1], ref.shape[1]
+        s = script_emb.shape[1]
         if s > self.config.max_scripts:
             raise ValueError(f"{s} scripts exceed the model's {self.config.max_scripts}")
         t_token = self.tokens.timestep(t)                                      # (B, D)
+        c = self._condition(t_token, text_emb, 1)                              # (B, D)
         # E_s over [z_tk^s ; F_s(m)]: decomposed-text and reference-action features.
-        scripts = self.tokens(script_emb, t_token) + self.script_index.weight[:s]  # (B, S, D)
-        scripts = self._typed(scripts, self.TYPE_SCRIPT)
-        reference = self._typed(self.reference_in(ref) + self._frames(r, ref.device),
-                                self.TYPE_REFERENCE)                           # (B, R, D)
-        # A sample whose references were dropped keeps one (zero) valid token, so the
-        # attention below never sees an all-masked row.
-        ref_valid = ref_mask.clone()
-        ref_valid[:, 0] |= ~ref_mask.any(dim=1)
+        scripts = (self.tokens(script_emb, t_token) + self.script_index.weight[:s]
+                   + self.token_type.weight[self.TYPE_SCRIPT])                 # (B, S, D)
+        pr = self.config.reference_frames_per_token
+        reference, ref_valid = patchify(ref, ref_mask, pr)                     # (B, R', pr*(F+1))
+        positions = self._positions(reference.shape[1], pr, ref.device)        # (R', D)
+        reference = (self.reference_in(reference) + positions
+                     + self.token_type.weight[self.TYPE_REFERENCE])            # (B, R', D)
+        # A sample whose references (or scripts) were dropped keeps one (zero) valid token,
+        # so no attention row is all masked.
+        ref_valid = ref_valid.clone()
+        ref_valid[:, 0] |= ~ref_valid.any(dim=1)
         script_valid = script_mask.clone()
         script_valid[:, 0] |= ~script_mask.any(dim=1)
-        encoded = self.encode_scripts(torch.cat([scripts, reference], dim=1),
-                                      src_key_padding_mask=~torch.cat([script_valid, ref_valid], 1))
-        scripts, reference = encoded[:, :s], encoded[:, s:]                    # (B,S,D) (B,R,D)
+        encoded = self.encode_scripts(torch.cat([scripts, reference], dim=1), c,
+                                      torch.cat([script_valid, ref_valid], dim=1))
+        scripts, reference = encoded[:, :s], encoded[:, s:]                    # (B,S,D) (B,R',D)
         # E_l over [z_tk^l ; F_l^2(x_t)]: canonical-text and diffused-motion features.
-        text = self._typed(self.tokens(text_emb, t_token), self.TYPE_TEXT)[:, None]  # (B, 1, D)
-        motion = self._typed(self.motion_in_b(x_t) + self._frames(n, x_t.device),
-                             self.TYPE_MOTION)                                 # (B, N, D)
-        text_valid = mask.new_ones(b, 1)
-        encoded = self.encode_canonical(torch.cat([text, motion], dim=1),
-                                        src_key_padding_mask=~torch.cat([text_valid, mask], 1))
-        text, motion = encoded[:, :1], encoded[:, 1:]                          # (B,1,D) (B,N,D)
-        # Cross-attention: diffused motion (query) to reference action (key/value).
-        attended, _ = self.cross(self.cross_norm(motion), reference, reference,
-                                 key_padding_mask=~ref_valid, need_weights=False)
-        motion = motion + attended                                             # (B, N, D)
-        frames = self._frames(max(n, r), x_t.device)
-        sequence = torch.cat([scripts, reference + frames[:r], text, motion + frames[:n]], 1)
-        valid = torch.cat([script_valid, ref_valid, text_valid, mask], dim=1)  # (B, S+R+1+N)
-        start = s + r + 1
-        return self._fuse(sequence, valid, 1, slice(start, start + n))
+        text = (self.tokens(text_emb, t_token) + self.token_type.weight[self.TYPE_TEXT])[:, None]
+        motion, motion_valid = self._motion_tokens(self.motion_in_b, x_t, mask)  # (B, M, D)
+        text_valid = motion_valid.new_ones(b, 1)
+        encoded = self.encode_canonical(torch.cat([text, motion], dim=1), c,
+                                        torch.cat([text_valid, motion_valid], dim=1))
+        text, motion = encoded[:, :1], encoded[:, 1:]                          # (B,1,D) (B,M,D)
+        # Cross-attention: diffused motion (query) to reference action (key/value), added.
+        motion = self.cross(motion, c, ref_valid, context=reference)           # (B, M, D)
+        m = motion.shape[1]
+        sequence = torch.cat([scripts, reference + positions, text,
+                              motion + self._positions(m, self.config.frames_per_token,
+                                                       x_t.device)], dim=1)
+        valid = torch.cat([script_valid, ref_valid, text_valid, motion_valid], dim=1)
+        out = self.fusion(sequence, c, valid)                                  # (B, S+R'+1+M, D)
+        return self._decode(out[:, -m:], c, n)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,
                 mask: torch.Tensor, use_reference: torch.Tensor, script_emb: torch.Tensor,
                 script_mask: torch.Tensor, ref: torch.Tensor, ref_mask: torch.Tensor) -> torch.Tensor:
         """The training mixture: sample i goes through B where ``use_reference[i]``, else A."""
-        out = torch.zeros_like(x_t)
         a, b = (~use_reference).nonzero()[:, 0], use_reference.nonzero()[:, 0]
+        parts = []
         if len(a):
-            out = out.index_put((a,), self.forward_canonical(x_t[a], t[a], text_emb[a], mask[a]))
+            parts.append((a, self.forward_canonical(x_t[a], t[a], text_emb[a], mask[a])))
         if len(b):
-            out = out.index_put((b,), self.forward_reference(
+            parts.append((b, self.forward_reference(
                 x_t[b], t[b], text_emb[b], mask[b], script_emb[b], script_mask[b], ref[b],
-                ref_mask[b]))
+                ref_mask[b])))
+        # Under autocast the branches answer in bfloat16: the output takes their dtype.
+        out = x_t.new_zeros(x_t.shape, dtype=parts[0][1].dtype)                # (B, N, F)
+        for index, values in parts:
+            out = out.index_put((index,), values)
         return out
 
     # ------------------------------------------------------------------ checkpoints
@@ -220,7 +314,8 @@ class AMDNetwork(nn.Module):
 
     @classmethod
     def load(cls, folder: str | Path, device: str = "cpu") -> tuple["AMDNetwork", dict]:
-        """Strict load of ``config.json`` + ``model.safetensors``; clear errors otherwise."""
+        """Strict load of ``config.json`` + ``model.safetensors``; clear errors otherwise.
+        Weights stored in float16 (the shipped model) are upcast to float32."""
         from safetensors import SafetensorError
         from safetensors.torch import load_file
         folder = Path(folder)
@@ -232,14 +327,19 @@ class AMDNetwork(nn.Module):
             config = json.loads(config_path.read_text())
         except json.JSONDecodeError as error:
             raise ValueError(f"{config_path} is not valid JSON ({error.msg})") from None
-        if config.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"{config_path}: checkpoint format {config.get('format_version')!r}, "
+        version = config.get("format_version")
+        if version == 1:
+            from .network_v1 import AMDNetwork as LegacyNetwork
+            return LegacyNetwork.load(folder, device)
+        if version != FORMAT_VERSION:
+            raise ValueError(f"{config_path}: checkpoint format {version!r}, "
                              f"this code reads format {FORMAT_VERSION}")
         model = cls(AMDConfig.from_dict(config["model"]))
         try:
             state = load_file(str(weights), device=device)
         except (SafetensorError, OSError) as error:
             raise ValueError(f"{weights} is corrupt ({error})") from None
+        state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
         try:
             model.load_state_dict(state, strict=True)
         except RuntimeError as error:

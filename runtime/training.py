@@ -29,7 +29,7 @@ from torch import nn
 
 from .checkpoint import save_checkpoint
 from .dataset import MotionDataset
-from .losses import LossWeights, diffusion_losses
+from .losses import LossWeights, diffusion_losses, snr_weights
 from .network import AMDConfig, AMDNetwork
 from .schedule import DiffusionSchedule, ScheduleConfig
 from .text_encoder import shared_encoder
@@ -50,7 +50,8 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 0.01
     grad_clip: float = 1.0
-    ema_decay: float = 0.999
+    warmup_steps: int = 500          # linear learning-rate warm-up, then constant
+    ema_decay: float = 0.999         # reached after the EMA's own warm-up (see ema_decay_at)
     reference_share: float = 0.5     # share of samples routed to branch B
     cond_drop: float = 0.1           # c_l = ∅
     reference_drop: float = 0.05     # c_s and m dropped too (branch B)
@@ -60,6 +61,11 @@ class TrainConfig:
     log_every: int = 50
     checkpoint_every: int = 1000
     eval_samples: int = 32           # fixed evaluation batch size (0: none)
+    check_samples: int = 32          # held-out motions for the x0 check per checkpoint (0: none)
+    subset: int = 0                  # train on the first N motions only (the sanity check)
+    bf16: bool = False               # bfloat16 autocast for the forward pass (CPU AMX, GPUs)
+    threads: int = 0                 # torch intra-op threads (0: torch's default)
+    init_from: str | None = None     # checkpoint to continue from when out_dir has no state
     device: str = "auto"
 
     def to_dict(self) -> dict:
@@ -120,12 +126,13 @@ class Batches:
     """Turns dataset entries into padded tensors with text embeddings and references."""
 
     def __init__(self, dataset: MotionDataset, reference_fn: ReferenceFn | None,
-                 max_scripts: int):
+                 max_scripts: int, subset=None):
         self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
         self.decomposed = decomposed_scripts(dataset)
         encoder = shared_encoder()
-        texts = {e[2].caption for e in dataset.entries}
-        texts |= {s for i in range(len(dataset.entries)) for s in self.scripts_of(i)}
+        indices = range(len(dataset.entries)) if subset is None else subset
+        texts = {dataset.entries[i][2].caption for i in indices}
+        texts |= {s for i in indices for s in self.scripts_of(i)}
         ordered = sorted(texts)
         self.embedding = dict(zip(ordered, encoder.encode(ordered)))
 
@@ -134,8 +141,11 @@ class Batches:
         scripts = record.scripts or self.decomposed.get(record.caption) or (record.caption,)
         return tuple(scripts)[: self.max_scripts]
 
-    def make(self, indices: list[int], rng: random.Random) -> dict[str, torch.Tensor]:
-        samples = [self.dataset.random_window(i, rng) for i in indices]
+    def make(self, indices: list[int], rng: random.Random,
+             crop: bool = True) -> dict[str, torch.Tensor]:
+        """Padded tensors for ``indices``: random windows, or each motion's first (crop=False)."""
+        samples = [self.dataset.random_window(i, rng) if crop else self.dataset[i]
+                   for i in indices]
         n = max(s.length for s in samples)
         feature_dim = self.dataset.layout.dim
         b = len(samples)
@@ -216,6 +226,43 @@ def fixed_batch_loss(model: AMDNetwork, batches: Batches, schedule: DiffusionSch
     return float(terms["total"])
 
 
+def ema_decay_at(updates: int, decay: float) -> float:
+    """The EMA's decay after ``updates`` updates: (1 + n) / (10 + n), capped at ``decay``.
+    Without this warm-up a decay of 0.999 still holds a third of the initial (random)
+    weights after 1,000 steps; with it the average follows the early, fast-moving weights
+    and reaches the full decay after about 9,000 updates."""
+    return min(decay, (1 + updates) / (10 + updates))
+
+
+class EMA(nn.Module):
+    """Exponential moving average of a model's weights (state keys as AveragedModel's:
+    ``module.*`` and ``n_averaged``)."""
+
+    def __init__(self, model: nn.Module, decay: float):
+        super().__init__()
+        import copy
+        self.module = copy.deepcopy(model).eval().requires_grad_(False)
+        self.register_buffer("n_averaged", torch.tensor(0, dtype=torch.long))
+        self.decay = decay
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        decay = ema_decay_at(int(self.n_averaged), self.decay)
+        for average, current in zip(self.module.state_dict().values(),
+                                    model.state_dict().values()):
+            if average.is_floating_point():
+                average.lerp_(current.detach(), 1 - decay)
+            else:
+                average.copy_(current)
+        self.n_averaged += 1
+
+
+def _learning_rate(config: "TrainConfig", step: int) -> float:
+    if config.warmup_steps <= 0:
+        return config.lr
+    return config.lr * min(1.0, (step + 1) / config.warmup_steps)
+
+
 def _distributed() -> tuple[int, int]:
     if "RANK" in os.environ and "WORLD_SIZE" in os.environ:
         import torch.distributed as dist
@@ -226,16 +273,19 @@ def _distributed() -> tuple[int, int]:
 
 
 def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
-                         optimizer: torch.optim.Optimizer, step: int) -> None:
-    """Resumable state without pickle: tensors in safetensors, the rest in JSON."""
+                         optimizer: torch.optim.Optimizer, step: int,
+                         seconds: float = 0.0) -> None:
+    """Resumable state without pickle: tensors in safetensors, the rest in JSON.
+    ``seconds`` is the training wall time over every run so far (CPU-hours across sessions)."""
     from safetensors.torch import save_file
     folder.mkdir(parents=True, exist_ok=True)
     save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
               str(folder / "model.safetensors"))
-    # The whole AveragedModel: its n_averaged counter decides how the next update mixes.
+    # The whole EMA: its n_averaged counter decides how the next update mixes.
     save_file({k: v.detach().cpu().contiguous() for k, v in ema.state_dict().items()},
               str(folder / "ema.safetensors"))
-    tensors, meta = {}, {"step": step, "param_groups": [], "state_steps": {}}
+    tensors, meta = {}, {"step": step, "seconds": seconds, "param_groups": [],
+                         "state_steps": {}}
     for group in optimizer.param_groups:
         meta["param_groups"].append({k: v for k, v in group.items() if k != "params"})
     positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
@@ -252,7 +302,7 @@ def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
 
 
 def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
-                         optimizer: torch.optim.Optimizer, device) -> int:
+                         optimizer: torch.optim.Optimizer, device) -> tuple[int, float]:
     from safetensors.torch import load_file
     model.load_state_dict(load_file(str(folder / "model.safetensors"), device=str(device)))
     ema.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
@@ -270,12 +320,11 @@ def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
     optimizer.load_state_dict({"state": state, "param_groups": [
         {**g, "params": [positions[id(p)] for p in group["params"]]}
         for g, group in zip(meta["param_groups"], optimizer.param_groups)]})
-    return int(meta["step"])
+    return int(meta["step"]), float(meta.get("seconds", 0.0))
 
 
 def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
           progress: bool = True, resume: bool = True) -> TrainResult:
-    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
     from tqdm import tqdm
 
     rank, world = _distributed()
@@ -283,14 +332,23 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
     out = Path(config.out_dir)
+    if config.threads:
+        torch.set_num_threads(config.threads)
     dataset = MotionDataset(config.dataset, "train", min_length=config.min_frames,
                             max_length=config.max_frames)
     if len(dataset) == 0:
         raise ValueError(f"{config.dataset}: the train split has no motions")
+    if config.subset:
+        dataset.entries = dataset.entries[:config.subset]
     model_config = replace(config.model, feature_dim=dataset.layout.dim)
+    initial = None
+    if config.init_from and not (resume and (out / "train_state" / "state.json").is_file()):
+        from .checkpoint import load_checkpoint
+        initial = load_checkpoint(config.init_from)
+        model_config = initial.model.config
     torch.manual_seed(config.seed)
     model = AMDNetwork(model_config).to(device)
-    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay))
+    ema = EMA(model, config.ema_decay)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
                                   weight_decay=config.weight_decay)
     schedule = DiffusionSchedule(config.schedule)
@@ -298,10 +356,19 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     mean = torch.as_tensor(dataset.normalizer.mean, device=device)
     std = torch.as_tensor(dataset.normalizer.std, device=device)
 
-    start = 0
+    start, earlier_seconds = 0, 0.0
+    if initial is not None:
+        # The shipped checkpoint holds EMA weights only (what a commit can afford): they
+        # seed both the model and its average; the optimizer restarts, and the learning-
+        # rate warm-up eases it in again.
+        model.load_state_dict(initial.model.state_dict())
+        ema = EMA(model, config.ema_decay)
+        start = int(initial.info.get("steps", 0))
+        earlier_seconds = float(initial.info.get("train_seconds", 0.0))
+        ema.n_averaged.fill_(start)
     state_dir = out / "train_state"
     if resume and (state_dir / "state.json").is_file():
-        start = _load_training_state(state_dir, model, ema, optimizer, device)
+        start, earlier_seconds = _load_training_state(state_dir, model, ema, optimizer, device)
     trainable: nn.Module = model
     if world > 1:
         trainable = nn.parallel.DistributedDataParallel(
@@ -309,10 +376,12 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
             find_unused_parameters=True)
 
     log_path = out / "loss.csv"
+    check = None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         if start == 0 or not log_path.is_file():
             log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds\n")
+        check = _x0_check(config, dataset, reference_fn)
     result = TrainResult(start)
     if config.eval_samples and rank == 0:
         result.initial_eval_loss = fixed_batch_loss(model, batches, schedule, config.eval_samples,
@@ -335,15 +404,19 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         text = model.text_or_null(batch["text_emb"], drop_text | drop_refs)
         script_mask = batch["script_mask"] & ~drop_refs[:, None]
         ref_mask = batch["reference_mask"] & ~drop_refs[:, None]
-        pred = trainable(x_t, t, text, batch["mask"], use_reference, batch["script_emb"],
-                         script_mask, batch["reference"] * ref_mask[..., None], ref_mask)
-        terms = diffusion_losses(pred, batch["motion"], batch["mask"], mean, std,
-                                 config.losses, dataset.layout)
+        for group in optimizer.param_groups:
+            group["lr"] = _learning_rate(config, step - (start if initial is not None else 0))
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.bf16):
+            pred = trainable(x_t, t, text, batch["mask"], use_reference, batch["script_emb"],
+                             script_mask, batch["reference"] * ref_mask[..., None], ref_mask)
+        weight = snr_weights(schedule.alphas_cumprod, t, config.losses.snr_cap)  # (B,)
+        terms = diffusion_losses(pred.float(), batch["motion"], batch["mask"], mean, std,
+                                 config.losses, dataset.layout, weight)
         optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()
         nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         optimizer.step()
-        ema.update_parameters(model)
+        ema.update(model)
         loss = float(terms["total"].detach())
         if not math.isfinite(loss):
             raise FloatingPointError(f"training diverged at step {step} (loss {loss})")
@@ -356,9 +429,13 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                     row = [step + 1] + [f"{float(terms[k].detach()) if k in terms else 0.0:.6f}"
                                         for k in ("total", "x0", "joints", "velocity",
                                                   "foot_contact")]
-                    handle.write(",".join(map(str, row)) + f",{time.time() - began:.1f}\n")
+                    handle.write(",".join(map(str, row))
+                                 + f",{earlier_seconds + time.time() - began:.1f}\n")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
-                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config)
+                seconds = earlier_seconds + time.time() - began
+                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config, seconds)
+                if check is not None:
+                    _log_x0_check(out, ema.module, schedule, check, step + 1, seconds)
     result.seconds = time.time() - began
     if config.eval_samples and rank == 0:
         result.final_eval_loss = fixed_batch_loss(ema.module, batches, schedule,
@@ -370,12 +447,43 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     return result
 
 
+def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):
+    """The held-out batch the x0 check scores at every checkpoint (val split), or None."""
+    from .denoising_check import held_out_batch
+    if not config.check_samples:
+        return None
+    try:
+        held_out = MotionDataset(config.dataset, "val", min_length=config.min_frames,
+                                 max_length=config.max_frames)
+    except FileNotFoundError:
+        return None
+    if len(held_out) == 0:
+        return None
+    return held_out_batch(held_out, config.check_samples, reference_fn)
+
+
+def _log_x0_check(out: Path, model: AMDNetwork, schedule: DiffusionSchedule, batch,
+                  step: int, seconds: float) -> None:
+    """One row per checkpoint in x0_check.csv: the EMA model's x0 error on held-out motions
+    at each check timestep, canonical and reference branch."""
+    from .denoising_check import CHECK_TIMESTEPS, x0_errors
+    path = out / "x0_check.csv"
+    if not path.is_file():
+        path.write_text("step,seconds,branch," + ",".join(f"t{t}" for t in CHECK_TIMESTEPS)
+                        + "\n")
+    with open(path, "a") as handle:
+        for branch in ("canonical", "reference"):
+            errors = x0_errors(model, schedule, batch, CHECK_TIMESTEPS, branch=branch)
+            handle.write(f"{step},{seconds:.1f},{branch},"
+                         + ",".join(f"{errors[t]:.5f}" for t in CHECK_TIMESTEPS) + "\n")
+
+
 def _write_outputs(out: Path, model, ema, optimizer, step: int, dataset: MotionDataset,
-                   config: TrainConfig) -> None:
-    _save_training_state(out / "train_state", model, ema, optimizer, step)
+                   config: TrainConfig, seconds: float = 0.0) -> None:
+    _save_training_state(out / "train_state", model, ema, optimizer, step, seconds)
     world = int(os.environ.get("WORLD_SIZE", 1))
-    info = {"steps": step, "world_size": world, "dataset": str(config.dataset),
-            "train": config.to_dict()}
+    info = {"steps": step, "train_seconds": round(seconds, 1), "world_size": world,
+            "dataset": str(config.dataset), "train": config.to_dict()}
     save_checkpoint(out / "model", ema.module, dataset.normalizer, config.schedule, info)
     plot_losses(out / "loss.csv", out / "loss.png")
 

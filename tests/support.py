@@ -75,3 +75,20 @@ class Recorder:
         module, name = idname.split(".")
         assert hasattr(getattr(bpy.ops, module), name), f"no operator {idname}"
         self.log["operators"].append(idname)
+
+
+def untrained_network(config, seed: int = 0):
+    """An AMD network whose output depends on every input from the start.
+
+    The network initialises adaLN-Zero style (DiT): gates and the output layer are zero,
+    so an untrained model answers 0 whatever it is given. Tests that check what reaches a
+    branch, or that sampling moves, fill those zeros with small random weights."""
+    import torch
+    from runtime.network import AMDNetwork
+    torch.manual_seed(seed)
+    model = AMDNetwork(config)
+    with torch.no_grad():
+        for parameter in model.parameters():
+            if not parameter.any():
+                parameter.normal_(0.0, 0.05)
+    return model.eval()

@@ -13,7 +13,7 @@ from runtime.checkpoint import save_checkpoint
 from runtime.features import Normalizer
 from runtime.network import AMDConfig, AMDNetwork
 from runtime.schedule import ScheduleConfig
-from support import ROOT
+from support import ROOT, untrained_network
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
                  dropout=0.0, max_frames=60, max_scripts=4)
@@ -24,7 +24,7 @@ def checkpoint(tmp_path_factory, reference):
     features, _ = reference
     folder = tmp_path_factory.mktemp("cli") / "ckpt"
     torch.manual_seed(0)
-    save_checkpoint(folder, AMDNetwork(TINY), Normalizer.fit([features]), ScheduleConfig())
+    save_checkpoint(folder, untrained_network(TINY), Normalizer.fit([features]), ScheduleConfig())
     return folder
 
 

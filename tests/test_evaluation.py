@@ -10,6 +10,7 @@ from runtime.checkpoint import load_checkpoint, save_checkpoint
 from runtime.evaluation import EvaluationConfig, evaluate
 from runtime.evaluator import Evaluator, EvaluatorConfig, EvaluatorNetworks
 from runtime.features import Normalizer, extract_features
+from support import untrained_network
 from runtime.network import AMDConfig, AMDNetwork
 from runtime.pipeline import AMDPipeline
 from runtime.schedule import ScheduleConfig
@@ -43,7 +44,7 @@ def tiny_world(tmp_path_factory):
     for split in ("test", "complex", "train"):
         (root / f"{split}.txt").write_text("\n".join(ids) + "\n")
     torch.manual_seed(0)
-    model = AMDNetwork(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+    model = untrained_network(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
                                  encoder_layers=1, dropout=0.0, max_frames=48, max_scripts=4))
     checkpoint = tmp_path_factory.mktemp("eval") / "ckpt"
     save_checkpoint(checkpoint, model, normalizer, ScheduleConfig())

@@ -10,7 +10,8 @@ import torch
 from runtime.checkpoint import load_checkpoint, save_checkpoint
 from runtime.features import HUMANML3D_LAYOUT, Normalizer, recover_joints
 from runtime.guidance import Conditioning, combine, guided_canonical, guided_reference
-from runtime.network import AMDConfig, AMDNetwork
+from support import untrained_network
+from runtime.network import FORMAT_VERSION, AMDConfig, AMDNetwork
 from runtime.pipeline import AMDPipeline, GenerationRequest
 from runtime.sampling import Cancelled, SampleTrace, SamplingConfig, sample
 from runtime.schedule import DiffusionSchedule, ScheduleConfig
@@ -21,8 +22,7 @@ TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder
 
 @pytest.fixture(scope="module")
 def model():
-    torch.manual_seed(0)
-    return AMDNetwork(TINY).eval()
+    return untrained_network(TINY)
 
 
 def _cond(b=2, n=24, s=3, r=24, seed=0):
@@ -167,7 +167,7 @@ def test_corrupt_checkpoints_give_clear_errors(model, tmp_path, reference):
     (tmp_path / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match="format 99"):
         load_checkpoint(tmp_path)
-    config["format_version"] = 1
+    config["format_version"] = FORMAT_VERSION
     config["model"]["latent_dim"] = 64
     (tmp_path / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match="does not match"):

@@ -13,7 +13,7 @@ from conftest import requires_shared
 from runtime.dataset import MotionDataset
 from runtime.dataset_build import BuildConfig, build_dataset
 from runtime.losses import LossWeights
-from runtime.network import AMDConfig
+from runtime.network import AMDConfig, AMDNetwork
 from runtime.training import TrainConfig, train
 from support import ROOT, SHARED
 
@@ -34,7 +34,7 @@ def tiny_dataset(tmp_path_factory, extracted_sources):
 
 def _config(dataset, out, **kw):
     base = dict(dataset=str(dataset), out_dir=str(out), model=TINY, batch_size=8, lr=2e-3,
-                max_frames=66, ema_decay=0.95, log_every=10,
+                max_frames=66, ema_decay=0.95, warmup_steps=50, log_every=10,
                 losses=LossWeights(joints=0.0, velocity=0.0, foot_contact=0.0))
     base.update(kw)
     return TrainConfig(**base)
@@ -131,3 +131,32 @@ def test_captions_without_scripts_are_decomposed_once_and_cached(tmp_path):
     import json
     cached = json.loads((tmp_path / DECOMPOSED_FILE).read_text())
     assert cached["a man walks forward and then sits down."] == ["walk forward", "sit down"]
+
+
+@requires_shared
+def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_dataset, tmp_path):
+    """``train --init CHECKPOINT`` with no state in --out: the run goes on from the
+    checkpoint's step count with its (float16) weights, as a fresh clone does from
+    assets/default_model."""
+    from runtime.checkpoint import export_checkpoint, load_checkpoint
+    # Seed 1 here and 0 below: a run that ignored --init would start from seed 0's weights,
+    # far from these.
+    first = train(_config(tiny_dataset, tmp_path / "a", steps=4, checkpoint_every=4, seed=1),
+                  progress=False, resume=False)
+    export_checkpoint(tmp_path / "a" / "model", tmp_path / "shipped")
+    shipped = load_checkpoint(tmp_path / "shipped")
+    assert shipped.info["steps"] == 4 and shipped.info["train_seconds"] > 0
+    more = train(_config(tiny_dataset, tmp_path / "c", steps=7, checkpoint_every=7,
+                         init_from=str(tmp_path / "shipped"), model=AMDConfig()),
+                 progress=False, resume=True)
+    assert first.steps == 4 and more.steps == 7 and len(more.losses) == 3
+    resumed = load_checkpoint(tmp_path / "c" / "model")
+    assert resumed.model.config == shipped.model.config      # the checkpoint's shape, not --model
+    assert resumed.info["steps"] == 7
+    assert resumed.info["train_seconds"] > shipped.info["train_seconds"]
+    # The resumed weights moved on from the shipped ones, not from a fresh initialisation.
+    a, c = shipped.model.state_dict(), resumed.model.state_dict()
+    drift = max(float((a[k] - c[k]).abs().max()) for k in a)
+    torch.manual_seed(0)
+    fresh = AMDNetwork(TINY).state_dict()
+    assert drift < 0.1 * max(float((a[k] - fresh[k]).abs().max()) for k in a)

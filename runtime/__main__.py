@@ -276,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="continue from this checkpoint's weights and step count when --out "
                          "has no training state (e.g. assets/default_model: a fresh clone "
                          "resumes the shipped model's run); its model config is used")
-    tr.add_argument("--max-frames", type=int, default=196)
+    tr.add_argument("--max-frames", type=int, default=200)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--checkpoint-every", type=int, default=1000)

@@ -22,7 +22,7 @@ Paper, Fig. 2 and Sec. 3.2, in the network's terms:
 What changed from the session-1 network (``network_v1``), and why — that network learned
 too little per CPU-hour to leave the "predict the mean" regime (x0 error flat in t):
 * **Several frames per token** (``frames_per_token``, 4; references 8): 49 motion tokens
-  and 25 reference tokens for a 196-frame window instead of 196 + 196, so a training step
+  and 25 reference tokens for a 200-frame window instead of 196 + 196, so a training step
   costs about a fifth. Each token's frames are read and written by one linear map, which
   also makes a token's frames move together instead of flickering independently.
 * **AdaLN-Zero conditioning** (Peebles & Xie 2023, DiT, Sec. 3.2): the timestep, caption
@@ -55,7 +55,7 @@ class AMDConfig:
     fusion_layers: int = 4          # the shared Fusion Block
     encoder_layers: int = 1         # E_s and E_l each
     dropout: float = 0.0            # under-trained, not over-fitted: no dropout by default
-    max_frames: int = 196           # longest window (motion and reference)
+    max_frames: int = 200           # the window: 10 s at 20 fps, 50 motion tokens
     max_scripts: int = 16
     frames_per_token: int = 4       # motion frames read and written by one token
     reference_frames_per_token: int = 8
@@ -113,7 +113,7 @@ class Block(nn.Module):
         self.key_value = nn.Linear(d, 2 * d)
         self.out = nn.Linear(d, d)
         self.norm2 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
-        self.mlp = nn.Sequential(nn.Linear(d, config.ff_dim), nn.GELU(approximate="tanh"),
+        self.mlp = nn.Sequential(nn.Linear(d, config.ff_dim), nn.GELU(),
                                  nn.Dropout(config.dropout), nn.Linear(config.ff_dim, d))
         self.modulation = nn.Linear(d, 6 * d)
         nn.init.zeros_(self.modulation.weight)  # adaLN-Zero: the block starts as identity

@@ -55,7 +55,7 @@ class TrainConfig:
     reference_share: float = 0.5     # share of samples routed to branch B
     cond_drop: float = 0.1           # c_l = ∅
     reference_drop: float = 0.05     # c_s and m dropped too (branch B)
-    max_frames: int = 196
+    max_frames: int = 200            # training crops: the model window
     min_frames: int = 20
     seed: int = 0
     log_every: int = 50
@@ -274,9 +274,10 @@ def _distributed() -> tuple[int, int]:
 
 def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
                          optimizer: torch.optim.Optimizer, step: int,
-                         seconds: float = 0.0) -> None:
+                         seconds: float = 0.0, cpu_seconds: float = 0.0) -> None:
     """Resumable state without pickle: tensors in safetensors, the rest in JSON.
-    ``seconds`` is the training wall time over every run so far (CPU-hours across sessions)."""
+    ``seconds`` and ``cpu_seconds`` are the training wall and process CPU time over every
+    run so far, so CPU-hours add up across sessions and thread settings."""
     from safetensors.torch import save_file
     folder.mkdir(parents=True, exist_ok=True)
     save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
@@ -284,7 +285,8 @@ def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
     # The whole EMA: its n_averaged counter decides how the next update mixes.
     save_file({k: v.detach().cpu().contiguous() for k, v in ema.state_dict().items()},
               str(folder / "ema.safetensors"))
-    tensors, meta = {}, {"step": step, "seconds": seconds, "param_groups": [],
+    tensors, meta = {}, {"step": step, "seconds": seconds, "cpu_seconds": cpu_seconds,
+                         "param_groups": [],
                          "state_steps": {}}
     for group in optimizer.param_groups:
         meta["param_groups"].append({k: v for k, v in group.items() if k != "params"})
@@ -302,7 +304,7 @@ def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
 
 
 def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
-                         optimizer: torch.optim.Optimizer, device) -> tuple[int, float]:
+                         optimizer: torch.optim.Optimizer, device) -> tuple[int, float, float]:
     from safetensors.torch import load_file
     model.load_state_dict(load_file(str(folder / "model.safetensors"), device=str(device)))
     ema.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
@@ -320,7 +322,7 @@ def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
     optimizer.load_state_dict({"state": state, "param_groups": [
         {**g, "params": [positions[id(p)] for p in group["params"]]}
         for g, group in zip(meta["param_groups"], optimizer.param_groups)]})
-    return int(meta["step"]), float(meta.get("seconds", 0.0))
+    return int(meta["step"]), float(meta.get("seconds", 0.0)), float(meta.get("cpu_seconds", 0.0))
 
 
 def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
@@ -340,7 +342,9 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         raise ValueError(f"{config.dataset}: the train split has no motions")
     if config.subset:
         dataset.entries = dataset.entries[:config.subset]
-    model_config = replace(config.model, feature_dim=dataset.layout.dim)
+    # The model's window is the training crop length: one home for it in a run.
+    model_config = replace(config.model, feature_dim=dataset.layout.dim,
+                           max_frames=config.max_frames)
     initial = None
     if config.init_from and not (resume and (out / "train_state" / "state.json").is_file()):
         from .checkpoint import load_checkpoint
@@ -356,7 +360,7 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     mean = torch.as_tensor(dataset.normalizer.mean, device=device)
     std = torch.as_tensor(dataset.normalizer.std, device=device)
 
-    start, earlier_seconds = 0, 0.0
+    start, earlier_seconds, earlier_cpu = 0, 0.0, 0.0
     if initial is not None:
         # The shipped checkpoint holds EMA weights only (what a commit can afford): they
         # seed both the model and its average; the optimizer restarts, and the learning-
@@ -365,10 +369,12 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         ema = EMA(model, config.ema_decay)
         start = int(initial.info.get("steps", 0))
         earlier_seconds = float(initial.info.get("train_seconds", 0.0))
+        earlier_cpu = float(initial.info.get("train_cpu_seconds", 0.0))
         ema.n_averaged.fill_(start)
     state_dir = out / "train_state"
     if resume and (state_dir / "state.json").is_file():
-        start, earlier_seconds = _load_training_state(state_dir, model, ema, optimizer, device)
+        start, earlier_seconds, earlier_cpu = _load_training_state(state_dir, model, ema,
+                                                                   optimizer, device)
     trainable: nn.Module = model
     if world > 1:
         trainable = nn.parallel.DistributedDataParallel(
@@ -380,13 +386,14 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         if start == 0 or not log_path.is_file():
-            log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds\n")
+            log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
+                                "cpu_seconds\n")
         check = _x0_check(config, dataset, reference_fn)
     result = TrainResult(start)
     if config.eval_samples and rank == 0:
         result.initial_eval_loss = fixed_batch_loss(model, batches, schedule, config.eval_samples,
                                                     config.seed + 1, config.losses, device)
-    began = time.time()
+    began, began_cpu = time.time(), time.process_time()
     bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
                disable=not progress or rank != 0, unit="step")
     for step in bar:
@@ -430,12 +437,15 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                                         for k in ("total", "x0", "joints", "velocity",
                                                   "foot_contact")]
                     handle.write(",".join(map(str, row))
-                                 + f",{earlier_seconds + time.time() - began:.1f}\n")
+                                 + f",{earlier_seconds + time.time() - began:.1f}"
+                                 + f",{earlier_cpu + time.process_time() - began_cpu:.1f}\n")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
                 seconds = earlier_seconds + time.time() - began
-                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config, seconds)
+                cpu = earlier_cpu + time.process_time() - began_cpu
+                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config, seconds,
+                               cpu)
                 if check is not None:
-                    _log_x0_check(out, ema.module, schedule, check, step + 1, seconds)
+                    _log_x0_check(out, ema.module, schedule, check, step + 1, seconds, cpu)
     result.seconds = time.time() - began
     if config.eval_samples and rank == 0:
         result.final_eval_loss = fixed_batch_loss(ema.module, batches, schedule,
@@ -463,26 +473,28 @@ def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):
 
 
 def _log_x0_check(out: Path, model: AMDNetwork, schedule: DiffusionSchedule, batch,
-                  step: int, seconds: float) -> None:
+                  step: int, seconds: float, cpu_seconds: float) -> None:
     """One row per checkpoint in x0_check.csv: the EMA model's x0 error on held-out motions
     at each check timestep, canonical and reference branch."""
     from .denoising_check import CHECK_TIMESTEPS, x0_errors
     path = out / "x0_check.csv"
     if not path.is_file():
-        path.write_text("step,seconds,branch," + ",".join(f"t{t}" for t in CHECK_TIMESTEPS)
+        path.write_text("step,seconds,cpu_seconds,branch,"
+                        + ",".join(f"t{t}" for t in CHECK_TIMESTEPS)
                         + "\n")
     with open(path, "a") as handle:
         for branch in ("canonical", "reference"):
             errors = x0_errors(model, schedule, batch, CHECK_TIMESTEPS, branch=branch)
-            handle.write(f"{step},{seconds:.1f},{branch},"
+            handle.write(f"{step},{seconds:.1f},{cpu_seconds:.1f},{branch},"
                          + ",".join(f"{errors[t]:.5f}" for t in CHECK_TIMESTEPS) + "\n")
 
 
 def _write_outputs(out: Path, model, ema, optimizer, step: int, dataset: MotionDataset,
-                   config: TrainConfig, seconds: float = 0.0) -> None:
-    _save_training_state(out / "train_state", model, ema, optimizer, step, seconds)
+                   config: TrainConfig, seconds: float = 0.0, cpu_seconds: float = 0.0) -> None:
+    _save_training_state(out / "train_state", model, ema, optimizer, step, seconds, cpu_seconds)
     world = int(os.environ.get("WORLD_SIZE", 1))
-    info = {"steps": step, "train_seconds": round(seconds, 1), "world_size": world,
+    info = {"steps": step, "train_seconds": round(seconds, 1),
+            "train_cpu_seconds": round(cpu_seconds, 1), "world_size": world,
             "dataset": str(config.dataset), "train": config.to_dict()}
     save_checkpoint(out / "model", ema.module, dataset.normalizer, config.schedule, info)
     plot_losses(out / "loss.csv", out / "loss.png")

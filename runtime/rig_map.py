@@ -6,7 +6,11 @@ Mixamo (any ``mixamorig*:`` prefix), then a name-and-hierarchy guess for any hum
 (UE/Bandai/CMU/Character Creator style names). The result is only a starting point: the
 panel shows it as an editable list.
 
-Bones arrive as ``(name, parent_name)`` pairs, so this needs no Blender.
+Bones arrive as ``(name, parent_name)`` pairs (and, when known, their rest heads), so
+this needs no Blender. With heads, the guess never lets two joints sit at one point when
+another bone can take one of them: imported mocap rigs have zero-offset bones (CMU's
+collars and lower back start where Chest2 and the hips do, Character Creator's pelvis
+where its hip does), and a joint there marks no direction of its own.
 """
 from __future__ import annotations
 
@@ -143,7 +147,8 @@ def _ancestors(name: str, parents: dict[str, str | None]) -> list[str]:
     return out
 
 
-def _guess(names: list[str], parents: dict[str, str | None]) -> dict[str, str]:
+def _guess(names: list[str], parents: dict[str, str | None],
+           same_place=lambda a, b: False) -> dict[str, str]:
     out: dict[str, str] = {}
     score: dict[str, int] = {}
     info = {n: _tokens(n) for n in names}
@@ -192,6 +197,16 @@ def _guess(names: list[str], parents: dict[str, str | None]) -> dict[str, str]:
         p = parents.get(p)
     if p == out.get("pelvis") and chain:
         chain.reverse()                              # pelvis side first
+        # Of bones at one point keep the upper one (it carries the others): CMU's lower back
+        # starts at the hips, its lower neck at Chest2, where the collars branch off.
+        kept = []
+        for bone in chain:
+            if not same_place(bone, kept[-1] if kept else p):
+                kept.append(bone)
+        if top and kept and same_place(top, kept[-1]):
+            kept.pop()
+        chain = kept
+    if p == out.get("pelvis") and chain:
         picks = {"spine3": chain[-1]}
         if len(chain) >= 2:
             picks["spine1"] = chain[0]
@@ -201,7 +216,45 @@ def _guess(names: list[str], parents: dict[str, str | None]) -> dict[str, str]:
     return out
 
 
-def detect_bone_map(bones: list[tuple[str, str | None]]) -> BoneMap:
+# Joints that may go unmapped when their bone sits where the joint's parent bone does.
+_COLOCATED_OPTIONAL = ("l_collar", "r_collar", "spine1", "spine2", "spine3", "neck", "l_foot",
+                       "r_foot")
+
+
+def _drop_colocated(out: dict[str, str], same_place) -> dict[str, str]:
+    """Unmap optional joints whose bone sits at their mapped parent joint's bone."""
+    for joint in _COLOCATED_OPTIONAL:
+        bone = out.get(joint)
+        if bone is None:
+            continue
+        p = HUMANML3D.parents[HUMANML3D.index(joint)]
+        while p >= 0 and JOINTS[p] not in out:
+            p = HUMANML3D.parents[p]
+        if p >= 0 and same_place(bone, out[JOINTS[p]]):
+            del out[joint]
+    return out
+
+
+def _same_place_test(heads: dict[str, tuple] | None, tolerance: float = 0.01):
+    """A function telling whether two bones' heads coincide (within ``tolerance`` of the
+    rig's size); never, without heads."""
+    if not heads:
+        return lambda a, b: False
+    import numpy as np
+    points = np.array(list(heads.values()), np.float64).reshape(-1, 3)
+    size = float(np.linalg.norm(points.max(0) - points.min(0))) if len(points) else 0.0
+    limit = max(tolerance * size, 1e-9)
+
+    def same(a: str, b: str) -> bool:
+        if a not in heads or b not in heads:
+            return False
+        return float(np.linalg.norm(np.subtract(heads[a], heads[b]))) <= limit
+    return same
+
+
+def detect_bone_map(bones: list[tuple[str, str | None]],
+                    heads: dict[str, tuple] | None = None) -> BoneMap:
+    """The bone map of a rig given as (name, parent) pairs, optionally with rest heads."""
     names = [n for n, _ in bones]
     parents = dict(bones)
     present = set(names)
@@ -212,5 +265,6 @@ def detect_bone_map(bones: list[tuple[str, str | None]]) -> BoneMap:
         found = {j: b for j, b in table.items() if b in present}
         if set(table) - set(found) <= _OPTIONAL:
             return BoneMap(kind, found, _root_above(found, parents, root))
-    guessed = _guess(names, parents)
+    same_place = _same_place_test(heads)
+    guessed = _drop_colocated(_guess(names, parents, same_place), same_place)
     return BoneMap("guessed", guessed, _root_above(guessed, parents, None))

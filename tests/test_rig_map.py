@@ -101,3 +101,45 @@ def test_mixamo_without_toes_is_still_mixamo():
 def test_root_is_the_bone_above_the_hips():
     assert detect_bone_map(UE4).root == "root"
     assert detect_bone_map(CMU).root is None
+
+
+# CMU's 31-joint skeleton as Blender's BVH importer builds it from 131_01.bvh (heads in
+# metres at import scale 0.0564): lowerback starts at the hips, lowerneck and both collars
+# where Chest2 does.
+CMU_31_HEADS = {
+    "Hips": (0, 0, 0), "LHipJoint": (0, 0, 0), "LeftHip": (0.07, -0.04, -0.093),
+    "LeftKnee": (0.211, -0.04, -0.479), "LeftAnkle": (0.345, -0.04, -0.847),
+    "LeftToe": (0.353, -0.165, -0.87), "RHipJoint": (0, 0, 0), "RightHip": (-0.067, -0.04, -0.093),
+    "RightKnee": (-0.206, -0.04, -0.475), "RightAnkle": (-0.341, -0.04, -0.845),
+    "RightToe": (-0.35, -0.155, -0.872), "lowerback": (0, 0, 0), "Chest": (-0.001, 0, 0.112),
+    "Chest2": (-0.002, 0, 0.224), "lowerneck": (-0.002, 0, 0.224), "Neck": (-0.002, -0.006, 0.315),
+    "Head": (-0.002, -0.007, 0.406), "LeftCollar": (-0.002, 0, 0.224),
+    "LeftShoulder": (0.171, 0.001, 0.307), "LeftElbow": (0.171, 0.001, 0.068),
+    "LeftWrist": (0.171, 0.001, -0.117), "RightCollar": (-0.002, 0, 0.224),
+    "RightShoulder": (-0.162, 0.013, 0.299), "RightElbow": (-0.162, 0.013, 0.047),
+    "RightWrist": (-0.162, 0.013, -0.147)}
+CMU_31 = [("Hips", None), ("LHipJoint", "Hips"), ("LeftHip", "LHipJoint"),
+          ("LeftKnee", "LeftHip"), ("LeftAnkle", "LeftKnee"), ("LeftToe", "LeftAnkle"),
+          ("RHipJoint", "Hips"), ("RightHip", "RHipJoint"), ("RightKnee", "RightHip"),
+          ("RightAnkle", "RightKnee"), ("RightToe", "RightAnkle"), ("lowerback", "Hips"),
+          ("Chest", "lowerback"), ("Chest2", "Chest"), ("lowerneck", "Chest2"),
+          ("Neck", "lowerneck"), ("Head", "Neck"), ("LeftCollar", "Chest2"),
+          ("LeftShoulder", "LeftCollar"), ("LeftElbow", "LeftShoulder"),
+          ("LeftWrist", "LeftElbow"), ("RightCollar", "Chest2"),
+          ("RightShoulder", "RightCollar"), ("RightElbow", "RightShoulder"),
+          ("RightWrist", "RightElbow")]
+
+
+def test_colocated_bones_do_not_stand_for_two_joints():
+    """Names alone map spine3 to lowerneck and the collars to bones at Chest2's head: three
+    joints at one point, which mark no direction. With the heads, the upper of co-located
+    spine bones is kept and the collars (no better bone) stay unmapped."""
+    by_name = detect_bone_map(CMU_31).bones
+    assert by_name["spine3"] == "lowerneck" and by_name["l_collar"] == "LeftCollar"
+    found = detect_bone_map(CMU_31, heads=CMU_31_HEADS).bones
+    assert found["spine3"] == "Chest2" and found["spine1"] == "Chest"
+    assert "l_collar" not in found and "r_collar" not in found and "spine2" not in found
+    assert found["l_shoulder"] == "LeftShoulder" and found["neck"] == "Neck"
+    assert not missing_joints({HUMANML3D.index(j): 0 for j in found})
+    points = [CMU_31_HEADS[b] for b in found.values()]
+    assert len(set(points)) == len(points)                  # no two joints at one point

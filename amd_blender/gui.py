@@ -136,11 +136,16 @@ class AMD_PT_rig(_SidebarPanel, bpy.types.Panel):
         settings = context.scene.amd
         layout = self.layout
         layout.prop(settings, "root_motion", expand=True)
+        layout.prop(settings, "floor")
         target = settings.target
         if target is None:
             layout.label(text="Choose a target armature", icon="INFO")
             return
         rig = target.amd
+        row = layout.row(align=True)
+        row.prop(rig, "reference_pose", text="")
+        if rig.reference_pose == "FRAME":
+            row.prop(rig, "reference_frame", text="Frame")
         row = layout.row()
         row.operator("amd.detect_bones", icon="VIEWZOOM")
         if rig.rig_kind:
@@ -149,8 +154,23 @@ class AMD_PT_rig(_SidebarPanel, bpy.types.Panel):
             layout.template_list("AMD_UL_bone_map", "", rig, "bone_map", rig,
                                  "bone_map_index", rows=6)
             layout.prop_search(rig, "root_bone", target.data, "bones")
+            _unmapped_note(layout, target)
         else:
             layout.label(text="Bones are detected when you generate", icon="INFO")
+
+
+def _unmapped_note(layout, target) -> None:
+    """What the bones outside the map do: they keep the reference pose, relative to their
+    parent (and a new action keys them so, so no pose from an older action lingers)."""
+    mapped = {item.bone for item in target.amd.bone_map if item.bone}
+    count = sum(1 for b in target.data.bones if b.name not in mapped)
+    if not count:
+        return
+    rig = target.amd
+    pose = ("the rest pose" if rig.reference_pose == "REST"
+            else f"their pose at frame {rig.reference_frame}")
+    _wrapped(layout.column(align=True), f"{count} unmapped bone{'s' if count > 1 else ''} "
+             f"keep {pose}, relative to their parent")
 
 
 classes = (AMD_UL_scripts, AMD_UL_bone_map, AMD_PT_generate, AMD_PT_scripts, AMD_PT_edit,

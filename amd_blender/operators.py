@@ -145,6 +145,7 @@ class _Solve:
     target_name: str = ""
     scene_name: str = ""
     action_name: str | None = None
+    floor: float = 0.0                # world height for the lowest foot joint (floor + soles)
 
     def resolve(self, context):
         scene = context.scene
@@ -165,7 +166,8 @@ class _Solve:
 
 def _solve_inputs(context, target, *, for_edit: bool = False) -> _Solve:
     mapping, root, kind = _bone_map(target)
-    rest = rig.rig_rest(target)
+    reference = rig.reference_frame_of(target)
+    rest = rig.rig_rest(target, reference, context.scene)
     joint_bones = rig.joint_indices(rest, mapping)
     settings = context.scene.amd
     root_index = None
@@ -180,7 +182,9 @@ def _solve_inputs(context, target, *, for_edit: bool = False) -> _Solve:
     action = target.animation_data.action if for_edit and target.animation_data else None
     return _Solve(target, rest, joint_bones, root_index, kind, evaluate,
                   _scene_fps(context.scene), target.name, context.scene.name,
-                  action.name if action is not None else None)
+                  action.name if action is not None else None,
+                  settings.floor + rig.sole_clearance(target, rest, joint_bones, reference,
+                                                      context.scene))
 
 
 def _channel_values(context, solve: _Solve, retargeted, bones: list[int], frames):
@@ -283,7 +287,9 @@ class _GenerationOperator:
             self.report({"ERROR"}, f"{job.label} failed: {message}")
             return {"CANCELLED"}
         try:
-            self.report({"INFO"}, self._plan.apply(context, job.result))
+            outcome = self._plan.apply(context, job.result)
+            level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
+            self.report(level, message)
             jobs.last_output = job.result
         except UserError as error:
             self.report({"ERROR"}, str(error))
@@ -324,7 +330,8 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             result = pipeline.generate(request, on_step=job.step)
             joints = resample(result.joints, MODEL_FPS, solve.fps)
             return result, retarget(joints, solve.rest, solve.joint_bones,
-                                    root_motion=root_motion, root_bone=solve.root_bone)
+                                    root_motion=root_motion, root_bone=solve.root_bone,
+                                    floor=solve.floor)
 
         def apply(context, output):
             result, retargeted = output
@@ -333,9 +340,10 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                                        start)
             _remember_scripts(context, result)
             frames = len(retargeted.rotations)
-            return (f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
-                    f"{len(result.scripts)} script(s) onto {solve.target.name!r} as action "
-                    f"{action.name!r}")
+            return _checked(context, solve, retargeted, start + np.arange(frames),
+                            f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
+                            f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
+                            f"action {action.name!r}; {retargeted.carrier}")
         return Plan("Generate", work, apply)
 
 
@@ -347,21 +355,53 @@ def _current_action(target):
     return data.action, getattr(data, "action_slot", None) if keyframes.LAYERED else None
 
 
+def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
+             floor=True, path=True):
+    """``message``, or a warning naming what did not land right: the written animation is
+    played back by Blender and measured (``runtime.retarget.landing_problems``)."""
+    from ..runtime.retarget import landing_problems
+    landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
+    target = retargeted.target[:len(frames)]
+    problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
+                                floor=solve.floor if floor else None, path=path, joints=joints)
+    if problems:
+        return {"WARNING"}, f"{message}; but " + "; ".join(problems)
+    return message
+
+
 def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int):
+    """A new action with the retargeted keys. Rigs solved by the maths get a key on every
+    bone (unmapped ones hold the reference pose), so no pose an older action left on a
+    bone lingers; constraint rigs get keys on the solved bones only."""
+    from ..runtime.retarget import OBJECT
     target = solve.target
     previous = _current_action(target)
     switches = rig.rigify_switches(target) if solve.kind == "Rigify rig" else {}
+    moved = tuple(b for b in retargeted.moved if b != OBJECT)
+    if solve.evaluate:
+        bones = sorted(set(solve.joint_bones.values()) | set(moved))
+        located = moved
+    else:
+        bones = list(range(len(solve.rest.names)))
+        located = tuple(b for b in bones if not solve.rest.connected[b])
+    location = tuple(target.location)
     action = keyframes.new_action(target, name)
     try:
         if switches:
             rig.prepare_rigify(target)
-        bones = sorted(set(solve.joint_bones.values()) | set(retargeted.moved))
         frames = start + np.arange(len(retargeted.rotations), dtype=np.float64)
         quats, locs = _channel_values(context, solve, retargeted, bones, frames)
-        keyframes.write_channels(action, target, rig.channels_for(
-            target, solve.rest, bones, frames, quats, locs, retargeted.moved))
+        channels = rig.channels_for(target, solve.rest, bones, frames, quats, locs, located)
+        if retargeted.object_offsets is not None:
+            channels += rig.object_channels(frames, np.asarray(location) + retargeted.object_offsets)
+        keyframes.write_channels(action, target, channels)
+    except ValueError as error:   # non-finite values: nothing is written
+        _put_back(target, previous, action, switches)
+        target.location = location
+        raise UserError(f"Cannot retarget onto {target.name!r}: {error}") from None
     except BaseException:
         _put_back(target, previous, action, switches)
+        target.location = location
         raise
     _keep_previous(previous[0])
     return action
@@ -433,7 +473,7 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
         raise UserError(f"The range with its context is {len(window) / solve.fps:.1f} s; "
                         f"edit at most about {196 / MODEL_FPS - 2 * CONTEXT_SECONDS:.0f} s at once")
     bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
-    heads = rig.evaluated_heads(context, solve.target, bone_names, window)    # (F, K, 3)
+    heads = rig.evaluated_heads(context, solve.target, bone_names, window, world=True)  # (F, K, 3)
     partial = np.full((len(window), 22, 3), np.nan)
     partial[:, list(solve.joint_bones)] = to_humanml3d(heads)
     joints = complete_joints(partial)                                        # (F, 22, 3)
@@ -496,13 +536,24 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
             keyframes.write_channels(copy, target, rig.channels_for(
                 target, solve.rest, written, frames, quats, locs, retargeted.moved,
                 previous_eulers=eulers))
+        except ValueError as error:   # non-finite values: nothing is written
+            _put_back(target, previous, copy, {})
+            raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         except BaseException:
             _put_back(target, previous, copy, {})
             raise
         _keep_previous(action)
         _remember_scripts(context, result)
-        return (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
-                f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+        message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
+                   f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+        # The joins blend towards the kept keys by design: check the frames between them.
+        span = int(round(JOIN_SECONDS * solve.fps))
+        core = np.nonzero(inside & (window >= first + span) & (window <= last - span))[0]
+        if not len(core):
+            return message
+        checked = replace(retargeted, target=retargeted.target[core])
+        return _checked(context, solve, checked, window[core], message, floor=False,
+                        path=not upper_body, joints=written_joints)
     return Plan(label, work, apply)
 
 

@@ -42,6 +42,15 @@ class AMD_PG_rig(bpy.types.PropertyGroup):
         name="Root Bone", description="Bone above the hips that carries root motion "
         "when root motion goes to the root")
     rig_kind: bpy.props.StringProperty(name="Rig", description="What the bone map was detected as")
+    reference_pose: bpy.props.EnumProperty(
+        name="Reference Pose", description="The pose the motion is retargeted from, and the "
+        "pose unmapped bones keep",
+        items=(("REST", "Rest Pose", "The armature's rest pose (Edit Mode)"),
+               ("FRAME", "Pose at Frame", "The pose the rig has at a chosen frame, e.g. the "
+                "T-pose at frame 1 of an imported take whose rest pose lies down")),
+        default="REST")
+    reference_frame: bpy.props.IntProperty(
+        name="Reference Frame", description="The frame whose pose is the reference", default=1)
 
 
 class AMD_PG_settings(bpy.types.PropertyGroup):
@@ -75,6 +84,9 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
         items=(("HIPS", "Hips", "The hips bone moves; the root bone stays put"),
                ("ROOT", "Root", "The root bone travels along the ground, the hips ride on it")),
         default="HIPS")
+    floor: bpy.props.FloatProperty(
+        name="Floor", description="World height of the floor: the lowest foot of the "
+        "generated clip lands on it", default=0.0, subtype="DISTANCE", unit="LENGTH")
     range_source: bpy.props.EnumProperty(
         name="Range", description="Which frames in-betweening and upper-body editing change",
         items=(("PREVIEW", "Preview Range", "The scene's preview range (Timeline › "

@@ -15,7 +15,6 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import numpy as np
-import torch
 
 import bpy
 
@@ -32,24 +31,98 @@ def hierarchy_order(armature: bpy.types.Armature) -> list[bpy.types.Bone]:
     return order
 
 
-def rig_rest(obj: bpy.types.Object):
-    """``runtime.retarget.RigRest`` of an armature object (armature space)."""
+def rig_rest(obj: bpy.types.Object, reference_frame: int | None = None, scene=None):
+    """``runtime.retarget.RigRest`` of an armature object (armature space).
+
+    ``reference_frame``: retarget from the pose the rig has at that scene frame (an
+    imported T-pose or the first frame of a take) instead of its rest pose."""
     from ..runtime.retarget import RigRest
     bones = hierarchy_order(obj.data)
     index = {b.name: i for i, b in enumerate(bones)}
     heads = np.array([b.head_local for b in bones], np.float64).reshape(-1, 3)
-    orient = np.array([np.array(b.matrix_local.to_3x3().normalized()) for b in bones],
-                      np.float64).reshape(-1, 3, 3)
+    orient = np.array([_orientation(b.matrix_local) for b in bones], np.float64).reshape(-1, 3, 3)
     parents = tuple(index[b.parent.name] if b.parent else -1 for b in bones)
-    return RigRest(tuple(b.name for b in bones), parents, heads, orient,
-                   tuple(bool(b.use_connect) for b in bones))
+    connected = tuple(bool(b.use_connect) for b in bones)
+    movable = tuple(not c and not all(obj.pose.bones[b.name].lock_location)
+                    for b, c in zip(bones, connected))
+    reference_heads = reference_orient = None
+    matrix_world = np.array(obj.matrix_world, np.float64)
+    if reference_frame is not None:
+        with frame_kept(scene or bpy.context.scene) as scene:
+            scene.frame_set(int(reference_frame))
+            pose = [obj.pose.bones[b.name] for b in bones]
+            reference_heads = np.array([p.head for p in pose], np.float64).reshape(-1, 3)
+            reference_orient = np.array([_orientation(p.matrix) for p in pose],
+                                        np.float64).reshape(-1, 3, 3)
+            matrix_world = np.array(obj.matrix_world, np.float64)
+    return RigRest(tuple(b.name for b in bones), parents, heads, orient, connected,
+                   reference_heads, reference_orient, matrix_world, movable)
+
+
+def _orientation(matrix) -> np.ndarray:
+    """A bone matrix's rotation (unit axes, scale dropped)."""
+    return np.array(matrix.to_3x3().normalized(), np.float64)
+
+
+def reference_frame_of(obj: bpy.types.Object) -> int | None:
+    """The frame whose pose is the reference for ``obj`` (None: the rest pose)."""
+    return obj.amd.reference_frame if obj.amd.reference_pose == "FRAME" else None
+
+
+def sole_clearance(obj, rest, joint_bones: dict[int, int], reference_frame=None, scene=None) -> float:
+    """How far the lowest foot joint sits above the soles of the meshes the armature
+    deforms, in its reference pose (0 without such a mesh). HumanML3D's floor is at its
+    lowest joint; a character's mesh reaches lower (the add-on's mannequin has 3 cm soles),
+    so that joint lands this much above the floor and the mesh stands on it."""
+    from ..runtime.retarget import FOOT_JOINTS
+    feet = [rest.names[joint_bones[j]] for j in FOOT_JOINTS if j in joint_bones]
+    if not feet:
+        return 0.0
+    foot_bones = set()
+    for name in feet:
+        foot_bones.add(name)
+        foot_bones.update(c.name for c in obj.data.bones[name].children_recursive)
+    meshes = [m for m in (scene or bpy.context.scene).objects if m.type == "MESH" and any(
+        mod.type == "ARMATURE" and mod.object == obj for mod in m.modifiers)]
+    if not meshes:
+        return 0.0
+    lowest = np.inf
+    with frame_kept(scene or bpy.context.scene) as scene:
+        if reference_frame is not None:
+            scene.frame_set(int(reference_frame))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for mesh_obj in meshes:
+            groups = {g.index for g in mesh_obj.vertex_groups if g.name in foot_bones}
+            if not groups:
+                continue
+            source = mesh_obj.evaluated_get(depsgraph) if reference_frame is not None else mesh_obj
+            mesh = source.to_mesh()
+            try:
+                original = mesh_obj.data.vertices
+                chosen = [v.index for v in original
+                          if any(g.group in groups and g.weight >= 0.5 for g in v.groups)]
+                if not chosen or len(mesh.vertices) != len(original):
+                    continue
+                co = np.zeros(3 * len(mesh.vertices))
+                mesh.vertices.foreach_get("co", co)
+                m = np.array(mesh_obj.matrix_world, np.float64)
+                points = co.reshape(-1, 3)[chosen] @ m[:3, :3].T + m[:3, 3]
+                lowest = min(lowest, float(points[:, 2].min()))
+            finally:
+                source.to_mesh_clear()
+    if not np.isfinite(lowest):
+        return 0.0
+    joints = rest.to_world(rest.reference_heads[[rest.index(n) for n in feet]])
+    return max(0.0, float(joints[:, 2].min()) - lowest)
 
 
 # --------------------------------------------------------------------------- bone map
 def detect(obj: bpy.types.Object):
+    """The bone map guessed from names, hierarchy and where the bones sit (rest heads)."""
     from ..runtime.rig_map import detect_bone_map
     return detect_bone_map([(b.name, b.parent.name if b.parent else None)
-                            for b in obj.data.bones])
+                            for b in obj.data.bones],
+                           heads={b.name: tuple(b.head_local) for b in obj.data.bones})
 
 
 def store_bone_map(obj: bpy.types.Object, bone_map) -> None:
@@ -135,14 +208,29 @@ def frame_kept(scene):
         scene.frame_set(keep[0], subframe=keep[1])
 
 
-def evaluated_heads(context, obj, bone_names: list[str], frames) -> np.ndarray:
-    """Armature-space heads (F, K, 3) of bones at scene frames, evaluated."""
+def evaluated_heads(context, obj, bone_names: list[str], frames, *, world: bool = False) -> np.ndarray:
+    """Heads (F, K, 3) of bones at scene frames, evaluated: armature space, or world
+    space (through the object's matrix at each frame) with ``world``."""
     out = np.zeros((len(frames), len(bone_names), 3))
     with frame_kept(context.scene) as scene:
         for f, frame in enumerate(frames):
             scene.frame_set(int(frame))
             for k, name in enumerate(bone_names):
                 out[f, k] = obj.pose.bones[name].head
+            if world:
+                m = np.array(obj.matrix_world, np.float64)
+                out[f] = out[f] @ m[:3, :3].T + m[:3, 3]
+    return out
+
+
+def landed_joints(context, obj, rest, joint_bones: dict[int, int], frames) -> np.ndarray:
+    """World heads (F, 22, 3) of the mapped joints' bones as Blender plays them (NaN for
+    unmapped joints): what ``runtime.retarget.landing_problems`` checks."""
+    joints = sorted(joint_bones)
+    heads = evaluated_heads(context, obj, [rest.names[joint_bones[j]] for j in joints], frames,
+                            world=True)
+    out = np.full((len(frames), 22, 3), np.nan)
+    out[:, joints] = heads
     return out
 
 
@@ -238,6 +326,7 @@ def evaluated_channels(context, obj, rest, result, bones: list[int],
             for pb in pose_bones:
                 pb.rotation_mode = modes[pb.name]
             _restore_pose(obj, snapshot)
+    import torch
     return qfix(torch.from_numpy(quats)).numpy(), locs
 
 
@@ -268,7 +357,8 @@ def _rotation_channels(pose_bone, quats: np.ndarray, previous=None):
 
 def channels_for(obj, rest, bones: list[int], frames: np.ndarray, quats: np.ndarray,
                  locs: np.ndarray, moved: tuple[int, ...], previous_eulers=None) -> list:
-    """``keyframes.Channel`` list: rotations for ``bones``, locations for the moved ones."""
+    """``keyframes.Channel`` list: rotations for ``bones``, locations for the ``moved``
+    ones. Every value is checked finite first: no NaN ever reaches a key."""
     out = []
     previous_eulers = previous_eulers or {}
     for k, b in enumerate(bones):
@@ -278,4 +368,16 @@ def channels_for(obj, rest, bones: list[int], frames: np.ndarray, quats: np.ndar
         out += keyframes.bone_channels(name, prop, frames, values)
         if b in moved:
             out += keyframes.bone_channels(name, "location", frames, locs[:, k])
+    bad = sorted({c.group for c in out if not np.isfinite(c.values).all()})
+    if bad:
+        raise ValueError("non-finite values for " + ", ".join(bad) + "; nothing was written")
     return out
+
+
+def object_channels(frames: np.ndarray, locations: np.ndarray) -> list:
+    """The object's own location channels (root motion on the armature object)."""
+    from .keyframes import Channel
+    if not np.isfinite(locations).all():
+        raise ValueError("non-finite object locations; nothing was written")
+    return [Channel("location", i, "Object Transforms", np.asarray(frames), locations[:, i])
+            for i in range(3)]

@@ -1,35 +1,42 @@
-"""Generated 22-joint motion onto any armature's rest pose: bone rotations, root path, feet.
+"""Generated 22-joint motion onto any armature: bone rotations, root path, feet, checks.
 
-The armature arrives as plain arrays (``RigRest``: rest heads and orientations in
-armature space, parents), so this module knows nothing of Blender and runs in tests
-without it. Blender's pose convention is reproduced exactly: a bone's posed matrix is
-``M_parent · (Rest_parent⁻¹ · Rest_bone) · Basis``.
+The armature arrives as plain arrays (``RigRest``: rest and reference heads and
+orientations in armature space, parents, the object's world matrix), so this module
+knows nothing of Blender and runs in tests without it. Blender's pose convention is
+reproduced exactly: a bone's posed matrix is ``M_parent · (Rest_parent⁻¹ · Rest_bone) · Basis``.
 
 The method, per frame:
 
 * joint positions go from HumanML3D's Y-up, +Z-forward frame to Blender's Z-up,
-  -Y-forward frame and are scaled by the rig's leg length over the motion's;
-* every mapped bone gets a *delta* rotation from its own rest pose: a bone with several
-  mapped children (pelvis, chest) the least-squares rotation (Kabsch) taking its rest
-  child directions onto the current ones, a bone with one the shortest arc from where its
-  parent's delta puts the child, a leaf its parent's delta. Working from the rig's rest
-  pose, not a T-pose, is what makes A-pose rigs, bone rolls and odd bone axes come out
-  right: at the rest directions every delta is the identity whatever the bone axes are;
-* unmapped bones keep their rest relation to their parent (identity basis), so extra
-  spine, twist or root bones ride along;
-* the hips (or, with root motion on the root bone, the root's ground projection and the
-  hips above it) follow the pelvis path, and one constant vertical offset puts the lowest
-  foot of the whole motion at the rig's rest foot height: feet stay on the floor.
+  -Y-forward *world* frame, are scaled by the rig's leg length (in world units) over the
+  motion's, and are taken into armature space through the object's matrix, so an
+  object's scale, rotation or placement changes nothing in the world;
+* every mapped bone gets a *delta* rotation from its *reference pose* (the rest pose, or
+  the pose at a chosen frame, e.g. the T-pose of an imported take whose rest pose lies
+  down): a bone with several mapped children (pelvis, chest) the least-squares rotation
+  (Kabsch) taking its reference child directions onto the current ones, a bone with one
+  the shortest arc from where its parent's delta puts the child, with the twist about
+  the bone chosen closest to the previous frame's (and pulled back towards the parent's
+  at most ``TWIST_PULL`` per frame), a leaf its parent's delta. At the reference
+  directions every delta is the identity, whatever the bone axes, rolls or rest pose;
+* children at no distance from their joint (co-located bones) and any other degenerate
+  case fall back to the parent's delta: every rotation is defined and finite;
+* unmapped bones keep their reference relation to their parent, so extra spine, twist,
+  helper or root bones ride along;
+* root motion goes to the hips bone when it can translate, otherwise to its nearest
+  ancestor that can, otherwise to the armature object (``Retargeted.carrier`` says which);
+* one constant vertical offset puts the lowest foot of the whole clip on the scene's
+  floor (world z = ``floor``).
+
+``landing_problems`` checks what a rig did with it (feet on the floor, body upright, bone
+directions) from heads measured after writing.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
-from .pose import children_of, kabsch
-from .quaternion import matrix_to_quaternion, qbetween, qfix, quaternion_to_matrix
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
@@ -38,34 +45,77 @@ FOOT_JOINTS = (7, 8, 10, 11)
 # Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
 REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
+OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
+# Most a bone's twist is pulled back towards its parent's per frame: continuity first, so
+# a frame never turns a bone more than its change of direction plus this.
+TWIST_PULL = np.radians(3.0)
+# A child closer than this fraction of the leg length marks no direction (co-located bones).
+COLOCATED = 0.02
+# What landing_problems accepts.
+FLOOR_TOLERANCE = 0.02           # metres
+DIRECTION_TOLERANCE = 5.0        # degrees
+UPRIGHT_TOLERANCE = 10.0         # degrees
 
 
 @dataclass(frozen=True)
 class RigRest:
-    """An armature's rest pose in armature space, bones ordered parents first."""
+    """An armature in armature space, bones ordered parents first.
+
+    ``heads``/``orientations`` are the rest pose (``Bone.head_local``/``matrix_local``),
+    which Blender's channels are relative to; ``reference_*`` the pose retargeting starts
+    from (default: the rest pose). ``movable``: the bone's location can carry root motion
+    (not connected, not locked). ``matrix_world``: the object's 4×4 world matrix."""
     names: tuple[str, ...]
     parents: tuple[int, ...]         # index into names, -1 for a root bone
     heads: np.ndarray                # (B, 3)
     orientations: np.ndarray         # (B, 3, 3) rest rotation (matrix_local's 3×3, unit axes)
     connected: tuple[bool, ...]      # use_connect: such a bone cannot be translated
+    reference_heads: np.ndarray | None = None          # (B, 3)
+    reference_orientations: np.ndarray | None = None   # (B, 3, 3)
+    matrix_world: np.ndarray = field(default_factory=lambda: np.eye(4))
+    movable: tuple[bool, ...] | None = None
 
     def __post_init__(self):
         for b, p in enumerate(self.parents):
             if p >= b:
                 raise ValueError(f"bone {self.names[b]!r} comes before its parent")
+        if self.reference_heads is None:
+            object.__setattr__(self, "reference_heads", np.asarray(self.heads, np.float64))
+        if self.reference_orientations is None:
+            object.__setattr__(self, "reference_orientations",
+                               np.asarray(self.orientations, np.float64))
+        if self.movable is None:
+            object.__setattr__(self, "movable", tuple(not c for c in self.connected))
+        object.__setattr__(self, "matrix_world", np.asarray(self.matrix_world, np.float64))
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        m = self.matrix_world
+        return np.asarray(points) @ m[:3, :3].T + m[:3, 3]
+
+    def to_armature(self, points: np.ndarray) -> np.ndarray:
+        m = np.linalg.inv(self.matrix_world)
+        return np.asarray(points) @ m[:3, :3].T + m[:3, 3]
+
+    @property
+    def object_scale(self) -> float:
+        return float(abs(np.linalg.det(self.matrix_world[:3, :3])) ** (1 / 3))
 
 
 @dataclass
 class Retargeted:
     rotations: np.ndarray            # (T, B, 4) basis quaternions (w, x, y, z), sign-continuous
-    locations: np.ndarray            # (T, B, 3) basis locations (zero except moved bones)
+    locations: np.ndarray            # (T, B, 3) basis locations of every bone
     world: np.ndarray                # (T, B, 3, 3) posed orientations, armature space
     heads: np.ndarray                # (T, B, 3) posed heads, armature space
     moved: tuple[int, ...]           # bones whose location channels carry the root motion
-    scale: float                     # rig metres per motion metre
+    scale: float                     # armature units per motion metre
+    carrier: str = ""                # which bone (or the object) carries the root motion, and why
+    object_offsets: np.ndarray | None = None   # (T, 3) world shift of the object (moved has OBJECT)
+    target: np.ndarray | None = None           # (T, 22, 3) the generated joints, world space
+    floor: float = 0.0
 
 
 def missing_joints(joint_bones: dict[int, int]) -> list[str]:
@@ -78,24 +128,87 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotations (T, 3, 3) best taking rest directions (K, 3) onto current ones (T, K, 3)."""
-    return kabsch(torch.from_numpy(rest), torch.from_numpy(current)).numpy()
+    import torch
+
+    from .pose import kabsch
+    return kabsch(torch.from_numpy(np.ascontiguousarray(rest)),
+                  torch.from_numpy(np.ascontiguousarray(current))).numpy()
+
+
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations (T, 3, 3) by ``angle`` (T,) about unit ``axis`` (T, 3) (Rodrigues)."""
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    zero = np.zeros_like(x)
+    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
+                  np.stack([-y, x, zero], -1)], -2)                           # (T, 3, 3)
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * k + (1 - c) * (k @ k)
 
 
 def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (T, 3, 3) turning directions a (T, 3) onto b (T, 3) the shortest way."""
-    return quaternion_to_matrix(qbetween(torch.from_numpy(a), torch.from_numpy(b))).numpy()
+    """Rotations (T, 3, 3) turning directions a (T, 3) onto b (T, 3) the shortest way.
+    Opposite directions turn half a turn about an axis across ``a``; a zero vector gives
+    the identity: always a rotation, never NaN."""
+    a, b = np.broadcast_arrays(np.asarray(a, np.float64), np.asarray(b, np.float64))
+    na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
+    ua, ub = _unit(a), _unit(b)
+    axis = np.cross(ua, ub)
+    sin, cos = np.linalg.norm(axis, axis=-1), np.clip((ua * ub).sum(-1), -1.0, 1.0)
+    angle = np.arctan2(sin, cos)
+    # Across a: the component of the least-aligned world axis perpendicular to a.
+    helper = np.eye(3)[np.argmin(np.abs(ua), axis=-1)]
+    across = _unit(helper - (helper * ua).sum(-1, keepdims=True) * ua)
+    axis = np.where((sin > 1e-9)[..., None], _unit(axis), across)
+    angle = np.where((na > 1e-12) & (nb > 1e-12), angle, 0.0)
+    return _axis_angle(axis, angle)
+
+
+def _twist_angle(rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Signed angles (T,) of rotations (T, 3, 3) that turn about unit ``axis`` (T, 3)."""
+    r = rotation
+    skew = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
+                     r[..., 1, 0] - r[..., 0, 1]], -1) / 2
+    return np.arctan2((skew * axis).sum(-1), (np.trace(r, axis1=-2, axis2=-1) - 1) / 2)
+
+
+def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
+                      pull: float = TWIST_PULL) -> np.ndarray:
+    """Rotations (T, 3, 3) that point the bone like ``swing`` does (along ``directions``
+    (T, 3)) with the twist about the bone closest to the previous frame's.
+
+    Carrying the previous frame along the shortest arc to the new direction changes the
+    bone by exactly its change of direction (parallel transport); the swing (shortest arc
+    from the parent) may differ from that by a twist ``g_t``, and near a half turn it
+    flips. The offset from the swing, θ, follows θ_t = u - clip(u, ±pull) with
+    u = θ_{t-1} - g_t: continuous, and back to the parent's twist when the flips stop."""
+    d = _unit(directions)
+    frames = len(swing)
+    if frames < 2:
+        return swing
+    carried = _shortest_arc(d[:-1], d[1:]) @ swing[:-1]                     # (T-1, 3, 3)
+    g = _twist_angle(swing[1:] @ np.swapaxes(carried, -1, -2), d[1:])        # (T-1,)
+    theta = np.zeros(frames)
+    for t in range(1, frames):
+        u = (theta[t - 1] - g[t - 1] + np.pi) % (2 * np.pi) - np.pi
+        theta[t] = u - min(max(u, -pull), pull)
+    return _axis_angle(d, theta) @ swing
 
 
 def _mapped_children(joint_bones: dict[int, int]) -> dict[int, list[int]]:
     """Nearest mapped descendants of each mapped joint along the HumanML3D tree."""
     out: dict[int, list[int]] = {j: [] for j in joint_bones}
     for j in joint_bones:
-        p = HUMANML3D.parents[j]
-        while p >= 0 and p not in joint_bones:
-            p = HUMANML3D.parents[p]
+        p = _mapped_parent(j, joint_bones)
         if p >= 0:
             out[p].append(j)
     return out
+
+
+def _mapped_parent(j: int, joint_bones) -> int:
+    p = HUMANML3D.parents[j]
+    while p >= 0 and p not in joint_bones:
+        p = HUMANML3D.parents[p]
+    return p
 
 
 def _leg_length(points: np.ndarray) -> float:
@@ -107,72 +220,92 @@ def _leg_length(points: np.ndarray) -> float:
     return total / 2
 
 
+def directing_children(rest: RigRest, joint_bones: dict[int, int]) -> dict[int, list[int]]:
+    """Per mapped joint, the mapped children whose reference head is far enough from the
+    joint's to mark a direction (co-located ones mark none)."""
+    heads = rest.reference_heads
+    rest_joints = np.zeros((22, 3))
+    for j, b in joint_bones.items():
+        rest_joints[j] = heads[b]
+    tiny = COLOCATED * max(_leg_length(rest_joints), 1e-9)
+    return {j: [k for k in kids if np.linalg.norm(heads[joint_bones[k]] - heads[joint_bones[j]]) > tiny]
+            for j, kids in _mapped_children(joint_bones).items()}
+
+
 def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int]) -> dict[int, np.ndarray]:
-    """Delta rotation (T, 3, 3) from rest of every mapped joint's bone, for positions (T, 22, 3)
-    already in the rig's frame and scale."""
-    children = _mapped_children(joint_bones)
+    """Delta rotation (T, 3, 3) from the reference pose of every mapped joint's bone, for
+    positions (T, 22, 3) already in the rig's armature space."""
+    children = directing_children(rest, joint_bones)
     frames = len(joints)
     deltas: dict[int, np.ndarray] = {}
-    order = [j for j in range(HUMANML3D.num_joints) if j in joint_bones]  # parents first
-    for j in order:
-        parent = HUMANML3D.parents[j]
-        while parent >= 0 and parent not in joint_bones:
-            parent = HUMANML3D.parents[parent]
+    heads = rest.reference_heads
+    for j in [j for j in range(HUMANML3D.num_joints) if j in joint_bones]:  # parents first
+        parent = _mapped_parent(j, joint_bones)
         inherited = deltas[parent] if parent >= 0 else np.broadcast_to(np.eye(3), (frames, 3, 3))
         kids = children[j]
-        head = rest.heads[joint_bones[j]]
+        head = heads[joint_bones[j]]
+        current = joints[:, kids] - joints[:, j:j + 1]                          # (T, K, 3)
         if len(kids) > 1:
-            rest_dirs = _unit(np.stack([rest.heads[joint_bones[k]] - head for k in kids]))
-            current = _unit(joints[:, kids] - joints[:, j:j + 1])               # (T, K, 3)
-            deltas[j] = _kabsch(rest_dirs, current)
+            rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
+            deltas[j] = _kabsch(rest_dirs, _unit(current))
         elif len(kids) == 1:
-            k = kids[0]
-            predicted = inherited @ (rest.heads[joint_bones[k]] - head)         # (T, 3)
-            deltas[j] = _shortest_arc(predicted, joints[:, k] - joints[:, j]) @ inherited
+            predicted = inherited @ (heads[joint_bones[kids[0]]] - head)       # (T, 3)
+            swing = _shortest_arc(predicted, current[:, 0]) @ inherited
+            deltas[j] = _continuous_twist(swing, current[:, 0])
         else:
             deltas[j] = np.array(inherited)
+        if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's
+            deltas[j] = np.where(np.isfinite(deltas[j]), deltas[j], np.array(inherited))
     return deltas
 
 
 def _pose(rest: RigRest, world: np.ndarray, targets: dict[int, np.ndarray]):
     """Heads (T, B, 3) and basis locations (T, B, 3) for posed orientations ``world`` and
-    head targets of the moved bones; every other head follows its parent."""
+    head targets of the moved bones; every other head keeps its reference offset from its
+    parent."""
     frames, bones = world.shape[:2]
     heads = np.zeros((frames, bones, 3))
     locations = np.zeros((frames, bones, 3))
+    ref_h, ref_o = rest.reference_heads, rest.reference_orientations
     for b in range(bones):
         p = rest.parents[b]
         rb = rest.orientations[b]
         if p < 0:
-            predicted = np.broadcast_to(rest.heads[b], (frames, 3))
-            frame_rot = np.broadcast_to(np.eye(3), (frames, 3, 3))
+            predicted = np.broadcast_to(ref_h[b], (frames, 3))
         else:
-            rp = rest.orientations[p]
-            frame_rot = world[:, p] @ rp.T                                       # (T, 3, 3)
-            predicted = heads[:, p] + frame_rot @ (rest.heads[b] - rest.heads[p])
-        if b in targets and not rest.connected[b]:
-            heads[:, b] = targets[b]
-            # loc = R_b^T (R_p W_p^T (h - h_p) - (t_b - t_p)), i.e. undo the parent frame
-            offset = np.einsum("tji,tj->ti", frame_rot, targets[b] - predicted)   # (T, 3)
-            locations[:, b] = offset @ rb
+            frame_ref = world[:, p] @ ref_o[p].T                                 # (T, 3, 3)
+            predicted = heads[:, p] + frame_ref @ (ref_h[b] - ref_h[p])
+        heads[:, b] = targets[b] if b in targets and rest.movable[b] else predicted
+        if rest.connected[b]:
+            continue                          # Blender ignores a connected bone's location
+        # Blender: head = h_p + W_p R_p^T ((rest_b - rest_p) + R_b loc), solved for loc
+        if p < 0:
+            offset = heads[:, b] - rest.heads[b]
         else:
-            heads[:, b] = predicted
+            frame_rot = world[:, p] @ rest.orientations[p].T
+            offset = (np.einsum("tji,tj->ti", frame_rot, heads[:, b] - heads[:, p])
+                      - (rest.heads[b] - rest.heads[p]))
+        locations[:, b] = offset @ rb
     return heads, locations
 
 
 def propagate_unmapped(rest: RigRest, world: np.ndarray, mapped) -> np.ndarray:
-    """Orientations (T, B, 3, 3) of bones not in ``mapped`` from their parents' (in place)."""
+    """Orientations (T, B, 3, 3) of bones not in ``mapped`` from their parents' (in place):
+    they keep their reference relation to their parent."""
     mapped = set(mapped)
+    ref = rest.reference_orientations
     for b, p in enumerate(rest.parents):
         if b in mapped:
             continue
-        world[:, b] = (world[:, p] @ rest.orientations[p].T @ rest.orientations[b] if p >= 0
-                       else rest.orientations[b])
+        world[:, b] = world[:, p] @ ref[p].T @ ref[b] if p >= 0 else ref[b]
     return world
 
 
 def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
     """Basis quaternions (T, B, 4) that give posed orientations ``world`` (T, B, 3, 3)."""
+    import torch
+
+    from .quaternion import matrix_to_quaternion, qfix
     local = np.empty_like(world)
     for b, p in enumerate(rest.parents):
         rb = rest.orientations[b]
@@ -184,70 +317,197 @@ def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
     return qfix(matrix_to_quaternion(torch.from_numpy(local))).numpy()           # (T, B, 4)
 
 
+def root_carrier(rest: RigRest, bone: int) -> int:
+    """``bone`` or its nearest ancestor whose location can move it; OBJECT when none can."""
+    b = bone
+    while b >= 0 and not rest.movable[b]:
+        b = rest.parents[b]
+    return b if b >= 0 else OBJECT
+
+
+def _carriers(rest: RigRest, hips: int, root_motion: str, root_bone: int | None):
+    """(ground bone or None, upper carrier: a bone, OBJECT or None, a sentence saying so).
+
+    The ground bone (root motion on the root) travels along the floor; the upper carrier
+    puts the hips at their height on top, or takes the whole path when there is no ground
+    bone. A connected or locked hips bone hands its part to its nearest movable ancestor;
+    when that is the ground bone itself, the ground bone takes the whole path."""
+    names = rest.names
+    upper = root_carrier(rest, hips)
+    ground = root_bone if root_motion == "ROOT" and rest.movable[root_bone] else None
+    if ground is not None and upper == ground:
+        upper = None
+    if upper is None:
+        note = f"root motion on {names[ground]!r}"
+    elif upper == OBJECT:
+        note = "root motion on the armature object"
+    else:
+        note = f"root motion on {names[upper]!r}"
+    if upper != hips:
+        note += f" (the hips bone {names[hips]!r} is connected or locked and cannot move)"
+    if ground is not None and upper is not None:
+        note += f", travel along the floor on {names[ground]!r}"
+    if root_motion == "ROOT" and ground is None:
+        note += f" (the root bone {names[root_bone]!r} cannot move)"
+    return ground, upper, note
+
+
+def _is_below(rest: RigRest, bone: int, ancestor: int) -> bool:
+    while bone >= 0 and bone != ancestor:
+        bone = rest.parents[bone]
+    return bone == ancestor
+
+
 def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
-             in_rig_space: bool = False) -> Retargeted:
+             in_rig_space: bool = False, floor: float = 0.0) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
-    pelvis bone; "ROOT" moves ``root_bone`` (an unmapped ancestor of the pelvis bone)
-    along the ground and the pelvis bone above it. The motion's first pelvis position lands
-    on the ground plane under the rig's rest hips.
+    pelvis bone (or the nearest ancestor that can move: a connected hips bone cannot);
+    "ROOT" moves ``root_bone`` (an unmapped ancestor of the pelvis bone) along the ground
+    and the pelvis bone above it. The motion's first pelvis position lands above the rig's
+    reference hips, and the lowest foot of the clip on world height ``floor``.
     ``in_rig_space``: the joints are already where the rig's bones should be (HumanML3D
-    axes, rig units), as when editing the rig's own animation: no scale, shift or floor.
+    axes, world units), as when editing the rig's own animation: no scale, shift or floor.
     """
     missing = missing_joints(joint_bones)
     if missing:
         raise ValueError("these joints have no bone in the bone map: " + ", ".join(missing))
     if root_motion not in ROOT_MOTION_CHOICES:
         raise ValueError(f"root motion goes to one of {ROOT_MOTION_CHOICES}, got {root_motion!r}")
+    joints = np.asarray(joints, np.float64)
+    if not np.isfinite(joints).all():
+        raise ValueError("the motion has non-finite joint positions")
     hips = joint_bones[0]
     if root_motion == "ROOT":
         if root_bone is None:
             raise ValueError("root motion on the root bone needs a root bone")
         # Usually the root is the hips' top ancestor; in constraint rigs (Rigify) it carries
         # the hips through a constraint instead. Either way it must not ride on the hips.
-        below = root_bone
-        while below >= 0 and below != hips:
-            below = rest.parents[below]
-        if below == hips:
+        if _is_below(rest, root_bone, hips):
             raise ValueError(f"bone {rest.names[root_bone]!r} is the hips bone "
                              f"{rest.names[hips]!r} or below it, not a root")
-    joints = to_blender(joints)                                                  # (T, 22, 3)
+    world_joints = to_blender(joints)                                            # (T, 22, 3)
     frames = len(joints)
+    reference_world = rest.to_world(rest.reference_heads)
     rest_joints = np.zeros((22, 3))
     for j, b in joint_bones.items():
-        rest_joints[j] = rest.heads[b]
-    scale = 1.0 if in_rig_space else _leg_length(rest_joints) / max(_leg_length(joints), 1e-9)
-    joints = joints * scale
-    if not in_rig_space:
-        start = rest.heads[hips]
-        joints[..., :2] += start[:2] - joints[0, 0, :2]
+        rest_joints[j] = reference_world[b]
+    if in_rig_space:
+        scale = 1.0
+    else:
+        rig_legs, motion_legs = _leg_length(rest_joints), _leg_length(world_joints)
+        if rig_legs < 1e-9 or motion_legs < 1e-9:
+            raise ValueError("the rig's or the motion's legs have no length")
+        scale = rig_legs / motion_legs
+        world_joints = world_joints * scale
+        world_joints[..., :2] += reference_world[hips, :2] - world_joints[0, 0, :2]
+    local = rest.to_armature(world_joints)                                       # (T, 22, 3)
 
-    deltas = joint_deltas(joints, rest, joint_bones)
+    deltas = joint_deltas(local, rest, joint_bones)
     bone_joint = {b: j for j, b in joint_bones.items()}
     world = np.empty((frames, len(rest.names), 3, 3))
-    for b in bone_joint:
-        world[:, b] = deltas[bone_joint[b]] @ rest.orientations[b]
+    for b, j in bone_joint.items():
+        world[:, b] = deltas[j] @ rest.reference_orientations[b]
     propagate_unmapped(rest, world, bone_joint)
 
-    def targets_for(pelvis: np.ndarray) -> dict[int, np.ndarray]:
-        targets = {hips: pelvis}
-        if root_motion == "ROOT":
-            ground = pelvis.copy()
-            ground[:, 2] = rest.heads[root_bone][2]
-            targets[root_bone] = ground
-        return targets
+    names = rest.names
+    ground, upper, note = _carriers(rest, hips, root_motion, root_bone)
+    predicted, _ = _pose(rest, world, {})
+    linear = rest.matrix_world[:3, :3]
 
-    pelvis = joints[:, 0].copy()
-    heads, _ = _pose(rest, world, targets_for(pelvis))
-    feet = [joint_bones[j] for j in FOOT_JOINTS if j in joint_bones]
+    def place(pelvis_world):
+        """Heads and locations (armature) putting the hips on ``pelvis_world`` (T, 3): the
+        ground bone takes the horizontal travel, the upper carrier (a bone or the object)
+        what is left; heads also in world space."""
+        pelvis = rest.to_armature(pelvis_world)
+        targets, offsets = {}, None
+        if ground is not None:
+            shift = pelvis - predicted[:, hips]
+            if upper is not None:           # horizontal in the world
+                flat = shift @ linear.T
+                flat[:, 2] = 0.0
+                shift = flat @ np.linalg.inv(linear).T
+            targets[ground] = predicted[:, ground] + shift
+        heads, locations = _pose(rest, world, targets)
+        if upper == OBJECT:
+            offsets = pelvis_world - rest.to_world(heads[:, hips])
+        elif upper is not None:
+            targets[upper] = heads[:, upper] + (pelvis - heads[:, hips])
+            heads, locations = _pose(rest, world, targets)
+        shown = rest.to_world(heads)
+        if offsets is not None:
+            shown = shown + offsets[:, None]
+        return targets, offsets, heads, locations, shown
+
+    pelvis_world = world_joints[:, 0].copy()
+    targets, offsets, heads, locations, shown = place(pelvis_world)
     if not in_rig_space:
-        pelvis[:, 2] += rest.heads[feet, 2].min() - heads[:, feet, 2].min()
-    targets = targets_for(pelvis)
-    heads, locations = _pose(rest, world, targets)
-    moved = tuple(sorted(b for b in targets if not rest.connected[b]))
-    return Retargeted(basis_rotations(rest, world), locations, world, heads, moved, scale)
+        feet = [joint_bones[j] for j in FOOT_JOINTS if j in joint_bones]
+        lift = floor - shown[:, feet, 2].min()
+        pelvis_world[:, 2] += lift
+        world_joints[..., 2] += lift
+        targets, offsets, heads, locations, shown = place(pelvis_world)
+    moved = tuple(sorted(b for b in targets if rest.movable[b])) + ((OBJECT,) if offsets is not None else ())
+    rotations = basis_rotations(rest, world)
+    if not (np.isfinite(rotations).all() and np.isfinite(locations).all()):
+        bad = sorted({names[b] for b in np.nonzero(~np.isfinite(rotations).all(axis=(0, 2))
+                                                  | ~np.isfinite(locations).all(axis=(0, 2)))[0]})
+        raise ValueError("retargeting gave non-finite values for " + ", ".join(bad))
+    return Retargeted(rotations, locations, world, heads, moved, scale / rest.object_scale, note,
+                      offsets, world_joints, floor)
+
+
+def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between vectors a and b (..., 3)."""
+    cos = (a * b).sum(-1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
+                     joint_bones: dict[int, int], *, floor: float | None = 0.0,
+                     path: bool = True, joints=None) -> list[str]:
+    """What did not come out right, in words (empty: all checks pass).
+
+    ``landed`` (T, 22, 3): world heads of the mapped joints' bones as Blender evaluated
+    them after writing (unmapped joints are ignored); ``target`` (T, 22, 3): the generated
+    joints in world space (``Retargeted.target``). Checks: every head finite; the lowest
+    foot on ``floor`` (None: no floor check); the hips on the generated path (``path``);
+    the trunk (pelvis to head) along the generated one; and every bone whose joint has one
+    directing child pointing along the generated bone (of ``joints`` only, when given:
+    the ones that were written)."""
+    mapped = sorted(joint_bones)
+    landed = np.asarray(landed, np.float64)
+    if not np.isfinite(landed[:, mapped]).all():
+        return ["some bones did not land anywhere (non-finite positions)"]
+    problems = []
+    if floor is not None:
+        feet = [j for j in FOOT_JOINTS if j in joint_bones]
+        error = landed[:, feet, 2].min() - floor
+        if abs(error) > FLOOR_TOLERANCE:
+            problems.append(f"the lowest foot is {abs(error) * 100:.1f} cm "
+                            f"{'above' if error > 0 else 'below'} the floor (z = {floor:g})")
+    if path:
+        off = np.linalg.norm(landed[:, 0] - target[:, 0], axis=-1).max()
+        if off > FLOOR_TOLERANCE:
+            problems.append(f"the hips are up to {off * 100:.1f} cm off the generated path")
+    lean = _angles(landed[:, 15] - landed[:, 0], target[:, 15] - target[:, 0]).max()
+    if lean > UPRIGHT_TOLERANCE:
+        problems.append(f"the body is up to {lean:.0f}° off the generated trunk direction "
+                        "(not upright)")
+    worst = {}
+    checked = set(joint_bones if joints is None else joints)
+    for j, kids in directing_children(rest, joint_bones).items():
+        if len(kids) == 1 and j in checked:
+            k = kids[0]
+            error = _angles(landed[:, k] - landed[:, j], target[:, k] - target[:, j]).max()
+            if error > DIRECTION_TOLERANCE:
+                worst[HUMANML3D.names[j]] = error
+    if worst:
+        problems.append("bones off the generated direction: " + ", ".join(
+            f"{name} {error:.0f}°" for name, error in sorted(worst.items(), key=lambda x: -x[1])))
+    return problems
 
 
 def resample(values: np.ndarray, source_fps: float, target_fps: float,
@@ -296,6 +556,7 @@ def complete_joints(partial: np.ndarray) -> np.ndarray:
     (spine segments, collars, neck, toes): interior joints on the line between their
     nearest known parent and child at template-length proportions, end joints continuing
     their parent bone by the template length."""
+    from .pose import children_of
     joints = np.array(partial, np.float64)
     known = ~np.isnan(joints).any(axis=(0, 2))
     lengths = np.asarray(HUMANML3D.bone_lengths)

@@ -119,13 +119,18 @@ def test_root_motion_on_the_root_bone(reference):
     assert np.ptp(travel[:, :2], axis=0).max() > 0.1 and np.abs(travel[:, 2]).max() < 1e-9
 
 
-def test_feet_stay_on_the_floor(reference):
+def test_feet_land_on_the_scenes_floor_not_the_rest_foot_height(reference):
+    """The floor is world z = 0 (or the animator's height), whatever the rest pose: a rig
+    whose rest hips sit at the origin (Bandai's) must not float by its leg length."""
     _, joints = reference
-    rest, mapping = _rig(_tpose_heads())
-    lifted = joints + [0, 0.5, 0]                   # the same motion half a metre up
-    result = retarget(lifted, rest, mapping)
     feet = [7, 8, 10, 11]
-    assert result.heads[:, feet, 2].min() == pytest.approx(rest.heads[feet, 2].min(), abs=1e-9)
+    for shift in (0.0, -0.95):                      # rest feet on the floor / hips at z = 0
+        rest, mapping = _rig(_tpose_heads() + [0, 0, shift])
+        lifted = joints + [0, 0.5, 0]               # the same motion half a metre up
+        assert retarget(lifted, rest, mapping).heads[:, feet, 2].min() == pytest.approx(0, abs=1e-9)
+        raised = retarget(lifted, rest, mapping, floor=0.3)
+        assert raised.heads[:, feet, 2].min() == pytest.approx(0.3, abs=1e-9)
+        assert raised.floor == 0.3 and raised.target[..., 2].min() == pytest.approx(0.3, abs=0.01)
 
 
 def test_quaternions_are_sign_continuous(reference):
@@ -188,3 +193,192 @@ def test_in_rig_space_keeps_the_joints_where_they_are(reference):
     assert result.scale == 1.0
     np.testing.assert_allclose(result.heads[:, 0], to_blender(placed[:, 0]), atol=1e-9)
 
+
+
+# --------------------------------------------------------------------------- any rig
+def _transformed(rest: RigRest, matrix: np.ndarray, **kw) -> RigRest:
+    """The same rig in world space under object matrix ``matrix`` (rotation·scale + shift)."""
+    inv = np.linalg.inv(matrix)
+    heads = rest.heads @ inv[:3, :3].T + inv[:3, 3]
+    linear = matrix[:3, :3] / np.cbrt(np.linalg.det(matrix[:3, :3]))
+    orient = np.einsum("ji,bjk->bik", linear, rest.orientations)           # R^T @ O
+    return RigRest(rest.names, rest.parents, heads, orient, rest.connected,
+                   matrix_world=matrix, **kw)
+
+
+def _object_matrix(angle_deg=90.0, scale=0.01, shift=(2.0, -1.0, 0.5)):
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_euler("zx", [angle_deg, 20], degrees=True).as_matrix() * scale
+    m[:3, 3] = shift
+    return m
+
+
+def test_object_transform_changes_nothing_in_the_world(reference):
+    """A rig under a rotated, scaled (centimetre bones under 0.01) and moved object lands
+    where the same rig without a transform does, feet on the world floor."""
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=4).as_matrix())
+    plain = retarget(joints, rest, mapping)
+    moved = _transformed(rest, _object_matrix())
+    result = retarget(joints, moved, mapping)
+    np.testing.assert_allclose(moved.to_world(result.heads), plain.heads, atol=1e-7)
+    assert result.scale == pytest.approx(plain.scale / 0.01, rel=1e-9)
+    fk = _blender_fk(moved, result.rotations, result.locations)
+    np.testing.assert_allclose(fk, result.heads, atol=1e-6)
+
+
+def _lying(rest: RigRest) -> RigRest:
+    """The rig's rest pose turned to lie face up along +Y (a Z-up file read as Y-up)."""
+    turn = Rotation.from_euler("x", -90, degrees=True).as_matrix()
+    return RigRest(rest.names, rest.parents, rest.heads @ turn.T,
+                   np.einsum("ij,bjk->bik", turn, rest.orientations), rest.connected)
+
+
+def test_a_lying_rest_pose_with_a_standing_reference_pose_lands_like_a_standing_rig(reference):
+    _, joints = reference
+    standing, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=5).as_matrix(),
+                             extra_root=True)
+    plain = retarget(joints, standing, mapping)
+    lying = _lying(standing)
+    # the pose at the reference frame: the root bone turned up, everything else at rest
+    rest = RigRest(lying.names, lying.parents, lying.heads, lying.orientations,
+                   lying.connected, reference_heads=standing.heads,
+                   reference_orientations=standing.orientations)
+    result = retarget(joints, rest, mapping)
+    np.testing.assert_allclose(result.heads, plain.heads, atol=1e-7)
+    np.testing.assert_allclose(result.world, plain.world, atol=1e-7)
+    fk = _blender_fk(rest, result.rotations, result.locations)   # channels relative to rest
+    np.testing.assert_allclose(fk, result.heads, atol=1e-7)
+    # the unmapped root keeps the reference pose: standing, not lying
+    np.testing.assert_allclose(result.world[:, 0], np.broadcast_to(standing.orientations[0],
+                                                                   (len(joints), 3, 3)), atol=1e-9)
+
+
+def test_a_lying_rest_pose_alone_still_stands_the_mapped_bones_up(reference):
+    _, joints = reference
+    standing, mapping = _rig(_tpose_heads())
+    result = retarget(joints, _lying(standing), mapping)
+    error = _check_follows(result, _lying(standing), mapping, joints, tol=0.01)
+    assert np.isfinite(error).all()
+    feet = [7, 8, 10, 11]
+    assert result.heads[:, feet, 2].min() == pytest.approx(0.0, abs=1e-9)
+
+
+def _colocated_rig():
+    """CMU-like: spine3 and both collars at one point (zero-offset bones)."""
+    heads = _tpose_heads()
+    heads[[13, 14]] = heads[9]
+    return _rig(heads)
+
+
+def test_colocated_bones_give_defined_finite_rotations(reference):
+    _, joints = reference
+    rest, mapping = _colocated_rig()
+    result = retarget(joints, rest, mapping)
+    assert np.isfinite(result.rotations).all() and np.isfinite(result.locations).all()
+    # spine3's zero-length collar directions drop out of its fit: it turns to the neck
+    fk = _blender_fk(rest, result.rotations, result.locations)
+    target = to_blender(joints) * result.scale
+    for j, p in ((12, 9), (16, 13), (18, 16), (20, 18), (19, 17)):
+        a, b = fk[:, j] - fk[:, p], target[:, j] - target[:, p]
+        cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.01
+
+
+def test_degenerate_vectors_never_give_nan():
+    from runtime.retarget import _shortest_arc
+    a = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 0], [1e-14, 0, 0], [1, 0, 0]])
+    b = np.array([[0, 0, -1.0], [0, 0, 2.0], [1, 0, 0], [0, 1, 0], [-1, 1e-12, 0]])
+    r = _shortest_arc(a, b)
+    assert np.isfinite(r).all()
+    np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+    np.testing.assert_allclose(r[0] @ a[0], b[0], atol=1e-9)         # antiparallel: half a turn
+    np.testing.assert_allclose(r[4] @ a[4], _unit_rows(b[4:])[0], atol=1e-9)
+    np.testing.assert_allclose(r[2], np.eye(3))                      # zero vector: identity
+
+
+def _unit_rows(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def test_motion_with_nan_is_refused():
+    rest, mapping = _rig(_tpose_heads())
+    joints = np.zeros((3, 22, 3))
+    joints[1, 4] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        retarget(joints, rest, mapping)
+
+
+def test_connected_hips_hand_root_motion_to_a_bone_that_can_move(reference):
+    """A hips bone connected to its parent cannot translate: the parent carries the path
+    (and says so); with no movable bone at all, the armature object does."""
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), extra_root=True)
+    free = retarget(joints, rest, mapping)
+    connected = tuple(b == 1 for b in range(23))
+    hinged = RigRest(rest.names, rest.parents, rest.heads, rest.orientations, connected)
+    result = retarget(joints, hinged, mapping)
+    assert result.moved == (0,) and "'root'" in result.carrier and "connected" in result.carrier
+    np.testing.assert_allclose(result.heads[:, 1], free.heads[:, 1], atol=1e-9)
+    np.testing.assert_allclose(_blender_fk(hinged, result.rotations, result.locations),
+                               result.heads, atol=1e-9)
+    assert np.abs(result.locations[:, 1]).max() == 0.0         # nothing on the connected bone
+    stuck = RigRest(rest.names, rest.parents, rest.heads, rest.orientations, connected,
+                    movable=tuple(False for _ in connected))
+    on_object = retarget(joints, stuck, mapping)
+    assert on_object.moved == (-1,) and "armature object" in on_object.carrier
+    np.testing.assert_allclose(on_object.heads[:, 1] + on_object.object_offsets,
+                               free.heads[:, 1], atol=1e-9)
+
+
+def _rotation_angles(r):
+    rel = np.einsum("tij,tkj->tik", r[1:], r[:-1])
+    return np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def test_twist_is_continuous_when_the_rest_direction_is_opposite(reference):
+    """Legs pointing up at rest (as in the Character Creator files) put the walk's legs
+    about half a turn from the rest direction, where the shortest arc's twist flips. Each
+    frame may turn a bone only by its change of direction plus TWIST_PULL."""
+    from runtime.retarget import TWIST_PULL
+    _, joints = reference
+    heads = _tpose_heads()
+    for leg in ((1, 4, 7, 10), (2, 5, 8, 11)):
+        hip = heads[leg[0]].copy()
+        for j in leg[1:]:
+            heads[j] = hip + (hip - heads[j]) * [1, 1, 1]                # mirrored up
+    rest, mapping = _rig(heads, Rotation.random(22, random_state=6).as_matrix())
+    wobble = joints.astype(np.float64).copy()
+    t = np.arange(len(joints))
+    wobble[:, [4, 7, 10]] += (0.02 * np.sin(t / 3.0))[:, None, None] * [1, 0, 0]
+    result = retarget(wobble, rest, mapping)
+    target = to_blender(wobble)
+    for j, k in ((1, 4), (4, 7), (2, 5), (5, 8)):
+        d = _unit_rows(target[:, k] - target[:, j])
+        change = np.degrees(np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1, 1)))
+        turn = _rotation_angles(result.world[:, j])
+        assert (turn - change).max() <= np.degrees(TWIST_PULL) + 1e-6, (j, (turn - change).max())
+        assert (turn > 45).sum() == 0
+        bone = result.heads[:, mapping[k]] - result.heads[:, mapping[j]]
+        assert np.degrees(np.arccos(np.clip((_unit_rows(bone) * d).sum(-1), -1, 1))).max() < 1e-3
+
+
+def test_landing_problems_name_what_went_wrong(reference):
+    from runtime.retarget import landing_problems
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads())
+    result = retarget(joints, rest, mapping)
+    landed = result.heads[:, [mapping[j] for j in range(22)]]           # identity object
+    assert landing_problems(landed, result.target, rest, mapping) == []
+    floating = landed + [0, 0, 0.05]
+    assert any("5.0 cm above the floor" in p for p in landing_problems(floating, result.target, rest, mapping))
+    bent = landed.copy()
+    bent[:, 20] = bent[:, 18] + (bent[:, 18] - bent[:, 16])              # a forearm off its direction
+    problems = landing_problems(bent, result.target, rest, mapping)
+    assert any("l_elbow" in p for p in problems)
+    lying = landed.copy()
+    lying[:, 15] = lying[:, 0] + [0.6, 0, 0]
+    assert any("upright" in p for p in landing_problems(lying, result.target, rest, mapping))
+    nan = landed.copy()
+    nan[3, 5] = np.nan
+    assert landing_problems(nan, result.target, rest, mapping)[0].startswith("some bones")

@@ -473,7 +473,8 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
         raise UserError(f"The range with its context is {len(window) / solve.fps:.1f} s; "
                         f"edit at most about {196 / MODEL_FPS - 2 * CONTEXT_SECONDS:.0f} s at once")
     bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
-    heads = rig.evaluated_heads(context, solve.target, bone_names, window, world=True)  # (F, K, 3)
+    heads, orientations = rig.evaluated_pose(context, solve.target, bone_names, window,
+                                             world=True)                     # (F, K, 3)
     partial = np.full((len(window), 22, 3), np.nan)
     partial[:, list(solve.joint_bones)] = to_humanml3d(heads)
     joints = complete_joints(partial)                                        # (F, 22, 3)
@@ -483,7 +484,9 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
     end = int(round((last + 1 - window[0]) * MODEL_FPS / solve.fps))
     start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
     canonical = recover_joints(features.astype(np.float64))
-    return window, features, (start, end), canonical, joints20[:len(features)]
+    # The new bones keep the twist the animation has (continuity into the kept keys).
+    guides = {b: orientations[:, k] for k, b in enumerate(solve.joint_bones.values())}
+    return window, features, (start, end), canonical, joints20[:len(features)], guides
 
 
 def _edit_plan(context, label: str, upper_body: bool) -> Plan:
@@ -496,10 +499,15 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
                         "edit reads and writes the FK controls")
     checkpoint, database, decomposer = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
-    window, features, (start, end), canonical, original = _read_window(context, solve, first,
-                                                                       last, low, high)
+    window, features, (start, end), canonical, original, guides = _read_window(
+        context, solve, first, last, low, high)
     written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
-    written = sorted({solve.joint_bones[j] for j in written_joints})
+    written = {solve.joint_bones[j] for j in written_joints}
+    if not upper_body:   # a connected hips bone's path is written on the bone that carries it
+        from ..runtime.retarget import root_carrier
+        carrier = root_carrier(solve.rest, solve.joint_bones[0])
+        written |= {carrier} if carrier >= 0 else set()
+    written = sorted(written)
     written_names = [solve.rest.names[b] for b in written]
     border = rig.evaluated_basis(context, target, written_names,
                                  [max(first - 2, low), first - 1, last + 1, min(last + 2, high)])
@@ -512,7 +520,8 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         result = edit(features, start, end, request, on_step=job.step)
         placed = fit_ground_similarity(canonical, original)(result.joints)
         joints = resample(placed, MODEL_FPS, solve.fps, len(window))
-        return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True)
+        return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
+                                guides=guides)
 
     def apply(context, output):
         result, retargeted = output

@@ -211,16 +211,25 @@ def frame_kept(scene):
 def evaluated_heads(context, obj, bone_names: list[str], frames, *, world: bool = False) -> np.ndarray:
     """Heads (F, K, 3) of bones at scene frames, evaluated: armature space, or world
     space (through the object's matrix at each frame) with ``world``."""
-    out = np.zeros((len(frames), len(bone_names), 3))
+    return evaluated_pose(context, obj, bone_names, frames, world=world)[0]
+
+
+def evaluated_pose(context, obj, bone_names: list[str], frames, *, world: bool = False):
+    """Heads (F, K, 3) (armature or, with ``world``, world space) and armature-space
+    orientations (F, K, 3, 3) of bones at scene frames, evaluated."""
+    heads = np.zeros((len(frames), len(bone_names), 3))
+    orientations = np.zeros((len(frames), len(bone_names), 3, 3))
     with frame_kept(context.scene) as scene:
         for f, frame in enumerate(frames):
             scene.frame_set(int(frame))
             for k, name in enumerate(bone_names):
-                out[f, k] = obj.pose.bones[name].head
+                pose_bone = obj.pose.bones[name]
+                heads[f, k] = pose_bone.head
+                orientations[f, k] = _orientation(pose_bone.matrix)
             if world:
                 m = np.array(obj.matrix_world, np.float64)
-                out[f] = out[f] @ m[:3, :3].T + m[:3, 3]
-    return out
+                heads[f] = heads[f] @ m[:3, :3].T + m[:3, 3]
+    return heads, orientations
 
 
 def landed_joints(context, obj, rest, joint_bones: dict[int, int], frames) -> np.ndarray:

@@ -232,9 +232,15 @@ def directing_children(rest: RigRest, joint_bones: dict[int, int]) -> dict[int, 
             for j, kids in _mapped_children(joint_bones).items()}
 
 
-def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int]) -> dict[int, np.ndarray]:
+def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
+                 guides: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray]:
     """Delta rotation (T, 3, 3) from the reference pose of every mapped joint's bone, for
-    positions (T, 22, 3) already in the rig's armature space."""
+    positions (T, 22, 3) already in the rig's armature space.
+
+    ``guides``: bone -> (T, 3, 3) armature-space orientations the bone has now (an edit's
+    existing animation); a single-child bone then turns from that pose, not from its
+    parent's, so it keeps the twist the animation gives it."""
+    guides = guides or {}
     children = directing_children(rest, joint_bones)
     frames = len(joints)
     deltas: dict[int, np.ndarray] = {}
@@ -249,8 +255,11 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int])
             rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
             deltas[j] = _kabsch(rest_dirs, _unit(current))
         elif len(kids) == 1:
-            predicted = inherited @ (heads[joint_bones[kids[0]]] - head)       # (T, 3)
-            swing = _shortest_arc(predicted, current[:, 0]) @ inherited
+            base = inherited
+            if joint_bones[j] in guides:
+                base = guides[joint_bones[j]] @ rest.reference_orientations[joint_bones[j]].T
+            predicted = base @ (heads[joint_bones[kids[0]]] - head)            # (T, 3)
+            swing = _shortest_arc(predicted, current[:, 0]) @ base
             deltas[j] = _continuous_twist(swing, current[:, 0])
         else:
             deltas[j] = np.array(inherited)
@@ -360,7 +369,8 @@ def _is_below(rest: RigRest, bone: int, ancestor: int) -> bool:
 
 def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
-             in_rig_space: bool = False, floor: float = 0.0) -> Retargeted:
+             in_rig_space: bool = False, floor: float = 0.0,
+             guides: dict[int, np.ndarray] | None = None) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -370,6 +380,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     reference hips, and the lowest foot of the clip on world height ``floor``.
     ``in_rig_space``: the joints are already where the rig's bones should be (HumanML3D
     axes, world units), as when editing the rig's own animation: no scale, shift or floor.
+    ``guides``: the orientations (T, 3, 3) bones have now, whose twist they keep
+    (``joint_deltas``).
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -405,7 +417,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         world_joints[..., :2] += reference_world[hips, :2] - world_joints[0, 0, :2]
     local = rest.to_armature(world_joints)                                       # (T, 22, 3)
 
-    deltas = joint_deltas(local, rest, joint_bones)
+    deltas = joint_deltas(local, rest, joint_bones, guides)
     bone_joint = {b: j for j, b in joint_bones.items()}
     world = np.empty((frames, len(rest.names), 3, 3))
     for b, j in bone_joint.items():

@@ -382,3 +382,24 @@ def test_landing_problems_name_what_went_wrong(reference):
     nan = landed.copy()
     nan[3, 5] = np.nan
     assert landing_problems(nan, result.target, rest, mapping)[0].startswith("some bones")
+
+
+def test_edits_keep_the_twist_the_animation_has(reference):
+    """Guided by the orientations bones have now (an edit's kept animation), a bone
+    pointing where it already points keeps its twist exactly instead of taking the
+    parent's: the edited range joins the kept keys without a roll."""
+    from runtime.retarget import directing_children
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=7).as_matrix())
+    plain = retarget(joints, rest, mapping)
+    single = [j for j, kids in directing_children(rest, mapping).items() if len(kids) == 1]
+    guides = {}
+    for j in single:
+        k = directing_children(rest, mapping)[j][0]
+        axis = _unit_rows(plain.heads[:, k] - plain.heads[:, j])
+        twist = Rotation.from_rotvec(axis * np.radians(40)).as_matrix()
+        guides[j] = twist @ plain.world[:, j]
+    guided = retarget(joints, rest, mapping, guides=guides)
+    for j in single:
+        np.testing.assert_allclose(guided.world[:, j], guides[j], atol=1e-7)
+    np.testing.assert_allclose(guided.heads, plain.heads, atol=1e-7)     # same positions

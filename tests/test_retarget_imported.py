@@ -1,0 +1,267 @@
+"""Retargeting onto rigs the project did not make: BVH files of every family in
+../shared/data imported with Blender's own importer at human scale, as a new user would.
+
+Each family breaks a different assumption: CMU's 31 joints put lowerneck and both collars
+at Chest2's head; the Character Creator conversions have a rest pose in the file's axes
+(legs pointing up), connected hips (under RL_BoneRoot in the 101-joint files) and
+zero-offset helper bones; Bandai-Namco's rest pose has the hips at the origin. What must
+hold on all of them, measured here independently of the add-on's own checks from what
+Blender plays back: no NaN in any key, the lowest foot on the floor (z = 0) within 2 cm,
+an upright body that travels along its facing direction, limbs pointing along the
+generated bones within 5°, and no bone turning more per frame than its direction changes
+(plus the 3° twist pull-back), so no roll flips: no step turns a limb 45° more than its
+direction changes (the old retarget did so 144 times in 572 steps on the Bandai rig).
+
+The motion fed to the apply path is real mocap (a Bandai walk, rigid bones,
+deterministic); Generate, In-between and Edit Upper Body also run end to end with the
+shipped model at a few denoising steps.
+"""
+import numpy as np
+import pytest
+
+from runtime.retarget import TWIST_PULL, resample, retarget
+from runtime.skeleton import HUMANML3D
+
+# family: (archive, file inside it, importer scale to metres)
+FAMILIES = {
+    "cmu-31": ("cmu", "bvh11/resources/131_01.bvh", 0.0254 / 0.45),
+    "cc-101": ("cmu", "iclone-cmu/All_BVH/subjects/002/002_01.bvh", 0.01),
+    "cc-100": ("cmu", "iclone-cmu/All_BVH/subjects/007/007_03.bvh", 0.01),
+    "bandai": ("bandai", "dataset/Bandai-Namco-Research-Motiondataset-2/data/"
+               "dataset-2_walk_normal_019.bvh", 0.01),
+}
+WALK = ("bandai", "dataset/Bandai-Namco-Research-Motiondataset-2/data/"
+        "dataset-2_walk_normal_001.bvh")
+LIMBS = ((1, 4), (2, 5), (4, 7), (5, 8), (16, 18), (17, 19), (18, 20), (19, 21))
+PROMPT = "a person walks forward, then waves with the right hand"
+
+
+@pytest.fixture(scope="module")
+def walk(extracted_sources):
+    """Four seconds of a real Bandai walk: HumanML3D joints (T, 22, 3), 20 fps."""
+    from runtime.mocap import load_mocap
+    key, rel = WALK
+    return load_mocap(extracted_sources[key] / rel).joints[:80]
+
+
+def _import(bpy, sources, family):
+    key, rel, scale = FAMILIES[family]
+    assert bpy.ops.import_anim.bvh(filepath=str(sources[key] / rel), global_scale=scale) == {"FINISHED"}
+    obj = bpy.context.object
+    bpy.context.scene.amd.target = obj
+    bpy.context.scene.frame_set(1)
+    return obj
+
+
+def _fps(bpy):
+    return bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+
+
+def _nan_curves(addon, obj) -> int:
+    action = obj.animation_data.action
+    count = 0
+    for fc in addon.keyframes.fcurves_for(action, obj):
+        co = np.zeros(2 * len(fc.keyframe_points))
+        fc.keyframe_points.foreach_get("co", co)
+        count += not np.isfinite(co).all()
+    return count
+
+
+def _played(bpy, obj, names, frames):
+    """World heads (F, K, 3) and orientations (F, K, 3, 3) as Blender plays them."""
+    heads, mats = [], []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f))
+        m = np.array(obj.matrix_world)
+        heads.append([(m @ np.append(np.array(obj.pose.bones[n].head), 1))[:3] for n in names])
+        mats.append([m[:3, :3] @ np.array(obj.pose.bones[n].matrix.to_3x3()) for n in names])
+    return np.array(heads), np.array(mats)
+
+
+def _angles(a, b):
+    cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def _joint_names(mapping):
+    """A bone per joint: the mapped one, or the nearest mapped ancestor's."""
+    out = []
+    for j in range(22):
+        k = j
+        while HUMANML3D.names[k] not in mapping:
+            k = HUMANML3D.parents[k]
+        out.append(mapping[HUMANML3D.names[k]])
+    return out
+
+
+def _measure(bpy, addon, obj, frames, target=None):
+    """Independent figures of what landed: NaN curves, floor error, lean, travel vs facing,
+    twist excess and 45° steps, direction errors."""
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    heads, mats = _played(bpy, obj, _joint_names(mapping), frames)
+    out = {"nan": _nan_curves(addon, obj), "finite": bool(np.isfinite(heads).all())}
+    out["floor"] = float(heads[:, [7, 8, 10, 11], 2].min())
+    out["lean"] = float(_angles(heads[:, 15] - heads[:, 0], np.array([0, 0, 1.0])).max())
+    travel = heads[-1, 0, :2] - heads[0, 0, :2]
+    across = heads[:, 1] - heads[:, 2]                                        # right to left hip
+    facing = np.cross(across, [0, 0, 1.0]).mean(0)[:2]
+    out["travel"] = float(np.linalg.norm(travel))
+    out["travel_vs_facing"] = float(_angles(np.append(travel, 0), np.append(facing, 0)))
+    excess, steps = [], 0
+    for j, k in LIMBS:
+        rel = np.einsum("tij,tkj->tik", mats[1:, j], mats[:-1, j])
+        turn = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        d = heads[:, k] - heads[:, j]
+        change = _angles(d[1:], d[:-1])
+        excess.append((turn - change).max())
+        steps += int((turn - change > 45).sum())        # turns the direction does not explain
+    out["twist_excess"], out["twist_steps"] = float(max(excess)), steps
+    if target is not None:
+        out["direction"] = float(max(_angles(heads[:, k] - heads[:, j],
+                                             target[:, k] - target[:, j]).max()
+                                     for j, k in LIMBS))
+    return out
+
+
+def _assert_landed(m, *, travels=True):
+    assert m["nan"] == 0 and m["finite"], m
+    assert abs(m["floor"]) < 0.02, m
+    assert m["lean"] < 30, m
+    assert m["twist_excess"] < np.degrees(TWIST_PULL) + 0.5, m
+    assert m["twist_steps"] == 0, m
+    if travels:
+        assert m["travel"] > 1.0 and m["travel_vs_facing"] < 20, m
+    if "direction" in m:
+        assert m["direction"] < 5, m
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_detect_bones_maps_no_two_joints_to_one_point(addon, extracted_sources, family, capfd):
+    import bpy
+    obj = _import(bpy, extracted_sources, family)
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert "Warning" not in capfd.readouterr().out
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    assert not addon.rig.check_bone_map(obj, mapping)
+    heads = np.array([obj.data.bones[b].head_local for b in mapping.values()])
+    gaps = np.linalg.norm(heads[:, None] - heads[None], axis=-1) + np.eye(len(heads))
+    assert gaps.min() > 0.01, family
+    if family == "cmu-31":
+        assert mapping["spine3"] == "Chest2" and "l_collar" not in mapping
+
+
+@pytest.mark.parametrize("family,reference", [(f, "REST") for f in FAMILIES]
+                         + [("cc-101", "FRAME"), ("bandai", "FRAME")])
+def test_real_walk_lands_on_imported_rigs(addon, extracted_sources, walk, family, reference):
+    """The apply half of Generate (solve inputs, retarget, keys, the after-write check) on
+    real mocap: figures printed per rig, every check independent of the add-on's."""
+    import bpy
+    obj = _import(bpy, extracted_sources, family)
+    obj.amd.reference_pose = reference
+    bpy.ops.amd.detect_bones()
+    solve = addon.operators._solve_inputs(bpy.context, obj)
+    joints = resample(walk, 20, _fps(bpy))
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=solve.floor)
+    addon.operators._write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    frames = 1 + np.arange(len(joints))
+    report = addon.operators._checked(bpy.context, solve, result, frames, "done")
+    m = _measure(bpy, addon, obj, frames, result.target)
+    print(f"{family} ({reference}): {result.carrier}; " + ", ".join(
+        f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in m.items()))
+    assert report == "done"
+    _assert_landed(m)
+    if family == "cc-101":      # connected hips: the root bone above them carries the path
+        assert "'RL_BoneRoot'" in result.carrier and "connected" in result.carrier
+    # every bone is keyed: nothing of the take's pose lingers on unmapped bones
+    groups = {fc.group.name for fc in addon.keyframes.fcurves_for(obj.animation_data.action, obj)}
+    assert groups == set(obj.pose.bones.keys())
+
+
+def test_a_bad_landing_is_a_warning_not_success(addon, extracted_sources, walk):
+    """The after-write check measures Blender's playback: a bone the maths did not expect
+    to move (here a constraint the solve did not know of, added after solving) shows."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "bandai")
+    bpy.ops.amd.detect_bones()
+    solve = addon.operators._solve_inputs(bpy.context, obj)
+    joints = resample(walk, 20, _fps(bpy))
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.25)
+    solve.floor = 0.0     # as if the floor moved: the feet now land 25 cm above it
+    addon.operators._write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    level, message = addon.operators._checked(bpy.context, solve, result,
+                                              1 + np.arange(len(joints)), "done")
+    assert level == {"WARNING"} and "25.0 cm above the floor" in message
+    obj.pose.bones["LowerArm_L"].constraints.new("DAMPED_TRACK").target = obj
+    obj.pose.bones["LowerArm_L"].constraints[0].subtarget = "Head"
+    solve.floor = 0.25
+    level, message = addon.operators._checked(bpy.context, solve, result,
+                                              1 + np.arange(len(joints)), "done")
+    assert level == {"WARNING"} and "l_elbow" in message and "floor" not in message
+
+
+def _settings(bpy, obj, seconds=4.0):
+    s = bpy.context.scene.amd
+    s.prompt, s.seconds, s.steps, s.seed, s.target = PROMPT, seconds, 4, 3, obj
+    s.use_scripts = False
+    return s
+
+
+@pytest.mark.parametrize("family", ["cmu-31", "cc-101", "bandai"])
+def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sources, family, capfd):
+    """The whole user path with the shipped model: Detect Bones, Generate, In-between and
+    Edit Upper Body on the generated action; none may fail, warn or write a NaN."""
+    import bpy
+    obj = _import(bpy, extracted_sources, family)
+    _settings(bpy, obj)
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Warning" not in out and "Generated" in out, out
+    _, retargeted = addon.jobs.last_output
+    frames = 1 + np.arange(len(retargeted.rotations))
+    m = _measure(bpy, addon, obj, frames, retargeted.target)
+    print(f"{family} generated: {m}")
+    _assert_landed(m, travels=False)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 30, 60
+    for op, prompt in ((bpy.ops.amd.inbetween, "a person jumps"),
+                       (bpy.ops.amd.edit_upper_body, "a person waves with both hands")):
+        scene.amd.prompt = prompt
+        assert op() == {"FINISHED"}
+        out = capfd.readouterr().out
+        assert "Warning" not in out and "regenerated" in out, out
+        assert _nan_curves(addon, obj) == 0
+        m = _measure(bpy, addon, obj, frames)
+        assert m["finite"] and m["twist_steps"] == 0 and m["lean"] < 45, m
+
+
+def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
+    """The add-on's animated armature through Blender's FBX exporter and importer: the
+    keys survive (same frames, the bones where they were)."""
+    import bpy
+    from runtime.retarget import to_blender  # noqa: F401  (runtime importable: same process)
+    bpy.ops.amd.create_armature()
+    obj = bpy.context.scene.amd.target
+    _settings(bpy, obj, seconds=2.0)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    frames = 1 + np.arange(len(addon.jobs.last_output[1].rotations))
+    names = list(HUMANML3D.names)
+    before, _ = _played(bpy, obj, names, frames)
+    path = tmp_path / "amd.fbx"
+    bpy.ops.object.select_all(action="DESELECT")
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.export_scene.fbx(filepath=str(path), use_selection=True,
+                                    object_types={"ARMATURE"}, add_leaf_bones=False,
+                                    bake_anim=True, bake_anim_simplify_factor=0.0) == {"FINISHED"}
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert bpy.ops.import_scene.fbx(filepath=str(path)) == {"FINISHED"}
+    imported = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+    action = imported.animation_data.action
+    keyed = {round(k.co[0]) for fc in addon.keyframes.fcurves_for(action, imported)
+             for k in fc.keyframe_points}
+    assert set(frames) <= keyed
+    after, _ = _played(bpy, imported, names, frames)
+    error = np.linalg.norm(after - before, axis=-1)
+    print(f"FBX round trip: bone heads within {error.max() * 1000:.2f} mm")
+    assert error.max() < 0.005

@@ -475,6 +475,15 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
     bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
     heads, orientations = rig.evaluated_pose(context, solve.target, bone_names, window,
                                              world=True)                     # (F, K, 3)
+    if not np.isfinite(heads).all() or not np.isfinite(orientations).all():
+        rest = solve.rest
+        bad = {bone_names[k] for k in np.nonzero(~np.isfinite(orientations).all(axis=(0, 2, 3))
+                                                 | ~np.isfinite(heads).all(axis=(0, 2)))[0]}
+        # Name where it starts: the bones below a broken one break with it.
+        first_bad = sorted(b for b in bad if _mapped_ancestor(rest, b, bad) is None)
+        raise UserError(f"The action of {solve.target.name!r} has non-finite values: "
+                        f"{', '.join(first_bad)} (and the bones below); fix or regenerate it "
+                        "first")
     partial = np.full((len(window), 22, 3), np.nan)
     partial[:, list(solve.joint_bones)] = to_humanml3d(heads)
     joints = complete_joints(partial)                                        # (F, 22, 3)
@@ -487,6 +496,14 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
     # The new bones keep the twist the animation has (continuity into the kept keys).
     guides = {b: orientations[:, k] for k, b in enumerate(solve.joint_bones.values())}
     return window, features, (start, end), canonical, joints20[:len(features)], guides
+
+
+def _mapped_ancestor(rest, name: str, among: set[str]):
+    """The nearest ancestor of bone ``name`` that is in ``among`` (None if none)."""
+    p = rest.parents[rest.index(name)]
+    while p >= 0 and rest.names[p] not in among:
+        p = rest.parents[p]
+    return rest.names[p] if p >= 0 else None
 
 
 def _edit_plan(context, label: str, upper_body: bool) -> Plan:
@@ -697,8 +714,12 @@ class AMD_OT_detect_bones(bpy.types.Operator):
         rig.store_bone_map(target, detected)
         missing = rig.check_bone_map(target, detected.bones)
         level = {"WARNING"} if missing else {"INFO"}
+        from ..runtime.skeleton import HUMANML3D
+        unmapped = [j for j in HUMANML3D.names if j not in detected.bones]
         self.report(level, f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
-                    "joints mapped" + ("; " + "; ".join(missing) if missing else ""))
+                    "joints mapped" + ("; " + "; ".join(missing) if missing else "")
+                    + (f" ({', '.join(unmapped)} follow their parent joint)"
+                       if unmapped and not missing else ""))
         return {"FINISHED"}
 
 

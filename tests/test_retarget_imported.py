@@ -140,7 +140,8 @@ def test_detect_bones_maps_no_two_joints_to_one_point(addon, extracted_sources, 
     import bpy
     obj = _import(bpy, extracted_sources, family)
     assert bpy.ops.amd.detect_bones() == {"FINISHED"}
-    assert "Warning" not in capfd.readouterr().out
+    out = capfd.readouterr().out
+    assert "Warning" not in out, out
     mapping, _, _ = addon.rig.bone_map_of(obj)
     assert not addon.rig.check_bone_map(obj, mapping)
     heads = np.array([obj.data.bones[b].head_local for b in mapping.values()])
@@ -148,6 +149,7 @@ def test_detect_bones_maps_no_two_joints_to_one_point(addon, extracted_sources, 
     assert gaps.min() > 0.01, family
     if family == "cmu-31":
         assert mapping["spine3"] == "Chest2" and "l_collar" not in mapping
+        assert "(spine2, l_collar, r_collar follow their parent joint)" in out
 
 
 @pytest.mark.parametrize("family,reference", [(f, "REST") for f in FAMILIES]
@@ -265,3 +267,46 @@ def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
     error = np.linalg.norm(after - before, axis=-1)
     print(f"FBX round trip: bone heads within {error.max() * 1000:.2f} mm")
     assert error.max() < 0.005
+
+
+def test_locked_hips_put_the_root_motion_on_the_object(addon, capfd):
+    """No bone can carry the path (the only candidate's location is locked): the armature
+    object does, with location keys, and the report says so."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    obj = bpy.context.scene.amd.target
+    obj.location = (1.0, 2.0, 0.0)
+    obj.pose.bones["pelvis"].lock_location = (True, True, True)
+    _settings(bpy, obj, seconds=2.0)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "root motion on the armature object" in out and "Warning" not in out, out
+    _, retargeted = addon.jobs.last_output
+    curves = {(fc.data_path, fc.array_index): fc
+              for fc in addon.keyframes.fcurves_for(obj.animation_data.action, obj)}
+    assert {("location", i) for i in range(3)} <= set(curves)
+    frames = 1 + np.arange(len(retargeted.rotations))
+    pelvis, _ = _played(bpy, obj, ["pelvis"], frames)
+    np.testing.assert_allclose(pelvis[:, 0], retargeted.target[:, 0], atol=1e-4)
+    assert np.abs(np.array([curves["location", 2].evaluate(f) for f in frames])).max() > 0
+
+
+def test_edits_refuse_an_action_with_non_finite_keys(addon):
+    """An action that already holds NaN (from an older version, a script) is refused in
+    one line instead of a raw linalg error, and nothing changes."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    obj = bpy.context.scene.amd.target
+    _settings(bpy, obj, seconds=3.0)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    action = obj.animation_data.action
+    fc = next(fc for fc in addon.keyframes.fcurves_for(action, obj)
+              if fc.data_path.endswith('"spine2"].rotation_quaternion'))
+    for key in fc.keyframe_points:
+        key.co[1] = float("nan")
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 20, 40
+    actions = set(bpy.data.actions.keys())
+    with pytest.raises(RuntimeError, match=r"non-finite values: spine[23] \(and the bones below\)"):
+        bpy.ops.amd.inbetween()
+    assert set(bpy.data.actions.keys()) == actions and obj.animation_data.action == action

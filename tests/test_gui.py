@@ -36,6 +36,24 @@ def test_rig_panel_lists_the_bone_map(addon):
     log = _draw(bpy, "AMD_PT_rig")
     assert "AMD_UL_bone_map" in log["lists"] and "amd.detect_bones" in log["operators"]
     assert ("AMD 22-joint", False) in log["labels"]
+    assert {"floor", "reference_pose"} <= {p for p, _ in log["props"]}
+    assert not any("unmapped" in text for text, _ in log["labels"])    # all 22 bones mapped
+
+
+def test_rig_panel_says_what_unmapped_bones_do(addon):
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    bpy.ops.amd.detect_bones()
+    for item in target.amd.bone_map:
+        if item.joint in ("l_collar", "r_collar"):
+            item.bone = ""
+    text = " ".join(t for t, _ in _draw(bpy, "AMD_PT_rig")["labels"])
+    assert "2 unmapped bones keep the rest pose" in text
+    target.amd.reference_pose, target.amd.reference_frame = "FRAME", 7
+    log = _draw(bpy, "AMD_PT_rig")
+    assert "reference_frame" in {p for p, _ in log["props"]}
+    assert "keep their pose at frame 7" in " ".join(t for t, _ in log["labels"])
 
 
 def test_a_running_job_shows_progress_and_cancel(addon):

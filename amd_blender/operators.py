@@ -718,7 +718,8 @@ class AMD_OT_detect_bones(bpy.types.Operator):
         unmapped = [j for j in HUMANML3D.names if j not in detected.bones]
         self.report(level, f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
                     "joints mapped" + ("; " + "; ".join(missing) if missing else "")
-                    + (f" ({', '.join(unmapped)} follow their parent joint)"
+                    + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
+                       "their parent joint)"
                        if unmapped and not missing else ""))
         return {"FINISHED"}
 

@@ -73,8 +73,10 @@ def _played(bpy, obj, names, frames):
     for f in frames:
         bpy.context.scene.frame_set(int(f))
         m = np.array(obj.matrix_world)
+        turn = np.array(obj.matrix_world.to_3x3().normalized())              # scale dropped
         heads.append([(m @ np.append(np.array(obj.pose.bones[n].head), 1))[:3] for n in names])
-        mats.append([m[:3, :3] @ np.array(obj.pose.bones[n].matrix.to_3x3()) for n in names])
+        mats.append([turn @ np.array(obj.pose.bones[n].matrix.to_3x3().normalized())
+                     for n in names])
     return np.array(heads), np.array(mats)
 
 
@@ -152,28 +154,40 @@ def test_detect_bones_maps_no_two_joints_to_one_point(addon, extracted_sources, 
         assert "(spine2, l_collar, r_collar follow their parent joint)" in out
 
 
-@pytest.mark.parametrize("family,reference", [(f, "REST") for f in FAMILIES]
-                         + [("cc-101", "FRAME"), ("bandai", "FRAME")])
-def test_real_walk_lands_on_imported_rigs(addon, extracted_sources, walk, family, reference):
+@pytest.mark.parametrize("family,reference,root_motion,moved", [
+    *[(f, "REST", "HIPS", False) for f in FAMILIES],
+    ("cc-101", "FRAME", "HIPS", False), ("bandai", "FRAME", "HIPS", False),
+    ("cc-101", "REST", "ROOT", False), ("bandai", "FRAME", "ROOT", False),
+    ("bandai", "REST", "HIPS", True), ("cc-101", "FRAME", "HIPS", True)])
+def test_real_walk_lands_on_imported_rigs(addon, extracted_sources, walk, family, reference,
+                                          root_motion, moved):
     """The apply half of Generate (solve inputs, retarget, keys, the after-write check) on
-    real mocap: figures printed per rig, every check independent of the add-on's."""
+    real mocap: figures printed per rig, every check independent of the add-on's.
+    ``moved``: the armature object turned, scaled and placed off the origin first."""
     import bpy
     obj = _import(bpy, extracted_sources, family)
+    if moved:
+        obj.location, obj.rotation_euler, obj.scale = (3.0, -2.0, 0.4), (0.0, 0.0, 1.2), (1.3,) * 3
+        bpy.context.view_layer.update()
     obj.amd.reference_pose = reference
+    bpy.context.scene.amd.root_motion = root_motion
     bpy.ops.amd.detect_bones()
     solve = addon.operators._solve_inputs(bpy.context, obj)
     joints = resample(walk, 20, _fps(bpy))
-    result = retarget(joints, solve.rest, solve.joint_bones, floor=solve.floor)
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=solve.floor,
+                      root_motion=root_motion, root_bone=solve.root_bone)
     addon.operators._write_new_action(bpy.context, solve, result, "AMD walk", 1)
     frames = 1 + np.arange(len(joints))
     report = addon.operators._checked(bpy.context, solve, result, frames, "done")
     m = _measure(bpy, addon, obj, frames, result.target)
-    print(f"{family} ({reference}): {result.carrier}; " + ", ".join(
+    print(f"{family} ({reference}, {root_motion}{', moved' if moved else ''}): {result.carrier}; " + ", ".join(
         f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in m.items()))
     assert report == "done"
     _assert_landed(m)
     if family == "cc-101":      # connected hips: the root bone above them carries the path
         assert "'RL_BoneRoot'" in result.carrier and "connected" in result.carrier
+    if family == "bandai" and root_motion == "ROOT":
+        assert result.carrier == "root motion on 'Hips', travel along the floor on 'joint_Root'"
     # every bone is keyed: nothing of the take's pose lingers on unmapped bones
     groups = {fc.group.name for fc in addon.keyframes.fcurves_for(obj.animation_data.action, obj)}
     assert groups == set(obj.pose.bones.keys())

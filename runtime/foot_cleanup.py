@@ -1,0 +1,364 @@
+"""Planted feet: contact-aware clean-up of generated joint positions (numpy only).
+
+Runs after sampling on the 22 joint positions, before retargeting, so every rig gets it.
+
+1. **Contacts** per foot joint (ankle, toe) are the model's own predicted contact channels
+   (``FeatureLayout.foot_contact``: l_ankle, l_toe, r_ankle, r_toe) agreed with height and
+   speed: the joint is below a height over the floor (MoMask's ``remove_fs`` uses about 6 cm /
+   3 cm for its ankle / toe; HumanML3D's ankle joint sits higher, see
+   ``FootCleanupConfig``) and its step to the next frame is below HumanML3D's
+   ``foot_detect`` threshold (``feet_thre`` = 0.002 m² per frame, about 4.5 cm; read on a
+   path smoothed over about a frame). One-frame
+   gaps are closed and runs shorter than ``min_run`` frames ignored.
+2. **Locking**: each run gets one place (its mean position, never below the floor) and a
+   weight that is 1 during the run and eases (smoothstep) in and out over ``blend``
+   frames, so there is no pop. The ankle goes to its target, the toe keeps the generated
+   foot length from the ankle (so a heel-down contact keeps the toe's own place and a
+   toe-only contact moves the ankle round the planted toe); the leg reaches the ankle by
+   two-bone IK (hip, knee, ankle) in the knee's generated bend plane with the generated
+   thigh and shin lengths. Where a leg cannot reach, the whole body above the legs is
+   lowered by at most ``max_pelvis_drop`` (smoothed over time, so it never pops either).
+3. Every bone keeps its generated length on every frame (translations and IK only), and
+   frames with no lock and no drop come back bit for bit. ``editable`` limits the
+   clean-up to generated frames of an edit and blends it toward the kept ones.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+from .features import FOOT_CONTACT_THRESHOLD, FeatureLayout
+from .skeleton import HUMANML3D
+
+_UP = 1
+# (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
+# 2, 3 the right ones (the order ``extract_features`` writes them in).
+LEGS = ((1, 4) + HUMANML3D.feet_left, (2, 5) + HUMANML3D.feet_right)
+FOOT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right          # (7, 10, 8, 11)
+_LEG_JOINTS = frozenset(j for leg in LEGS for j in leg[1:])       # what IK moves
+
+
+@dataclass(frozen=True)
+class FootCleanupConfig:
+    # A contact channel above this is the model saying "contact".
+    contact_probability: float = 0.5
+    # Metres over the floor. MoMask's 6 cm / 3 cm, raised for HumanML3D's ankle joint: on
+    # the reference clip 012314 the ankle is at 6.5 cm (median) and the toe at 1.5 cm during
+    # its contacts, so 6 cm would drop half the real heel contacts.
+    ankle_height: float = 0.08
+    toe_height: float = 0.04
+    # Metres per frame: HumanML3D's foot_detect velocity threshold (sqrt of feet_thre).
+    max_step: float = float(np.sqrt(FOOT_CONTACT_THRESHOLD))
+    speed_smoothing: float = 1.0     # frames: gaussian sigma on the path the speed is read from
+    min_run: int = 3                 # frames; shorter contact runs are ignored
+    # Metres: a contact whose joint wanders further than this over the ground (a shuffle,
+    # a pivot: the slow steps that pass the speed test) is locked piece by piece.
+    max_drift: float = 0.05
+    bridge_gap: int = 1              # frames; gaps this short inside a contact are closed
+    blend: int = 4                   # frames of ease in and out around each lock
+    floor: float = 0.0               # height of the floor (HumanML3D: 0)
+    max_pelvis_drop: float = 0.05    # metres the body may come down for a leg to reach
+    reach: float = 0.999             # share of thigh + shin a leg may stretch to
+
+    def validate(self) -> None:
+        if not 0.0 < self.contact_probability < 1.0:
+            raise ValueError(f"contact_probability must be in (0, 1), got {self.contact_probability}")
+        for name in ("ankle_height", "toe_height", "max_step", "max_drift"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.speed_smoothing < 0:
+            raise ValueError(f"speed_smoothing must be >= 0, got {self.speed_smoothing}")
+        if self.min_run < 1 or self.bridge_gap < 0 or self.blend < 0:
+            raise ValueError("min_run must be >= 1, bridge_gap and blend >= 0")
+        if not 0.0 <= self.max_pelvis_drop <= 0.5:
+            raise ValueError(f"max_pelvis_drop must be in [0, 0.5] m, got {self.max_pelvis_drop}")
+        if not 0.5 < self.reach <= 1.0:
+            raise ValueError(f"reach must be in (0.5, 1], got {self.reach}")
+
+
+@dataclass
+class FootCleanup:
+    joints: np.ndarray               # (T, 22, 3) cleaned
+    contacts: np.ndarray             # (T, 4) bool, the contacts that were locked
+    pelvis_drop: np.ndarray          # (T,) metres the body came down
+    runs: int                        # contact runs locked
+    unreached: float                 # metres: largest ankle miss where a leg was too short
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+
+
+def _check_joints(joints) -> np.ndarray:
+    joints = np.asarray(joints, np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (HUMANML3D.num_joints, 3) or len(joints) < 2:
+        raise ValueError(f"foot clean-up takes joints (T >= 2, 22, 3), got {joints.shape}")
+    if not np.isfinite(joints).all():
+        raise ValueError("foot clean-up: the joints contain NaN or infinite values")
+    return joints
+
+
+def contact_runs(mask: np.ndarray, min_run: int = 1, bridge_gap: int = 0) -> list[tuple[int, int]]:
+    """[start, end) runs of True in ``mask (T,)``: gaps of at most ``bridge_gap`` frames
+    between two runs are closed first, then runs shorter than ``min_run`` dropped."""
+    mask = np.asarray(mask, bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    runs = [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+    merged: list[tuple[int, int]] = []
+    for start, end in runs:
+        if merged and start - merged[-1][1] <= bridge_gap:
+            merged[-1] = (merged[-1][0], end)
+        else:
+            merged.append((start, end))
+    return [(a, b) for a, b in merged if b - a >= min_run]
+
+
+def detect_contacts(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig()
+                    ) -> np.ndarray:
+    """Foot contacts (T, 4) in channel order (l_ankle, l_toe, r_ankle, r_toe).
+
+    ``channels (T, 4)``: the model's predicted contact channels (raw features); None uses
+    height and speed alone (motions without them).
+    """
+    joints = _check_joints(joints)
+    feet = joints[:, list(FOOT_JOINTS)]                                      # (T, 4, 3)
+    # Speed on a lightly smoothed path, so that a one-frame jitter does not end a contact.
+    path = gaussian_filter1d(feet, config.speed_smoothing, axis=0, mode="nearest") \
+        if config.speed_smoothing > 0 else feet
+    step = np.linalg.norm(np.diff(path, axis=0), axis=-1)                   # (T-1, 4)
+    step = np.concatenate([step, step[-1:]], axis=0)                        # (T, 4)
+    limit = np.array([config.ankle_height, config.toe_height] * 2)
+    contact = (feet[..., _UP] - config.floor < limit) & (step < config.max_step)
+    if channels is not None:
+        channels = np.asarray(channels, np.float64)
+        if channels.shape != (len(joints), 4):
+            raise ValueError(f"contact channels must be ({len(joints)}, 4), got {channels.shape}")
+        contact &= channels > config.contact_probability
+    return contact
+
+
+def _split_drifting(points: np.ndarray, run: tuple[int, int], drift: float):
+    """Cut a run wherever the joint has moved more than ``drift`` over the ground from
+    where the piece began, so that one place suits every frame of a piece."""
+    start, end = run
+    pieces, anchor = [], start
+    for t in range(start + 1, end):
+        if np.linalg.norm(points[t, [0, 2]] - points[anchor, [0, 2]]) > drift:
+            pieces.append((anchor, t))
+            anchor = t
+    pieces.append((anchor, end))
+    return pieces
+
+
+def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfig,
+                  editable: np.ndarray):
+    """Where one joint should be (T, 3), how much it is locked (T,) and how many runs.
+
+    Inside a run the joint is at the run's place. Around it the correction the run needs
+    at its first (last) frame fades out over ``blend`` frames, as MoMask's ``remove_fs``
+    interpolates: the swinging foot keeps its own path and only the landing is moved.
+    """
+    frames = len(points)
+    runs = [piece for run in contact_runs(mask, config.min_run, config.bridge_gap)
+            for piece in _split_drifting(points, run, config.max_drift)
+            if piece[1] - piece[0] >= config.min_run]
+    total = np.zeros(frames)
+    correction = np.zeros((frames, 3))
+    t = np.arange(frames)
+    for start, end in runs:
+        distance = np.maximum(np.maximum(start - t, t - (end - 1)), 0)           # (T,)
+        weight = _smoothstep(1.0 - distance / (config.blend + 1.0))
+        spot = points[start:end].mean(axis=0)
+        spot[_UP] = max(spot[_UP], config.floor)
+        nearest = points[np.clip(t, start, end - 1)]                             # (T, 3)
+        total += weight
+        correction += weight[:, None] * (spot - nearest)
+    # Two runs' fades may overlap: share them so that the weights never add past 1.
+    correction /= np.maximum(total, 1.0)[:, None]
+    weight = np.minimum(total, 1.0) * editable
+    return points + editable[:, None] * correction, weight, len(runs)
+
+
+def _two_bone_ik(hip, knee, ankle_target, pole_hint, thigh, shin):
+    """Knee and ankle (T, 3) for a leg from ``hip`` reaching ``ankle_target``, the knee in
+    the plane of hip, target and ``knee`` (the generated knee), bone lengths ``thigh``,
+    ``shin`` (T,). Out of reach, the leg points straight at the target."""
+    d = ankle_target - hip
+    dist = np.linalg.norm(d, axis=-1)
+    u = _unit(d)
+    dist = np.clip(dist, np.abs(thigh - shin) + 1e-9, thigh + shin)
+    side = knee - hip
+    v = side - (side * u).sum(-1, keepdims=True) * u                         # (T, 3)
+    weak = np.linalg.norm(v, axis=-1) < 1e-6
+    if weak.any():  # a straight generated leg: bend toward the toes
+        hint = pole_hint - (pole_hint * u).sum(-1, keepdims=True) * u
+        v[weak] = hint[weak]
+    v = _unit(v)
+    cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
+    new_knee = hip + thigh[:, None] * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
+    new_ankle = hip + dist[:, None] * u
+    return new_knee, new_ankle
+
+
+def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig(), *,
+               editable=None) -> FootCleanup:
+    """Lock the feet of ``joints (T, 22, 3)`` (metres, Y-up) during their contacts.
+
+    ``channels (T, 4)``: the model's contact channels (None: height and speed alone).
+    ``editable (T,)``: how much each frame may change, in [0, 1] (None: every frame fully);
+    frames at 0 come back bit for bit.
+    """
+    config.validate()
+    joints = _check_joints(joints)
+    frames = len(joints)
+    editable = np.ones(frames) if editable is None else np.clip(np.asarray(editable, np.float64), 0, 1)
+    if editable.shape != (frames,):
+        raise ValueError(f"editable must be ({frames},), got {editable.shape}")
+    contacts = detect_contacts(joints, channels, config) & (editable > 0)[:, None]
+    up = np.zeros(3)
+    up[_UP] = 1.0
+    legs, runs, need = [], 0, np.zeros(frames)
+    for side, (hip, knee, ankle, toe) in enumerate(LEGS):
+        ankle_goal, wa, count_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side], config,
+                                                 editable)
+        toe_goal, wt, count_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1], config,
+                                               editable)
+        runs += count_a + count_t
+        foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
+        # The ankle goes to its place; a planted toe pulls the ankle onto the sphere of
+        # the foot's length round it, as much as the ankle itself is free.
+        target = ankle_goal
+        from_toe = toe_goal + foot[:, None] * _unit(target - toe_goal)
+        target = target + (wt * (1 - wa))[:, None] * (from_toe - target)
+        moving = np.maximum(wa, wt) > 0
+        thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
+        shin = np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1)
+        # How far the hip must come down to reach (|A - (H - d up)| <= reach (l1 + l2)).
+        delta = target - joints[:, hip]
+        flat = np.linalg.norm(delta[:, [0, 2]], axis=-1)
+        reach = config.reach * (thigh + shin)
+        vertical = np.sqrt(np.maximum(reach ** 2 - flat ** 2, 0.0))
+        leg_need = np.where(moving, np.maximum(-delta[:, _UP] - vertical, 0.0), 0.0)
+        need = np.maximum(need, leg_need)
+        legs.append((hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin, moving))
+
+    # The drop covers every frame's need (a max filter as wide as the smoothing kernel,
+    # then the kernel), capped; kept frames of an edit never move.
+    need = np.minimum(need, config.max_pelvis_drop)
+    drop = need
+    if need.any() and config.blend > 0:
+        radius = config.blend
+        kernel = _smoothstep(1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0))
+        widened = maximum_filter1d(need, 2 * radius + 1, mode="nearest")
+        drop = np.convolve(np.pad(widened, radius, mode="edge"), kernel / kernel.sum(), "valid")
+    drop = np.where(editable > 0, drop * editable, 0.0)
+
+    out = joints.copy()
+    body = [j for j in range(HUMANML3D.num_joints) if j not in _LEG_JOINTS]
+    out[:, body, _UP] -= drop[:, None]
+    unreached = 0.0
+    for hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin, moving in legs:
+        free = ~moving
+        out[free, knee, _UP] -= drop[free]
+        out[free, ankle, _UP] -= drop[free]
+        out[free, toe, _UP] -= drop[free]
+        if not moving.any():
+            continue
+        m = moving
+        lowered = drop[m, None] * up
+        # Where the lock is partial, the free share of the ankle rides down with the body.
+        goal = target[m] - ((1 - np.maximum(wa[m], wt[m] * (1 - wa[m])))[:, None] * lowered)
+        hint = joints[m, toe] - joints[m, ankle]
+        new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered, goal, hint,
+                                           thigh[m], shin[m])
+        unreached = max(unreached, float(np.linalg.norm(new_ankle - goal, axis=-1).max()))
+        # The toe: rigidly with the ankle's move, pulled to its place when it is planted,
+        # at the generated foot length from the new ankle.
+        follow = joints[m, toe] + (new_ankle - joints[m, ankle])
+        aim = follow + wt[m, None] * (toe_goal[m] - follow)
+        new_toe = new_ankle + foot[m, None] * _unit(aim - new_ankle)
+        out[m, knee], out[m, ankle], out[m, toe] = new_knee, new_ankle, new_toe
+    return FootCleanup(out, contacts, drop, runs, unreached)
+
+
+def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndarray,
+                      layout: FeatureLayout | None = None) -> np.ndarray:
+    """Raw features (T, D) whose position channels (root height, ric, local velocities)
+    follow ``joints (T, J, 3)`` on the ``changed (T,)`` frames; everything else (the root
+    rotation and ground velocity, which the clean-up never moves, the rot6d channels, which
+    rig rotations are not solved from, the contacts) is kept bit for bit."""
+    from .features import recover_root
+    from .quaternion import qrot
+    import torch
+    features = np.asarray(features)
+    layout = layout or FeatureLayout.for_dim(features.shape[-1])
+    out = features.copy()
+    rows = np.flatnonzero(np.asarray(changed, bool))
+    if not len(rows):
+        return out
+    r_rot, _ = recover_root(torch.from_numpy(features.astype(np.float64)))            # (T, 4)
+    joints = np.asarray(joints, np.float64)
+    ric = joints[:, 1:] - joints[:, :1] * np.array([1.0, 0.0, 1.0])                   # (T, J-1, 3)
+    ric = qrot(r_rot[:, None].expand(-1, ric.shape[1], -1), torch.from_numpy(ric)).numpy()
+    out[rows, layout.root_y.start] = joints[rows, 0, _UP]
+    out[rows, layout.ric] = ric[rows].reshape(len(rows), -1)
+    # local_vel row t is frame t to t + 1 in frame t's facing; the last row has no next frame.
+    step_rows = rows[rows < len(features) - 1]
+    if len(step_rows):
+        step = joints[step_rows + 1] - joints[step_rows]                              # (K, J, 3)
+        local = qrot(r_rot[step_rows, None].expand(-1, step.shape[1], -1),
+                     torch.from_numpy(step)).numpy()
+        out[step_rows, layout.local_vel] = local.reshape(len(step_rows), -1)
+    return out.astype(features.dtype)
+
+
+def clean_motion(features: np.ndarray, config: FootCleanupConfig = FootCleanupConfig(), *,
+                 editable=None, layout: FeatureLayout | None = None):
+    """Raw generated features (T, D) -> (features, joints (T, J, 3), FootCleanup): the
+    model's contact channels drive the clean-up, and the features are brought in line with
+    the cleaned joints (``replace_positions``)."""
+    from .features import recover_joints
+    features = np.asarray(features)
+    layout = layout or FeatureLayout.for_dim(features.shape[-1])
+    if layout.num_joints != HUMANML3D.num_joints:
+        raise ValueError("the foot clean-up works on the 22-joint HumanML3D skeleton")
+    joints = recover_joints(features.astype(np.float64), layout)
+    cleaned = clean_feet(joints, features[:, layout.foot_contact], config, editable=editable)
+    changed = (cleaned.joints != joints).any(axis=(1, 2))
+    return (replace_positions(features, cleaned.joints, changed, layout), cleaned.joints,
+            cleaned)
+
+
+def editable_frames(frames: int, start: int, end: int, blend: int) -> np.ndarray:
+    """Weights (frames,) for an edit of [start, end): 0 on kept frames, easing up to 1 over
+    ``blend`` frames inside the range, so the clean-up blends toward the kept frames."""
+    t = np.arange(frames)
+    inside = (t >= start) & (t < end)
+    depth = np.minimum(t - start + 1, end - t)
+    return np.where(inside, _smoothstep(depth / (blend + 1.0)), 0.0)
+
+
+# --------------------------------------------------------------------------- diagnostics
+def bone_length_change(before, after) -> float:
+    """Largest change of any bone's length on any frame, metres."""
+    before, after = _check_joints(before), _check_joints(after)
+    parents = list(HUMANML3D.parents[1:])
+    a = np.linalg.norm(before[:, 1:] - before[:, parents], axis=-1)
+    b = np.linalg.norm(after[:, 1:] - after[:, parents], axis=-1)
+    return float(np.abs(a - b).max())
+
+
+def foot_acceleration(joints, *, fps: float = 20.0) -> float:
+    """Mean magnitude of the feet's second differences (ankles, toes), m/s²: jitter shows."""
+    joints = _check_joints(joints)
+    if len(joints) < 3:
+        raise ValueError("foot acceleration needs at least 3 frames")
+    second = np.diff(joints[:, list(FOOT_JOINTS)], n=2, axis=0) * fps ** 2
+    return float(np.linalg.norm(second, axis=-1).mean())

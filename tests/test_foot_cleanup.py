@@ -1,0 +1,214 @@
+"""The foot clean-up on synthetic motions whose answer is known, and on the real reference
+clip (rigid bones, HumanML3D's own contact channels)."""
+import numpy as np
+import pytest
+
+from runtime import metrics
+from runtime.features import extract_features, recover_joints
+from runtime.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
+                                  clean_motion, contact_runs, detect_contacts,
+                                  editable_frames, foot_acceleration, replace_positions)
+from runtime.pose import forward_kinematics, rest_offsets
+from runtime.skeleton import HUMANML3D
+
+L_ANKLE, L_TOE, R_ANKLE, R_TOE = 7, 10, 8, 11
+
+
+def _axis_angle_x(angle):
+    angle = np.asarray(angle, np.float64)
+    return np.stack([np.cos(angle / 2), np.sin(angle / 2), 0 * angle, 0 * angle], -1)
+
+
+def _standing(frames, *, slide=0.004, lift_right=0.0, knee=0.35):
+    """A figure with bent knees whose whole body glides forward ``slide`` m per frame:
+    both feet slide along the floor (the skating to remove). ``lift_right`` raises the
+    right leg's foot off the floor by flexing that hip forward (radians)."""
+    local = np.zeros((frames, 22, 4))
+    local[..., 0] = 1
+    for hip, knee_joint, ankle in ((1, 4, 7), (2, 5, 8)):
+        local[:, hip] = _axis_angle_x(np.full(frames, -knee / 2))      # thigh forward
+        local[:, knee_joint] = _axis_angle_x(np.full(frames, knee))     # shin back
+        local[:, ankle] = _axis_angle_x(np.full(frames, -knee / 2))     # foot level
+    if lift_right:
+        local[:, 2] = _axis_angle_x(np.full(frames, -knee / 2 - lift_right))
+    root = np.zeros((frames, 3))
+    root[:, 2] = slide * np.arange(frames)
+    joints = forward_kinematics(local, root, rest_offsets(HUMANML3D.bone_lengths))
+    joints[..., 1] -= joints[:, [L_ANKLE, L_TOE], 1].min() - 0.02      # left foot 2 cm up
+    return joints
+
+
+def _all_contact(frames):
+    return np.ones((frames, 4))
+
+
+def test_a_sliding_foot_is_locked_within_a_millimetre():
+    joints = _standing(40)
+    before = metrics.foot_skating_ratio(joints, speed=0.05)
+    # one contact run per joint (the piecewise lock of long slides is tested below)
+    result = clean_feet(joints, _all_contact(40), FootCleanupConfig(max_drift=0.5))
+    assert result.runs == 4
+    for joint in (L_ANKLE, L_TOE, R_ANKLE, R_TOE):
+        drift = np.ptp(result.joints[:, joint], axis=0)               # one run: 40 frames
+        path = np.ptp(joints[:, joint], axis=0)
+        assert path[2] > 0.15                                         # it slid 16 cm ...
+        assert np.abs(drift).max() < 1e-3, joint                      # ... now it stays put
+    # the hips still travel: the legs reach the planted feet by IK, not by freezing
+    assert np.ptp(result.joints[:, 0, 2]) == pytest.approx(np.ptp(joints[:, 0, 2]))
+    assert before > 0.9 and metrics.foot_skating_ratio(result.joints, speed=0.05) == 0.0
+
+
+def test_a_long_slide_is_locked_piece_by_piece_and_stays_on_the_floor():
+    joints = _standing(60, slide=0.01)                                # 60 cm: no one place
+    result = clean_feet(joints, _all_contact(60))
+    # a shuffle, not a plant: the lock follows it in short pieces whose fades overlap, so
+    # the foot never jumps and never outruns the generated one
+    toe = result.joints[:, L_TOE]
+    steps = np.linalg.norm(np.diff(toe, axis=0), axis=-1)
+    assert result.runs > 8 and steps.max() <= 0.01 * 1.5
+    assert toe[:, 1].min() >= -1e-9 and result.unreached < 1e-9
+    assert bone_length_change(joints, result.joints) < 1e-6
+
+
+def test_a_foot_in_the_air_is_untouched():
+    joints = _standing(30)
+    joints[..., 1] += 0.30                                             # floating
+    result = clean_feet(joints, _all_contact(30))                    # the model says contact
+    np.testing.assert_array_equal(result.joints, joints)
+    assert result.runs == 0 and not result.contacts.any()
+
+
+def test_a_swinging_leg_is_untouched_while_the_other_is_locked():
+    joints = _standing(30, slide=0.0, lift_right=0.6)
+    joints[:, :, 2] += np.linspace(0, 0.02, 30)[:, None]             # a slight slide
+    assert joints[:, [R_ANKLE, R_TOE], 1].min() > 0.1                # the right foot is up
+    result = clean_feet(joints, _all_contact(30))
+    assert result.contacts[:, :2].all() and not result.contacts[:, 2:].any()
+    assert result.pelvis_drop.max() == 0.0
+    np.testing.assert_array_equal(result.joints[:, [2, 5, R_ANKLE, R_TOE]],
+                                  joints[:, [2, 5, R_ANKLE, R_TOE]])
+    assert np.ptp(result.joints[:, L_ANKLE], axis=0).max() < 1e-3
+
+
+def test_model_contacts_are_agreed_with_height_and_speed():
+    joints = _standing(30)
+    channels = np.zeros((30, 4))
+    channels[5:20] = 1
+    contacts = detect_contacts(joints, channels)
+    assert contacts[5:20].all() and not contacts[:5].any() and not contacts[20:].any()
+    fast = _standing(30, slide=0.08)                                  # 8 cm per frame
+    assert not detect_contacts(fast, _all_contact(30)).any()
+    assert detect_contacts(joints).all()                              # no channels: physics
+
+
+def test_short_runs_are_ignored_and_one_frame_gaps_closed():
+    mask = np.array([1, 1, 0, 1, 1, 0, 0, 1, 1, 0, 1, 1, 1, 1], bool)
+    assert contact_runs(mask, min_run=3, bridge_gap=1) == [(0, 5), (7, 14)]
+    assert contact_runs(mask, min_run=1, bridge_gap=0) == [(0, 2), (3, 5), (7, 9), (10, 14)]
+    joints = _standing(30)
+    channels = np.zeros((30, 4))
+    channels[10:12] = 1                                               # two frames: too short
+    result = clean_feet(joints, channels)
+    np.testing.assert_array_equal(result.joints, joints)
+
+
+def test_bone_lengths_are_kept_even_when_the_model_stretches_them():
+    """Generated skeletons are not rigid: each frame keeps its own lengths."""
+    rng = np.random.default_rng(0)
+    joints = _standing(50, slide=0.006)
+    stretch = 1 + 0.1 * np.sin(np.arange(50) / 4)[:, None, None]
+    joints = joints[:, :1] + (joints - joints[:, :1]) * stretch       # lengths vary 10%
+    joints += rng.normal(scale=0.003, size=joints.shape)
+    joints[..., 1] -= joints[..., 1].min() - 0.01
+    result = clean_feet(joints, _all_contact(50))
+    assert result.runs > 0 and np.abs(result.joints - joints).max() > 0.01
+    assert bone_length_change(joints, result.joints) < 1e-6
+
+
+def test_out_of_reach_lowers_the_pelvis_by_at_most_the_limit():
+    joints = _standing(40, slide=0.02, knee=0.05)                      # nearly straight legs
+    config = FootCleanupConfig(max_pelvis_drop=0.03, max_drift=0.5)
+    result = clean_feet(joints, _all_contact(40), config)
+    drop = joints[:, 0, 1] - result.joints[:, 0, 1]
+    assert drop.max() == pytest.approx(0.03) and drop.min() >= 0
+    np.testing.assert_allclose(drop, result.pelvis_drop)
+    assert np.abs(np.diff(drop)).max() < 0.011                        # eased, no pop
+    assert result.unreached > 0                                        # said, not hidden
+    assert bone_length_change(joints, result.joints) < 1e-6
+
+
+def test_locks_blend_in_and_out_without_a_pop():
+    joints = _standing(40, slide=0.01)
+    channels = np.zeros((40, 4))
+    channels[12:26] = 1
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    offset = result.joints[:, L_ANKLE] - joints[:, L_ANKLE]
+    assert np.abs(offset[:7]).max() == 0.0 and np.abs(offset[33:]).max() == 0.0
+    # the correction grows and fades over the blend frames: no frame jumps
+    assert np.linalg.norm(np.diff(offset, axis=0), axis=-1).max() < 0.025
+    popped = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, blend=0))
+    pop = popped.joints[:, L_ANKLE] - joints[:, L_ANKLE]
+
+    def jolt(x):
+        return np.linalg.norm(np.diff(x, n=2, axis=0), axis=-1).max()
+    assert jolt(offset) < 0.4 * jolt(pop)
+
+
+def test_editable_frames_keep_the_others_bit_exact():
+    joints = _standing(40)
+    weights = editable_frames(40, 10, 30, blend=4)
+    assert weights[:10].max() == 0 and weights[30:].max() == 0 and weights[20] == 1
+    result = clean_feet(joints, _all_contact(40), FootCleanupConfig(max_drift=0.5),
+                        editable=weights)
+    np.testing.assert_array_equal(result.joints[:10], joints[:10])
+    np.testing.assert_array_equal(result.joints[30:], joints[30:])
+    assert np.ptp(result.joints[14:26, L_TOE], axis=0).max() < 1e-3
+
+
+def test_features_follow_the_cleaned_joints():
+    features = extract_features(_standing(41))
+    features[:, -4:] = 1.0
+    cleaned, joints, report = clean_motion(features)
+    assert report.runs > 0
+    np.testing.assert_allclose(recover_joints(cleaned.astype(np.float64)), joints, atol=2e-6)
+    kept = [c for c in range(features.shape[1]) if not 4 <= c < 67 and not 193 <= c < 259]
+    np.testing.assert_array_equal(cleaned[:, kept[4:]], features[:, kept[4:]])    # rot6d, contacts
+    np.testing.assert_array_equal(cleaned[:, [0, 1, 2]], features[:, [0, 1, 2]])   # root path
+    same = replace_positions(features, joints, np.zeros(len(features), bool))
+    np.testing.assert_array_equal(same, features)
+
+
+def test_real_motion_keeps_its_quality(reference):
+    features, _ = reference
+    joints = recover_joints(features.astype(np.float64))
+    cleaned, out, report = clean_motion(features)
+    real = metrics.physical_metrics(joints)
+    clean = metrics.physical_metrics(out)
+    print(f"reference clip: skating {real['foot_skating']:.3f} -> {clean['foot_skating']:.3f}, "
+          f"foot acceleration {foot_acceleration(joints):.2f} -> {foot_acceleration(out):.2f}, "
+          f"pelvis drop max {report.pelvis_drop.max() * 100:.1f} cm")
+    assert clean["foot_skating"] <= real["foot_skating"] + 0.02
+    assert foot_acceleration(out) <= foot_acceleration(joints) * 1.05
+    assert bone_length_change(joints, out) < 1e-6
+    assert report.unreached < 1e-3
+    # where the toes are in contact they now hold still (to 1 mm) most of the time
+    for toe, channel in ((L_TOE, 1), (R_TOE, 3)):
+        step = np.linalg.norm(np.diff(out[:, toe], axis=0), axis=-1)
+        before = np.linalg.norm(np.diff(joints[:, toe], axis=0), axis=-1)
+        held = report.contacts[:-1, channel] & report.contacts[1:, channel]
+        print(f"  joint {toe}: still to 1 mm on {(step[held] < 1e-3).mean():.0%} of contact "
+              f"frames ({(before[held] < 1e-3).mean():.0%} before)")
+        assert (step[held] < 1e-3).mean() > 0.6 > (before[held] < 1e-3).mean()
+
+
+def test_bad_input_is_one_clear_line():
+    with pytest.raises(ValueError, match="joints"):
+        clean_feet(np.zeros((5, 21, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        clean_feet(np.full((5, 22, 3), np.nan))
+    with pytest.raises(ValueError, match="contact channels"):
+        clean_feet(_standing(5), np.ones((5, 3)))
+    with pytest.raises(ValueError, match="max_pelvis_drop"):
+        clean_feet(_standing(5), config=FootCleanupConfig(max_pelvis_drop=2.0))
+    with pytest.raises(ValueError, match="editable"):
+        clean_feet(_standing(5), editable=np.ones(4))

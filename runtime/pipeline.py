@@ -20,6 +20,7 @@ import torch
 from .checkpoint import Checkpoint, load_checkpoint
 from .editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
 from .features import FeatureLayout, recover_joints
+from .foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .guidance import Conditioning
 from .sampling import SampleTrace, SamplingConfig, sample
 from .text_encoder import shared_encoder
@@ -38,6 +39,8 @@ class GenerationRequest:
     scripts: tuple[str, ...] | None = None   # the user's own scripts instead of decomposing
     decompose: bool = True                   # False: NTD, the prompt is its own single script
     references: bool = True                  # False: NTDS, no reference motions
+    # Planted feet after sampling (runtime.foot_cleanup); None leaves the model's joints.
+    foot_cleanup: FootCleanupConfig | None = FootCleanupConfig()
 
     def validate(self) -> None:
         if not self.prompt or not self.prompt.strip():
@@ -51,6 +54,8 @@ class GenerationRequest:
         if round(self.seconds * FPS) < 2:
             raise ValueError("the duration is shorter than two frames")
         self.sampling.validate()
+        if self.foot_cleanup is not None:
+            self.foot_cleanup.validate()
 
 
 @dataclass
@@ -60,6 +65,10 @@ class GenerationResult:
     scripts: list[str]
     references: list = field(default_factory=list)   # database.Retrieved per window script
     branch_rate: float = 0.0                 # share of steps that ran the reference branch
+    # With the foot clean-up: features and joints above are the cleaned ones (position
+    # channels rewritten), these are the model's own joints and what the clean-up did.
+    generated_joints: np.ndarray | None = None
+    foot_cleanup: FootCleanup | None = None
 
 
 StepCallback = Callable[[int, int, np.ndarray], bool]
@@ -168,7 +177,7 @@ class AMDPipeline:
         if total <= self.window:
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
                                                        generator, on_step)
-            return self._result(raw, scripts, retrieved, rate)
+            return self._result(raw, scripts, retrieved, rate, request.foot_cleanup)
         return self._generate_long(request, scripts, total, generator, on_step)
 
     def generate_batch(self, requests: list[GenerationRequest]) -> list[GenerationResult]:
@@ -196,8 +205,10 @@ class AMDPipeline:
         branches = torch.stack(trace.branches).float()                         # (steps, B)
         norm = self.checkpoint.normalizer
         return [self._result(norm.denormalize(x0[i, :n].numpy().astype(np.float64))
-                             .astype(np.float32), s, retrieved, float(branches[:, i].mean()))
-                for i, (n, s, (_, retrieved)) in enumerate(zip(frames, scripts, parts))]
+                             .astype(np.float32), s, retrieved, float(branches[:, i].mean()),
+                             r.foot_cleanup)
+                for i, (n, s, (_, retrieved), r) in enumerate(zip(frames, scripts, parts,
+                                                                   requests))]
 
     def _generate_long(self, request, scripts, total, generator, on_step) -> GenerationResult:
         step = self.window - WINDOW_OVERLAP
@@ -226,11 +237,18 @@ class AMDPipeline:
                 pieces = np.concatenate([pieces, raw[shared:]], axis=0)
             retrieved_all += retrieved
             rates.append(rate)
-        return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)))
+        return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)),
+                            request.foot_cleanup)
 
-    def _result(self, raw: np.ndarray, scripts, retrieved, rate) -> GenerationResult:
+    def _result(self, raw: np.ndarray, scripts, retrieved, rate,
+                cleanup: FootCleanupConfig | None = None, editable=None) -> GenerationResult:
         joints = recover_joints(raw.astype(np.float64)).astype(np.float32)
-        return GenerationResult(raw, joints, list(scripts), retrieved, rate)
+        if cleanup is None:
+            return GenerationResult(raw, joints, list(scripts), retrieved, rate)
+        cleaned, cleaned_joints, report = clean_motion(raw, cleanup, editable=editable,
+                                                       layout=self.layout)
+        return GenerationResult(cleaned, cleaned_joints.astype(np.float32), list(scripts),
+                                retrieved, rate, generated_joints=joints, foot_cleanup=report)
 
     # ------------------------------------------------------------------ editing
     def _edit(self, features: np.ndarray, start: int, end: int, request: GenerationRequest,
@@ -258,11 +276,18 @@ class AMDPipeline:
         fixed = match_root_path(result.features, np.asarray(features, np.float32), start, end,
                                 self.layout)
         fixed = keep_known(fixed, np.asarray(features, np.float32), known)
-        return self._result(fixed, result.scripts, result.references, result.branch_rate)
+        # The clean-up touches generated frames only and eases toward the kept ones.
+        editable = editable_frames(len(fixed), start, end, (request.foot_cleanup or
+                                                            FootCleanupConfig()).blend)
+        return self._result(fixed, result.scripts, result.references, result.branch_rate,
+                            request.foot_cleanup, editable)
 
     def edit_upper_body(self, features: np.ndarray, start: int, end: int,
                         request: GenerationRequest,
                         on_step: StepCallback | None = None) -> GenerationResult:
-        """Regenerate the upper body on frames [start, end); the lower body and root are kept."""
+        """Regenerate the upper body on frames [start, end); the lower body and root are kept.
+
+        The feet are then the kept animation's, bit for bit, so the foot clean-up has
+        nothing generated to plant and is not run."""
         known = upper_body_mask(len(features), start, end, self.layout)
         return self._edit(features, start, end, request, known, on_step)

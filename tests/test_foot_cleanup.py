@@ -212,3 +212,73 @@ def test_bad_input_is_one_clear_line():
         clean_feet(_standing(5), config=FootCleanupConfig(max_pelvis_drop=2.0))
     with pytest.raises(ValueError, match="editable"):
         clean_feet(_standing(5), editable=np.ones(4))
+
+
+# ---------------------------------------------------------------- in the pipeline (tiny model)
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory, reference):
+    import torch
+    from runtime.checkpoint import load_checkpoint, save_checkpoint
+    from runtime.features import Normalizer
+    from runtime.network import AMDConfig, AMDNetwork
+    from runtime.pipeline import AMDPipeline
+    from runtime.schedule import ScheduleConfig
+    torch.manual_seed(0)
+    model = AMDNetwork(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+                                 encoder_layers=1, dropout=0.0, max_frames=64, max_scripts=4))
+    folder = tmp_path_factory.mktemp("ckpt")
+    save_checkpoint(folder, model.eval(), Normalizer.fit([reference[0]]), ScheduleConfig())
+    return AMDPipeline(load_checkpoint(folder), database=None)
+
+
+def _request(prompt="walk forward", cleanup=FootCleanupConfig(), seconds=2.0):
+    from runtime.pipeline import GenerationRequest
+    from runtime.sampling import SamplingConfig
+    return GenerationRequest(prompt, seconds=seconds, sampling=SamplingConfig(steps=3, seed=2),
+                             foot_cleanup=cleanup)
+
+
+def test_generate_cleans_by_default_and_can_skip_it(pipeline):
+    plain = pipeline.generate(_request(cleanup=None))
+    assert plain.generated_joints is None and plain.foot_cleanup is None
+    np.testing.assert_array_equal(plain.joints,
+                                  recover_joints(plain.features.astype(np.float64)).astype(np.float32))
+    cleaned = pipeline.generate(_request())
+    np.testing.assert_array_equal(cleaned.generated_joints, plain.joints)   # same sample
+    expected_features, expected_joints, _ = clean_motion(plain.features)
+    np.testing.assert_array_equal(cleaned.features, expected_features)
+    np.testing.assert_array_equal(cleaned.joints, expected_joints.astype(np.float32))
+    batch = pipeline.generate_batch([_request(), _request("jump", cleanup=None, seconds=1.0)])
+    assert batch[0].foot_cleanup is not None and batch[1].foot_cleanup is None
+
+
+def test_inbetween_keeps_every_frame_outside_the_range_bit_exact(pipeline, reference):
+    """Real motion outside the range has real contacts the clean-up would lock (and so
+    move) if it were let loose on them."""
+    features = reference[0][:64].copy()
+    start, end = 20, 44
+    assert clean_motion(features)[2].runs > 0
+    result = pipeline.inbetween(features, start, end, _request("jump"))
+    kept = np.r_[0:start, end:64]
+    np.testing.assert_array_equal(result.features[kept], features[kept])
+    original = recover_joints(features.astype(np.float64))
+    np.testing.assert_array_equal(result.joints[kept],
+                                  result.generated_joints[kept])
+    assert np.abs(result.joints[kept] - original[kept]).max() < 1e-4
+    assert bone_length_change(result.generated_joints, result.joints) < 1e-6
+    plain = pipeline.inbetween(features, start, end, _request("jump", cleanup=None))
+    np.testing.assert_array_equal(plain.features[kept], features[kept])
+
+
+def test_upper_body_edit_leaves_the_kept_legs_alone(pipeline, reference):
+    from runtime.skeleton import LOWER_BODY_JOINTS
+    features = reference[0][:64].copy()
+    result = pipeline.edit_upper_body(features, 10, 50, _request("wave"))
+    original = recover_joints(features.astype(np.float64))
+    assert np.abs(result.joints[:, LOWER_BODY_JOINTS] - original[:, LOWER_BODY_JOINTS]).max() < 1e-5
+
+
+def test_bad_cleanup_settings_are_refused_before_sampling(pipeline):
+    with pytest.raises(ValueError, match="min_run"):
+        pipeline.generate(_request(cleanup=FootCleanupConfig(min_run=0)))

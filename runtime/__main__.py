@@ -115,7 +115,11 @@ def _request(args, prompt: str):
     from .sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
-    return GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
+    request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
+    if getattr(args, "no_foot_cleanup", False):
+        from dataclasses import replace
+        request = replace(request, foot_cleanup=None)
+    return request
 
 
 def _write_outputs(result, out: Path, prompt: str, args) -> None:
@@ -131,8 +135,13 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     summary = {"prompt": prompt, "scripts": result.scripts, "lambda": args.lam,
                "guidance": args.guidance, "steps": args.steps, "seed": args.seed,
                "frames": len(result.features), "reference_branch_rate": result.branch_rate,
-               "references": [r.__dict__ for r in result.references]}
+               "references": [r.__dict__ for r in result.references],
+               "foot_cleanup": _cleanup_summary(result.foot_cleanup)}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
+    if result.foot_cleanup is not None:
+        info = summary["foot_cleanup"]
+        print(f"feet planted: {info['runs']} contact runs, pelvis lowered at most "
+              f"{info['max_pelvis_drop_m'] * 100:.1f} cm (--no-foot-cleanup skips this)")
     print("scripts:")
     for i, script in enumerate(result.scripts, 1):
         print(f"  {i}. {script}")
@@ -142,6 +151,14 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
             print(f"  {r.script!r} <- {r.motion_id} ({r.length} frames, cos {r.similarity:.2f})")
     print(f"wrote {out}/features.npy, joints.npy, motion.bvh"
           + ("" if args.no_preview else ", preview.gif") + ", generation.json")
+
+
+def _cleanup_summary(report) -> dict | None:
+    if report is None:
+        return None
+    return {"runs": report.runs, "contact_frames": int(report.contacts.any(axis=1).sum()),
+            "max_pelvis_drop_m": float(report.pelvis_drop.max()),
+            "unreached_m": report.unreached}
 
 
 def _progress():
@@ -220,6 +237,9 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(ROOT / "build" / "generated"))
     parser.add_argument("--no-preview", action="store_true")
+    parser.add_argument("--no-foot-cleanup", action="store_true",
+                        help="keep the model's feet as sampled (default: plant them during "
+                        "contacts, runtime.foot_cleanup)")
     _llm_arguments(parser)
 
 

@@ -102,3 +102,22 @@ def test_no_traceback_from_a_real_process(tmp_path):
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr and result.stderr.startswith("error: no checkpoint")
+
+
+def test_foot_cleanup_is_on_by_default_and_can_be_skipped(checkpoint, tmp_path, capsys):
+    from runtime.features import recover_joints
+    on, off = tmp_path / "on", tmp_path / "off"
+    assert main(["generate", "walk", "--seconds", "2", "--no-preview", *_args(checkpoint, on)]) == 0
+    assert "feet planted:" in capsys.readouterr().out
+    info = json.loads((on / "generation.json").read_text())["foot_cleanup"]
+    assert set(info) == {"runs", "contact_frames", "max_pelvis_drop_m", "unreached_m"}
+    assert main(["generate", "walk", "--seconds", "2", "--no-preview", "--no-foot-cleanup",
+                 *_args(checkpoint, off)]) == 0
+    assert "feet planted:" not in capsys.readouterr().out
+    assert json.loads((off / "generation.json").read_text())["foot_cleanup"] is None
+    features = np.load(off / "features.npy")
+    np.testing.assert_array_equal(np.load(off / "joints.npy"),
+                                  recover_joints(features.astype(np.float64)).astype(np.float32))
+    np.testing.assert_allclose(np.load(on / "joints.npy"),
+                               recover_joints(np.load(on / "features.npy").astype(np.float64)),
+                               atol=1e-5)

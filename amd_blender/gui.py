@@ -77,6 +77,7 @@ class AMD_PT_generate(_SidebarPanel, bpy.types.Panel):
         column.prop(settings, "seconds")
         column.prop(settings, "steps")
         column.prop(settings, "seed")
+        layout.prop(settings, "foot_cleanup")
         if not _progress(layout):
             layout.operator("amd.generate", icon="PLAY")
 

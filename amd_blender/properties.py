@@ -82,6 +82,11 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
                ("KEYS", "Selected Keys", "From the first to the last selected keyframe of "
                 "the target's action; those two keys are kept")),
         default="PREVIEW")
+    foot_cleanup: bpy.props.BoolProperty(
+        name="Plant Feet", description="Lock each foot in place while it touches the floor "
+        "(the legs follow by IK, the pelvis may come down a little) before retargeting; "
+        "for Generate and In-between. Edit Upper Body keeps the legs as they are",
+        default=True)
     use_scripts: bpy.props.BoolProperty(
         name="Use Edited Scripts", description="Generate from the scripts below instead of "
         "decomposing the prompt again", default=False)
@@ -94,6 +99,7 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
 
 def generation_request(context):
     """The scene's settings as a ``runtime.pipeline.GenerationRequest``."""
+    from ..runtime.foot_cleanup import FootCleanupConfig
     from ..runtime.pipeline import GenerationRequest
     from ..runtime.sampling import SamplingConfig
     settings = context.scene.amd
@@ -104,7 +110,8 @@ def generation_request(context):
         scripts = tuple(s.text.strip() for s in settings.scripts if s.text.strip()) or None
     prompt = settings.prompt_text.as_string() if settings.prompt_text else settings.prompt
     return GenerationRequest(prompt=" ".join(prompt.split()), seconds=settings.seconds,
-                             sampling=sampling, scripts=scripts)
+                             sampling=sampling, scripts=scripts,
+                             foot_cleanup=FootCleanupConfig() if settings.foot_cleanup else None)
 
 
 classes = (AMD_PG_script, AMD_PG_reference, AMD_PG_bone, AMD_PG_rig, AMD_PG_settings)

@@ -14,6 +14,7 @@ Outputs in ``out_dir``: ``report.md`` (the table, machine, settings, checkpoint,
 """
 from __future__ import annotations
 
+import copy
 import json
 import platform
 import time
@@ -24,6 +25,7 @@ import numpy as np
 
 from . import metrics
 from .dataset import MotionDataset
+from .foot_cleanup import bone_length_change, clean_motion, foot_acceleration
 from .pipeline import FPS, AMDPipeline, GenerationRequest
 from .sampling import SamplingConfig
 
@@ -63,7 +65,12 @@ class EvaluationConfig:
 
 
 METHODS = ("real", "amd", "lambda_0", "lambda_1", "ntd", "ntds", "retrieval")
-LABELS = {"real": "Real motions", "amd": "AMD (λ={lam}, s={guidance})",
+# Rows that are also reported after the foot clean-up (runtime.foot_cleanup), on the very
+# same motions: "<method>_feet".
+CLEANED = ("real", "amd")
+LABELS = {"real_feet": "Real motions + foot clean-up",
+          "amd_feet": "AMD (λ={lam}, s={guidance}) + foot clean-up",
+          "real": "Real motions", "amd": "AMD (λ={lam}, s={guidance})",
           "lambda_0": "λ = 0 (canonical only, MDM-like)", "lambda_1": "λ = 1 (reference only)",
           "ntd": "NTD (no decomposition)", "ntds": "NTDS (no reference motions)",
           "retrieval": "Retrieval only (nearest database motion)"}
@@ -73,8 +80,10 @@ def _request(method: str, caption: str, frames: int, config: EvaluationConfig, s
              lam: float | None = None) -> GenerationRequest:
     lam = {"lambda_0": 0.0, "lambda_1": 1.0}.get(method, config.lam if lam is None else lam)
     sampling = SamplingConfig(lam=lam, guidance=config.guidance, steps=config.steps, seed=seed)
+    # The model's own output: the clean-up is measured separately, on the same motions.
     return GenerationRequest(caption, seconds=frames / FPS, sampling=sampling,
-                             decompose=method != "ntd", references=method != "ntds")
+                             decompose=method != "ntd", references=method != "ntds",
+                             foot_cleanup=None)
 
 
 class Evaluation:
@@ -113,7 +122,9 @@ class Evaluation:
         return [r for _, _, r in entries], motions
 
     # ------------------------------------------------------------------ figures
-    def _figures(self, records, motions, real) -> dict[str, float]:
+    def _figures(self, records, motions, real, before=None) -> dict[str, float]:
+        """``before``: the motions as they were ahead of the foot clean-up, if ``motions``
+        are cleaned (for the bone-length change)."""
         texts = self.evaluator.embed_texts([(r.caption, r.tokens) for r in records])
         emb = self.evaluator.embed_motions(motions)
         real_emb = self.evaluator.embed_motions(real)
@@ -125,22 +136,39 @@ class Evaluation:
                    "diversity": metrics.diversity(emb, pairs=min(self.config.diversity_pairs,
                                                                  len(emb) - 1), rng=rng)}
         from .features import recover_joints
-        physical = [metrics.physical_metrics(recover_joints(m.astype(np.float64))) for m in motions]
+        joints = [recover_joints(m.astype(np.float64)) for m in motions]
+        physical = [metrics.physical_metrics(j) for j in joints]
         for key in physical[0]:
             figures[key] = float(np.mean([p[key] for p in physical]))
+        figures["foot_acceleration"] = float(np.mean([foot_acceleration(j) for j in joints]))
+        figures["bone_length_change"] = 0.0 if before is None else max(
+            bone_length_change(recover_joints(b.astype(np.float64)), j)
+            for b, j in zip(before, joints))
         return figures
 
-    def _multimodality(self, method: str, data: MotionDataset, seed: int, lam=None) -> float:
+    def _multimodality(self, method: str, data: MotionDataset, seed: int, lam=None,
+                       cleaned: bool = False):
+        """Multimodality of ``method``; with ``cleaned``, (as generated, after the foot
+        clean-up) from the same generations."""
         if method == "real":
-            return float("nan")  # one motion per text: nothing to vary
+            return (float("nan"),) * 2 if cleaned else float("nan")  # one motion per text
         rng = np.random.default_rng(seed)
         records, motions = self._draw(data, self.config.mm_texts, rng)
-        embeddings = []
+        embeddings, embeddings_feet = [], []
         for r, m in zip(records, motions):
             copies = [r] * self.config.mm_generations
             generated = self._generate(method, copies, [len(m)] * len(copies), seed, lam)
             embeddings.append(self.evaluator.embed_motions(generated))
-        return metrics.multimodality(np.stack(embeddings), pairs=self.config.mm_pairs, rng=rng)
+            if cleaned:
+                embeddings_feet.append(self.evaluator.embed_motions(
+                    [clean_motion(g)[0] for g in generated]))
+        # Both variants draw the same pairs: the raw one from rng, as it always has.
+        twin = copy.deepcopy(rng)
+        values = [metrics.multimodality(np.stack(embeddings), pairs=self.config.mm_pairs, rng=rng)]
+        if cleaned:
+            values.append(metrics.multimodality(np.stack(embeddings_feet),
+                                                pairs=self.config.mm_pairs, rng=twin))
+        return tuple(values) if cleaned else values[0]
 
     def run_split(self, split: str, methods=METHODS) -> dict:
         data = MotionDataset(self.root, split, normalize=False, max_length=self.window)
@@ -148,7 +176,7 @@ class Evaluation:
             raise ValueError(f"the {split} split has {len(data)} captions; R-Precision needs 32")
         results = {}
         for method in methods:
-            runs = []
+            runs, runs_feet = [], []
             for repeat in range(self.config.repeats):
                 seed = self.config.seed + 1000 * repeat
                 records, real = self._draw(data, max(32, self.config.texts),
@@ -156,12 +184,21 @@ class Evaluation:
                 motions = real if method == "real" else self._generate(
                     method, records, [len(m) for m in real], seed)
                 figures = self._figures(records, motions, real)
-                figures["multimodality"] = self._multimodality(method, data, seed + 1)
+                if method in CLEANED:
+                    feet = self._figures(records, [clean_motion(m)[0] for m in motions], real,
+                                         before=motions)
+                    figures["multimodality"], feet["multimodality"] = self._multimodality(
+                        method, data, seed + 1, cleaned=True)
+                    runs_feet.append(feet)
+                else:
+                    figures["multimodality"] = self._multimodality(method, data, seed + 1)
                 runs.append(figures)
                 if self.progress:
                     print(f"[evaluate] {split} {method} repeat {repeat + 1}/{self.config.repeats}",
                           flush=True)
             results[method] = {"runs": runs, "summary": _summarise(runs)}
+            if runs_feet:
+                results[f"{method}_feet"] = {"runs": runs_feet, "summary": _summarise(runs_feet)}
         return results
 
     def run_sweep(self, split: str = "test") -> dict:
@@ -200,6 +237,12 @@ COLUMNS = (("r_precision_top1", "R@1 ↑"), ("r_precision_top2", "R@2 ↑"),
            ("floating", "Float ↓"), ("jerk", "Jerk m/s³ ↓"))
 
 
+# The foot clean-up's own table: each cleaned row beside the row it was made from.
+PHYSICAL_COLUMNS = (("foot_skating", "Skate ↓"), ("floor_penetration", "Penetr. m ↓"),
+                    ("floating", "Float ↓"), ("bone_length_change", "Bone Δ m (max)"),
+                    ("foot_acceleration", "Foot acc. m/s² ↓"), ("fid", "FID ↓"))
+
+
 def _cell(figure: dict) -> str:
     if not np.isfinite(figure["mean"]):
         return "–"
@@ -208,15 +251,25 @@ def _cell(figure: dict) -> str:
     return f"{figure['mean']:.3f} ± {figure['ci95']:.3f}"
 
 
-def markdown_table(results: dict, config: EvaluationConfig) -> str:
-    head = "| method | " + " | ".join(label for _, label in COLUMNS) + " |"
-    rule = "|---" * (len(COLUMNS) + 1) + "|"
+def markdown_table(results: dict, config: EvaluationConfig, columns=COLUMNS,
+                   methods=None) -> str:
+    head = "| method | " + " | ".join(label for _, label in columns) + " |"
+    rule = "|---" * (len(columns) + 1) + "|"
     rows = [head, rule]
-    for method, result in results.items():
+    for method in (methods or results):
+        if method not in results:
+            continue
         label = LABELS[method].format(lam=config.lam, guidance=config.guidance)
-        rows.append(f"| {label} | " + " | ".join(_cell(result["summary"][k])
-                                                 for k, _ in COLUMNS) + " |")
+        summary = results[method]["summary"]
+        rows.append(f"| {label} | " + " | ".join(_cell(summary[k]) if k in summary else "–"
+                                                 for k, _ in columns) + " |")
     return "\n".join(rows)
+
+
+def physical_table(results: dict, config: EvaluationConfig) -> str:
+    """Plausibility with and without the foot clean-up (the same motions both times)."""
+    methods = [m for base in CLEANED for m in (base, f"{base}_feet")]
+    return markdown_table(results, config, PHYSICAL_COLUMNS, methods)
 
 
 def plot_sweep(sweep: dict, path: Path) -> None:
@@ -271,7 +324,11 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
              f"- wall time: {seconds:.0f} s", "",
              "Figures are mean ± 95% interval over the repeats (1.96 σ/√n).", ""]
     for split, result in results.items():
-        lines += [f"## {split}", "", markdown_table(result, config), ""]
+        lines += [f"## {split}", "", markdown_table(result, config), "",
+                  f"### {split}: physical plausibility with and without the foot clean-up", "",
+                  "Foot acceleration: mean |Δ²x|·fps² of ankles and toes (no new jitter); "
+                  "Bone Δ: the largest change of any bone's length on any frame.", "",
+                  physical_table(result, config), ""]
     lines += ["## λ sweep", "", "| λ | FID | Multimodality |", "|---|---|---|"]
     lines += [f"| {k} | {_cell(v['fid'])} | {_cell(v['multimodality'])} |" for k, v in sweep.items()]
     lines += ["", "![λ sweep](lambda_sweep.png)", ""]

@@ -17,7 +17,11 @@ Runs after sampling on the 22 joint positions, before retargeting, so every rig 
    toe-only contact moves the ankle round the planted toe); the leg reaches the ankle by
    two-bone IK (hip, knee, ankle) in the knee's generated bend plane with the generated
    thigh and shin lengths. Where a leg cannot reach, the whole body above the legs is
-   lowered by at most ``max_pelvis_drop`` (smoothed over time, so it never pops either).
+   lowered by at most ``max_pelvis_drop`` (smoothed over time, so it never pops either);
+   a free foot keeps its own path meanwhile (its knee bends), so it never goes through the
+   floor. A leg that is straight in the generated pose has to bend its knee for that,
+   which shows as jerk on the knees (a straight-legged synthetic walk: 12 -> 65-170 m/s³;
+   the reference clip and the shipped model's output: unchanged to 2%).
 3. Every bone keeps its generated length on every frame (translations and IK only), and
    frames with no lock and no drop come back bit for bit. ``editable`` limits the
    clean-up to generated frames of an edit and blends it toward the kept ones.
@@ -265,20 +269,16 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     out[:, body, _UP] -= drop[:, None]
     unreached = 0.0
     for hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin, moving in legs:
-        free = ~moving
-        out[free, knee, _UP] -= drop[free]
-        out[free, ankle, _UP] -= drop[free]
-        out[free, toe, _UP] -= drop[free]
-        if not moving.any():
+        # A leg moves where its foot is locked or the body came down; a free foot keeps its
+        # own path when the hip lowers (the knee bends), so it never goes through the floor.
+        m = moving | (drop > 0)
+        if not m.any():
             continue
-        m = moving
         lowered = drop[m, None] * up
-        # Where the lock is partial, the free share of the ankle rides down with the body.
-        goal = target[m] - ((1 - np.maximum(wa[m], wt[m] * (1 - wa[m])))[:, None] * lowered)
         hint = joints[m, toe] - joints[m, ankle]
-        new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered, goal, hint,
-                                           thigh[m], shin[m])
-        unreached = max(unreached, float(np.linalg.norm(new_ankle - goal, axis=-1).max()))
+        new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered, target[m],
+                                           hint, thigh[m], shin[m])
+        unreached = max(unreached, float(np.linalg.norm(new_ankle - target[m], axis=-1).max()))
         # The toe: rigidly with the ankle's move, pulled to its place when it is planted,
         # at the generated foot length from the new ankle.
         follow = joints[m, toe] + (new_ankle - joints[m, ankle])

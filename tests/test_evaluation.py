@@ -75,3 +75,17 @@ def test_quick_report_end_to_end(tiny_world, tmp_path):
     assert (tmp_path / "lambda_sweep.png").stat().st_size > 1000
     assert 0.0 <= real["foot_skating"]["mean"] <= 1.0
     assert "retrieval" not in saved["results"]["test"]  # no database: no retrieval baseline
+    # the foot clean-up's rows, on the same motions, and their own table
+    for label in ("Real motions + foot clean-up", "AMD (λ=0.5, s=2.5) + foot clean-up",
+                  "physical plausibility with and without the foot clean-up", "Bone Δ m",
+                  "Foot acc."):
+        assert label in table, label
+    results = saved["results"]["test"]
+    real_feet, amd_feet = results["real_feet"]["summary"], results["amd_feet"]["summary"]
+    assert real["bone_length_change"]["mean"] == 0.0
+    assert 0.0 < real_feet["bone_length_change"]["mean"] < 1e-6    # the walk has contacts
+    assert real_feet["foot_skating"]["mean"] <= real["foot_skating"]["mean"] + 0.02
+    assert real_feet["foot_acceleration"]["mean"] <= real["foot_acceleration"]["mean"] * 1.05
+    assert real_feet["fid"]["mean"] > 0.0 and amd_feet["fid"]["mean"] > 0.0
+    assert amd_feet["multimodality"]["n"] == 2
+    assert "lambda_0_feet" not in results

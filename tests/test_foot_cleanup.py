@@ -282,3 +282,15 @@ def test_upper_body_edit_leaves_the_kept_legs_alone(pipeline, reference):
 def test_bad_cleanup_settings_are_refused_before_sampling(pipeline):
     with pytest.raises(ValueError, match="min_run"):
         pipeline.generate(_request(cleanup=FootCleanupConfig(min_run=0)))
+
+
+def test_a_free_foot_keeps_its_path_when_the_pelvis_comes_down():
+    joints = _standing(40, slide=0.02, knee=0.05)
+    channels = np.zeros((40, 4))
+    channels[:, :2] = 1                                  # only the left foot is planted
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    assert result.pelvis_drop.max() > 0.02
+    np.testing.assert_allclose(result.joints[:, [R_ANKLE, R_TOE]],
+                               joints[:, [R_ANKLE, R_TOE]], atol=1e-9)
+    assert result.joints[:, [R_ANKLE, R_TOE], 1].min() >= joints[:, [R_ANKLE, R_TOE], 1].min() - 1e-9
+    assert bone_length_change(joints, result.joints) < 1e-6

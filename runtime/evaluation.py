@@ -239,7 +239,7 @@ COLUMNS = (("r_precision_top1", "R@1 ↑"), ("r_precision_top2", "R@2 ↑"),
 
 # The foot clean-up's own table: each cleaned row beside the row it was made from.
 PHYSICAL_COLUMNS = (("foot_skating", "Skate ↓"), ("floor_penetration", "Penetr. m ↓"),
-                    ("floating", "Float ↓"), ("bone_length_change", "Bone Δ m (max)"),
+                    ("floating", "Float ↓"), ("bone_length_change", "Bone Δ µm (max)"),
                     ("foot_acceleration", "Foot acc. m/s² ↓"), ("fid", "FID ↓"))
 
 
@@ -261,9 +261,16 @@ def markdown_table(results: dict, config: EvaluationConfig, columns=COLUMNS,
             continue
         label = LABELS[method].format(lam=config.lam, guidance=config.guidance)
         summary = results[method]["summary"]
-        rows.append(f"| {label} | " + " | ".join(_cell(summary[k]) if k in summary else "–"
-                                                 for k, _ in columns) + " |")
+        rows.append(f"| {label} | " + " | ".join(_cell(_scaled(summary[k], k)) if k in summary
+                                                 else "–" for k, _ in columns) + " |")
     return "\n".join(rows)
+
+
+def _scaled(figure: dict, key: str) -> dict:
+    """Bone-length changes are shown in µm: in metres they would all read 0.000."""
+    if key != "bone_length_change":
+        return figure
+    return {**figure, "mean": figure["mean"] * 1e6, "ci95": figure["ci95"] * 1e6}
 
 
 def physical_table(results: dict, config: EvaluationConfig) -> str:

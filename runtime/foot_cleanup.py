@@ -58,8 +58,9 @@ class FootCleanupConfig:
     speed_smoothing: float = 1.0     # frames: gaussian sigma on the path the speed is read from
     min_run: int = 3                 # frames; shorter contact runs are ignored
     # Metres: a contact whose joint wanders further than this over the ground (a shuffle,
-    # a pivot: the slow steps that pass the speed test) is locked piece by piece.
-    max_drift: float = 0.05
+    # a pivot: the slow steps that pass the speed test) is locked piece by piece. 10 cm
+    # measured best of 5 / 10 / 20 cm on 64 held-out captions from the shipped model.
+    max_drift: float = 0.1
     bridge_gap: int = 1              # frames; gaps this short inside a contact are closed
     blend: int = 4                   # frames of ease in and out around each lock
     floor: float = 0.0               # height of the floor (HumanML3D: 0)

@@ -77,7 +77,7 @@ def test_quick_report_end_to_end(tiny_world, tmp_path):
     assert "retrieval" not in saved["results"]["test"]  # no database: no retrieval baseline
     # the foot clean-up's rows, on the same motions, and their own table
     for label in ("Real motions + foot clean-up", "AMD (λ=0.5, s=2.5) + foot clean-up",
-                  "physical plausibility with and without the foot clean-up", "Bone Δ m",
+                  "physical plausibility with and without the foot clean-up", "Bone Δ µm",
                   "Foot acc."):
         assert label in table, label
     results = saved["results"]["test"]

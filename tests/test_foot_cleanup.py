@@ -61,11 +61,12 @@ def test_a_sliding_foot_is_locked_within_a_millimetre():
 def test_a_long_slide_is_locked_piece_by_piece_and_stays_on_the_floor():
     joints = _standing(60, slide=0.01)                                # 60 cm: no one place
     result = clean_feet(joints, _all_contact(60))
-    # a shuffle, not a plant: the lock follows it in short pieces whose fades overlap, so
-    # the foot never jumps and never outruns the generated one
+    # a shuffle, not a plant: the lock follows it in pieces of at most 10 cm whose fades
+    # overlap, so the foot holds still part of the time and moves on without a jump (at
+    # most twice the generated 1 cm per frame)
     toe = result.joints[:, L_TOE]
     steps = np.linalg.norm(np.diff(toe, axis=0), axis=-1)
-    assert result.runs > 8 and steps.max() <= 0.01 * 1.5
+    assert result.runs > 8 and steps.max() < 0.02 and (steps < 1e-3).mean() > 0.2
     assert toe[:, 1].min() >= -1e-9 and result.unreached < 1e-9
     assert bone_length_change(joints, result.joints) < 1e-6
 

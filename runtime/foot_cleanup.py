@@ -33,8 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .features import FOOT_CONTACT_THRESHOLD, FeatureLayout
 from .skeleton import HUMANML3D
+
+# The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
+# ``clean_motion``) imports ``runtime.features`` (torch) when it is called.
 
 _UP = 1
 # (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
@@ -53,8 +55,9 @@ class FootCleanupConfig:
     # its contacts, so 6 cm would drop half the real heel contacts.
     ankle_height: float = 0.08
     toe_height: float = 0.04
-    # Metres per frame: HumanML3D's foot_detect velocity threshold (sqrt of feet_thre).
-    max_step: float = float(np.sqrt(FOOT_CONTACT_THRESHOLD))
+    # Metres per frame: HumanML3D's foot_detect velocity threshold, the square root of its
+    # feet_thre (runtime.features.FOOT_CONTACT_THRESHOLD = 0.002 m², checked by a test).
+    max_step: float = float(np.sqrt(0.002))
     speed_smoothing: float = 1.0     # frames: gaussian sigma on the path the speed is read from
     min_run: int = 3                 # frames; shorter contact runs are ignored
     # Metres: a contact whose joint wanders further than this over the ground (a shuffle,
@@ -290,14 +293,14 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
 
 
 def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndarray,
-                      layout: FeatureLayout | None = None) -> np.ndarray:
+                      layout=None) -> np.ndarray:
     """Raw features (T, D) whose position channels (root height, ric, local velocities)
     follow ``joints (T, J, 3)`` on the ``changed (T,)`` frames; everything else (the root
     rotation and ground velocity, which the clean-up never moves, the rot6d channels, which
     rig rotations are not solved from, the contacts) is kept bit for bit."""
-    from .features import recover_root
-    from .quaternion import qrot
     import torch
+    from .features import FeatureLayout, recover_root
+    from .quaternion import qrot
     features = np.asarray(features)
     layout = layout or FeatureLayout.for_dim(features.shape[-1])
     out = features.copy()
@@ -321,11 +324,11 @@ def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndar
 
 
 def clean_motion(features: np.ndarray, config: FootCleanupConfig = FootCleanupConfig(), *,
-                 editable=None, layout: FeatureLayout | None = None):
+                 editable=None, layout=None):
     """Raw generated features (T, D) -> (features, joints (T, J, 3), FootCleanup): the
     model's contact channels drive the clean-up, and the features are brought in line with
     the cleaned joints (``replace_positions``)."""
-    from .features import recover_joints
+    from .features import FeatureLayout, recover_joints
     features = np.asarray(features)
     layout = layout or FeatureLayout.for_dim(features.shape[-1])
     if layout.num_joints != HUMANML3D.num_joints:

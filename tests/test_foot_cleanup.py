@@ -295,3 +295,17 @@ def test_a_free_foot_keeps_its_path_when_the_pelvis_comes_down():
                                joints[:, [R_ANKLE, R_TOE]], atol=1e-9)
     assert result.joints[:, [R_ANKLE, R_TOE], 1].min() >= joints[:, [R_ANKLE, R_TOE], 1].min() - 1e-9
     assert bone_length_change(joints, result.joints) < 1e-6
+
+
+def test_the_maths_imports_without_torch_and_shares_humanml3ds_threshold():
+    import subprocess
+    import sys
+    from runtime.features import FOOT_CONTACT_THRESHOLD
+    from support import ROOT
+    assert FootCleanupConfig().max_step == pytest.approx(np.sqrt(FOOT_CONTACT_THRESHOLD))
+    code = ("import sys, runtime.foot_cleanup as f; import numpy as np; "
+            "f.clean_feet(np.zeros((3, 22, 3)) + np.arange(22)[:, None] * 0.1); "
+            "print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

@@ -13,8 +13,8 @@ Runs after sampling on the 22 joint positions, before retargeting, so every rig 
 2. **Locking**: each run gets one place (its mean position, never below the floor) and a
    weight that is 1 during the run and eases (smoothstep) in and out over ``blend``
    frames, so there is no pop. The ankle goes to its target, the toe keeps the generated
-   foot length from the ankle (so a heel-down contact keeps the toe's own place and a
-   toe-only contact moves the ankle round the planted toe); the leg reaches the ankle by
+   foot length from the ankle (a heel-down contact carries the toe along, a planted toe
+   holds its place and puts the ankle at the foot's length from it); the leg reaches the ankle by
    two-bone IK (hip, knee, ankle) in the knee's generated bend plane with the generated
    thigh and shin lengths. Where a leg cannot reach, the whole body above the legs is
    lowered by at most ``max_pelvis_drop`` (smoothed over time, so it never pops either);
@@ -241,10 +241,12 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         runs += count_a + count_t
         foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
         # The ankle goes to its place; a planted toe pulls the ankle onto the sphere of
-        # the foot's length round it, as much as the ankle itself is free.
+        # the foot's length round it. With both planted the toe wins: the generated foot
+        # length changes from frame to frame (by 2.7 cm at the 90th percentile in the
+        # shipped model), so one of the two must move by it, and the toe is on the floor.
         target = ankle_goal
         from_toe = toe_goal + foot[:, None] * _unit(target - toe_goal)
-        target = target + (wt * (1 - wa))[:, None] * (from_toe - target)
+        target = target + wt[:, None] * (from_toe - target)
         moving = np.maximum(wa, wt) > 0
         thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
         shin = np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1)

@@ -88,8 +88,9 @@ def test_planted_feet_carry_over_to_a_rigify_rig(addon, reference, rigify):
     """Rigify's legs have other proportions than the motion's (thigh to shin to foot), and
     the retarget turns bones, it does not place them, so its feet cannot sit on the joints
     to 1 cm (measured: 3.5 cm mean, max 9 cm); what carries over is that a planted foot
-    slides less: median step of a planted foot bone 2.8 mm against 4.5 mm as captured (the
-    rest is the proportions: on the add-on's armature, with the motion's own, it is 0)."""
+    slides less: median step of a planted foot bone 3.1 mm (the worst foot) against 5.1 mm
+    as captured (the rest is the proportions: on the add-on's armature, with the motion's
+    own, it is 0)."""
     import bpy
     from test_generate_blender import _rigify
     joints, report = _cleaned_reference(reference)

@@ -18,7 +18,7 @@ import numpy as np
 
 import bpy
 
-from . import jobs, keyframes, preferences, rig
+from . import dependencies, jobs, keyframes, preferences, rig
 from .properties import generation_request
 
 MODEL_FPS = 20
@@ -39,6 +39,14 @@ class Plan:
 
 
 # --------------------------------------------------------------------------- shared checks
+def _missing_dependencies() -> str | None:
+    """Why the model cannot run yet: the runtime packages a stock Blender lacks."""
+    if missing := dependencies.missing():
+        return (f"Needs {', '.join(missing)}: Install Dependencies in Preferences > Add-ons "
+                "> AMD for Blender")
+    return None
+
+
 def _scene_fps(scene) -> float:
     return scene.render.fps / scene.render.fps_base
 
@@ -200,6 +208,9 @@ class _GenerationOperator:
 
     @classmethod
     def poll(cls, context) -> bool:
+        if reason := _missing_dependencies():
+            cls.poll_message_set(reason)
+            return False
         if jobs.current() is not None:
             cls.poll_message_set("A generation is already running (Esc or Cancel stops it)")
             return False

@@ -15,7 +15,6 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import numpy as np
-import torch
 
 import bpy
 
@@ -79,8 +78,7 @@ def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
     """Problems with a map, in words (empty list: usable)."""
     from collections import Counter
 
-    from ..runtime.retarget import missing_joints
-    from ..runtime.skeleton import HUMANML3D
+    from ..runtime.skeleton import HUMANML3D, missing_joints
     problems = []
     missing = missing_joints({HUMANML3D.index(j): b for j, b in mapping.items() if b})
     if missing:
@@ -192,6 +190,7 @@ def evaluated_channels(context, obj, rest, result, bones: list[int],
     """Basis quaternions (T, K, 4) and locations (T, K, 3) of ``bones`` found by letting
     Blender evaluate the rig's constraints, level by level, for every frame. The scene is
     stepped through ``frames`` so the bones that are not solved play their animation."""
+    import torch  # here, not at the top: the add-on enables before torch is installed
     from mathutils import Matrix
 
     from ..runtime.quaternion import qfix

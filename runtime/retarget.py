@@ -31,12 +31,11 @@ import torch
 from .pose import children_of, kabsch
 from .quaternion import matrix_to_quaternion, qbetween, qfix, quaternion_to_matrix
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
+from .skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
 RIGHT_LEG = (2, 5, 8)
 FOOT_JOINTS = (7, 8, 10, 11)
-# Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
-REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 
 
@@ -66,10 +65,6 @@ class Retargeted:
     heads: np.ndarray                # (T, B, 3) posed heads, armature space
     moved: tuple[int, ...]           # bones whose location channels carry the root motion
     scale: float                     # rig metres per motion metre
-
-
-def missing_joints(joint_bones: dict[int, int]) -> list[str]:
-    return [HUMANML3D.names[j] for j in REQUIRED_JOINTS if j not in joint_bones]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -128,6 +128,14 @@ def to_humanml3d(points: np.ndarray) -> np.ndarray:
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").
 LOWER_BODY_JOINTS = (0, 1, 2, 4, 5, 7, 8, 10, 11)
+# Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
+# Here rather than in runtime.retarget (which needs torch) so that Detect Bones can check a
+# bone map in a Blender where the runtime's packages are not installed yet.
+REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
+
+
+def missing_joints(joint_bones: dict[int, int]) -> list[str]:
+    return [HUMANML3D.names[j] for j in REQUIRED_JOINTS if j not in joint_bones]
 
 _KIT_CHAINS = ((0, 11, 12, 13, 14, 15), (0, 16, 17, 18, 19, 20), (0, 1, 2, 3, 4),
                (3, 5, 6, 7), (3, 8, 9, 10))

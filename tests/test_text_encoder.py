@@ -14,3 +14,35 @@ def test_minilm_embeds_offline_and_caches():
     walk, stroll, punch = encoder.encode(["walk forward", "stroll ahead", "punch with the fist"])
     assert walk @ stroll > walk @ punch
     assert encoder.encode([]).shape == (0, EMBEDDING_DIM)
+
+
+def test_loads_from_its_folder_without_the_network_or_process_wide_switches():
+    """In a fresh process with every socket connection refused, MiniLM still loads, and the
+    environment is what it was: no HF_HUB_OFFLINE left for other Blender add-ons to inherit."""
+    import os
+    import subprocess
+    import sys
+
+    from support import ROOT
+    script = """
+import json, os, socket
+def refuse(*args, **kwargs):
+    raise OSError("network used")
+socket.socket.connect = refuse
+socket.create_connection = refuse
+before = dict(os.environ)
+from runtime.text_encoder import TextEncoder
+vector = TextEncoder().encode(["walk forward"])
+print("RESULT", json.dumps({"shape": list(vector.shape),
+                            "changed": sorted(k for k in set(before) | set(os.environ)
+                                              if before.get(k) != os.environ.get(k))}))
+"""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("HF_HUB_OFFLINE", "TRANSFORMERS_OFFLINE")}
+    result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, timeout=300,
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]
+    line = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")][-1]
+    import json
+    out = json.loads(line[len("RESULT "):])
+    assert out == {"shape": [1, EMBEDDING_DIM], "changed": []}

@@ -1,7 +1,7 @@
 """Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
 
 Commands: build-dataset, build-db, decompose, benchmark-decompose, train, generate,
-inbetween, edit.
+inbetween, edit, evaluate, vocabulary.
 """
 from __future__ import annotations
 
@@ -10,12 +10,17 @@ import json
 import sys
 from pathlib import Path
 
+from . import defaults
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED_DATA = ROOT.parent / "shared" / "data"
 DEFAULT_DATASET = ROOT / "build" / "dataset"
 DEFAULT_DATABASE = ROOT / "build" / "database"
 DEFAULT_RUN = ROOT / "build" / "train"
-DEFAULT_CHECKPOINT = ROOT / "models" / "default"
+# generate, inbetween, edit and evaluate use the shipped model and database unless told
+# otherwise, so a fresh clone runs them with nothing built
+DEFAULT_CHECKPOINT = defaults.DEFAULT_CHECKPOINT
+SHIPPED_DATABASE = defaults.DEFAULT_DATABASE
 
 
 def _build_dataset(args) -> int:
@@ -92,16 +97,28 @@ def _prompt(args) -> str:
     return prompt
 
 
+def _database_path(args) -> Path | None:
+    """--no-references: none; no --database: the shipped one; a named one must exist."""
+    if args.no_references:
+        if args.database is not None:
+            raise ValueError("--database and --no-references contradict each other")
+        return None
+    database = SHIPPED_DATABASE if args.database is None else Path(args.database)
+    if not args.database and args.database is not None:
+        raise ValueError("--database needs a folder (--no-references generates without one)")
+    if not (database / "database.json").is_file():
+        raise FileNotFoundError(f"no retrieval database at {database} (build one with "
+                                "`python -m runtime build-db`, or pass --no-references)")
+    return database
+
+
 def _pipeline(args):
     from .pipeline import AMDPipeline
     checkpoint = Path(args.checkpoint)
     if not (checkpoint / "config.json").is_file():
         raise FileNotFoundError(f"no checkpoint at {checkpoint} (train one with "
                                 "`python -m runtime train` and pass --checkpoint)")
-    database = Path(args.database) if args.database else None
-    if database is not None and not (database / "database.json").is_file():
-        raise FileNotFoundError(f"no retrieval database at {database} (build one with "
-                                "`python -m runtime build-db`)")
+    database = _database_path(args)
     backend = _llm_backend(args)
     decomposer = None
     if backend is not None:
@@ -128,10 +145,16 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     write_motion_bvh(out / "motion.bvh", result.joints)
     if not args.no_preview:
         write_preview(out / "preview.gif", result.joints, prompt)
+    from .database import vocabulary_notice
+    notice = vocabulary_notice(result.references)
+    if notice:
+        notice += "; `python -m runtime vocabulary` lists the actions it knows"
     summary = {"prompt": prompt, "scripts": result.scripts, "lambda": args.lam,
                "guidance": args.guidance, "steps": args.steps, "seed": args.seed,
                "frames": len(result.features), "reference_branch_rate": result.branch_rate,
-               "references": [r.__dict__ for r in result.references]}
+               "checkpoint": str(args.checkpoint), "database": _shown_database(args),
+               "references": [dict(r.__dict__, close=r.close) for r in result.references],
+               "notice": notice}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
     print("scripts:")
     for i, script in enumerate(result.scripts, 1):
@@ -139,9 +162,30 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     if result.references:
         print("references:")
         for r in result.references:
-            print(f"  {r.script!r} <- {r.motion_id} ({r.length} frames, cos {r.similarity:.2f})")
+            print(f"  {r.query!r} <- {r.motion_id} {r.script!r} ({r.length} frames, "
+                  f"cos {r.similarity:.2f}{'' if r.close else ', not close'})")
+    else:
+        print("references: none (--no-references)")
+    if notice:
+        print(f"notice: {notice}")
     print(f"wrote {out}/features.npy, joints.npy, motion.bvh"
           + ("" if args.no_preview else ", preview.gif") + ", generation.json")
+
+
+def _shown_database(args) -> str | None:
+    return None if args.no_references else str(args.database or SHIPPED_DATABASE)
+
+
+def _vocabulary(args) -> int:
+    from .database import MotionDatabase
+    database = Path(args.database)
+    if not (database / "database.json").is_file():
+        raise FileNotFoundError(f"no retrieval database at {database}")
+    actions = MotionDatabase.load(database).known_actions()
+    print(f"{len(actions)} actions in {database} (most examples first):")
+    for action in actions:
+        print(f"  {action}")
+    return 0
 
 
 def _progress():
@@ -209,9 +253,13 @@ def _evaluate(args) -> int:
 
 
 def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
-    parser.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None,
-                        help="retrieval database folder (default: build/database if present)")
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
+                        help="model folder (default: the shipped assets/default_model)")
+    parser.add_argument("--database", default=None,
+                        help="retrieval database folder (default: the shipped "
+                        "assets/default_database)")
+    parser.add_argument("--no-references", action="store_true",
+                        help="no retrieval database: the reference branch gets no motion")
     parser.add_argument("--lambda", dest="lam", type=float, default=0.5,
                         help="probability of the reference branch per step (λ)")
     parser.add_argument("--guidance", type=float, default=2.5, help="guidance scale s")
@@ -293,6 +341,10 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
+
+    voc = commands.add_parser("vocabulary", help="the actions the retrieval database holds")
+    voc.add_argument("--database", default=str(SHIPPED_DATABASE))
+    voc.set_defaults(run=_vocabulary)
 
     args = parser.parse_args(argv)
     import warnings

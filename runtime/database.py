@@ -38,6 +38,14 @@ META_KEYS = ("format_version", "rows", "mean", "std", "settings", "counts")
 # Similarities equal to six decimals are ties: MiniLM's float32 dot products carry about that
 # much, and identical script texts (the common case) give bit-identical embeddings anyway.
 TIE_DECIMALS = 6
+# A top-1 cosine at or above this means the database holds the action; below it, the
+# reference is some other motion and the user is told so. Measured on the shipped database
+# (benchmarks/vocabulary.py: 46 in-vocabulary phrasings not in its own words, 28 actions it
+# has no motion for): out-of-vocabulary scripts reach at most 0.617 ("do sit-ups" -> "sit
+# down"; "cartwheel" 0.485, "play the guitar" 0.350), in-vocabulary ones are at 0.666 and
+# above except 7 of 46 (0.39-0.58), 5 of which retrieve a wrong action anyway ("crouch
+# down" -> "sit down", "do a spin" -> "turn"). 0.64 lies in the gap 0.617-0.666.
+CLOSE_MATCH = 0.64
 FPS = 20.0  # HumanML3D's frame rate: caption time spans in texts/ID.txt are in seconds
 
 
@@ -58,6 +66,23 @@ class Retrieved:
     script: str
     similarity: float
     length: int
+    query: str = ""   # the script it was retrieved for
+
+    @property
+    def close(self) -> bool:
+        """Whether the row is the action asked for rather than the least unlike one."""
+        return self.similarity >= CLOSE_MATCH
+
+
+def vocabulary_notice(references: list[Retrieved]) -> str | None:
+    """One line naming the scripts nothing in the database is close to, or None."""
+    far = [r for r in references if not r.close]
+    if not far:
+        return None
+    found = "; ".join(f"{r.query!r} (nearest {r.script!r}, cos {r.similarity:.2f})"
+                      for r in far)
+    return (f"nothing in the database is close to {found}: the model may not know "
+            f"{'this action' if len(far) == 1 else 'these actions'}")
 
 
 class MotionDatabase:
@@ -104,7 +129,8 @@ class MotionDatabase:
                    else np.zeros(len(self.rows), np.int64))                    # (R,)
             # lexsort is stable and sorts by its last key first, so equal keys keep row order.
             order = np.lexsort((gap, -np.round(sims.astype(np.float64), TIE_DECIMALS)))[:k]
-            results.append([self._retrieved(int(i), float(sims[i])) for i in order])
+            results.append([self._retrieved(int(i), float(sims[i]), scripts[q])
+                            for i in order])
         return results
 
     def reference_motion(self, scripts: list[str], total_frames: int, k: int = 1,
@@ -127,10 +153,17 @@ class MotionDatabase:
         parts = [fit_window(self.window(r.row), n) for r, n in zip(chosen, shares)]
         return np.concatenate(parts, axis=0), chosen                          # (R, D)
 
-    def _retrieved(self, row: int, similarity: float) -> Retrieved:
+    def _retrieved(self, row: int, similarity: float, query: str = "") -> Retrieved:
         r = self.rows[row]
         return Retrieved(row, r.motion_id, r.caption, r.script, similarity,
-                         int(self.lengths[row]))
+                         int(self.lengths[row]), query)
+
+    def known_actions(self) -> list[str]:
+        """The scripts the database holds, the most represented first (then A to Z)."""
+        counts: dict[str, int] = defaultdict(int)
+        for row in self.rows:
+            counts[row.script] += 1
+        return sorted(counts, key=lambda script: (-counts[script], script))
 
     # ------------------------------------------------------------------ storage
     def save(self, folder: str | Path) -> None:

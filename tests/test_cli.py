@@ -29,7 +29,7 @@ def checkpoint(tmp_path_factory, reference):
 
 
 def _args(checkpoint, out, *extra):
-    return ["--checkpoint", str(checkpoint), "--database", "", "--out", str(out),
+    return ["--checkpoint", str(checkpoint), "--no-references", "--out", str(out),
             "--steps", "3", *extra]
 
 
@@ -91,7 +91,7 @@ def test_missing_and_corrupt_checkpoints(checkpoint, tmp_path, capsys):
     assert main(["generate", "walk", *_args(broken, tmp_path / "x")]) == 2
     assert "corrupt" in capsys.readouterr().err
     args = _args(checkpoint, tmp_path / "x")
-    args[args.index("--database") + 1] = str(tmp_path / "no-db")
+    args[args.index("--no-references")] = "--database=" + str(tmp_path / "no-db")
     assert main(["generate", "walk", *args]) == 2
     assert "no retrieval database" in capsys.readouterr().err
 
@@ -102,3 +102,73 @@ def test_no_traceback_from_a_real_process(tmp_path):
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr and result.stderr.startswith("error: no checkpoint")
+
+
+# --------------------------------------------------------------------------- shipped defaults
+SMALL = ["--steps", "2", "--seconds", "1", "--no-preview"]
+
+
+def test_generate_uses_the_shipped_model_and_database_and_says_what_it_found(tmp_path, capsys):
+    from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
+    out = tmp_path / "known"
+    assert main(["generate", "a person walks forward, then waves with the right hand",
+                 "--out", str(out), *SMALL]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "generation.json").read_text())
+    assert summary["checkpoint"] == str(DEFAULT_CHECKPOINT)
+    assert summary["database"] == str(DEFAULT_DATABASE)
+    assert [r["query"] for r in summary["references"]] == ["walk forward",
+                                                           "wave with the right hand"]
+    assert all(r["close"] and r["similarity"] > 0.9 for r in summary["references"])
+    assert summary["notice"] is None and "notice:" not in printed
+    assert "'walk forward' <- " in printed and "cos 1.00" in printed
+
+
+def test_actions_the_database_does_not_know_get_a_notice(tmp_path, capsys):
+    out = tmp_path / "unknown"
+    assert main(["generate", "a person does a cartwheel and plays the guitar",
+                 "--out", str(out), *SMALL]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "generation.json").read_text())
+    far = {r["query"]: r for r in summary["references"]}
+    assert set(far) == {"cartwheel", "play the guitar"}
+    assert not any(r["close"] for r in far.values())
+    notice = summary["notice"]
+    assert "'cartwheel'" in notice and "'play the guitar'" in notice
+    assert "python -m runtime vocabulary" in notice
+    assert f"notice: {notice}" in printed and printed.count("not close") == 2
+
+
+def test_no_references_generates_without_a_database(tmp_path, capsys):
+    out = tmp_path / "none"
+    assert main(["generate", "walk", "--no-references", "--out", str(out), *SMALL]) == 0
+    summary = json.loads((out / "generation.json").read_text())
+    assert summary["references"] == [] and summary["database"] is None
+    assert summary["reference_branch_rate"] >= 0 and summary["notice"] is None
+    assert "references: none (--no-references)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--database", "/nonexistent/db"], "no retrieval database at /nonexistent/db"),
+    (["--database", ""], "--database needs a folder"),
+    (["--database", "/x", "--no-references"], "contradict"),
+    (["--checkpoint", "/nonexistent/model"], "no checkpoint at /nonexistent/model"),
+])
+def test_a_named_folder_that_is_not_there_is_an_error(tmp_path, capsys, extra, message):
+    out = tmp_path / "x"
+    assert main(["generate", "walk", "--out", str(out), *SMALL, *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and message in err and "\n" not in err
+    assert not out.exists()                                  # nothing written
+
+
+def test_vocabulary_lists_the_shipped_actions(capsys):
+    import json as _json
+
+    from runtime.defaults import DEFAULT_DATABASE
+    assert main(["vocabulary"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    meta = _json.loads((DEFAULT_DATABASE / "database.json").read_text())
+    scripts = {row["script"] for row in meta["rows"]}
+    assert lines[0].startswith(f"{len(scripts)} actions in ")
+    assert {line.strip() for line in lines[1:]} == scripts

@@ -46,6 +46,25 @@ def _progress(layout) -> bool:
     return True
 
 
+_ICONS = {"INFO": "INFO", "WARNING": "ERROR", "ERROR": "CANCEL"}
+
+
+def _notices(layout) -> None:
+    """What the last job left to say (LLM fallback, unknown actions, why it failed)."""
+    if not jobs.last_notices:
+        return
+    box = layout.box()
+    for level, line in jobs.last_notices:
+        column = box.column(align=True)
+        column.alert = level == "ERROR"
+        lines = textwrap.wrap(line, 44) or [""]
+        column.label(text=lines[0], icon=_ICONS.get(level, "INFO"))
+        for more in lines[1:6]:
+            column.label(text=more, icon="BLANK1")
+    if any("database is close" in line for _level, line in jobs.last_notices):
+        box.operator("amd.known_actions", icon="VIEWZOOM")
+
+
 class _SidebarPanel:
     """Where every AMD panel lives: View3D › Sidebar › AMD."""
     bl_space_type = "VIEW_3D"
@@ -79,6 +98,7 @@ class AMD_PT_generate(_SidebarPanel, bpy.types.Panel):
         column.prop(settings, "seed")
         if not _progress(layout):
             layout.operator("amd.generate", icon="PLAY")
+            _notices(layout)
 
 
 class AMD_PT_scripts(_SidebarPanel, bpy.types.Panel):
@@ -102,9 +122,14 @@ class AMD_PT_scripts(_SidebarPanel, bpy.types.Panel):
             box = layout.box()
             box.label(text="Reference motions", icon="ARMATURE_DATA")
             for ref in settings.references:
-                box.label(text=f"{ref.script} → {ref.motion} ({ref.similarity:.2f})")
+                row = box.column(align=True)
+                row.alert = not ref.close
+                row.label(text=f"{ref.script} → {ref.motion} ({ref.similarity:.2f}"
+                          + (")" if ref.close else ", not close)"),
+                          icon="CHECKMARK" if ref.close else "ERROR")
                 if ref.caption:
-                    box.label(text=f"    “{ref.caption}”")
+                    row.label(text=f"    “{ref.caption}”")
+            box.operator("amd.known_actions", icon="VIEWZOOM")
 
 
 class AMD_PT_edit(_SidebarPanel, bpy.types.Panel):

@@ -21,6 +21,10 @@ _current: "Job | None" = None
 # What the last finished generation produced (the runtime's result and its retarget), for
 # the panel's report and for tests that compare the rig with the generated joints.
 last_output: Any = None
+# What the panel says about the last job: ``(level, line)`` pairs, level "INFO", "WARNING" or
+# "ERROR" (the LLM fell back, nothing in the database is close, why it failed). Held here,
+# not in the scene, so a failed job changes no Blender data and nothing lands in a .blend.
+last_notices: list[tuple[str, str]] = []
 
 
 def pipeline_for(checkpoint, database, decomposer=None, on_loading: Callable[[], None] | None = None):
@@ -56,6 +60,7 @@ class Job:
     error: BaseException | None = None
     started: float = field(default_factory=time.monotonic)
     history: list = field(default_factory=list)    # every message shown, oldest first
+    notices: list = field(default_factory=list)    # (level, line) for the panel, see notify
     _cancel: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
 
@@ -78,6 +83,12 @@ class Job:
         """What the panel and the status bar show now."""
         self.message = message
         self.history.append(message)
+
+    def notify(self, line: str, level: str = "WARNING") -> None:
+        """Something the user must know about the result (the panel shows it after the
+        job; the console gets it at once, for scripts and logs)."""
+        self.notices.append((level, line))
+        print(f"AMD for Blender: {line}")
 
     def step(self, step: int, total: int, _x0=None) -> bool:
         """The sampler's ``on_step``: records progress; False asks it to stop."""

@@ -11,7 +11,7 @@ operator is one undo step.
 from __future__ import annotations
 
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -36,6 +36,15 @@ class Plan:
     label: str
     work: Callable[[jobs.Job], Any]          # worker thread: runtime only, no bpy
     apply: Callable[[Any, Any], str]         # main thread: (context, result) -> report
+
+
+@dataclass(frozen=True)
+class _Model:
+    """What a job needs from the preferences, read on the main thread before it starts."""
+    checkpoint: Any
+    database: Any
+    decomposer: Any                          # an LLMDecomposer, or None: the offline splitter
+    notices: tuple = field(default=())       # (level, line) to show with the result
 
 
 # --------------------------------------------------------------------------- shared checks
@@ -71,7 +80,7 @@ def _bone_map(target):
     return mapping, root, kind
 
 
-def _model_paths(context):
+def _model_paths(context) -> _Model:
     checkpoint = preferences.checkpoint_path(context)
     problem = preferences.folder_problem(checkpoint, preferences.CHECKPOINT_FILES)
     if problem:
@@ -86,7 +95,39 @@ def _model_paths(context):
     if problem:
         raise UserError(f"No retrieval database at {database}: {problem} (set it in the "
                         "preferences or turn the database off)")
-    return checkpoint, database, decomposer
+    notices = ()
+    if decomposer is not None and not bpy.app.online_access:
+        # Blender's switch for every add-on's network use: the LLM is not contacted
+        decomposer = None
+        notices = (("INFO", "Online access is off (Preferences > System > Network), so the "
+                    "offline splitter decomposed the prompt, not the LLM"),)
+    return _Model(checkpoint, database, decomposer, notices)
+
+
+def _decided(job: jobs.Job, request, model: _Model):
+    """``request`` with its scripts decided (worker thread): the user's own, else the LLM's,
+    else the offline splitter's. An LLM that is down, slow or answers nonsense leaves a
+    notice for the panel, and the offline splitter's scripts are used."""
+    from ..runtime.decompose import decompose
+    from ..runtime.sampling import Cancelled
+    if request.scripts or not request.decompose:
+        return request
+    for level, line in model.notices:
+        job.notify(line, level)
+    if model.decomposer is None:
+        scripts = decompose(request.prompt)
+    else:
+        from ..runtime.llm_decompose import LLMError
+        job.say(f"{job.label}: asking the LLM to decompose the prompt…")
+        try:
+            scripts = model.decomposer.request(request.prompt)
+        except LLMError as error:
+            job.notify(f"The LLM gave no usable scripts ({error}); the offline splitter's "
+                       "were used")
+            scripts = decompose(request.prompt)
+        if job.cancelled:
+            raise Cancelled()
+    return replace(request, scripts=tuple(scripts))
 
 
 def _request(context):
@@ -118,18 +159,19 @@ def _remember_scripts(context, result) -> None:
         for text in result.scripts:
             settings.scripts.add().text = text
     # One reference per script for a single window; a long motion has one per window's
-    # script, and then the row's own script names what was found.
-    queries = (result.scripts if len(result.references) == len(result.scripts)
-               else [hit.script for hit in result.references])
-    _show_references(settings, queries, result.references)
+    # script. Each hit names the script it was found for.
+    _show_references(settings, result.references)
 
 
-def _show_references(settings, queries, hits) -> None:
+def _show_references(settings, hits) -> None:
+    from ..runtime.database import vocabulary_notice
     settings.references.clear()
-    for query, hit in zip(queries, hits):
+    for hit in hits:
         item = settings.references.add()
-        item.script, item.motion, item.caption = query, hit.motion_id, hit.caption
-        item.similarity = hit.similarity
+        item.script, item.motion, item.caption = hit.query, hit.motion_id, hit.caption
+        item.similarity, item.close = hit.similarity, hit.close
+    if notice := vocabulary_notice(hits):
+        jobs.last_notices.append(("WARNING", notice[0].upper() + notice[1:]))
 
 
 def _keep_previous(action) -> None:
@@ -206,6 +248,8 @@ class _GenerationOperator:
     _timer = None
     _workspace = None
 
+    needs_object_mode = True
+
     @classmethod
     def poll(cls, context) -> bool:
         if reason := _missing_dependencies():
@@ -214,7 +258,7 @@ class _GenerationOperator:
         if jobs.current() is not None:
             cls.poll_message_set("A generation is already running (Esc or Cancel stops it)")
             return False
-        if context.mode != "OBJECT":
+        if cls.needs_object_mode and context.mode != "OBJECT":
             cls.poll_message_set("Switch to Object Mode first")
             return False
         return True
@@ -222,15 +266,21 @@ class _GenerationOperator:
     def plan(self, context) -> Plan:
         raise NotImplementedError
 
+    def _say(self, level: str, line: str) -> None:
+        """The operator's report, and the same line in the panel."""
+        self.report({level}, line)
+        jobs.last_notices.append((level, line))
+
     def _start(self, context) -> bool:
+        jobs.last_notices.clear()
         try:
             self._plan = self.plan(context)
             self._job = jobs.Job(self._plan.label, self._plan.work).start()
         except UserError as error:
-            self.report({"ERROR"}, str(error))
+            self._say("ERROR", str(error))
             return False
         except RuntimeError as error:  # another job is running
-            self.report({"ERROR"}, str(error))
+            self._say("ERROR", str(error))
             return False
         return True
 
@@ -259,7 +309,9 @@ class _GenerationOperator:
             return {"PASS_THROUGH"}
         self._status(self._job.message)
         _redraw(context)
-        if not self._job.done:
+        # A cancelled job ends here at once even if its thread still waits (on an LLM's
+        # reply, say): what it returns later is never applied.
+        if not self._job.done and not self._job.cancelled:
             return {"PASS_THROUGH"}  # TIMER events of other operators must go on
         self._stop(context)
         return self._finish(context, self._job)
@@ -286,23 +338,26 @@ class _GenerationOperator:
 
     def _finish(self, context, job: jobs.Job) -> set[str]:
         from ..runtime.sampling import Cancelled
+        jobs.last_notices[:] = job.notices
         if job.cancelled or isinstance(job.error, Cancelled):
-            self.report({"WARNING"}, f"{job.label} cancelled; nothing was changed")
+            self._say("WARNING", f"{job.label} cancelled; nothing was changed")
             return {"CANCELLED"}
         if job.error is not None:
             message = str(job.error) or type(job.error).__name__
-            self.report({"ERROR"}, f"{job.label} failed: {message}")
+            self._say("ERROR", f"{job.label} failed: {message}")
             return {"CANCELLED"}
         try:
             self.report({"INFO"}, self._plan.apply(context, job.result))
             jobs.last_output = job.result
         except UserError as error:
-            self.report({"ERROR"}, str(error))
+            jobs.last_notices[:] = job.notices
+            self._say("ERROR", str(error))
             return {"CANCELLED"}
         except Exception as error:  # a bug, not bad input: the console gets the traceback
             traceback.print_exc()
-            self.report({"ERROR"}, f"{job.label} could not be applied ({error}); "
-                        "the scene was left as it was")
+            jobs.last_notices[:] = job.notices
+            self._say("ERROR", f"{job.label} could not be applied ({error}); "
+                      "the scene was left as it was")
             return {"CANCELLED"}
         return {"FINISHED"}
 
@@ -325,14 +380,15 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         request = _request(context)
         target = _target(context)
         solve = _solve_inputs(context, target)
-        checkpoint, database, decomposer = _model_paths(context)
+        model = _model_paths(context)
         root_motion = context.scene.amd.root_motion
         start = context.scene.frame_current
 
         def work(job):
             from ..runtime.retarget import resample, retarget
-            pipeline = _loader(job, checkpoint, database, decomposer)()
-            result = pipeline.generate(request, on_step=job.step)
+            decided = _decided(job, request, model)
+            pipeline = _loader(job, model.checkpoint, model.database, None)()
+            result = pipeline.generate(decided, on_step=job.step)
             joints = resample(result.joints, MODEL_FPS, solve.fps)
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone)
@@ -465,7 +521,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
         raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
                         "edit reads and writes the FK controls")
-    checkpoint, database, decomposer = _model_paths(context)
+    model = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
     window, features, (start, end), canonical, original = _read_window(context, solve, first,
                                                                        last, low, high)
@@ -478,9 +534,10 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
 
     def work(job):
         from ..runtime.retarget import fit_ground_similarity, resample, retarget
-        pipeline = _loader(job, checkpoint, database, decomposer)()
+        decided = _decided(job, request, model)
+        pipeline = _loader(job, model.checkpoint, model.database, None)()
         edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-        result = edit(features, start, end, request, on_step=job.step)
+        result = edit(features, start, end, decided, on_step=job.step)
         placed = fit_ground_similarity(canonical, original)(result.joints)
         joints = resample(placed, MODEL_FPS, solve.fps, len(window))
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True)
@@ -594,42 +651,86 @@ class AMD_OT_cancel(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class AMD_OT_decompose(bpy.types.Operator):
+class AMD_OT_decompose(_GenerationOperator, bpy.types.Operator):
     """Split the prompt into anatomical scripts (editable below) and look up the reference
     motion for each"""
     bl_idname = "amd.decompose"
     bl_label = "Decompose"
-    bl_options = {"REGISTER", "UNDO"}
+    needs_object_mode = False  # it changes no object
+
+    def plan(self, context) -> Plan:
+        # the prompt itself, not the scripts the animator edited from the last one
+        request = replace(_request(context), scripts=None)
+        model = _model_paths(context)
+
+        def work(job):
+            job.say("Decompose: splitting the prompt…")
+            scripts = list(_decided(job, request, model).scripts)
+            job.fraction = 0.3
+            pipeline = _loader(job, model.checkpoint, model.database, None)()
+            job.say("Decompose: looking up the reference motions…")
+            job.fraction = 0.7
+            hits = pipeline.database.query(scripts) if pipeline.database is not None else []
+            return scripts, [top[0] for top in hits]
+
+        def apply(context, output):
+            scripts, hits = output
+            settings = context.scene.amd
+            settings.scripts.clear()
+            for text in scripts:
+                settings.scripts.add().text = text
+            _show_references(settings, hits)
+            settings.use_scripts = True
+            return f"{len(scripts)} script(s): " + " | ".join(scripts)
+        return Plan("Decompose", work, apply)
+
+
+class AMD_OT_known_actions(bpy.types.Operator):
+    """List the actions the retrieval database holds: prompts made of these find close
+    reference motions"""
+    bl_idname = "amd.known_actions"
+    bl_label = "Known Actions"
+
+    _actions: list[str] = []
 
     @classmethod
     def poll(cls, context) -> bool:
-        if jobs.current() is not None:  # it would wait for the model the job is loading
-            cls.poll_message_set("A generation is running")
+        if reason := _missing_dependencies():
+            cls.poll_message_set(reason)
+            return False
+        if preferences.database_path(context) is None:
+            cls.poll_message_set("The retrieval database is switched off in the preferences")
+            return False
+        return True
+
+    def _load(self, context) -> bool:
+        from ..runtime.database import MotionDatabase
+        folder = preferences.database_path(context)
+        try:
+            self._actions = MotionDatabase.load(folder).known_actions()
+        except (OSError, ValueError) as error:
+            self.report({"ERROR"}, f"Cannot read the database at {folder}: {error}")
             return False
         return True
 
     def execute(self, context) -> set[str]:
-        settings = context.scene.amd
-        try:
-            request = _request(context)
-            checkpoint, database, decomposer = _model_paths(context)
-            pipeline = jobs.pipeline_for(checkpoint, database, decomposer)
-            scripts = pipeline.scripts_for(
-                type(request)(prompt=request.prompt, seconds=request.seconds))
-            hits = pipeline.database.query(scripts) if pipeline.database is not None else []
-        except UserError as error:
-            self.report({"ERROR"}, str(error))
+        if not self._load(context):
             return {"CANCELLED"}
-        except ValueError as error:
-            self.report({"ERROR"}, f"Cannot decompose: {error}")
-            return {"CANCELLED"}
-        settings.scripts.clear()
-        for text in scripts:
-            settings.scripts.add().text = text
-        _show_references(settings, scripts, [top[0] for top in hits])
-        settings.use_scripts = True
-        self.report({"INFO"}, f"{len(scripts)} script(s): " + " | ".join(scripts))
+        self.report({"INFO"}, f"{len(self._actions)} known actions: " + "; ".join(self._actions))
         return {"FINISHED"}
+
+    def invoke(self, context, _event) -> set[str]:
+        if not self._load(context):
+            return {"CANCELLED"}
+        return context.window_manager.invoke_popup(self, width=520)
+
+    def draw(self, _context) -> None:
+        layout = self.layout
+        layout.label(text=f"{len(self._actions)} actions the database holds (most examples "
+                     "first)", icon="ARMATURE_DATA")
+        columns = layout.grid_flow(columns=2, even_columns=True)
+        for action in self._actions:
+            columns.label(text=action)
 
 
 class AMD_OT_detect_bones(bpy.types.Operator):
@@ -685,7 +786,8 @@ class AMD_OT_script_remove(bpy.types.Operator):
 
 
 classes = (AMD_OT_generate, AMD_OT_inbetween, AMD_OT_edit_upper_body, AMD_OT_cancel,
-           AMD_OT_decompose, AMD_OT_detect_bones, AMD_OT_script_add, AMD_OT_script_remove)
+           AMD_OT_decompose, AMD_OT_known_actions, AMD_OT_detect_bones, AMD_OT_script_add,
+           AMD_OT_script_remove)
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 
 

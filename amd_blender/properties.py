@@ -25,6 +25,10 @@ class AMD_PG_reference(bpy.types.PropertyGroup):
     caption: bpy.props.StringProperty(name="Caption", description="The motion's own caption")
     similarity: bpy.props.FloatProperty(name="Similarity",
                                         description="Cosine similarity of the script and the row")
+    close: bpy.props.BoolProperty(name="Close Match", default=True,
+                                  description="The database holds this action (cosine at "
+                                  "least runtime.database.CLOSE_MATCH); otherwise the reference "
+                                  "is merely the least unlike motion")
 
 
 class AMD_PG_bone(bpy.types.PropertyGroup):

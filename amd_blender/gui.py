@@ -5,7 +5,7 @@ import textwrap
 
 import bpy
 
-from . import jobs
+from . import dependencies, jobs
 
 
 class AMD_UL_scripts(bpy.types.UIList):
@@ -96,6 +96,11 @@ class AMD_PT_generate(_SidebarPanel, bpy.types.Panel):
         column.prop(settings, "seconds")
         column.prop(settings, "steps")
         column.prop(settings, "seed")
+        if missing := dependencies.missing():
+            box = layout.box()
+            box.label(text="Needs " + ", ".join(missing), icon="ERROR")
+            if not dependencies.draw_status(box):
+                box.operator("amd.install_dependencies", icon="IMPORT")
         if not _progress(layout):
             layout.operator("amd.generate", icon="PLAY")
             _notices(layout)

@@ -138,13 +138,18 @@ class AMD_AddonPreferences(bpy.types.AddonPreferences):
             row.alert = version is None
             row.label(text=module, icon="CHECKMARK" if version else "ERROR")
             row.label(text=version or "missing")
-        box.operator("amd.install_dependencies", icon="IMPORT")
+        if not dependencies.draw_status(box):
+            box.operator("amd.install_dependencies", icon="IMPORT")
         if not bpy.app.online_access:
             box.label(text="Installing needs Preferences > System > Network > Allow Online "
                       "Access", icon="INFO")
         target = dependencies.target_dir(create=False)
         if target is not None:
             box.label(text=f"Installs into {target}")
+        if dependencies.missing() and "torch" in dependencies.missing():
+            _, _, note = dependencies.pip_arguments(["torch"])
+            if note:
+                box.label(text=f"On Linux: {note}", icon="INFO")
 
     def _draw_llm(self, box) -> None:
         box.prop(self, "use_llm")

@@ -258,7 +258,8 @@ def test_install_operator_runs_pip_offline_and_reports_failures(addon, blender, 
     deps = addon.dependencies
     blender.context.preferences.system.use_online_access = True
     monkeypatch.setitem(deps.REQUIREMENTS, PROBE, "amd-probe-pkg==1.0")
-    with pytest.raises(RuntimeError, match=r"Installing failed: ERROR: .*amd-probe-pkg"):
+    with pytest.raises(RuntimeError,
+                       match=r"Installing failed, nothing was changed: ERROR: .*amd-probe-pkg"):
         blender.ops.amd.install_dependencies(wheelhouse=str(tmp_path))  # no wheel there yet
     build_wheel(tmp_path)
     assert blender.ops.amd.install_dependencies(wheelhouse=str(tmp_path)) == {"FINISHED"}
@@ -276,6 +277,7 @@ def modal_operator(deps, job):
                          report=lambda kind, text: reports.append((*kind, text)))
     op.cancel = lambda context: cls.cancel(op, context)
     op._finish = lambda returncode: cls._finish(op, returncode)
+    op._say = lambda level, line: cls._say(op, level, line)
     op.modal = lambda event: cls.modal(op, SimpleNamespace(window_manager=wm),
                                        SimpleNamespace(type=event, value="PRESS"))
     timers.append("timer")

@@ -10,10 +10,8 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
-import pytest
 
 from support import ADDON_MODULE, ROOT
 
@@ -167,9 +165,89 @@ def test_installs_and_enables_in_a_blender_without_the_runtime_packages(extensio
     labels = out["pref_labels"]
     for module in ("torch", "safetensors", "sentence_transformers"):
         assert labels[labels.index(module) + 1] == "missing"
+    if sys.platform.startswith("linux"):                     # and says which torch it gets
+        assert any("CPU-only" in text and "190 MB" in text for text in labels)
+    assert "amd.install_dependencies" in out["panel_operators"]  # in the sidebar too
     assert "amd.generate" in out["panel_operators"]          # shown, greyed out by its poll
     assert out["create"] == ["FINISHED"] and out["detect"] == ["FINISHED"]
     assert out["mapped"] == 22
     assert out["generate_poll"] is False
-    assert "Needs torch" in out["generate_error"] and "Install Dependencies" in out["generate_error"]
+    assert "Needs torch" in out["generate_error"]
+    assert "Install Dependencies" in out["generate_error"]
     assert out["heavy_loaded"] == []
+
+
+INSTALL = PRELUDE + """
+import addon_utils
+bpy.ops.extensions.package_install_files(filepath={zip!r}, repo="user_default",
+                                         enable_on_install=True)
+folder = bpy.utils.extension_path_user({module!r}, path="site-packages", create=True)
+bpy.ops.wm.save_userpref()
+print("RESULT " + json.dumps({{"enabled": list(addon_utils.check({module!r})),
+                               "folder": folder}}))
+"""
+
+# The runtime's packages exist only in the dependency folder: imported from anywhere else,
+# they fail as in a stock Blender.
+RESTART = """
+import importlib.machinery, json, sys
+sys.path.insert(0, {tests!r})
+USER, HEAVY = {user!r}, {blocked!r}
+
+class OnlyFromTheDependencyFolder:
+    def find_spec(self, name, path=None, target=None):
+        if path is not None or name.partition(".")[0] not in HEAVY:
+            return None
+        spec = importlib.machinery.PathFinder.find_spec(
+            name, [p for p in sys.path if p.startswith(USER)])
+        if spec is None:
+            raise ModuleNotFoundError(f"No module named {{name!r}} here", name=name)
+        return spec
+
+sys.meta_path.insert(0, OnlyFromTheDependencyFolder())
+import bpy, addon_utils
+# Blender's start-up reads the preferences and enables their add-ons; the bpy module skips
+# that on import, so it is asked for here.
+bpy.ops.wm.read_userpref()
+out = {{"enabled": list(addon_utils.check({module!r}))}}
+out["poll"] = bpy.ops.amd.generate.poll()
+bpy.ops.amd.create_armature()
+settings = bpy.context.scene.amd
+settings.prompt, settings.seconds, settings.steps = "a person walks forward", 1.0, 2
+out["generate"] = sorted(bpy.ops.amd.generate())
+out["actions"] = sorted(a.name for a in bpy.data.actions)
+out["torch"] = sys.modules["torch"].__file__
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _populate_from_the_venv(folder: Path) -> list[str]:
+    """The dependency folder as Install Dependencies leaves it, from this venv's own
+    installed packages (links to them: pip would copy the same files from the wheels)."""
+    import torch
+    site = Path(torch.__file__).resolve().parents[1]
+    linked = []
+    for entry in site.iterdir():
+        top = entry.name.split("-")[0].split(".")[0].lower()
+        if top in HEAVY:
+            (folder / entry.name).symlink_to(entry)
+            linked.append(entry.name)
+    return linked
+
+
+def test_after_installing_dependencies_a_new_blender_generates_with_no_other_step(
+        extension_zip, tmp_path):
+    tests = str(ROOT / "tests")
+    first = _run(INSTALL.format(tests=tests, blocked=HEAVY, zip=str(extension_zip),
+                                module=ADDON_MODULE), tmp_path)
+    assert first["enabled"] == [True, True]
+    folder = Path(first["folder"])
+    assert folder.is_relative_to(tmp_path) and folder.is_dir()
+    linked = _populate_from_the_venv(folder)
+    assert {"torch", "sentence_transformers", "safetensors", "scipy"} <= set(linked)
+    out = _run(RESTART.format(tests=tests, user=str(tmp_path), blocked=HEAVY,
+                              module=ADDON_MODULE), tmp_path, timeout=600)
+    assert out["enabled"] == [True, True] and out["poll"] is True
+    assert out["generate"] == ["FINISHED"]
+    assert out["actions"] == ["AMD a person walks forward"]
+    assert Path(out["torch"]).is_relative_to(folder)          # from the dependency folder

@@ -74,7 +74,9 @@ def status() -> list[tuple[str, str | None]]:
 
 
 def missing() -> list[str]:
-    return [module for module, version in status() if version is None]
+    """The required modules that are not importable (cheap: polls call it on every redraw,
+    so no version lookups)."""
+    return [module for module in REQUIREMENTS if importlib.util.find_spec(module) is None]
 
 
 def target_dir(*, create: bool = True) -> Path | None:

@@ -146,7 +146,7 @@ class AMD_AddonPreferences(bpy.types.AddonPreferences):
         target = dependencies.target_dir(create=False)
         if target is not None:
             box.label(text=f"Installs into {target}")
-        if dependencies.missing() and "torch" in dependencies.missing():
+        if "torch" in dependencies.missing():
             _, _, note = dependencies.pip_arguments(["torch"])
             if note:
                 box.label(text=f"On Linux: {note}", icon="INFO")

@@ -341,6 +341,8 @@ class AMD_OT_install_dependencies(bpy.types.Operator):
         return True
 
     def _finish(self, returncode: int) -> set[str]:
+        if self._job.cancelled or returncode == 0:  # only a failure's log is worth keeping
+            self._job.log.unlink(missing_ok=True)
         if self._job.cancelled:
             self._say("WARNING", "Installing dependencies was stopped; nothing was changed")
             return {"CANCELLED"}

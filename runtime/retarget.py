@@ -38,12 +38,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
+from .skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
 RIGHT_LEG = (2, 5, 8)
 FOOT_JOINTS = (7, 8, 10, 11)
-# Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
-REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
 # Most a bone's twist is pulled back towards its parent's per frame: continuity first, so
@@ -116,10 +115,6 @@ class Retargeted:
     object_offsets: np.ndarray | None = None   # (T, 3) world shift of the object (moved has OBJECT)
     target: np.ndarray | None = None           # (T, 22, 3) the generated joints, world space
     floor: float = 0.0
-
-
-def missing_joints(joint_bones: dict[int, int]) -> list[str]:
-    return [HUMANML3D.names[j] for j in REQUIRED_JOINTS if j not in joint_bones]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

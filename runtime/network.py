@@ -21,10 +21,14 @@ Paper, Fig. 2 and Sec. 3.2, in the network's terms:
 
 What changed from the session-1 network (``network_v1``), and why — that network learned
 too little per CPU-hour to leave the "predict the mean" regime (x0 error flat in t):
-* **Several frames per token** (``frames_per_token``, 4; references 8): 49 motion tokens
+* **Several frames per token** (``frames_per_token``, 4; references 8): 50 motion tokens
   and 25 reference tokens for a 200-frame window instead of 196 + 196, so a training step
-  costs about a fifth. Each token's frames are read and written by one linear map, which
-  also makes a token's frames move together instead of flickering independently.
+  costs about a fifth. A token reads its frames through one linear map.
+* **Frames are decoded from overlapping tokens** (``upsample``): every frame's latent is a
+  per-channel blend of its two nearest tokens, initialised as linear interpolation between
+  token centres (a partition of unity), then one linear map per frame. Decoding each token's
+  frames on their own (the first try) left steps of ~5 cm/frame² at every token boundary
+  with 0.2 inside the tokens: neighbouring tokens never agree exactly.
 * **AdaLN-Zero conditioning** (Peebles & Xie 2023, DiT, Sec. 3.2): the timestep, caption
   and branch modulate every block (shift, scale, gate from one vector), instead of the
   network having to route them from one token by attention. DiT measured adaLN-Zero the
@@ -148,6 +152,30 @@ class Stack(nn.Module):
         return x
 
 
+class TokenUpsampling(nn.Module):
+    """Tokens (B, M, D) -> frame latents (B, M * p, D): a depthwise transposed convolution
+    (kernel 2p, stride p) whose kernels start as the hat function of linear interpolation
+    between token centres. The edge tokens are repeated once so the first and last frames
+    are not faded out."""
+
+    def __init__(self, channels: int, frames: int):
+        super().__init__()
+        if frames % 2:
+            raise ValueError(f"frames_per_token must be even, got {frames}")
+        self.frames = frames
+        self.conv = nn.ConvTranspose1d(channels, channels, 2 * frames, stride=frames,
+                                       padding=frames // 2, groups=channels, bias=False)
+        offsets = torch.arange(2 * frames, dtype=torch.float32) - (frames - 0.5)
+        hat = 1 - offsets.abs() / frames                                       # (2p,)
+        with torch.no_grad():
+            self.conv.weight.copy_(hat.expand(channels, 1, 2 * frames))
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        padded = torch.cat([tokens[:, :1], tokens, tokens[:, -1:]], dim=1)     # (B, M+2, D)
+        frames = self.conv(padded.transpose(1, 2)).transpose(1, 2)             # (B, (M+2)p, D)
+        return frames[:, self.frames:-self.frames]                             # (B, M*p, D)
+
+
 class TokenProjection(nn.Module):
     """F_t: (text embedding, timestep) -> token; also the per-sample conditioning vector."""
 
@@ -189,8 +217,9 @@ class AMDNetwork(nn.Module):
         self.script_index = nn.Embedding(config.max_scripts, d)
         self.fusion = Stack(config, config.fusion_layers)               # the Fusion Block
         self.out_norm = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.upsample = TokenUpsampling(d, p)
         self.out_modulation = nn.Linear(d, 2 * d)
-        self.motion_out = nn.Linear(d, p * config.feature_dim)
+        self.motion_out = nn.Linear(d, config.feature_dim)
         for layer in (self.out_modulation, self.motion_out):            # DiT's zero final layer
             nn.init.zeros_(layer.weight)
             nn.init.zeros_(layer.bias)
@@ -220,9 +249,8 @@ class AMDNetwork(nn.Module):
     def _decode(self, motion: torch.Tensor, c: torch.Tensor, frames: int) -> torch.Tensor:
         """Motion tokens (B, M, D) -> x0 (B, frames, F)."""
         shift, scale = self.out_modulation(F.silu(c)).chunk(2, -1)
-        out = self.motion_out(modulate(self.out_norm(motion), shift, scale))    # (B, M, p*F)
-        b = out.shape[0]
-        return out.reshape(b, -1, self.config.feature_dim)[:, :frames]         # (B, N, F)
+        latents = self.upsample(self.out_norm(motion))[:, :frames]             # (B, N, D)
+        return self.motion_out(modulate(latents, shift, scale))                # (B, N, F)
 
     # ------------------------------------------------------------------ branches
     def forward_canonical(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,

@@ -121,3 +121,19 @@ def test_x0_errors_of_a_network_that_predicts_zero_are_the_data_power():
     assert all(e == pytest.approx(power, rel=1e-5) for e in errors.values())
     with pytest.raises(ValueError, match="branch"):
         x0_errors(model, DiffusionSchedule(), batch, (0,), branch="other")
+
+
+def test_frames_start_as_linear_interpolation_between_token_centres():
+    from runtime.network import TokenUpsampling
+    up = TokenUpsampling(3, 4)
+    constant = torch.ones(2, 5, 3) * torch.tensor([1.0, -2.0, 0.5])
+    assert torch.allclose(up(constant), torch.ones(2, 20, 3) * torch.tensor([1.0, -2.0, 0.5]))
+    # Token k sits at frame 4k + 1.5; values on a line there give that line at every frame
+    # between the first and last centre: no step at the token boundaries.
+    centres = torch.arange(5, dtype=torch.float32) * 4 + 1.5
+    frames = up((0.3 * centres - 1.0)[None, :, None].expand(1, 5, 3)).detach()
+    inner = torch.arange(2, 18)
+    assert torch.allclose(frames[0, inner, 0], 0.3 * inner.float() - 1.0, atol=1e-5)
+    assert torch.allclose(frames[0, :2, 0], frames[0, 2, 0] * 0 + (0.3 * 1.5 - 1.0))  # held
+    with pytest.raises(ValueError, match="even"):
+        TokenUpsampling(3, 3)

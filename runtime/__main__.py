@@ -194,6 +194,16 @@ def _shown_database(args) -> str | None:
     return None if args.no_references else str(args.database or SHIPPED_DATABASE)
 
 
+def _export_model(args) -> int:
+    from .checkpoint import export_checkpoint
+    from .learning_curve import plot_learning_curves
+    export_checkpoint(args.checkpoint, args.out)
+    print(f"float16 checkpoint in {args.out}")
+    if (Path(args.out) / "loss.csv").is_file():
+        print(f"learning curves in {plot_learning_curves(args.out, Path(args.out) / 'learning_curve.png')}")
+    return 0
+
+
 def _vocabulary(args) -> int:
     from .database import MotionDatabase
     database = Path(args.database)
@@ -373,6 +383,12 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
+
+    exp = commands.add_parser("export-model", help="a checkpoint in float16 with its training "
+                                                   "logs and learning curves (what ships)")
+    exp.add_argument("checkpoint", help="e.g. build/train/model")
+    exp.add_argument("--out", default=str(DEFAULT_CHECKPOINT))
+    exp.set_defaults(run=_export_model)
 
     voc = commands.add_parser("vocabulary", help="the actions the retrieval database holds")
     voc.add_argument("--database", default=str(SHIPPED_DATABASE))

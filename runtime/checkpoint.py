@@ -60,9 +60,14 @@ def load_checkpoint(folder: str | Path, device: str = "cpu") -> Checkpoint:
                       config.get("info", {}))
 
 
+TRAINING_LOGS = ("loss.csv", "x0_check.csv")
+
+
 def export_checkpoint(source: str | Path, target: str | Path) -> None:
     """Copy a checkpoint with its weights in float16: what the repository ships and what
-    ``train --init`` resumes from (half the size; loading upcasts to float32)."""
+    ``train --init`` resumes from (half the size; loading upcasts to float32). The run's
+    logs beside the checkpoint (``TRAINING_LOGS``) travel along, so the learning curve of a
+    run resumed in another session starts where this one ended."""
     import shutil
     from safetensors.torch import load_file, save_file
     source, target = Path(source), Path(target)
@@ -73,3 +78,6 @@ def export_checkpoint(source: str | Path, target: str | Path) -> None:
               str(target / "model.safetensors"), metadata={"format": "amd"})
     for name in ("config.json", "normalizer.safetensors"):
         shutil.copyfile(source / name, target / name)
+    for name in TRAINING_LOGS:
+        if (source.parent / name).is_file():
+            shutil.copyfile(source.parent / name, target / name)

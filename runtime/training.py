@@ -385,6 +385,12 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     check = None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
+        if initial is not None:
+            import shutil
+            from .checkpoint import TRAINING_LOGS
+            for name in TRAINING_LOGS:  # the shipped run's curve goes on in this folder
+                if (Path(config.init_from) / name).is_file() and not (out / name).is_file():
+                    shutil.copyfile(Path(config.init_from) / name, out / name)
         if start == 0 or not log_path.is_file():
             log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
                                 "cpu_seconds\n")

@@ -191,3 +191,22 @@ def test_vocabulary_lists_the_shipped_actions(capsys):
     scripts = {row["script"] for row in meta["rows"]}
     assert lines[0].startswith(f"{len(scripts)} actions in ")
     assert {line.strip() for line in lines[1:]} == scripts
+
+
+def test_export_model_ships_half_precision_weights_with_the_learning_curve(checkpoint, tmp_path,
+                                                                           capsys):
+    import shutil
+    from runtime.checkpoint import load_checkpoint
+    run = tmp_path / "run"
+    shutil.copytree(checkpoint, run / "model")
+    (run / "loss.csv").write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
+                                  "cpu_seconds\n50,1.0,0.9,0.05,0,0,60,100\n")
+    out = tmp_path / "shipped"
+    assert main(["export-model", str(run / "model"), "--out", str(out)]) == 0
+    assert "learning curves in" in capsys.readouterr().out
+    from safetensors.torch import load_file
+    assert {v.dtype for v in load_file(str(out / "model.safetensors")).values()} == {torch.float16}
+    assert (out / "learning_curve.png").stat().st_size > 0 and (out / "loss.csv").is_file()
+    assert load_checkpoint(out).model.config == load_checkpoint(checkpoint).model.config
+    assert main(["export-model", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()

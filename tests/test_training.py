@@ -144,6 +144,8 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
     first = train(_config(tiny_dataset, tmp_path / "a", steps=4, checkpoint_every=4, seed=1),
                   progress=False, resume=False)
     export_checkpoint(tmp_path / "a" / "model", tmp_path / "shipped")
+    assert (tmp_path / "shipped" / "loss.csv").read_text() == \
+        (tmp_path / "a" / "loss.csv").read_text()
     shipped = load_checkpoint(tmp_path / "shipped")
     assert shipped.info["steps"] == 4 and shipped.info["train_seconds"] > 0
     more = train(_config(tiny_dataset, tmp_path / "c", steps=7, checkpoint_every=7,
@@ -151,6 +153,9 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
                  progress=False, resume=True)
     assert first.steps == 4 and more.steps == 7 and len(more.losses) == 3
     resumed = load_checkpoint(tmp_path / "c" / "model")
+    log = (tmp_path / "c" / "loss.csv").read_text().splitlines()
+    assert log[1:] == (tmp_path / "a" / "loss.csv").read_text().splitlines()[1:] + log[-1:] \
+        and log[-1].startswith("7,")                       # the curve goes on from step 4
     assert resumed.model.config == shipped.model.config      # the checkpoint's shape, not --model
     assert resumed.info["steps"] == 7
     assert resumed.info["train_seconds"] > shipped.info["train_seconds"]

@@ -122,6 +122,30 @@ def decomposed_scripts(dataset: MotionDataset) -> dict[str, tuple[str, ...]]:
     return {c: tuple(cached[c]) for c in missing}
 
 
+def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
+    """MiniLM embeddings of ``texts`` (N, 384), kept on disk beside the dataset (or in
+    AMD_CACHE when it is read-only) under a hash of the texts: encoding the ~30,000 captions
+    and scripts of a training set takes minutes on 2 cores, at every start or resume."""
+    import hashlib
+    from .sources import cache_dir
+    key = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:20] + ".npy"
+    candidates = [Path(root) / "text_embeddings" / key, cache_dir() / "text_embeddings" / key]
+    for path in candidates:
+        if path.is_file():
+            vectors = np.load(path)
+            if vectors.shape == (len(texts), 384):
+                return vectors
+    vectors = encoder.encode(texts)
+    for path in candidates:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.save(path, vectors)
+            break
+        except OSError:
+            continue
+    return vectors
+
+
 class Batches:
     """Turns dataset entries into padded tensors with text embeddings and references."""
 
@@ -134,7 +158,7 @@ class Batches:
         texts = {dataset.entries[i][2].caption for i in indices}
         texts |= {s for i in indices for s in self.scripts_of(i)}
         ordered = sorted(texts)
-        self.embedding = dict(zip(ordered, encoder.encode(ordered)))
+        self.embedding = dict(zip(ordered, cached_embeddings(dataset.root, ordered, encoder)))
 
     def scripts_of(self, index: int) -> tuple[str, ...]:
         record = self.dataset.entries[index][2]

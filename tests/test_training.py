@@ -165,3 +165,23 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
     torch.manual_seed(0)
     fresh = AMDNetwork(TINY).state_dict()
     assert drift < 0.1 * max(float((a[k] - fresh[k]).abs().max()) for k in a)
+
+
+def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):
+    from runtime.text_encoder import shared_encoder
+    from runtime.training import cached_embeddings
+
+    class Counting:
+        calls = 0
+
+        def encode(self, texts):
+            Counting.calls += 1
+            return shared_encoder().encode(texts)
+
+    texts = ["walk forward", "wave with the right hand"]
+    first = cached_embeddings(tmp_path, texts, Counting())
+    again = cached_embeddings(tmp_path, texts, Counting())
+    assert Counting.calls == 1 and np.array_equal(first, again)
+    assert np.allclose(first, shared_encoder().encode(texts))
+    cached_embeddings(tmp_path, texts + ["bow"], Counting())     # other texts, other file
+    assert Counting.calls == 2 and len(list((tmp_path / "text_embeddings").iterdir())) == 2

@@ -489,7 +489,7 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
 
 def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):
     """The held-out batch the x0 check scores at every checkpoint (val split), or None."""
-    from .denoising_check import held_out_batch
+    from .denoising_check import first_windows_batch
     if not config.check_samples:
         return None
     try:
@@ -499,7 +499,7 @@ def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):
         return None
     if len(held_out) == 0:
         return None
-    return held_out_batch(held_out, config.check_samples, reference_fn)
+    return first_windows_batch(held_out, config.check_samples, reference_fn)
 
 
 def _log_x0_check(out: Path, model: AMDNetwork, schedule: DiffusionSchedule, batch,

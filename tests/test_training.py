@@ -185,3 +185,17 @@ def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):
     assert np.allclose(first, shared_encoder().encode(texts))
     cached_embeddings(tmp_path, texts + ["bow"], Counting())     # other texts, other file
     assert Counting.calls == 2 and len(list((tmp_path / "text_embeddings").iterdir())) == 2
+
+
+@requires_shared
+def test_the_x0_check_batch_is_each_motions_first_window(tiny_dataset):
+    from runtime.denoising_check import first_windows_batch
+    data = MotionDataset(tiny_dataset, "train", max_length=40)
+    batch = first_windows_batch(data, 3)
+    assert batch.motion.shape[0] == 3 and batch.mask.shape == batch.motion.shape[:2]
+    for row in range(3):
+        sample = data[row]
+        assert torch.equal(batch.motion[row, :sample.length], torch.from_numpy(sample.features))
+        assert batch.mask[row].sum() == sample.length
+    again = first_windows_batch(data, 3)
+    assert torch.equal(again.motion, batch.motion) and torch.equal(again.text_emb, batch.text_emb)

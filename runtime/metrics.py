@@ -270,6 +270,31 @@ def floating(joints, *, height: float = CONTACT_HEIGHT) -> float:
     return float((lowest_foot >= height).mean())
 
 
+def acceleration(joints) -> float:
+    """Mean joint acceleration in cm/frame²: ``‖x[t+1] - 2 x[t] + x[t-1]‖`` averaged over
+    frames and joints (second differences, per frame, so the figure is what a frame-by-frame
+    look at the curves shows: real takes are below 1, a flickering model several times that).
+    """
+    joints = _joint_positions(joints)
+    if joints.shape[0] < 3:
+        raise ValueError("acceleration needs at least 3 frames")
+    second = np.diff(joints, n=2, axis=0)                                     # (T-2, J, 3)
+    return float(np.linalg.norm(second, axis=-1).mean() * 100.0)
+
+
+def travel_speed(joints, *, fps: float = 20.0, net: bool = False) -> float:
+    """Horizontal (xz) speed of the pelvis, m/s: the mean frame-to-frame speed along its
+    path, or with ``net`` the straight-line distance from the first to the last frame over
+    the duration (which frame-to-frame jitter does not inflate)."""
+    joints = _joint_positions(joints)
+    if joints.shape[0] < 2:
+        raise ValueError("travel speed needs at least 2 frames")
+    pelvis = joints[:, HUMANML3D.index("pelvis"), _GROUND_AXES]              # (T, 2)
+    if net:
+        return float(np.linalg.norm(pelvis[-1] - pelvis[0]) * fps / (len(pelvis) - 1))
+    return float(np.linalg.norm(np.diff(pelvis, axis=0), axis=-1).mean() * fps)
+
+
 def jerk(joints, *, fps: float = 20.0) -> float:
     """Mean magnitude of the third time derivative of joint positions, m/s^3, by third forward
     differences (``Δ³x · fps³``, exact for cubic trajectories), over frames and joints."""
@@ -281,8 +306,22 @@ def jerk(joints, *, fps: float = 20.0) -> float:
 
 
 def physical_metrics(joints, *, fps: float = 20.0) -> dict[str, float]:
-    """All four physical metrics with their default thresholds."""
+    """The physical metrics with their default thresholds (acceleration in cm/frame²)."""
     return {"foot_skating": foot_skating_ratio(joints, fps=fps),
             "floor_penetration": floor_penetration(joints),
             "floating": floating(joints),
+            "acceleration": acceleration(joints),
             "jerk": jerk(joints, fps=fps)}
+
+
+def smoothness_ratios(generated: list[dict[str, float]], real: list[dict[str, float]]
+                      ) -> dict[str, float]:
+    """Mean acceleration and jerk of generated motions over those of real motions (the same
+    texts of the same split), from ``physical_metrics`` rows: 1.0 is as smooth as real."""
+    out = {}
+    for key in ("acceleration", "jerk"):
+        reference = float(np.mean([r[key] for r in real]))
+        if reference <= 0:
+            raise ValueError(f"the real motions have no {key}: nothing to compare with")
+        out[f"{key}_ratio"] = float(np.mean([g[key] for g in generated])) / reference
+    return out

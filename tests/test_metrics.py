@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from runtime.metrics import (FOOT_JOINTS, SKATING_SPEED, activation_statistics,
+from runtime.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration, activation_statistics,
                              confidence_interval, diversity, euclidean_distance_matrix, fid,
                              floating, floor_penetration, foot_skating_ratio, frechet_distance,
-                             jerk, matching_score, multimodality, physical_metrics, r_precision)
+                             jerk, matching_score, multimodality, physical_metrics, r_precision,
+                             smoothness_ratios, travel_speed)
 from runtime.skeleton import HUMANML3D
 
 FPS = 20.0
@@ -224,7 +225,8 @@ def test_thresholds_are_the_documented_ones():
 
 def test_a_standing_figure_is_physically_perfect():
     assert physical_metrics(_standing(), fps=FPS) == {
-        "foot_skating": 0.0, "floor_penetration": 0.0, "floating": 0.0, "jerk": 0.0}
+        "foot_skating": 0.0, "floor_penetration": 0.0, "floating": 0.0, "acceleration": 0.0,
+        "jerk": 0.0}
 
 
 def test_feet_dragging_at_one_metre_per_second_skate_all_the_time():
@@ -290,6 +292,53 @@ def test_jerk_of_a_cubic_trajectory_is_six():
     assert jerk(joints, fps=FPS) == pytest.approx(6.0, rel=1e-6)
 
 
+def test_acceleration_of_a_parabola_is_its_constant_second_difference():
+    joints = _standing(15)
+    frame = np.arange(15)
+    joints[..., 0] += 0.01 * frame[:, None] ** 2   # x = 0.01 f^2 m: Δ²x = 0.02 m = 2 cm/frame²
+    assert acceleration(joints) == pytest.approx(2.0, rel=1e-9)
+    joints[..., 2] += 0.015 * frame[:, None] ** 2  # Δ²z = 3 cm: |(2, 0, 3)| = √13 per joint
+    assert acceleration(joints) == pytest.approx(math.sqrt(13.0), rel=1e-9)
+
+
+def test_acceleration_ignores_constant_velocity_and_averages_over_joints():
+    assert acceleration(_walking_in_place_along_x(1.5)) == pytest.approx(0.0, abs=1e-12)
+    joints = _standing(8)
+    joints[::2, 21, 1] += 0.01   # the right wrist alone flickers by 1 cm every other frame
+    # |Δ²| = 2 cm at every inner frame for one joint of 22
+    assert acceleration(joints) == pytest.approx(2.0 / 22, rel=1e-9)
+
+
+def test_jerk_of_a_parabola_is_zero_and_of_a_flicker_is_not():
+    joints = _standing(12)
+    joints[..., 0] += 0.01 * np.arange(12)[:, None] ** 2
+    assert jerk(joints, fps=FPS) == pytest.approx(0.0, abs=1e-9)
+    joints[::2, :, 1] += 0.01    # ±1 cm alternating: Δ³ = 4 cm per frame³ on every joint
+    assert jerk(joints, fps=FPS) == pytest.approx(0.04 * FPS ** 3, rel=1e-9)
+
+
+def test_travel_speed_along_the_path_and_net():
+    walking = _walking_in_place_along_x(1.2, frames=21)
+    assert travel_speed(walking, fps=FPS) == pytest.approx(1.2, rel=1e-9)
+    assert travel_speed(walking, fps=FPS, net=True) == pytest.approx(1.2, rel=1e-9)
+    pacing = _standing(21)
+    pacing[1::2, :, 2] += 0.05   # 5 cm sideways and back every frame: 1 m/s, going nowhere
+    assert travel_speed(pacing, fps=FPS) == pytest.approx(1.0, rel=1e-9)
+    assert travel_speed(pacing, fps=FPS, net=True) == pytest.approx(0.0, abs=1e-12)
+    lifted = _standing(21)
+    lifted[..., 1] += np.linspace(0, 1, 21)[:, None]  # vertical motion is not travel
+    assert travel_speed(lifted, fps=FPS) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_smoothness_ratios_divide_by_the_real_mean():
+    rows = [{"acceleration": 1.0, "jerk": 2.0}, {"acceleration": 3.0, "jerk": 6.0}]
+    real = [{"acceleration": 0.5, "jerk": 1.0}, {"acceleration": 1.5, "jerk": 1.0}]
+    assert smoothness_ratios(rows, real) == pytest.approx({"acceleration_ratio": 2.0,
+                                                           "jerk_ratio": 4.0})
+    with pytest.raises(ValueError, match="no acceleration"):
+        smoothness_ratios(rows, [{"acceleration": 0.0, "jerk": 1.0}])
+
+
 def test_joints_are_validated():
     with pytest.raises(ValueError, match=r"\(T, 22, 3\)"):
         jerk(np.zeros((10, 21, 3)))
@@ -299,3 +348,7 @@ def test_joints_are_validated():
         jerk(_standing(3))
     with pytest.raises(ValueError, match="2 frames"):
         foot_skating_ratio(_standing(1))
+    with pytest.raises(ValueError, match="3 frames"):
+        acceleration(_standing(2))
+    with pytest.raises(ValueError, match="2 frames"):
+        travel_speed(_standing(1))

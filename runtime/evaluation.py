@@ -8,9 +8,15 @@ diffusion). Every figure is repeated ``repeats`` times over freshly drawn texts 
 reported as mean ± the 95% interval (1.96 σ / √n, the field's convention). Then a λ sweep
 from 0 to 1 with FID and Multimodality, drawn like the paper's trade-off figure.
 
+Beside the paper's figures, the measures that see what an animator sees (issue 10): mean
+joint acceleration (cm/frame²) and its and jerk's ratios to the real motions of the same
+texts; the x0 reconstruction error per noise level on a fixed set of held-out real motions
+(``runtime.denoising_check``); and joint heights over time for a fixed set of prompts beside
+real takes of the same actions, with each motion's travel speed (``runtime.trajectories``).
+
 Quick and full mode share this code path; they differ only in counts (``EvaluationConfig``).
-Outputs in ``out_dir``: ``report.md`` (the table, machine, settings, checkpoint, wall time),
-``results.json`` (every figure of every repeat), ``lambda_sweep.png``.
+Outputs in ``out_dir``: ``report.md`` (the tables, machine, settings, checkpoint, wall time),
+``results.json`` (every figure of every repeat), ``lambda_sweep.png``, ``trajectories.png``.
 """
 from __future__ import annotations
 
@@ -24,8 +30,11 @@ import numpy as np
 
 from . import metrics
 from .dataset import MotionDataset
+from .denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
 from .pipeline import FPS, AMDPipeline, GenerationRequest
 from .sampling import SamplingConfig
+from .trajectories import (TRAJECTORY_PROMPTS, generate_rows, nearest_real_takes,
+                           plot_trajectories, speed_table, travel_speeds)
 
 
 EVERY_TEXT = 1_000_000  # more than any split holds: every caption of the split
@@ -48,6 +57,9 @@ class EvaluationConfig:
     splits: tuple[str, ...] = ("test", "complex")
     batch: int = 32
     seed: int = 0
+    x0_motions: int = 32            # held-out real motions of the x0 check (test split)
+    x0_timesteps: tuple[int, ...] = CHECK_TIMESTEPS
+    trajectory_prompts: tuple[str, ...] = TRAJECTORY_PROMPTS
 
     @classmethod
     def quick(cls, **overrides) -> "EvaluationConfig":
@@ -124,10 +136,10 @@ class Evaluation:
                    "mm_dist": metrics.matching_score(texts, emb),
                    "diversity": metrics.diversity(emb, pairs=min(self.config.diversity_pairs,
                                                                  len(emb) - 1), rng=rng)}
-        from .features import recover_joints
-        physical = [metrics.physical_metrics(recover_joints(m.astype(np.float64))) for m in motions]
+        physical = [_physical(m) for m in motions]
         for key in physical[0]:
             figures[key] = float(np.mean([p[key] for p in physical]))
+        figures.update(metrics.smoothness_ratios(physical, [_physical(m) for m in real]))
         return figures
 
     def _multimodality(self, method: str, data: MotionDataset, seed: int, lam=None) -> float:
@@ -164,6 +176,23 @@ class Evaluation:
             results[method] = {"runs": runs, "summary": _summarise(runs)}
         return results
 
+    def x0_check(self, split: str = "test") -> dict[str, dict[int, float]]:
+        """x0 reconstruction error per noise level on ``x0_motions`` held-out real motions
+        (fixed draw, fixed noise), per branch."""
+        batch = held_out_batch(self.pipeline, self.root, split, self.config.x0_motions,
+                               self.config.seed)
+        return branch_errors(self.pipeline, batch, self.config.x0_timesteps, self.config.seed)
+
+    def trajectory_sampling(self) -> SamplingConfig:
+        return SamplingConfig(lam=self.config.lam, guidance=self.config.guidance,
+                              steps=self.config.steps, seed=self.config.seed)
+
+    def trajectories(self, split: str = "test", label: str = "generated"):
+        """The fixed prompts generated beside the nearest real takes of ``split``."""
+        takes = nearest_real_takes(self.root, self.config.trajectory_prompts, split=split,
+                                   max_frames=self.window)
+        return generate_rows({label: self.pipeline}, takes, self.trajectory_sampling())
+
     def run_sweep(self, split: str = "test") -> dict:
         data = MotionDataset(self.root, split, normalize=False, max_length=self.window)
         sweep = {}
@@ -179,6 +208,11 @@ class Evaluation:
                              "multimodality": self._multimodality("amd", data, seed + 1, lam)})
             sweep[f"{lam:.1f}"] = _summarise(runs)
         return sweep
+
+
+def _physical(features: np.ndarray) -> dict[str, float]:
+    from .features import recover_joints
+    return metrics.physical_metrics(recover_joints(features.astype(np.float64)), fps=FPS)
 
 
 def _summarise(runs: list[dict]) -> dict:
@@ -197,7 +231,9 @@ COLUMNS = (("r_precision_top1", "R@1 ↑"), ("r_precision_top2", "R@2 ↑"),
            ("r_precision_top3", "R@3 ↑"), ("fid", "FID ↓"), ("mm_dist", "MM-Dist ↓"),
            ("diversity", "Diversity →"), ("multimodality", "MModality ↑"),
            ("foot_skating", "Skate ↓"), ("floor_penetration", "Penetr. m ↓"),
-           ("floating", "Float ↓"), ("jerk", "Jerk m/s³ ↓"))
+           ("floating", "Float ↓"), ("jerk", "Jerk m/s³ ↓"),
+           ("acceleration", "Accel cm/frame² ↓"), ("acceleration_ratio", "Accel ×real →1"),
+           ("jerk_ratio", "Jerk ×real →1"))
 
 
 def _cell(figure: dict) -> str:
@@ -217,6 +253,19 @@ def markdown_table(results: dict, config: EvaluationConfig) -> str:
         rows.append(f"| {label} | " + " | ".join(_cell(result["summary"][k])
                                                  for k, _ in COLUMNS) + " |")
     return "\n".join(rows)
+
+
+def x0_table(errors: dict[str, dict[str, dict[int, float]]]) -> str:
+    """label -> branch -> {t: x0-MSE} as a Markdown table, one row per label and branch."""
+    steps = sorted({int(t) for branches in errors.values() for e in branches.values() for t in e})
+    lines = ["| model | branch | " + " | ".join(f"t = {t}" for t in steps) + " |",
+             "|---|---" + "|---" * len(steps) + "|"]
+    for label, branches in errors.items():
+        for branch, by_t in branches.items():
+            by_t = {int(t): e for t, e in by_t.items()}
+            lines.append(f"| {label} | {branch} | " + " | ".join(
+                f"{by_t[t]:.4f}" if t in by_t else "–" for t in steps) + " |")
+    return "\n".join(lines)
 
 
 def plot_sweep(sweep: dict, path: Path) -> None:
@@ -252,6 +301,9 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
     results = {split: run.run_split(split, methods) for split in config.splits}
     sweep = run.run_sweep(config.splits[0])
     plot_sweep(sweep, out / "lambda_sweep.png")
+    x0 = run.x0_check("test")
+    rows = run.trajectories("test", label="generated")
+    plot_trajectories(rows, out / "trajectories.png")
     seconds = time.time() - began
     import torch
     machine = {"platform": platform.platform(), "python": platform.python_version(),
@@ -259,7 +311,12 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
                "threads": torch.get_num_threads()}
     document = {"machine": machine, "config": asdict(config), "checkpoint": checkpoint,
                 "evaluator": evaluator_path, "dataset": str(dataset_root),
-                "wall_seconds": round(seconds, 1), "results": results, "lambda_sweep": sweep}
+                "wall_seconds": round(seconds, 1), "results": results, "lambda_sweep": sweep,
+                "x0_errors": x0, "x0_motions": config.x0_motions,
+                "trajectories": {"real_takes": [{"prompt": r.prompt, "motion_id": r.real.motion_id,
+                                                 "caption": r.real.caption,
+                                                 "similarity": r.real.similarity} for r in rows],
+                                 "speeds": travel_speeds(rows)}}
     (out / "results.json").write_text(json.dumps(document, indent=2, default=float))
     lines = [f"# AMD evaluation ({config.mode} mode)", "",
              f"- checkpoint: `{checkpoint}`", f"- evaluator: `{evaluator_path}`",
@@ -274,6 +331,17 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
         lines += [f"## {split}", "", markdown_table(result, config), ""]
     lines += ["## λ sweep", "", "| λ | FID | Multimodality |", "|---|---|---|"]
     lines += [f"| {k} | {_cell(v['fid'])} | {_cell(v['multimodality'])} |" for k, v in sweep.items()]
-    lines += ["", "![λ sweep](lambda_sweep.png)", ""]
+    lines += ["", "![λ sweep](lambda_sweep.png)", "",
+              "## x0 reconstruction error (normalised features)", "",
+              f"{config.x0_motions} held-out test motions (fixed draw and noise), noised to t "
+              "and denoised in one call; a trained x0 model is near 0 at small t.", "",
+              x0_table({"model": x0}), "",
+              "## Trajectories", "",
+              f"Joint heights over time at λ {config.lam}, s {config.guidance}, "
+              f"{config.steps} DDIM steps, seed {config.seed}, beside the test take whose "
+              "caption is nearest each prompt:", ""]
+    lines += [f"- {r.prompt!r}: real `{r.real.motion_id}` ({r.real.caption!r}, cos "
+              f"{r.real.similarity:.2f})" for r in rows]
+    lines += ["", speed_table(rows), "", "![trajectories](trajectories.png)", ""]
     (out / "report.md").write_text("\n".join(lines))
     return document

@@ -75,3 +75,45 @@ def test_quick_report_end_to_end(tiny_world, tmp_path):
     assert (tmp_path / "lambda_sweep.png").stat().st_size > 1000
     assert 0.0 <= real["foot_skating"]["mean"] <= 1.0
     assert "retrieval" not in saved["results"]["test"]  # no database: no retrieval baseline
+
+
+def test_report_has_the_animators_measures(tiny_world, tmp_path):
+    root, checkpoint, evaluator = tiny_world
+    pipeline = AMDPipeline(load_checkpoint(checkpoint), database=None)
+    config = EvaluationConfig.quick(repeats=2, texts=32, steps=2, mm_texts=2,
+                                    mm_generations=4, mm_pairs=2, diversity_pairs=8,
+                                    sweep=(0.5,), x0_motions=8,
+                                    trajectory_prompts=("a person walks forward",
+                                                        "someone waves the left hand"))
+    evaluate(pipeline, evaluator, root, tmp_path, config, progress=False)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    test = saved["results"]["test"]
+    real, amd = test["real"]["summary"], test["amd"]["summary"]
+    # real motions against themselves are exactly as smooth as real
+    assert real["acceleration_ratio"]["mean"] == pytest.approx(1.0)
+    assert real["jerk_ratio"]["mean"] == pytest.approx(1.0)
+    # each repeat divides by the real motions of the same texts (the real row's same repeat)
+    for generated, reference in zip(test["amd"]["runs"], test["real"]["runs"]):
+        for key in ("acceleration", "jerk"):
+            assert generated[f"{key}_ratio"] == pytest.approx(generated[key] / reference[key])
+            assert generated[f"{key}_ratio"] != pytest.approx(1.0, abs=1e-3)
+    assert amd["acceleration"]["mean"] > 0
+    # x0 check: every timestep, canonical branch only (no database, no references)
+    assert set(saved["x0_errors"]) == {"canonical"}
+    errors = {int(t): e for t, e in saved["x0_errors"]["canonical"].items()}
+    assert sorted(errors) == [0, 10, 50, 200, 500, 999]
+    assert all(np.isfinite(e) and e > 0 for e in errors.values())
+    takes = saved["trajectories"]["real_takes"]
+    assert [t["prompt"] for t in takes] == ["a person walks forward", "someone waves the left hand"]
+    assert takes[0]["caption"] == "a person walks forward."   # the nearest caption of the split
+    assert takes[1]["caption"] == "someone waves the left hand."
+    speeds = saved["trajectories"]["speeds"]
+    assert [(s["prompt"], s["motion"]) for s in speeds][:2] == [
+        ("a person walks forward", "real"), ("a person walks forward", "generated")]
+    assert speeds[0]["net_speed"] > 0.1     # the synthetic walks do travel
+    report = (tmp_path / "report.md").read_text()
+    for label in ("Accel cm/frame²", "Accel ×real", "Jerk ×real", "## x0 reconstruction error",
+                  "| model | canonical |", "t = 999", "## Trajectories", "pelvis speed m/s",
+                  "trajectories.png"):
+        assert label in report, label
+    assert (tmp_path / "trajectories.png").stat().st_size > 10_000

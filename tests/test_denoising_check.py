@@ -1,0 +1,52 @@
+"""The held-out x0 check: which motions, how they are conditioned, both branches."""
+import numpy as np
+import pytest
+import torch
+
+from runtime.checkpoint import load_checkpoint
+from runtime.database import build_database
+from runtime.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
+from runtime.pipeline import AMDPipeline
+from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
+
+
+@pytest.fixture(scope="module")
+def pipeline_with_database(tiny_world, tmp_path_factory):
+    root, checkpoint, _ = tiny_world
+    database = build_database(root, tmp_path_factory.mktemp("db") / "db", progress=False)
+    return AMDPipeline(load_checkpoint(checkpoint), database=database)
+
+
+def test_a_fixed_draw_of_distinct_real_motions_normalised_and_masked(tiny_world):
+    root, checkpoint, _ = tiny_world
+    pipeline = AMDPipeline(load_checkpoint(checkpoint), database=None)
+    batch = held_out_batch(pipeline, root, "test", count=6, seed=3)
+    again = held_out_batch(pipeline, root, "test", count=6, seed=3)
+    other = held_out_batch(pipeline, root, "test", count=6, seed=4)
+    torch.testing.assert_close(batch.motion, again.motion, rtol=0, atol=0)
+    assert not torch.equal(batch.motion, other.motion)
+    assert batch.motion.shape[0] == 6 and batch.reference is None
+    lengths = batch.mask.sum(1).tolist()
+    # the tiny world's features are 40-44 frames: each row holds one whole motion, padded
+    assert all(40 <= n <= 44 for n in lengths) and batch.motion.shape[1] == max(lengths)
+    assert float(batch.motion[~batch.mask].abs().sum()) == 0.0
+    normalizer = pipeline.checkpoint.normalizer
+    raws = [np.load(p) for p in sorted((root / "new_joint_vecs").glob("*.npy"))]
+    first = batch.motion[0, :lengths[0]].numpy()
+    assert any(len(r) == lengths[0] and np.allclose(normalizer.normalize(r), first, atol=1e-5)
+               for r in raws)
+    assert held_out_batch(pipeline, root, "test", count=100).motion.shape[0] == 36  # all
+
+
+def test_both_branches_are_checked_when_there_are_references(tiny_world, pipeline_with_database):
+    root = tiny_world[0]
+    batch = held_out_batch(pipeline_with_database, root, "test", count=4)
+    assert batch.reference is not None and torch.equal(batch.reference_mask, batch.mask)
+    assert batch.script_emb.shape[:2] == (4, 1)     # "walk forward", one script each
+    errors = branch_errors(pipeline_with_database, batch)
+    assert set(errors) == {"canonical", "reference"}
+    for by_t in errors.values():
+        assert list(by_t) == list(CHECK_TIMESTEPS)
+        assert all(np.isfinite(e) and e > 0 for e in by_t.values())
+    assert errors["canonical"] != errors["reference"]
+    assert branch_errors(pipeline_with_database, batch, seed=1) != errors  # other noise

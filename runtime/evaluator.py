@@ -25,7 +25,9 @@ deliberate differences from the reference, each simpler or safer here:
   so figures from our evaluator are comparable with each other, not with published ones.
 
 Files of an evaluator folder: ``config.json`` (format version, ``EvaluatorConfig``,
-training info), ``evaluator.safetensors`` (the three networks), ``normalizer.safetensors``
+training info), ``evaluator.safetensors`` (the three networks, float32 or float16: the
+shipped ``assets/evaluator`` is float16 to keep the repository small, and loading upcasts
+to float32), ``normalizer.safetensors``
 (the Mean/Std its inputs are normalised with, which need not be the generator's), and for a
 GloVe evaluator ``word_vectors.safetensors`` + ``words.json``.
 """
@@ -44,6 +46,7 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
+from .defaults import DEFAULT_EVALUATOR
 from .features import Normalizer
 from .word_vectors import POS_DIM, GloveVectors, MiniLMWordVectors, WordVectorizer
 
@@ -278,12 +281,16 @@ class Evaluator:
         return out
 
     # ------------------------------------------------------------------ files
-    def save(self, folder: str | Path) -> None:
+    def save(self, folder: str | Path, *, half: bool = False) -> None:
+        """Write the folder ``load_evaluator`` reads; ``half`` stores the weights as float16
+        (half the size; the embeddings move by about 1e-3 of their scale)."""
         from safetensors.numpy import save_file as save_numpy
         from safetensors.torch import save_file
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.networks.state_dict().items()}
+        dtype = torch.float16 if half else torch.float32
+        state = {k: v.detach().cpu().to(dtype).contiguous()
+                 for k, v in self.networks.state_dict().items()}
         save_file(state, str(folder / WEIGHTS), metadata={"format": "amd-evaluator"})
         save_numpy({"mean": np.ascontiguousarray(self.normalizer.mean, np.float32),
                     "std": np.ascontiguousarray(self.normalizer.std, np.float32)},
@@ -348,7 +355,9 @@ def load_evaluator(folder: str | Path, device: str = "cpu") -> Evaluator:
     except TypeError as error:
         raise ValueError(f"{config_path}: bad evaluator config ({error})") from None
     networks = EvaluatorNetworks(config)
-    weights = {k: torch.from_numpy(v) for k, v in _read_safetensors(folder / WEIGHTS).items()}
+    # float16 files (the shipped evaluator) run in float32: same code path, CPU-friendly.
+    weights = {k: torch.from_numpy(v).float()
+               for k, v in _read_safetensors(folder / WEIGHTS).items()}
     _load_state(networks, weights, str(folder / WEIGHTS))
     stats = _read_safetensors(folder / NORMALIZER)
     if set(stats) != {"mean", "std"} or stats["mean"].shape != (config.feature_dim,) \
@@ -460,7 +469,7 @@ def train_evaluator(dataset_root: str | Path, out_dir: str | Path,
                     config: EvaluatorConfig = EvaluatorConfig(), steps: int = 3000,
                     batch_size: int = 32, seed: int = 0, progress: bool = True, *,
                     lr: float = 1e-4, margin: float = 10.0,
-                    vectorizer: WordVectorizer | None = None) -> dict:
+                    vectorizer: WordVectorizer | None = None, half: bool = False) -> dict:
     """Train on the dataset's train split, save to ``out_dir``; returns the loss curves.
 
     Each step draws ``batch_size`` distinct motions, one random caption each, a random crop
@@ -518,7 +527,7 @@ def train_evaluator(dataset_root: str | Path, out_dir: str | Path,
                       "seconds": round(time.time() - began, 1),
                       "final_loss": float(np.mean(history["loss"][-tail:])) if steps else None,
                       "movement_encoder": "trained jointly (no autoencoder pre-training)"}
-    evaluator.save(out_dir)
+    evaluator.save(out_dir, half=half)
     return {**history, "seconds": evaluator.info["seconds"]}
 
 
@@ -578,7 +587,7 @@ def _train_command(args) -> int:
                      motion_hidden=args.motion_hidden or defaults.motion_hidden)
     result = train_evaluator(args.dataset, args.out, config, steps=args.steps,
                              batch_size=args.batch_size, seed=args.seed,
-                             progress=not args.quiet, lr=args.lr)
+                             progress=not args.quiet, lr=args.lr, half=args.fp16)
     tail = result["loss"][-100:]
     final = f", final loss {np.mean(tail):.4f}" if tail else ""
     print(f"evaluator in {args.out} ({result['seconds']:.0f} s{final})")
@@ -607,10 +616,13 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--movement-hidden", type=int, default=None,
                        help="movement encoder hidden and latent width, default 512")
     train.add_argument("--motion-hidden", type=int, default=None, help="default 1024")
+    train.add_argument("--fp16", action="store_true",
+                       help="store the weights as float16 (as assets/evaluator is)")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(run=_train_command)
     sanity = commands.add_parser("sanity", help="R-Precision of real pairs vs shuffled")
-    sanity.add_argument("--evaluator", required=True, help="evaluator folder")
+    sanity.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="evaluator folder (default: the shipped assets/evaluator)")
     sanity.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
     sanity.add_argument("--split", default="test")
     sanity.add_argument("--seed", type=int, default=0)

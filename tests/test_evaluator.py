@@ -388,6 +388,28 @@ def test_save_load_round_trip_gives_identical_embeddings(trained, synthetic_data
     assert saved["format_version"] == 1 and saved["info"]["steps"] == 300
 
 
+def test_a_float16_evaluator_loads_as_float32_and_embeds_alike(trained, synthetic_dataset,
+                                                                tmp_path):
+    from safetensors import safe_open
+    out, _ = trained
+    root, _ = synthetic_dataset
+    first = load_evaluator(out)
+    first.save(tmp_path / "half", half=True)
+    with safe_open(str(tmp_path / "half" / "evaluator.safetensors"), "pt") as stored:
+        assert {stored.get_tensor(k).dtype for k in stored.keys()} == {torch.float16}
+    size = (tmp_path / "half" / "evaluator.safetensors").stat().st_size
+    assert size < 0.55 * (out / "evaluator.safetensors").stat().st_size
+    second = load_evaluator(tmp_path / "half")
+    assert {p.dtype for p in second.networks.parameters()} == {torch.float32}
+    records = [CLASSES[k][0] for k in range(4)]
+    motions = [np.load(root / "new_joint_vecs" / f"test00{i}.npy") for i in range(4)]
+    for embed in (lambda e: e.embed_texts(records), lambda e: e.embed_motions(motions)):
+        full, half = embed(first), embed(second)
+        assert half.dtype == np.float32 and not np.array_equal(half, full)  # rounded...
+        scale = np.abs(full).max()
+        np.testing.assert_allclose(half, full, atol=5e-3 * scale)          # ...but close
+
+
 def _copy(folder, target):
     target.mkdir()
     for path in folder.iterdir():

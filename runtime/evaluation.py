@@ -81,6 +81,12 @@ LABELS = {"real": "Real motions", "amd": "AMD (λ={lam}, s={guidance})",
           "retrieval": "Retrieval only (nearest database motion)"}
 
 
+def trajectory_sampling(config: EvaluationConfig) -> SamplingConfig:
+    """The trajectory plot's settings: the report's λ, s, step count and seed."""
+    return SamplingConfig(lam=config.lam, guidance=config.guidance, steps=config.steps,
+                          seed=config.seed)
+
+
 def _request(method: str, caption: str, frames: int, config: EvaluationConfig, seed: int,
              lam: float | None = None) -> GenerationRequest:
     lam = {"lambda_0": 0.0, "lambda_1": 1.0}.get(method, config.lam if lam is None else lam)
@@ -183,15 +189,11 @@ class Evaluation:
                                self.config.seed)
         return branch_errors(self.pipeline, batch, self.config.x0_timesteps, self.config.seed)
 
-    def trajectory_sampling(self) -> SamplingConfig:
-        return SamplingConfig(lam=self.config.lam, guidance=self.config.guidance,
-                              steps=self.config.steps, seed=self.config.seed)
-
     def trajectories(self, split: str = "test", label: str = "generated"):
         """The fixed prompts generated beside the nearest real takes of ``split``."""
         takes = nearest_real_takes(self.root, self.config.trajectory_prompts, split=split,
                                    max_frames=self.window)
-        return generate_rows({label: self.pipeline}, takes, self.trajectory_sampling())
+        return generate_rows({label: self.pipeline}, takes, trajectory_sampling(self.config))
 
     def run_sweep(self, split: str = "test") -> dict:
         data = MotionDataset(self.root, split, normalize=False, max_length=self.window)

@@ -1,0 +1,61 @@
+"""benchmarks/compare_checkpoints.py on the tiny world: two different tiny models, the same
+texts, seeds and evaluator; every table row, the x0 check and the shared trajectory plot."""
+import importlib.util
+import json
+
+import pytest
+import torch
+
+from runtime.checkpoint import load_checkpoint, save_checkpoint
+from runtime.network import AMDConfig, AMDNetwork
+from runtime.schedule import ScheduleConfig
+from support import ROOT
+from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
+
+
+def _benchmark():
+    spec = importlib.util.spec_from_file_location(
+        "compare_checkpoints", ROOT / "benchmarks" / "compare_checkpoints.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_two_checkpoints_side_by_side(tiny_world, tmp_path, capsys):
+    root, first, evaluator = tiny_world
+    evaluator.save(tmp_path / "evaluator")
+    torch.manual_seed(1)
+    model = AMDNetwork(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+                                 encoder_layers=1, dropout=0.0, max_frames=48, max_scripts=4))
+    second = tmp_path / "other"
+    save_checkpoint(second, model, load_checkpoint(first).normalizer, ScheduleConfig())
+    out = tmp_path / "compare"
+    compare = _benchmark()
+    assert compare.main([str(first), str(second), "--evaluator", str(tmp_path / "evaluator"),
+                         "--dataset", str(root), "--database", "", "--repeats", "2",
+                         "--texts", "32", "--steps", "2", "--x0-motions", "4",
+                         "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    labels = [first.name, second.name]
+    for label in labels:
+        assert f"| {label} |" in printed and f"| {label} | canonical |" in printed
+    for heading in ("acceleration_ratio", "jerk_ratio", "t = 0 ", "t = 999",
+                    "pelvis speed m/s", "a person runs forward"):
+        assert heading in printed, heading
+    saved = json.loads((out / "comparison.json").read_text())
+    assert list(saved["x0_errors"]) == labels
+    a, b = (saved["x0_errors"][label]["canonical"] for label in labels)
+    assert a.keys() == b.keys() and a != b                # two models, the same motions
+    assert saved["summary"][labels[0]]["acceleration_ratio"]["mean"] > 0
+    motions = {s["motion"] for s in saved["speeds"]}
+    assert motions == {"real", *labels}
+    assert len(saved["speeds"]) == 4 * 3                  # 4 prompts x (real + 2 models)
+    assert (out / "trajectories.png").stat().st_size > 20_000
+
+
+def test_labels_stay_distinct():
+    compare = _benchmark()
+    assert compare.labels_for(["a/model", "b/other"]) == ["model", "other"]
+    assert compare.labels_for(["a/model", "b/model"]) == ["A: a/model", "B: b/model"]
+    with pytest.raises(SystemExit):
+        compare.main(["only-one"])

@@ -10,6 +10,8 @@ import json
 import sys
 from pathlib import Path
 
+from .defaults import DEFAULT_EVALUATOR
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED_DATA = ROOT.parent / "shared" / "data"
 DEFAULT_DATASET = ROOT / "build" / "dataset"
@@ -208,6 +210,22 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from dataclasses import fields
+    from .bench import BenchConfig, format_bench, run_bench
+    given = {f.name: getattr(args, f.name) for f in fields(BenchConfig)
+             if getattr(args, f.name, None) is not None}   # unset options keep the defaults
+    if args.no_database:
+        given["database"] = None
+    config = BenchConfig(**given)
+    result = run_bench(config)
+    print(format_bench(result))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
 def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None,
@@ -288,11 +306,28 @@ def main(argv: list[str] | None = None) -> int:
         edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
 
     ev = commands.add_parser("evaluate", help="the paper's metrics, ablations and λ sweep")
-    ev.add_argument("--evaluator", default=str(ROOT / "build" / "evaluator"))
+    ev.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                    help="evaluator folder (default: the shipped assets/evaluator)")
     ev.add_argument("--dataset", default=str(DEFAULT_DATASET))
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
+
+    be = commands.add_parser("bench", help="speed: default steps vs full DDPM, FID of both, "
+                             "cold start, peak memory")
+    be.add_argument("--checkpoint", default=None, help="default: the shipped model")
+    be.add_argument("--database", default=None, help="default: the shipped database")
+    be.add_argument("--no-database", action="store_true", help="no retrieval")
+    be.add_argument("--evaluator", default=None, help="default: the shipped evaluator")
+    be.add_argument("--dataset", default=None, help="FID texts (default: build/dataset)")
+    be.add_argument("--prompt", default=None)
+    be.add_argument("--seconds", type=float, default=None, help="default 10")
+    be.add_argument("--steps", type=int, default=None, help="default: the sampler's default")
+    be.add_argument("--texts", type=int, default=None, help="FID texts, default 32; 0: no FID")
+    be.add_argument("--seed", type=int, default=None)
+    be.add_argument("--no-cold-start", dest="cold_start", action="store_false", default=None)
+    be.add_argument("--json", default=None, help="also write the figures to this file")
+    be.set_defaults(run=_bench)
 
     args = parser.parse_args(argv)
     import warnings

@@ -50,6 +50,12 @@ class TextEncoder:
                 return np.zeros((0, EMBEDDING_DIM), np.float32)
             return np.stack([self._cache[t] for t in texts])
 
+    def clear_cache(self) -> None:
+        """Forget every embedding (the model stays loaded): the next prompt costs what a new
+        prompt costs, which is what a benchmark has to time."""
+        with self._lock:
+            self._cache.clear()
+
 
 _shared: TextEncoder | None = None
 

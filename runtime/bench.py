@@ -1,0 +1,251 @@
+"""``python -m runtime bench``: what generation costs, side by side in one run (issue 10, item 6).
+
+* a motion of ``seconds`` (10 s by default) at the default settings with the model loaded,
+  timed by part: decomposition, retrieval, text encoding, sampling (and the rest: joint
+  recovery, normalising);
+* the same request with full DDPM (every training step: 1000), and the ratio of the two;
+* FID at the default step count and at full DDPM on a small fixed text set of the test
+  split, with the fixed evaluator (``assets/evaluator``), against the real motions of the
+  same texts;
+* cold start: a fresh Python process importing the runtime and loading the pipeline and
+  the text encoder (what has to happen before a first generation can start);
+* peak memory: resident set size of this process after the default generation and at
+  the end, and of the cold-start process.
+
+The parts are timed by wrapping the pipeline's own callables for the duration of one
+generation (``_timed_parts``), so the pipeline carries no timing code. Each part's time
+is exclusive: text encoding done inside retrieval counts as text encoding. The text
+encoder's cache is emptied before each timed generation, as for a new prompt. Timings are
+printed, never asserted; targets on 2 cores are in the README.
+"""
+from __future__ import annotations
+
+import json
+import resource
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR
+
+ROOT = Path(__file__).resolve().parents[1]
+PARTS = ("decomposition", "retrieval", "text encoding", "sampling", "other")
+BENCH_PROMPT = "a person walks forward, waves with the right hand and then bows"
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    checkpoint: str = str(DEFAULT_CHECKPOINT)
+    database: str | None = str(DEFAULT_DATABASE)    # None: no retrieval (NTDS)
+    evaluator: str = str(DEFAULT_EVALUATOR)
+    dataset: str = str(ROOT / "build" / "dataset")
+    prompt: str = BENCH_PROMPT
+    seconds: float = 10.0
+    steps: int | None = None        # default step count; None: SamplingConfig's default
+    texts: int = 32                 # FID text set (test split); 0 skips FID
+    split: str = "test"
+    seed: int = 0
+    cold_start: bool = True
+
+
+class _PartTimer:
+    """Exclusive wall time per part: a call's time minus that of the timed calls inside it."""
+
+    def __init__(self):
+        self.seconds = {part: 0.0 for part in PARTS}
+        self._inner: list[float] = []
+
+    def wrap(self, part: str, function):
+        def timed(*args, **kwargs):
+            began = time.perf_counter()
+            self._inner.append(0.0)
+            try:
+                return function(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - began
+                self.seconds[part] += elapsed - self._inner.pop()
+                if self._inner:
+                    self._inner[-1] += elapsed
+        return timed
+
+
+@contextmanager
+def _timed_parts(pipeline, timer: _PartTimer):
+    from . import pipeline as pipeline_module
+    from .text_encoder import shared_encoder
+    targets = [(pipeline, "scripts_for", "decomposition"),
+               (shared_encoder(), "encode", "text encoding"),
+               (pipeline_module, "sample", "sampling")]
+    if pipeline.database is not None:
+        targets.append((pipeline.database, "reference_motion", "retrieval"))
+    saved = [(owner, name, getattr(owner, name), name in vars(owner))
+             for owner, name, _ in targets]
+    for owner, name, part in targets:
+        setattr(owner, name, timer.wrap(part, getattr(owner, name)))
+    try:
+        yield timer
+    finally:
+        for owner, name, original, own in saved:
+            if own:
+                setattr(owner, name, original)
+            else:
+                delattr(owner, name)        # an instance attribute hid the class's method
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def timed_generation(pipeline, request) -> dict:
+    """One generation with the text cache emptied: seconds per part and in total."""
+    from .text_encoder import shared_encoder
+    shared_encoder().clear_cache()
+    timer = _PartTimer()
+    with _timed_parts(pipeline, timer):
+        began = time.perf_counter()
+        result = pipeline.generate(request)
+        total = time.perf_counter() - began
+    parts = dict(timer.seconds)
+    parts["other"] = max(0.0, total - sum(parts.values()))
+    return {"parts": parts, "total": total, "frames": len(result.features),
+            "steps": request.sampling.steps if request.sampling.mode == "ddim"
+            else pipeline.checkpoint.schedule.num_train_timesteps,
+            "mode": request.sampling.mode}
+
+
+def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: int,
+                 split: str = "test", seed: int = 0) -> dict:
+    """FID of generations against the real motions of the same ``texts`` captions of
+    ``split`` (a fixed draw), one figure per labelled SamplingConfig."""
+    from . import metrics
+    from .dataset import MotionDataset
+    from .pipeline import FPS, GenerationRequest
+    data = MotionDataset(dataset, split, normalize=False, max_length=pipeline.window)
+    if len(data) < 2:
+        raise ValueError(f"the {split} split of {dataset} has fewer than 2 captions")
+    index = np.random.default_rng(seed).choice(len(data), size=min(texts, len(data)),
+                                               replace=False)
+    records = [data.entries[i][2] for i in index]
+    real = [data.entries[i][1][:pipeline.window] for i in index]
+    real_emb = evaluator.embed_motions(real)
+    out = {"texts": len(records), "split": split}
+    for label, sampling in samplings.items():
+        began = time.perf_counter()
+        requests = [GenerationRequest(r.caption, seconds=len(m) / FPS, sampling=sampling)
+                    for r, m in zip(records, real)]
+        generated = [g.features for g in pipeline.generate_batch(requests)]
+        out[label] = {"fid": metrics.fid(real_emb, evaluator.embed_motions(generated)),
+                      "seconds": time.perf_counter() - began}
+    return out
+
+
+_COLD_START = """
+import json, resource, time
+began = time.perf_counter()
+from runtime.pipeline import AMDPipeline
+from runtime.text_encoder import shared_encoder
+imported = time.perf_counter()
+pipeline = AMDPipeline.from_paths({checkpoint!r}, {database!r})
+loaded = time.perf_counter()
+shared_encoder().encode(["warm up"])
+ready = time.perf_counter()
+print("COLD " + json.dumps({{"import": imported - began, "pipeline": loaded - imported,
+                            "text_encoder": ready - loaded,
+                            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+"""
+
+
+def cold_start(checkpoint: str, database: str | None) -> dict:
+    """A fresh interpreter: import, load the pipeline, load the text encoder; wall seconds
+    of the whole process (interpreter start included) and of each part."""
+    code = _COLD_START.format(checkpoint=str(checkpoint), database=database)
+    began = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True)
+    wall = time.perf_counter() - began
+    lines = [l for l in done.stdout.splitlines() if l.startswith("COLD ")]
+    if done.returncode != 0 or not lines:
+        tail = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"the cold-start process failed: {tail}")
+    return {"wall": wall, **json.loads(lines[-1][5:])}
+
+
+def run_bench(config: BenchConfig, progress=print) -> dict:
+    import torch
+
+    from .pipeline import AMDPipeline, GenerationRequest
+    from .sampling import SamplingConfig
+    from .text_encoder import shared_encoder
+    steps = config.steps or SamplingConfig().steps
+    began = time.perf_counter()
+    pipeline = AMDPipeline.from_paths(config.checkpoint, config.database or None)
+    load_seconds = time.perf_counter() - began
+    default = SamplingConfig(steps=steps, seed=config.seed)
+    ddpm = replace(default, mode="ddpm")
+    # Warm-up (another prompt, 1 s, 2 steps): MiniLM and torch's kernels are loaded, as
+    # they are for an animator's second generation.
+    shared_encoder().encode(["warm up"])
+    pipeline.generate(GenerationRequest("a person stands still", seconds=1.0,
+                                        sampling=replace(default, steps=2)))
+    request = GenerationRequest(config.prompt, seconds=config.seconds, sampling=default)
+    progress(f"[bench] {config.seconds:g}-s motion, {steps} DDIM steps")
+    runs = {"default": timed_generation(pipeline, request)}
+    rss_after_default = _peak_rss_mb()
+    progress(f"[bench] the same with full DDPM "
+             f"({pipeline.checkpoint.schedule.num_train_timesteps} steps)")
+    runs["ddpm"] = timed_generation(pipeline, replace(request, sampling=ddpm))
+    result = {"config": asdict(config), "steps": steps, "threads": torch.get_num_threads(),
+              "torch": torch.__version__, "load_seconds": load_seconds, "runs": runs,
+              "ratio": runs["ddpm"]["total"] / runs["default"]["total"],
+              "peak_rss_mb": {"after_default": rss_after_default}}
+    if config.texts:
+        from .evaluator import load_evaluator
+        progress(f"[bench] FID on {config.texts} {config.split} texts at {steps} DDIM steps "
+                 f"and full DDPM")
+        result["fid"] = fid_by_steps(pipeline, load_evaluator(config.evaluator), config.dataset,
+                                     {"default": default, "ddpm": ddpm}, texts=config.texts,
+                                     split=config.split, seed=config.seed)
+    if config.cold_start:
+        progress("[bench] cold start in a fresh process")
+        result["cold_start"] = cold_start(config.checkpoint, config.database or None)
+    result["peak_rss_mb"]["end"] = _peak_rss_mb()
+    return result
+
+
+def format_bench(result: dict) -> str:
+    runs, config = result["runs"], result["config"]
+    d, p = runs["default"], runs["ddpm"]
+    heads = (f"default ({d['steps']} DDIM)", f"full DDPM ({p['steps']})")
+    row = "{:<28}{:>18}{:>18}"
+    lines = [f"checkpoint {config['checkpoint']}, database {config['database']}, "
+             f"{result['threads']} torch threads, torch {result['torch']}",
+             f"{config['seconds']:g}-s motion ({d['frames']} frames), prompt {config['prompt']!r}, "
+             f"model loaded in {result['load_seconds']:.2f} s", "",
+             row.format("part", *heads)]
+    for part in PARTS:
+        lines.append(row.format(part, f"{d['parts'][part]:.3f} s", f"{p['parts'][part]:.3f} s"))
+    lines.append(row.format("total", f"{d['total']:.3f} s", f"{p['total']:.3f} s"))
+    lines.append(f"ratio (full DDPM / default): {result['ratio']:.1f}×")
+    if "fid" in result:
+        f = result["fid"]
+        change = f["default"]["fid"] / f["ddpm"]["fid"] - 1 if f["ddpm"]["fid"] else float("nan")
+        lines.append(row.format(f"FID ({f['texts']} {f['split']} texts)",
+                                f"{f['default']['fid']:.3f}", f"{f['ddpm']['fid']:.3f}")
+                     + f"   default vs DDPM: {change:+.1%}")
+        lines.append(row.format("  (generating them)", f"{f['default']['seconds']:.1f} s",
+                                f"{f['ddpm']['seconds']:.1f} s"))
+    if "cold_start" in result:
+        c = result["cold_start"]
+        lines.append(f"cold start: {c['wall']:.2f} s wall (interpreter + import "
+                     f"{c['wall'] - c['pipeline'] - c['text_encoder']:.2f} s, of which import "
+                     f"{c['import']:.2f} s; pipeline {c['pipeline']:.2f} s; text encoder "
+                     f"{c['text_encoder']:.2f} s), peak RSS {c['peak_rss_mb']:.0f} MB")
+    rss = result["peak_rss_mb"]
+    lines.append(f"peak memory (RSS): {rss['after_default']:.0f} MB after the default "
+                 f"generation, {rss['end']:.0f} MB at the end")
+    return "\n".join(lines)

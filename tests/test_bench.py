@@ -1,0 +1,102 @@
+"""``python -m runtime bench`` on a tiny model (100 training steps, so full DDPM is quick),
+a tiny database and a tiny evaluator saved in tmp_path: every figure is there and adds up.
+Speed itself is printed, never asserted."""
+import json
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from runtime.__main__ import main
+from runtime.bench import PARTS, BenchConfig, _PartTimer, _timed_parts, format_bench, run_bench
+from runtime.checkpoint import load_checkpoint, save_checkpoint
+from runtime.database import build_database
+from runtime.network import AMDConfig, AMDNetwork
+from runtime.pipeline import AMDPipeline
+from runtime.schedule import ScheduleConfig
+from runtime.text_encoder import shared_encoder
+from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
+
+
+@pytest.fixture(scope="module")
+def bench_world(tiny_world, tmp_path_factory):
+    root, checkpoint, evaluator = tiny_world
+    folder = tmp_path_factory.mktemp("bench")
+    torch.manual_seed(0)
+    model = AMDNetwork(AMDConfig(latent_dim=16, num_heads=2, ff_dim=32, fusion_layers=1,
+                                 encoder_layers=1, dropout=0.0, max_frames=48, max_scripts=4))
+    save_checkpoint(folder / "model", model, load_checkpoint(checkpoint).normalizer,
+                    ScheduleConfig(num_train_timesteps=100))
+    build_database(root, folder / "database", progress=False)
+    evaluator.save(folder / "evaluator")
+    return BenchConfig(checkpoint=str(folder / "model"), database=str(folder / "database"),
+                       evaluator=str(folder / "evaluator"), dataset=str(root),
+                       prompt="a person walks forward, then waves the left hand",
+                       seconds=2.0, steps=5, texts=12)
+
+
+def test_bench_measures_both_step_counts_fid_cold_start_and_memory(bench_world):
+    result = run_bench(bench_world, progress=lambda _: None)
+    default, ddpm = result["runs"]["default"], result["runs"]["ddpm"]
+    assert (default["steps"], default["mode"]) == (5, "ddim")
+    assert (ddpm["steps"], ddpm["mode"]) == (100, "ddpm")       # every training step
+    for run in (default, ddpm):
+        assert run["frames"] == 40
+        assert set(run["parts"]) == set(PARTS)
+        assert sum(run["parts"].values()) == pytest.approx(run["total"], rel=1e-6)
+        assert all(run["parts"][p] > 0 for p in ("decomposition", "retrieval",
+                                                 "text encoding", "sampling"))
+    assert ddpm["parts"]["sampling"] > default["parts"]["sampling"]   # 100 vs 5 steps
+    assert result["ratio"] == pytest.approx(ddpm["total"] / default["total"])
+    fid = result["fid"]
+    assert fid["texts"] == 12 and fid["split"] == "test"
+    assert np.isfinite(fid["default"]["fid"]) and np.isfinite(fid["ddpm"]["fid"])
+    assert fid["default"]["fid"] != fid["ddpm"]["fid"]
+    cold = result["cold_start"]
+    assert cold["wall"] > cold["import"] + cold["pipeline"] + cold["text_encoder"]
+    assert cold["peak_rss_mb"] > 50
+    rss = result["peak_rss_mb"]
+    assert 50 < rss["after_default"] <= rss["end"]
+    text = format_bench(result)
+    for label in ("default (5 DDIM)", "full DDPM (100)", "decomposition", "retrieval",
+                  "text encoding", "sampling", "ratio (full DDPM / default)",
+                  "FID (12 test texts)", "cold start:", "peak memory (RSS)"):
+        assert label in text, label
+    json.dumps(result)   # --json can write it
+
+
+def test_the_timed_parts_are_put_back_and_exclusive(bench_world):
+    pipeline = AMDPipeline.from_paths(bench_world.checkpoint, bench_world.database)
+    encoder = shared_encoder()
+    timer = _PartTimer()
+    with _timed_parts(pipeline, timer):
+        assert "encode" in vars(encoder) and "scripts_for" in vars(pipeline)
+        pipeline.database.reference_motion(["walk forward"], 20)   # encodes inside retrieval
+        slow = timer.wrap("decomposition", lambda: (time.sleep(0.05),
+                                                    timer.wrap("sampling", time.sleep)(0.05)))
+        slow()
+    assert "encode" not in vars(encoder) and "scripts_for" not in vars(pipeline)
+    assert "reference_motion" not in vars(pipeline.database)
+    import runtime.pipeline as pipeline_module
+    from runtime.sampling import sample
+    assert pipeline_module.sample is sample
+    assert 0.05 <= timer.seconds["decomposition"] < 0.1 <= (timer.seconds["decomposition"]
+                                                            + timer.seconds["sampling"])
+    assert timer.seconds["retrieval"] > 0 and timer.seconds["text encoding"] >= 0
+
+
+def test_the_command_line_prints_and_writes_json(bench_world, tmp_path, capsys):
+    args = ["bench", "--checkpoint", bench_world.checkpoint, "--no-database",
+            "--evaluator", bench_world.evaluator, "--dataset", bench_world.dataset,
+            "--seconds", "1", "--steps", "3", "--texts", "0", "--no-cold-start",
+            "--json", str(tmp_path / "bench.json")]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "default (3 DDIM)" in printed and "full DDPM (100)" in printed
+    assert "FID" not in printed and "cold start" not in printed
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert saved["config"]["database"] is None and saved["runs"]["default"]["frames"] == 20
+    assert saved["runs"]["default"]["parts"]["retrieval"] == 0.0     # no database
+    assert main(["bench", "--checkpoint", str(tmp_path / "missing")]) == 2
+    assert "error:" in capsys.readouterr().err

@@ -1,6 +1,7 @@
-"""Two checkpoints side by side on the same texts, seeds and evaluator (AMD at λ, s).
+"""Two checkpoints side by side on the same texts, seeds and evaluator (AMD at λ, s); one
+checkpoint alone gives its baseline figures.
 
-    python benchmarks/compare_checkpoints.py A B [--evaluator assets/evaluator] \
+    python benchmarks/compare_checkpoints.py A [B] [--evaluator assets/evaluator] \
         [--dataset build/dataset] [--database assets/default_database] [--repeats 2] \
         [--texts 64] [--out build/compare]
 
@@ -89,7 +90,7 @@ def figures_table(summaries: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("checkpoints", nargs=2)
+    parser.add_argument("checkpoints", nargs="+", help="one or more checkpoint folders")
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
                         help="evaluator folder (default: the shipped assets/evaluator)")
     parser.add_argument("--dataset", default="build/dataset")

@@ -58,4 +58,4 @@ def test_labels_stay_distinct():
     assert compare.labels_for(["a/model", "b/other"]) == ["model", "other"]
     assert compare.labels_for(["a/model", "b/model"]) == ["A: a/model", "B: b/model"]
     with pytest.raises(SystemExit):
-        compare.main(["only-one"])
+        compare.main([])

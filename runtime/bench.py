@@ -51,6 +51,7 @@ class BenchConfig:
     split: str = "test"
     seed: int = 0
     cold_start: bool = True
+    threads: int | None = None      # torch CPU threads; None: torch's default (one per core)
 
 
 class _PartTimer:
@@ -182,6 +183,8 @@ def run_bench(config: BenchConfig, progress=print) -> dict:
     from .sampling import SamplingConfig
     from .text_encoder import shared_encoder
     steps = config.steps or SamplingConfig().steps
+    if config.threads:
+        torch.set_num_threads(config.threads)
     began = time.perf_counter()
     pipeline = AMDPipeline.from_paths(config.checkpoint, config.database or None)
     load_seconds = time.perf_counter() - began

@@ -89,7 +89,7 @@ def test_the_timed_parts_are_put_back_and_exclusive(bench_world):
 def test_the_command_line_prints_and_writes_json(bench_world, tmp_path, capsys):
     args = ["bench", "--checkpoint", bench_world.checkpoint, "--no-database",
             "--evaluator", bench_world.evaluator, "--dataset", bench_world.dataset,
-            "--seconds", "1", "--steps", "3", "--texts", "0", "--no-cold-start",
+            "--seconds", "1", "--steps", "3", "--texts", "0", "--no-cold-start", "--threads", "1",
             "--json", str(tmp_path / "bench.json")]
     assert main(args) == 0
     printed = capsys.readouterr().out
@@ -97,6 +97,7 @@ def test_the_command_line_prints_and_writes_json(bench_world, tmp_path, capsys):
     assert "FID" not in printed and "cold start" not in printed
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert saved["config"]["database"] is None and saved["runs"]["default"]["frames"] == 20
+    assert saved["threads"] == 1
     assert saved["runs"]["default"]["parts"]["retrieval"] == 0.0     # no database
     assert main(["bench", "--checkpoint", str(tmp_path / "missing")]) == 2
     assert "error:" in capsys.readouterr().err

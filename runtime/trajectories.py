@@ -9,6 +9,7 @@ whether "runs" travels faster than "walks".
 """
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -132,11 +133,11 @@ def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = 
             for c in range(len(TRACKED_JOINTS)):
                 axes[r, c].plot(time, heights[:, c], color=colour, linewidth=1.0,
                                 label=f"{label[:48]} ({speed:.2f} m/s)" if c == 0 else None)
+        # The prompt, wrapped, heads the row; each column names its joint.
+        axes[r, 0].set_title(textwrap.fill(row.prompt, 58), fontsize=8, loc="left")
         for c, name in enumerate(TRACKED_JOINTS):
-            axes[r, c].set_title(f"{name} height" + (f" — {row.prompt}" if c == 0 else ""),
-                                 fontsize=8, loc="left")
             axes[r, c].set_xlabel("s", fontsize=7)
-            axes[r, c].set_ylabel("m", fontsize=7)
+            axes[r, c].set_ylabel(f"{name} height, m", fontsize=7)
             axes[r, c].tick_params(labelsize=7)
             axes[r, c].ticklabel_format(axis="y", useOffset=False)
         axes[r, 0].legend(fontsize=6, loc="upper right")

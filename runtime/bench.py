@@ -99,7 +99,15 @@ def _timed_parts(pipeline, timer: _PartTimer):
 
 
 def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+    """This process's peak resident set size, MB: /proc's VmHWM where there is one (Linux),
+    else getrusage. (getrusage's ru_maxrss survives fork and exec, so a child started from a
+    big process would report its parent's peak.)"""
+    status = Path("/proc/self/status")
+    if status.is_file():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0                    # kB
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux units: KiB
 
 
 def timed_generation(pipeline, request) -> dict:
@@ -146,8 +154,9 @@ def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: i
 
 
 _COLD_START = """
-import json, resource, time
+import json, time
 began = time.perf_counter()
+from runtime.bench import _peak_rss_mb
 from runtime.pipeline import AMDPipeline
 from runtime.text_encoder import shared_encoder
 imported = time.perf_counter()
@@ -156,8 +165,7 @@ loaded = time.perf_counter()
 shared_encoder().encode(["warm up"])
 ready = time.perf_counter()
 print("COLD " + json.dumps({{"import": imported - began, "pipeline": loaded - imported,
-                            "text_encoder": ready - loaded,
-                            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
+                            "text_encoder": ready - loaded, "peak_rss_mb": _peak_rss_mb()}}))
 """
 
 

@@ -225,8 +225,9 @@ def pipeline(tmp_path_factory, reference):
     from runtime.network import AMDConfig, AMDNetwork
     from runtime.pipeline import AMDPipeline
     from runtime.schedule import ScheduleConfig
+    from support import untrained_network
     torch.manual_seed(0)
-    model = AMDNetwork(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+    model = untrained_network(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
                                  encoder_layers=1, dropout=0.0, max_frames=64, max_scripts=4))
     folder = tmp_path_factory.mktemp("ckpt")
     save_checkpoint(folder, model.eval(), Normalizer.fit([reference[0]]), ScheduleConfig())

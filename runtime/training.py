@@ -418,6 +418,8 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         if start == 0 or not log_path.is_file():
             log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
                                 "cpu_seconds\n")
+        else:
+            _truncate_logs(out, start)
         check = _x0_check(config, dataset, reference_fn)
     result = TrainResult(start)
     if config.eval_samples and rank == 0:
@@ -485,6 +487,18 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         import torch.distributed as dist
         dist.barrier()
     return result
+
+
+def _truncate_logs(out: Path, step: int) -> None:
+    """Drop log rows past the step a run resumes from: a run stopped between checkpoints
+    logged steps it will now train again."""
+    from .checkpoint import TRAINING_LOGS
+    for name in TRAINING_LOGS:
+        path = out / name
+        if path.is_file():
+            header, *rows = path.read_text().splitlines()
+            kept = [r for r in rows if int(r.split(",", 1)[0]) <= step]
+            path.write_text("\n".join([header, *kept]) + "\n")
 
 
 def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):

@@ -85,9 +85,13 @@ def test_resume_continues_exactly(tiny_dataset, tmp_path):
                      progress=False, resume=False)
     first = train(_config(tiny_dataset, tmp_path / "b", steps=3, checkpoint_every=3),
                   progress=False, resume=False)
+    with open(tmp_path / "b" / "loss.csv", "a") as log:  # logged after the checkpoint, then killed
+        log.write("5,9,9,9,9,9,99,99\n")
     resumed = train(_config(tiny_dataset, tmp_path / "b", steps=6, checkpoint_every=3),
                     progress=False, resume=True)
     assert first.steps == 3 and resumed.steps == 6 and len(resumed.losses) == 3
+    steps = [int(r.split(",")[0]) for r in (tmp_path / "b" / "loss.csv").read_text().split()[1:]]
+    assert steps == [3, 6]                           # the row past the checkpoint is gone
     assert resumed.losses == straight.losses[3:]
     from safetensors.torch import load_file
     a = load_file(str(tmp_path / "a" / "model" / "model.safetensors"))

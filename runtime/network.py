@@ -246,9 +246,17 @@ class AMDNetwork(nn.Module):
     def _condition(self, t_token: torch.Tensor, text_emb: torch.Tensor, branch: int):
         return t_token + self.tokens.text(text_emb) + self.branch.weight[branch]  # (B, D)
 
-    def _decode(self, motion: torch.Tensor, c: torch.Tensor, frames: int) -> torch.Tensor:
-        """Motion tokens (B, M, D) -> x0 (B, frames, F)."""
+    def _decode(self, motion: torch.Tensor, c: torch.Tensor, frames: int,
+                valid: torch.Tensor) -> torch.Tensor:
+        """Motion tokens (B, M, D), valid (B, M) a prefix -> x0 (B, frames, F).
+
+        Tokens past a motion's end are replaced by its last valid token before the
+        overlapping decode, so a motion's last frames do not blend with padding: it decodes
+        the same alone or padded in a batch."""
         shift, scale = self.out_modulation(F.silu(c)).chunk(2, -1)
+        last = (valid.sum(1, keepdim=True) - 1).clamp(min=0)                   # (B, 1)
+        index = torch.minimum(torch.arange(motion.shape[1], device=motion.device)[None], last)
+        motion = motion.gather(1, index[..., None].expand_as(motion))          # (B, M, D)
         latents = self.upsample(self.out_norm(motion))[:, :frames]             # (B, N, D)
         return self.motion_out(modulate(latents, shift, scale))                # (B, N, F)
 
@@ -264,7 +272,7 @@ class AMDNetwork(nn.Module):
         sequence = torch.cat([text, motion], dim=1)                            # (B, 1+M, D)
         valid = torch.cat([motion_valid.new_ones(b, 1), motion_valid], dim=1)  # (B, 1+M)
         out = self.fusion(sequence, c, valid)
-        return self._decode(out[:, 1:], c, n)
+        return self._decode(out[:, 1:], c, n, motion_valid)
 
     def forward_reference(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,
                           mask: torch.Tensor, script_emb: torch.Tensor,
@@ -309,7 +317,7 @@ class AMDNetwork(nn.Module):
                                                        x_t.device)], dim=1)
         valid = torch.cat([script_valid, ref_valid, text_valid, motion_valid], dim=1)
         out = self.fusion(sequence, c, valid)                                  # (B, S+R'+1+M, D)
-        return self._decode(out[:, -m:], c, n)
+        return self._decode(out[:, -m:], c, n, motion_valid)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, text_emb: torch.Tensor,
                 mask: torch.Tensor, use_reference: torch.Tensor, script_emb: torch.Tensor,

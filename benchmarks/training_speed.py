@@ -20,10 +20,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
 
-from runtime import network, network_v1  # noqa: E402
+import baseline_network_v1 as network_v1  # noqa: E402
+from runtime import network  # noqa: E402
 from runtime.dataset import MotionDataset  # noqa: E402
 from runtime.losses import LossWeights, diffusion_losses  # noqa: E402
 from runtime.schedule import DiffusionSchedule  # noqa: E402

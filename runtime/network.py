@@ -19,8 +19,9 @@ Paper, Fig. 2 and Sec. 3.2, in the network's terms:
   branch embedding tells it which branch it serves.
 * Unconditional text (classifier-free guidance) is a learned null embedding.
 
-What changed from the session-1 network (``network_v1``), and why — that network learned
-too little per CPU-hour to leave the "predict the mean" regime (x0 error flat in t):
+What changed from the session-1 network (now ``benchmarks/baseline_network_v1.py``), and
+why: that network learned too little per CPU-hour to leave the "predict the mean" regime
+(x0 error flat in t):
 * **Several frames per token** (``frames_per_token``, 4; references 8): 50 motion tokens
   and 25 reference tokens for a 200-frame window instead of 196 + 196, so a training step
   costs about a fifth. A token reads its frames through one linear map.
@@ -364,9 +365,6 @@ class AMDNetwork(nn.Module):
         except json.JSONDecodeError as error:
             raise ValueError(f"{config_path} is not valid JSON ({error.msg})") from None
         version = config.get("format_version")
-        if version == 1:
-            from .network_v1 import AMDNetwork as LegacyNetwork
-            return LegacyNetwork.load(folder, device)
         if version != FORMAT_VERSION:
             raise ValueError(f"{config_path}: checkpoint format {version!r}, "
                              f"this code reads format {FORMAT_VERSION}")

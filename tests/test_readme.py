@@ -55,7 +55,7 @@ def test_the_readme_prints_runtime_commands_only_where_this_test_runs_them():
     command named in the prose is one of them (so none escapes this test)."""
     text = README.read_text(encoding="utf-8")
     blocks = section_blocks()
-    assert [len(b) for b in blocks] == [7, 5, 6]
+    assert [len(b) for b in blocks] == [7, 5, 7]
     every = [c for block in blocks for c in block]
     outside = [c for block in _blocks(text) for c in _commands(block)]
     assert len(outside) == len(every)
@@ -147,7 +147,9 @@ def test_the_full_run_parses(monkeypatch):
         main = {"runtime": runtime.__main__.main, "runtime.evaluator": runtime.evaluator.main}
         assert main[command[2]](command[3:]) == 0, command
     assert len(parsed) == len(blocks[2])
-    assert parsed[2].steps == 20000 and parsed[-1].checkpoint == "build/train/model"
+    train = parsed[2]
+    assert train.init == "assets/default_model" and train.steps == 200000 and train.bf16
+    assert parsed[-2].checkpoint == "build/train/model" and parsed[-1].texts == 32
 
 
 @requires_shared

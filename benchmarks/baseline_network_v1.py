@@ -1,4 +1,7 @@
-"""The AMD denoiser: canonical branch A and reference branch B, predicting x0.
+"""The session-1 AMD denoiser, kept only as the baseline of ``training_speed.py``.
+
+The runtime no longer reads its checkpoints (format 1); ``runtime/network.py`` replaced it.
+One frame per token, the timestep as one token, per-frame output.
 
 Shapes follow the project's convention: motion ``x_t (B, N, F)`` normalised features,
 ``t (B,)``, ``text_emb (B, 384)``, ``script_emb (B, S, 384)`` with ``script_mask (B, S)``,
@@ -32,7 +35,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-FORMAT_VERSION = 1  # the session-1 network; kept only until the new default model ships
+FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)

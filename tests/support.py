@@ -1,6 +1,7 @@
 """Paths and helpers the tests share (importable because pytest.ini puts tests/ on the path)."""
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -29,6 +30,30 @@ def build_extension(out_dir: Path) -> Path:
     zips = list(Path(out_dir).glob("amd_blender-*.zip"))
     assert len(zips) == 1, zips
     return zips[0]
+
+
+@contextlib.contextmanager
+def loopback_server(handler):
+    """An HTTP server on 127.0.0.1 (a free port) in a thread, for the LLM client's tests:
+    the real client talks to it over a real socket; nothing leaves this machine."""
+    import threading
+    from http.server import ThreadingHTTPServer
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    httpd.daemon_threads = True
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        yield httpd
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+
+
+def draw_panel(bpy, panel: str = "AMD_PT_generate") -> dict:
+    """What a sidebar panel's ``draw()`` shows, recorded headless (``Recorder.log``)."""
+    class Drawn:
+        layout = Recorder()
+    getattr(bpy.types, panel).draw(Drawn(), bpy.context)
+    return Drawn.layout.log
 
 
 class Recorder:

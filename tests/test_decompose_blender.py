@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import json
 import socket
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 
 import pytest
 
-from support import Recorder
+from support import draw_panel, loopback_server
 
 PROMPT = "a person walks forward, then waves with the right hand"
 OFFLINE = ["walk forward", "wave with the right hand"]
@@ -45,13 +44,9 @@ class _Handler(BaseHTTPRequestHandler):
 
 @pytest.fixture
 def server():
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Handler)
-    httpd.daemon_threads, httpd.seen, httpd.answer = True, 0, ('{"scripts": ["jump"]}', 0.0)
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield httpd
-    httpd.shutdown()
-    httpd.server_close()
+    with loopback_server(_Handler) as httpd:
+        httpd.seen, httpd.answer = 0, ('{"scripts": ["jump"]}', 0.0)
+        yield httpd
 
 
 @pytest.fixture
@@ -68,13 +63,6 @@ def llm_on(addon, server):
     prefs.use_llm = False
 
 
-def _panel(bpy, name="AMD_PT_generate"):
-    class Drawn:
-        layout = Recorder()
-    getattr(bpy.types, name).draw(Drawn(), bpy.context)
-    return Drawn.layout.log
-
-
 def _notices(addon):
     return [line for _level, line in addon.jobs.last_notices]
 
@@ -88,7 +76,7 @@ def test_without_online_access_the_llm_is_not_contacted_and_the_panel_says_so(ad
     assert [s.text for s in bpy.context.scene.amd.scripts] == OFFLINE
     assert any("Online access is off" in line and "offline splitter" in line
                for line in _notices(addon))
-    labels = " ".join(text for text, _ in _panel(bpy)["labels"])
+    labels = " ".join(text for text, _ in draw_panel(bpy)["labels"])
     assert "Online access is off" in labels
 
 
@@ -119,7 +107,7 @@ def test_an_llm_that_fails_falls_back_with_a_notice_in_the_panel_and_console(
     assert len(notices) == 1 and "offline splitter" in notices[0]
     assert ("no JSON" if failure == "garbage" else "cannot reach") in notices[0]
     assert "LLM gave no usable scripts" in capsys.readouterr().out
-    labels = " ".join(text for text, _ in _panel(bpy)["labels"])
+    labels = " ".join(text for text, _ in draw_panel(bpy)["labels"])
     assert "LLM gave no usable" in labels
 
 
@@ -136,7 +124,7 @@ def test_a_slow_llm_runs_off_the_main_thread_and_cancel_changes_nothing(addon, l
     time.sleep(0.5)
     assert addon.jobs.current() is job and not job.done
     assert "asking the LLM" in job.message
-    log = _panel(bpy)
+    log = draw_panel(bpy)
     assert "amd.cancel" in log["operators"] and log["progress"]
     assert bpy.ops.amd.cancel() == {"FINISHED"}
     job.wait(30)
@@ -157,9 +145,9 @@ def test_unknown_actions_get_a_notice_and_the_known_actions_one_click_away(addon
     assert all(r.similarity < 0.64 for r in rows.values())
     warning = [line for line in _notices(addon) if "database is close" in line]
     assert len(warning) == 1 and "'cartwheel'" in warning[0]
-    generate = _panel(bpy)
+    generate = draw_panel(bpy)
     assert "amd.known_actions" in generate["operators"]
-    scripts = _panel(bpy, "AMD_PT_scripts")
+    scripts = draw_panel(bpy, "AMD_PT_scripts")
     assert any(text.startswith("cartwheel → ") and "not close" in text and alert
                for text, alert in scripts["labels"])
     assert bpy.ops.amd.known_actions() == {"FINISHED"}
@@ -168,7 +156,7 @@ def test_unknown_actions_get_a_notice_and_the_known_actions_one_click_away(addon
     assert bpy.ops.amd.decompose() == {"FINISHED"}
     assert all(r.close for r in settings.references)
     assert not any("database is close" in line for line in _notices(addon))
-    assert "amd.known_actions" not in _panel(bpy)["operators"]
+    assert "amd.known_actions" not in draw_panel(bpy)["operators"]
 
 
 def test_a_bad_llm_setting_is_one_line_and_changes_nothing(addon, llm_on):
@@ -182,4 +170,4 @@ def test_a_bad_llm_setting_is_one_line_and_changes_nothing(addon, llm_on):
     assert [s.text for s in settings.scripts] == ["kept"] and not settings.use_scripts
     assert len(addon.jobs.last_notices) == 1
     assert addon.jobs.last_notices[0][0] == "ERROR"
-    assert any(alert and "LLM base URL" in text for text, alert in _panel(bpy)["labels"])
+    assert any(alert and "LLM base URL" in text for text, alert in draw_panel(bpy)["labels"])

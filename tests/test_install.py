@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from support import Recorder
+from support import draw_panel
 from test_preferences import PROBE, build_wheel, probe_cleanup  # noqa: F401 (fixture)
 
 
@@ -25,13 +25,6 @@ def snapshot(folder: Path) -> dict[str, str]:
 def user_folder(addon) -> Path:
     import bpy
     return Path(bpy.utils.extension_path_user(addon.preferences.ROOT_PACKAGE, create=True))
-
-
-def draw(bpy, panel="AMD_PT_generate"):
-    class Drawn:
-        layout = Recorder()
-    getattr(bpy.types, panel).draw(Drawn(), bpy.context)
-    return Drawn.layout.log
 
 
 def test_linux_gets_pytorchs_cpu_build_and_other_systems_pypi(addon):
@@ -71,7 +64,7 @@ def test_a_failed_install_leaves_the_user_folder_as_it_was(addon, blender, tmp_p
     assert "amd-probe-pkg==2.0" in message
     assert snapshot(user_folder(addon)) == before                 # 1.0 intact, no leftovers
     assert deps.last_result[0] == "ERROR"
-    labels = [(text, alert) for text, alert in draw(blender)["labels"]]
+    labels = [(text, alert) for text, alert in draw_panel(blender)["labels"]]
     assert any(alert and "ERROR:" in text for text, alert in labels)  # the panel shows it
 
 
@@ -100,7 +93,7 @@ def test_a_running_install_shows_progress_and_cancel_and_cancel_changes_nothing(
     job = deps.PipJob(["amd-probe-pkg==1.0"], ("--no-index", "--find-links", str(tmp_path)))
     monkeypatch.setattr(deps, "_running", job)
     assert deps.running() is job                    # pip takes a second to start
-    log = draw(blender)
+    log = draw_panel(blender)
     assert ("Needs " + PROBE, False) in log["labels"]
     assert log["progress"] and "amd.cancel_install" in log["operators"]
     assert "amd.generate" in log["operators"]       # greyed out: its poll says why

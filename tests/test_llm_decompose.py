@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import os
 import socket
-import threading
 import time
 import urllib.request
 import warnings
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 
 import pytest
+
+from support import loopback_server
 
 from runtime.decompose import clear_cache, decompose, split_actions
 from runtime.llm_decompose import (MAX_SCRIPT_CHARS, MAX_SCRIPTS, PROMPT, LLMConfig,
@@ -44,13 +45,8 @@ class _Handler(BaseHTTPRequestHandler):
 
 @pytest.fixture(scope="module")
 def server():
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Handler)
-    httpd.daemon_threads = True
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield httpd
-    httpd.shutdown()
-    httpd.server_close()
+    with loopback_server(_Handler) as httpd:
+        yield httpd
 
 
 @pytest.fixture

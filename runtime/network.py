@@ -244,8 +244,10 @@ class AMDNetwork(nn.Module):
         tokens = stem(tokens) + self._positions(tokens.shape[1], p, x_t.device)  # (B, M, D)
         return tokens + self.token_type.weight[self.TYPE_MOTION], valid
 
-    def _condition(self, t_token: torch.Tensor, text_emb: torch.Tensor, branch: int):
-        return t_token + self.tokens.text(text_emb) + self.branch.weight[branch]  # (B, D)
+    def _caption(self, t_token: torch.Tensor, text_emb: torch.Tensor, branch: int):
+        """z_tk^l (B, D), and the adaLN conditioning vector c (B, D): z_tk^l + branch."""
+        caption = self.tokens(text_emb, t_token)                               # (B, D)
+        return caption, caption + self.branch.weight[branch]
 
     def _decode(self, motion: torch.Tensor, c: torch.Tensor, frames: int,
                 valid: torch.Tensor) -> torch.Tensor:
@@ -267,8 +269,8 @@ class AMDNetwork(nn.Module):
         """G_A(x_t, c_l, t) -> x0 (B, N, F)."""
         b, n, _ = x_t.shape
         t_token = self.tokens.timestep(t)                                      # (B, D)
-        c = self._condition(t_token, text_emb, 0)                              # (B, D)
-        text = (self.tokens(text_emb, t_token) + self.token_type.weight[self.TYPE_TEXT])[:, None]
+        caption, c = self._caption(t_token, text_emb, 0)                       # (B, D) each
+        text = (caption + self.token_type.weight[self.TYPE_TEXT])[:, None]     # (B, 1, D)
         motion, motion_valid = self._motion_tokens(self.motion_in_a, x_t, mask)  # (B, M, D)
         sequence = torch.cat([text, motion], dim=1)                            # (B, 1+M, D)
         valid = torch.cat([motion_valid.new_ones(b, 1), motion_valid], dim=1)  # (B, 1+M)
@@ -285,7 +287,7 @@ class AMDNetwork(nn.Module):
         if s > self.config.max_scripts:
             raise ValueError(f"{s} scripts exceed the model's {self.config.max_scripts}")
         t_token = self.tokens.timestep(t)                                      # (B, D)
-        c = self._condition(t_token, text_emb, 1)                              # (B, D)
+        caption, c = self._caption(t_token, text_emb, 1)                       # (B, D) each
         # E_s over [z_tk^s ; F_s(m)]: decomposed-text and reference-action features.
         scripts = (self.tokens(script_emb, t_token) + self.script_index.weight[:s]
                    + self.token_type.weight[self.TYPE_SCRIPT])                 # (B, S, D)
@@ -304,7 +306,7 @@ class AMDNetwork(nn.Module):
                                       torch.cat([script_valid, ref_valid], dim=1))
         scripts, reference = encoded[:, :s], encoded[:, s:]                    # (B,S,D) (B,R',D)
         # E_l over [z_tk^l ; F_l^2(x_t)]: canonical-text and diffused-motion features.
-        text = (self.tokens(text_emb, t_token) + self.token_type.weight[self.TYPE_TEXT])[:, None]
+        text = (caption + self.token_type.weight[self.TYPE_TEXT])[:, None]     # (B, 1, D)
         motion, motion_valid = self._motion_tokens(self.motion_in_b, x_t, mask)  # (B, M, D)
         text_valid = motion_valid.new_ones(b, 1)
         encoded = self.encode_canonical(torch.cat([text, motion], dim=1), c,

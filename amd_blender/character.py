@@ -1,14 +1,14 @@
 """Create armature: the 22-joint HumanML3D armature with a simple skinned body mesh.
 
 The armature has one bone per HumanML3D joint, named after it, in the runtime's T-pose
-(``runtime.skeleton.REST_DIRECTIONS`` times the template bone lengths), so a generated motion
+(``runtime.motion.skeleton.REST_DIRECTIONS`` times the template bone lengths), so a generated motion
 plays on it without any bone mapping. The body is a low-poly mannequin: a capsule per bone,
 a box per foot, every vertex weighted 1.0 to the one bone it rides on.
 
 Conventions (used by whatever retargets a motion onto this armature):
 
 * HumanML3D is Y-up with the character facing +Z; Blender is Z-up with the character
-  facing -Y, so ``(x, y, z)_blender = (x_h, -z_h, y_h)`` (``runtime.skeleton.to_blender``).
+  facing -Y, so ``(x, y, z)_blender = (x_h, -z_h, y_h)`` (``runtime.motion.skeleton.to_blender``).
 * The armature's origin is on the floor under the pelvis. The lowest foot joint (the
   ``l_foot``/``r_foot`` toe joints, ankles level with them in the T-pose) sits
   :data:`SOLE_HEIGHT` above the floor, the thickness of the mesh's soles, so the feet
@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import bpy
 
-# numpy ships with every Blender build, and runtime.skeleton needs nothing else.
-from ..runtime.skeleton import HUMANML3D, REST_DIRECTIONS, rest_offsets, to_blender
+# numpy ships with every Blender build, and runtime.motion.skeleton needs nothing else.
+from ..runtime.motion.skeleton import HUMANML3D, REST_DIRECTIONS, rest_offsets, to_blender
 
 JOINT_BONES: tuple[str, ...] = HUMANML3D.names
 
@@ -274,7 +274,7 @@ class AMD_OT_create_armature(bpy.types.Operator):
         return True
 
     def execute(self, context) -> set[str]:
-        # Needs only numpy (runtime.skeleton), which every Blender ships: works before the
+        # Needs only numpy (runtime.motion.skeleton), which every Blender ships: works before the
         # model's dependencies are installed.
         rig = create_character(context)
         context.scene.amd.target = rig

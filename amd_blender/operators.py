@@ -108,8 +108,8 @@ def _decided(job: jobs.Job, request, model: _Model):
     """``request`` with its scripts decided (worker thread): the user's own, else the LLM's,
     else the offline splitter's. An LLM that is down, slow or answers nonsense leaves a
     notice for the panel, and the offline splitter's scripts are used."""
-    from ..runtime.decompose import decompose
-    from ..runtime.sampling import Cancelled
+    from ..runtime.text.decompose import decompose
+    from ..runtime.model.sampling import Cancelled
     if request.scripts or not request.decompose:
         return request
     for level, line in model.notices:
@@ -117,7 +117,7 @@ def _decided(job: jobs.Job, request, model: _Model):
     if model.decomposer is None:
         scripts = decompose(request.prompt)
     else:
-        from ..runtime.llm_decompose import LLMError
+        from ..runtime.text.llm_decompose import LLMError
         job.say(f"{job.label}: asking the LLM to decompose the prompt…")
         try:
             scripts = model.decomposer.request(request.prompt)
@@ -164,7 +164,7 @@ def _remember_scripts(context, result) -> None:
 
 
 def _show_references(settings, hits) -> None:
-    from ..runtime.database import vocabulary_notice
+    from ..runtime.retrieval.database import vocabulary_notice
     settings.references.clear()
     for hit in hits:
         item = settings.references.add()
@@ -341,7 +341,7 @@ class _GenerationOperator:
                 self._workspace = None
 
     def _finish(self, context, job: jobs.Job) -> set[str]:
-        from ..runtime.sampling import Cancelled
+        from ..runtime.model.sampling import Cancelled
         jobs.last_notices[:] = job.notices
         if job.cancelled or isinstance(job.error, Cancelled):
             self._say("WARNING", f"{job.label} cancelled; nothing was changed")
@@ -391,7 +391,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         start = context.scene.frame_current
 
         def work(job):
-            from ..runtime.retarget import resample, retarget
+            from ..runtime.retarget.retarget import resample, retarget
             decided = _decided(job, request, model)
             pipeline = _loader(job, model.checkpoint, model.database, None)()
             result = pipeline.generate(decided, on_step=job.step)
@@ -425,8 +425,8 @@ def _current_action(target):
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
              floor=True, path=True):
     """``message``, or a warning naming what did not land right: the written animation is
-    played back by Blender and measured (``runtime.retarget.landing_problems``)."""
-    from ..runtime.retarget import landing_problems
+    played back by Blender and measured (``runtime.retarget.retarget.landing_problems``)."""
+    from ..runtime.retarget.retarget import landing_problems
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     target = retargeted.target[:len(frames)]
     problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
@@ -440,7 +440,7 @@ def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int)
     """A new action with the retargeted keys. Rigs solved by the maths get a key on every
     bone (unmapped ones hold the reference pose), so no pose an older action left on a
     bone lingers; constraint rigs get keys on the solved bones only."""
-    from ..runtime.retarget import OBJECT
+    from ..runtime.retarget.retarget import OBJECT
     target = solve.target
     previous = _current_action(target)
     switches = rig.rigify_switches(target) if solve.kind == "Rigify rig" else {}
@@ -530,9 +530,9 @@ def _edit_range(context, target) -> tuple[int, int, int, int]:
 def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int):
     """The rig's own animation around the range as HumanML3D features, and how to put
     the model's joints back where the rig is."""
-    from ..runtime.features import extract_features, recover_joints
-    from ..runtime.retarget import complete_joints, resample
-    from ..runtime.skeleton import to_humanml3d
+    from ..runtime.motion.features import extract_features, recover_joints
+    from ..runtime.retarget.retarget import complete_joints, resample
+    from ..runtime.motion.skeleton import to_humanml3d
     margin = int(round(CONTEXT_SECONDS * solve.fps))
     window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
     model_frames = int(round((len(window) - 1) * MODEL_FPS / solve.fps)) + 1
@@ -574,7 +574,7 @@ def _mapped_ancestor(rest, name: str, among: set[str]):
 
 
 def _edit_plan(context, label: str, upper_body: bool) -> Plan:
-    from ..runtime.skeleton import LOWER_BODY_JOINTS
+    from ..runtime.motion.skeleton import LOWER_BODY_JOINTS
     request = _request(context)
     target = _target(context)
     solve = _solve_inputs(context, target, for_edit=True)
@@ -588,7 +588,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
     written = {solve.joint_bones[j] for j in written_joints}
     if not upper_body:   # a connected hips bone's path is written on the bone that carries it
-        from ..runtime.retarget import root_carrier
+        from ..runtime.retarget.retarget import root_carrier
         carrier = root_carrier(solve.rest, solve.joint_bones[0])
         written |= {carrier} if carrier >= 0 else set()
     written = sorted(written)
@@ -598,7 +598,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     eulers = rig.evaluated_eulers(context, target, written_names, first - 1)
 
     def work(job):
-        from ..runtime.retarget import fit_ground_similarity, resample, retarget
+        from ..runtime.retarget.retarget import fit_ground_similarity, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
@@ -781,7 +781,7 @@ class AMD_OT_known_actions(bpy.types.Operator):
         return True
 
     def _load(self, context) -> bool:
-        from ..runtime.database import MotionDatabase
+        from ..runtime.retrieval.database import MotionDatabase
         folder = preferences.database_path(context)
         try:
             self._actions = MotionDatabase.load(folder).known_actions()
@@ -826,7 +826,7 @@ class AMD_OT_detect_bones(bpy.types.Operator):
         rig.store_bone_map(target, detected)
         missing = rig.check_bone_map(target, detected.bones)
         level = {"WARNING"} if missing else {"INFO"}
-        from ..runtime.skeleton import HUMANML3D
+        from ..runtime.motion.skeleton import HUMANML3D
         unmapped = [j for j in HUMANML3D.names if j not in detected.bones]
         self.report(level, f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
                     "joints mapped" + ("; " + "; ".join(missing) if missing else "")

@@ -192,14 +192,14 @@ def database_path(context) -> Path | None:
 
 
 def llm_decomposer(context):
-    """A ``runtime.llm_decompose.LLMDecomposer`` when the LLM is switched on, else None.
+    """A ``runtime.text.llm_decompose.LLMDecomposer`` when the LLM is switched on, else None.
 
     Raises ValueError naming the preference when the endpoint is switched on but unusable."""
     import urllib.parse
     prefs = addon_preferences(context)
     if not prefs.use_llm:
         return None
-    from ..runtime.llm_decompose import LLMConfig, LLMDecomposer
+    from ..runtime.text.llm_decompose import LLMConfig, LLMDecomposer
     url = prefs.llm_base_url.strip()
     parts = urllib.parse.urlsplit(url)
     if parts.scheme not in ("http", "https") or not parts.netloc:

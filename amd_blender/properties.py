@@ -27,7 +27,7 @@ class AMD_PG_reference(bpy.types.PropertyGroup):
                                         description="Cosine similarity of the script and the row")
     close: bpy.props.BoolProperty(name="Close Match", default=True,
                                   description="The database holds this action (cosine at "
-                                  "least runtime.database.CLOSE_MATCH); otherwise the reference "
+                                  "least runtime.retrieval.database.CLOSE_MATCH); otherwise the reference "
                                   "is merely the least unlike motion")
 
 
@@ -115,9 +115,9 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
 
 def generation_request(context):
     """The scene's settings as a ``runtime.pipeline.GenerationRequest``."""
-    from ..runtime.foot_cleanup import FootCleanupConfig
+    from ..runtime.motion.foot_cleanup import FootCleanupConfig
     from ..runtime.pipeline import GenerationRequest
-    from ..runtime.sampling import SamplingConfig
+    from ..runtime.model.sampling import SamplingConfig
     settings = context.scene.amd
     sampling = SamplingConfig(lam=settings.lam, guidance=settings.guidance,
                               steps=settings.steps, seed=settings.seed)

@@ -1,7 +1,7 @@
 """The target armature as the runtime sees it: rest pose, bone map, evaluated joints, keys.
 
 Reading and writing Blender data happens only here and in the operators; the maths is
-``runtime.retarget``. Two ways to turn the retargeted world orientations into channels:
+``runtime.retarget.retarget``. Two ways to turn the retargeted world orientations into channels:
 
 * analytic (rigs whose bones have no constraints above the mapped ones: the add-on's
   armature, Rigify's metarig, Mixamo, most game rigs): Blender's pose rule in numpy;
@@ -32,11 +32,11 @@ def hierarchy_order(armature: bpy.types.Armature) -> list[bpy.types.Bone]:
 
 
 def rig_rest(obj: bpy.types.Object, reference_frame: int | None = None, scene=None):
-    """``runtime.retarget.RigRest`` of an armature object (armature space).
+    """``runtime.retarget.retarget.RigRest`` of an armature object (armature space).
 
     ``reference_frame``: retarget from the pose the rig has at that scene frame (an
     imported T-pose or the first frame of a take) instead of its rest pose."""
-    from ..runtime.retarget import RigRest
+    from ..runtime.retarget.retarget import RigRest
     bones = hierarchy_order(obj.data)
     index = {b.name: i for i, b in enumerate(bones)}
     heads = np.array([b.head_local for b in bones], np.float64).reshape(-1, 3)
@@ -74,7 +74,7 @@ def sole_clearance(obj, rest, joint_bones: dict[int, int], reference_frame=None,
     deforms, in its reference pose (0 without such a mesh). HumanML3D's floor is at its
     lowest joint; a character's mesh reaches lower (the add-on's mannequin has 3 cm soles),
     so that joint lands this much above the floor and the mesh stands on it."""
-    from ..runtime.retarget import FOOT_JOINTS
+    from ..runtime.retarget.retarget import FOOT_JOINTS
     feet = [rest.names[joint_bones[j]] for j in FOOT_JOINTS if j in joint_bones]
     if not feet:
         return 0.0
@@ -119,7 +119,7 @@ def sole_clearance(obj, rest, joint_bones: dict[int, int], reference_frame=None,
 # --------------------------------------------------------------------------- bone map
 def detect(obj: bpy.types.Object):
     """The bone map guessed from names, hierarchy and where the bones sit (rest heads)."""
-    from ..runtime.rig_map import detect_bone_map
+    from ..runtime.retarget.rig_map import detect_bone_map
     return detect_bone_map([(b.name, b.parent.name if b.parent else None)
                             for b in obj.data.bones],
                            heads={b.name: tuple(b.head_local) for b in obj.data.bones})
@@ -127,7 +127,7 @@ def detect(obj: bpy.types.Object):
 
 def store_bone_map(obj: bpy.types.Object, bone_map) -> None:
     """Write a detected map into the object's editable list (``Object.amd``)."""
-    from ..runtime.skeleton import HUMANML3D
+    from ..runtime.motion.skeleton import HUMANML3D
     items = obj.amd.bone_map
     items.clear()
     for joint in HUMANML3D.names:
@@ -152,7 +152,7 @@ def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
     """Problems with a map, in words (empty list: usable)."""
     from collections import Counter
 
-    from ..runtime.skeleton import HUMANML3D, missing_joints
+    from ..runtime.motion.skeleton import HUMANML3D, missing_joints
     problems = []
     missing = missing_joints({HUMANML3D.index(j): b for j, b in mapping.items() if b})
     if missing:
@@ -167,7 +167,7 @@ def check_bone_map(obj: bpy.types.Object, mapping: dict[str, str]) -> list[str]:
 
 
 def joint_indices(rest, mapping: dict[str, str]) -> dict[int, int]:
-    from ..runtime.skeleton import HUMANML3D
+    from ..runtime.motion.skeleton import HUMANML3D
     return {HUMANML3D.names.index(j): rest.index(b) for j, b in mapping.items()
             if b in rest.names}
 
@@ -185,7 +185,7 @@ def needs_evaluation(obj: bpy.types.Object, bone_names) -> bool:
 
 def rigify_switches(obj: bpy.types.Object) -> dict[str, float]:
     """The IK/FK switch values of a Rigify rig's limbs (empty for other rigs)."""
-    from ..runtime.rig_map import RIGIFY_FK_SWITCHES
+    from ..runtime.retarget.rig_map import RIGIFY_FK_SWITCHES
     return {n: obj.pose.bones[n]["IK_FK"] for n in RIGIFY_FK_SWITCHES
             if n in obj.pose.bones and "IK_FK" in obj.pose.bones[n].keys()}
 
@@ -233,7 +233,7 @@ def evaluated_pose(context, obj, bone_names: list[str], frames, *, world: bool =
 
 def landed_joints(context, obj, rest, joint_bones: dict[int, int], frames) -> np.ndarray:
     """World heads (F, 22, 3) of the mapped joints' bones as Blender plays them (NaN for
-    unmapped joints): what ``runtime.retarget.landing_problems`` checks."""
+    unmapped joints): what ``runtime.retarget.retarget.landing_problems`` checks."""
     joints = sorted(joint_bones)
     heads = evaluated_heads(context, obj, [rest.names[joint_bones[j]] for j in joints], frames,
                             world=True)
@@ -291,7 +291,7 @@ def evaluated_channels(context, obj, rest, result, bones: list[int],
     import torch  # here, not at the top: the add-on enables before torch is installed
     from mathutils import Matrix
 
-    from ..runtime.quaternion import qfix
+    from ..runtime.motion.quaternion import qfix
     depth = {}
     for b in bones:
         d, p = 0, rest.parents[b]

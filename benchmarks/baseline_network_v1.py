@@ -1,6 +1,6 @@
 """The session-1 AMD denoiser, kept only as the baseline of ``training_speed.py``.
 
-The runtime no longer reads its checkpoints (format 1); ``runtime/network.py`` replaced it.
+The runtime no longer reads its checkpoints (format 1); ``runtime/model/network.py`` replaced it.
 One frame per token, the timestep as one token, per-frame output.
 
 Shapes follow the project's convention: motion ``x_t (B, N, F)`` normalised features,

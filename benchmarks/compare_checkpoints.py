@@ -10,7 +10,7 @@ acceleration and jerk as ratios to the real motions of the same texts (mean ± 9
 over the repeats), then the x0 reconstruction error per noise level on the same held-out
 test motions, and the pelvis travel speed per prompt; writes ``trajectories.png`` (joint
 heights over time for the fixed prompts, both checkpoints beside the real take) and
-``comparison.json`` into ``--out``. Everything goes through ``runtime.evaluation``'s code
+``comparison.json`` into ``--out``. Everything goes through ``runtime.evaluation.report``'s code
 path, so a shipped model is replaced only when the new one is measured better.
 """
 from __future__ import annotations
@@ -24,11 +24,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.defaults import DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
-from runtime.evaluation import (Evaluation, EvaluationConfig, trajectory_sampling,  # noqa: E402
+from runtime.evaluation.report import (Evaluation, EvaluationConfig, trajectory_sampling,  # noqa: E402
                                 x0_table)
-from runtime.evaluator import load_evaluator  # noqa: E402
+from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
 from runtime.pipeline import AMDPipeline  # noqa: E402
-from runtime.trajectories import (generate_rows, nearest_real_takes,  # noqa: E402
+from runtime.evaluation.trajectories import (generate_rows, nearest_real_takes,  # noqa: E402
                                   plot_trajectories, speed_table, travel_speeds)
 
 KEYS = ("r_precision_top1", "r_precision_top3", "fid", "mm_dist", "diversity",

@@ -15,7 +15,7 @@ metrics``), the largest bone-length change, the feet's mean acceleration and the
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
-included (``runtime.evaluation``, quick mode, these steps).
+included (``runtime.evaluation.report``, quick mode, these steps).
 """
 from __future__ import annotations
 
@@ -30,9 +30,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from runtime import metrics  # noqa: E402
-from runtime.features import recover_joints  # noqa: E402
-from runtime.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.evaluation import metrics  # noqa: E402
+from runtime.motion.features import recover_joints  # noqa: E402
+from runtime.motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
 
 PROMPTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward",
            "a person walks backward", "a person turns around and walks away",
@@ -86,7 +86,7 @@ def generated(prompts: list[tuple[str, float]], steps: int) -> list[np.ndarray]:
     """(prompt, seconds) pairs through the shipped model, 32 at a time, clean-up off."""
     from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
     from runtime.pipeline import AMDPipeline, GenerationRequest
-    from runtime.sampling import SamplingConfig
+    from runtime.model.sampling import SamplingConfig
     pipeline = AMDPipeline.from_paths(DEFAULT_CHECKPOINT, DEFAULT_DATABASE)
     requests = [GenerationRequest(prompt, seconds=seconds, foot_cleanup=None,
                                   sampling=SamplingConfig(steps=steps, seed=0))
@@ -97,7 +97,7 @@ def generated(prompts: list[tuple[str, float]], steps: int) -> list[np.ndarray]:
 
 def test_captions(count: int) -> list[tuple[str, float]]:
     """The first caption of ``count`` test-split motions at the motion's own length."""
-    from runtime.dataset import MotionDataset
+    from runtime.data.dataset import MotionDataset
     dataset = ROOT / "build" / "dataset"
     if count <= 0 or not (dataset / "test.txt").is_file():
         return []
@@ -152,8 +152,8 @@ def main() -> None:
 
 def with_fid(args) -> None:
     from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
-    from runtime.evaluation import Evaluation, EvaluationConfig, physical_table
-    from runtime.evaluator import load_evaluator
+    from runtime.evaluation.report import Evaluation, EvaluationConfig, physical_table
+    from runtime.evaluation.evaluator import load_evaluator
     from runtime.pipeline import AMDPipeline
     config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=args.steps)
     run = Evaluation(AMDPipeline.from_paths(DEFAULT_CHECKPOINT, DEFAULT_DATABASE),

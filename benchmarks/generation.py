@@ -17,12 +17,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from runtime.checkpoint import Checkpoint  # noqa: E402
-from runtime.features import Normalizer  # noqa: E402
-from runtime.network import AMDConfig, AMDNetwork  # noqa: E402
+from runtime.model.checkpoint import Checkpoint  # noqa: E402
+from runtime.motion.features import Normalizer  # noqa: E402
+from runtime.model.network import AMDConfig, AMDNetwork  # noqa: E402
 from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
-from runtime.sampling import SamplingConfig  # noqa: E402
-from runtime.schedule import DiffusionSchedule  # noqa: E402
+from runtime.model.sampling import SamplingConfig  # noqa: E402
+from runtime.model.schedule import DiffusionSchedule  # noqa: E402
 
 SIZES = {
     "small (latent 128, 4 fusion layers)": AMDConfig(latent_dim=128, ff_dim=512, fusion_layers=4,
@@ -40,7 +40,7 @@ def main() -> None:
     args = parser.parse_args()
     database = None
     if args.database:
-        from runtime.database import MotionDatabase
+        from runtime.retrieval.database import MotionDatabase
         database = MotionDatabase.load(args.database)
     normalizer = Normalizer(np.zeros(263, np.float32), np.ones(263, np.float32))
     request = GenerationRequest("a person walks forward, then waves with the right hand",

@@ -25,11 +25,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import baseline_network_v1 as network_v1  # noqa: E402
-from runtime import network  # noqa: E402
-from runtime.dataset import MotionDataset  # noqa: E402
-from runtime.losses import LossWeights, diffusion_losses  # noqa: E402
-from runtime.schedule import DiffusionSchedule  # noqa: E402
-from runtime.training import Batches  # noqa: E402
+from runtime.model import network  # noqa: E402
+from runtime.data.dataset import MotionDataset  # noqa: E402
+from runtime.model.losses import LossWeights, diffusion_losses  # noqa: E402
+from runtime.model.schedule import DiffusionSchedule  # noqa: E402
+from runtime.model.training import Batches  # noqa: E402
 
 VARIANTS = {
     "session 1 (latent 128, 4+2+2 layers, 1 frame/token)": lambda: network_v1.AMDNetwork(

@@ -3,7 +3,7 @@
 Scripts as the decomposer writes them, in two lists: actions the shipped database holds,
 phrased as a user would (not its own wording), and actions it has no motion for. Prints the
 top-1 cosine of each against the database and the gap between the lists; the threshold in
-``runtime.database.CLOSE_MATCH`` sits in that gap.
+``runtime.retrieval.database.CLOSE_MATCH`` sits in that gap.
 
     python benchmarks/vocabulary.py [--db assets/default_database]
 """
@@ -44,7 +44,7 @@ def top_cosines(db, scripts) -> list[tuple[float, str, str]]:
 
 
 def main(argv=None) -> int:
-    from runtime.database import CLOSE_MATCH, MotionDatabase
+    from runtime.retrieval.database import CLOSE_MATCH, MotionDatabase
     from runtime.defaults import DEFAULT_DATABASE
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--db", default=str(DEFAULT_DATABASE))

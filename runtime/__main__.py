@@ -25,7 +25,7 @@ SHIPPED_DATABASE = defaults.DEFAULT_DATABASE
 
 
 def _build_dataset(args) -> int:
-    from .dataset_build import BuildConfig, build_dataset, format_stats
+    from .data.build import BuildConfig, build_dataset, format_stats
     config = BuildConfig(shared_data=Path(args.data), out_dir=Path(args.out), seed=args.seed,
                          limit_per_source=args.limit, workers=args.workers)
     stats = build_dataset(config, progress=not args.quiet)
@@ -35,7 +35,7 @@ def _build_dataset(args) -> int:
 
 
 def _build_db(args) -> int:
-    from .database import main as database_main
+    from .retrieval.database import main as database_main
     return database_main(["build", "--dataset", args.dataset, "--out", args.out]
                          + (["--quiet"] if args.quiet else []))
 
@@ -46,7 +46,7 @@ def _llm_backend(args):
     if not getattr(args, "llm_url", None):
         return None
     import os
-    from .llm_decompose import LLMConfig, LLMDecomposer
+    from .text.llm_decompose import LLMConfig, LLMDecomposer
     return LLMDecomposer(LLMConfig(base_url=args.llm_url, model=args.llm_model,
                                    api_key=os.environ.get("AMD_LLM_API_KEY") or None))
 
@@ -58,7 +58,7 @@ def _llm_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _decompose(args) -> int:
-    from .decompose import decompose
+    from .text.decompose import decompose
     scripts = decompose(_prompt(args), backend=_llm_backend(args))
     for i, script in enumerate(scripts, 1):
         print(f"{i}. {script}")
@@ -66,13 +66,13 @@ def _decompose(args) -> int:
 
 
 def _benchmark(args) -> int:
-    from .decompose_benchmark import main as benchmark_main
+    from .evaluation.decompose_benchmark import main as benchmark_main
     return benchmark_main(["--tsv", args.tsv] if args.tsv else [])
 
 
 def _train(args) -> int:
-    from .network import AMDConfig
-    from .training import TrainConfig, database_references, train
+    from .model.network import AMDConfig
+    from .model.training import TrainConfig, database_references, train
     model = AMDConfig(latent_dim=args.latent, ff_dim=4 * args.latent, fusion_layers=args.layers,
                       encoder_layers=args.encoder_layers, frames_per_token=args.frames_per_token)
     config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
@@ -83,7 +83,7 @@ def _train(args) -> int:
                          init_from=args.init)
     references = None
     if args.database:
-        from .database import MotionDatabase
+        from .retrieval.database import MotionDatabase
         references = database_references(MotionDatabase.load(args.database))
     result = train(config, references, progress=not args.quiet, resume=not args.fresh)
     if result.losses:
@@ -125,14 +125,14 @@ def _pipeline(args):
     backend = _llm_backend(args)
     decomposer = None
     if backend is not None:
-        from .decompose import decompose
+        from .text.decompose import decompose
         decomposer = lambda text: decompose(text, backend=backend)  # noqa: E731
     return AMDPipeline.from_paths(checkpoint, database, decomposer)
 
 
 def _request(args, prompt: str):
     from .pipeline import GenerationRequest
-    from .sampling import SamplingConfig
+    from .model.sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
     request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
@@ -144,15 +144,15 @@ def _request(args, prompt: str):
 
 def _write_outputs(result, out: Path, prompt: str, args) -> None:
     import numpy as np
-    from .motion_bvh import write_motion_bvh
-    from .preview import write_preview
+    from .motion.motion_bvh import write_motion_bvh
+    from .motion.preview import write_preview
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "features.npy", result.features)
     np.save(out / "joints.npy", result.joints)
     write_motion_bvh(out / "motion.bvh", result.joints)
     if not args.no_preview:
         write_preview(out / "preview.gif", result.joints, prompt)
-    from .database import vocabulary_notice
+    from .retrieval.database import vocabulary_notice
     notice = vocabulary_notice(result.references)
     if notice:
         notice += "; `python -m runtime vocabulary` lists the actions it knows"
@@ -196,8 +196,8 @@ def _shown_database(args) -> str | None:
 
 
 def _export_model(args) -> int:
-    from .checkpoint import export_checkpoint
-    from .learning_curve import plot_learning_curves
+    from .model.checkpoint import export_checkpoint
+    from .model.learning_curve import plot_learning_curves
     export_checkpoint(args.checkpoint, args.out)
     print(f"float16 checkpoint in {args.out}")
     if (Path(args.out) / "loss.csv").is_file():
@@ -206,7 +206,7 @@ def _export_model(args) -> int:
 
 
 def _vocabulary(args) -> int:
-    from .database import MotionDatabase
+    from .retrieval.database import MotionDatabase
     database = Path(args.database)
     if not (database / "database.json").is_file():
         raise FileNotFoundError(f"no retrieval database at {database}")
@@ -263,12 +263,12 @@ def _edit_command(args, upper_body: bool) -> int:
 
 
 def _evaluate(args) -> int:
-    from .evaluation import EvaluationConfig, evaluate
-    from .evaluator import load_evaluator
+    from .evaluation.report import EvaluationConfig, evaluate
+    from .evaluation.evaluator import load_evaluator
     evaluator_dir = Path(args.evaluator)
     if not (evaluator_dir / "config.json").is_file():
         raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
-                                "`python -m runtime.evaluator train`)")
+                                "`python -m runtime.evaluation.evaluator train`)")
     pipeline = _pipeline(args)
     config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
         seed=args.seed, lam=args.lam, guidance=args.guidance)
@@ -283,7 +283,7 @@ def _evaluate(args) -> int:
 
 def _bench(args) -> int:
     from dataclasses import fields
-    from .bench import BenchConfig, format_bench, run_bench
+    from .evaluation.bench import BenchConfig, format_bench, run_bench
     given = {f.name: getattr(args, f.name) for f in fields(BenchConfig)
              if getattr(args, f.name, None) is not None}   # unset options keep the defaults
     if args.no_database:
@@ -315,7 +315,7 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-preview", action="store_true")
     parser.add_argument("--no-foot-cleanup", action="store_true",
                         help="keep the model's feet as sampled (default: plant them during "
-                        "contacts, runtime.foot_cleanup)")
+                        "contacts, runtime.motion.foot_cleanup)")
     _llm_arguments(parser)
 
 

@@ -17,13 +17,13 @@ from typing import Callable
 import numpy as np
 import torch
 
-from .checkpoint import Checkpoint, load_checkpoint
-from .editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
-from .features import FeatureLayout, recover_joints
-from .foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
-from .guidance import Conditioning
-from .sampling import SampleTrace, SamplingConfig, sample
-from .text_encoder import shared_encoder
+from .model.checkpoint import Checkpoint, load_checkpoint
+from .model.editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
+from .motion.features import FeatureLayout, recover_joints
+from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
+from .model.guidance import Conditioning
+from .model.sampling import SampleTrace, SamplingConfig, sample
+from .text.text_encoder import shared_encoder
 
 FPS = 20
 MAX_PROMPT_CHARS = 2000
@@ -39,7 +39,7 @@ class GenerationRequest:
     scripts: tuple[str, ...] | None = None   # the user's own scripts instead of decomposing
     decompose: bool = True                   # False: NTD, the prompt is its own single script
     references: bool = True                  # False: NTDS, no reference motions
-    # Planted feet after sampling (runtime.foot_cleanup); None leaves the model's joints.
+    # Planted feet after sampling (runtime.motion.foot_cleanup); None leaves the model's joints.
     foot_cleanup: FootCleanupConfig | None = FootCleanupConfig()
 
     def validate(self) -> None:
@@ -104,7 +104,7 @@ class AMDPipeline:
     @classmethod
     def from_paths(cls, checkpoint: str | Path, database: str | Path | None = None,
                    decomposer=None) -> "AMDPipeline":
-        from .database import MotionDatabase
+        from .retrieval.database import MotionDatabase
         db = MotionDatabase.load(database) if database else None
         return cls(load_checkpoint(checkpoint), db, decomposer)
 
@@ -116,7 +116,7 @@ class AMDPipeline:
             return [request.prompt.strip()]
         if self.decomposer is not None:
             return list(self.decomposer(request.prompt))
-        from .decompose import decompose
+        from .text.decompose import decompose
         return decompose(request.prompt)
 
     def _conditioning(self, caption: str, scripts: list[str], frames: int,

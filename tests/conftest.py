@@ -33,7 +33,7 @@ def extracted_sources(tmp_path_factory):
     """../shared's mocap archives unpacked once per session into the build cache."""
     if not (SHARED / "data").is_dir():
         pytest.skip(f"needs the shared data folder at {SHARED}")
-    from runtime.sources import extract_archives
+    from runtime.data.sources import extract_archives
     return extract_archives(SHARED / "data")
 
 

@@ -109,7 +109,7 @@ def untrained_network(config, seed: int = 0):
     so an untrained model answers 0 whatever it is given. Tests that check what reaches a
     branch, or that sampling moves, fill those zeros with small random weights."""
     import torch
-    from runtime.network import AMDNetwork
+    from runtime.model.network import AMDNetwork
     torch.manual_seed(seed)
     model = AMDNetwork(config)
     with torch.no_grad():

@@ -9,14 +9,14 @@ import pytest
 import torch
 
 from runtime.__main__ import main
-from runtime.bench import PARTS, BenchConfig, _PartTimer, _timed_parts, format_bench, run_bench
-from runtime.checkpoint import load_checkpoint, save_checkpoint
-from runtime.database import build_database
+from runtime.evaluation.bench import PARTS, BenchConfig, _PartTimer, _timed_parts, format_bench, run_bench
+from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+from runtime.retrieval.database import build_database
 from support import untrained_network
-from runtime.network import AMDConfig, AMDNetwork
+from runtime.model.network import AMDConfig, AMDNetwork
 from runtime.pipeline import AMDPipeline
-from runtime.schedule import ScheduleConfig
-from runtime.text_encoder import shared_encoder
+from runtime.model.schedule import ScheduleConfig
+from runtime.text.text_encoder import shared_encoder
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 
 
@@ -80,7 +80,7 @@ def test_the_timed_parts_are_put_back_and_exclusive(bench_world):
     assert "encode" not in vars(encoder) and "scripts_for" not in vars(pipeline)
     assert "reference_motion" not in vars(pipeline.database)
     import runtime.pipeline as pipeline_module
-    from runtime.sampling import sample
+    from runtime.model.sampling import sample
     assert pipeline_module.sample is sample
     assert 0.05 <= timer.seconds["decomposition"] < 0.1 <= (timer.seconds["decomposition"]
                                                             + timer.seconds["sampling"])

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from runtime.bvh import BvhError, parse_bvh, read_bvh, write_bvh
+from runtime.motion.bvh import BvhError, parse_bvh, read_bvh, write_bvh
 
 # Two joints with six channels each (like Bandai-Namco's rig) and mixed Euler orders.
 SIX_CHANNELS = """HIERARCHY

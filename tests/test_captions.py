@@ -3,7 +3,7 @@ import re
 
 import pytest
 
-from runtime.captions import (BANDAI_CONTENTS, BANDAI_STYLES, SCRIPT_SEPARATOR, Caption,
+from runtime.data.captions import (BANDAI_CONTENTS, BANDAI_STYLES, SCRIPT_SEPARATOR, Caption,
                               bandai_captions, bandai_scripts, cmu_captions, cmu_scripts,
                               composite_caption, lexicon_gaps, mirror_caption, parse_bandai_name,
                               tokenize)

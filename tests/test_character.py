@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from runtime.pose import rest_offsets
-from runtime.skeleton import HUMANML3D
+from runtime.motion.pose import rest_offsets
+from runtime.motion.skeleton import HUMANML3D
 
 LEFT_ARM = ("l_shoulder", "l_elbow", "l_wrist")
 LEGS = ("l_hip", "l_knee", "l_ankle", "l_foot", "r_hip", "r_knee", "r_ankle", "r_foot")

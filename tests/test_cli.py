@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from runtime.__main__ import main
-from runtime.checkpoint import save_checkpoint
-from runtime.features import Normalizer
-from runtime.network import AMDConfig, AMDNetwork
-from runtime.schedule import ScheduleConfig
+from runtime.model.checkpoint import save_checkpoint
+from runtime.motion.features import Normalizer
+from runtime.model.network import AMDConfig, AMDNetwork
+from runtime.model.schedule import ScheduleConfig
 from support import ROOT, untrained_network
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
@@ -105,7 +105,7 @@ def test_no_traceback_from_a_real_process(tmp_path):
 
 
 def test_foot_cleanup_is_on_by_default_and_can_be_skipped(checkpoint, tmp_path, capsys):
-    from runtime.features import recover_joints
+    from runtime.motion.features import recover_joints
     on, off = tmp_path / "on", tmp_path / "off"
     assert main(["generate", "walk", "--seconds", "2", "--no-preview", *_args(checkpoint, on)]) == 0
     assert "feet planted:" in capsys.readouterr().out
@@ -196,7 +196,7 @@ def test_vocabulary_lists_the_shipped_actions(capsys):
 def test_export_model_ships_half_precision_weights_with_the_learning_curve(checkpoint, tmp_path,
                                                                            capsys):
     import shutil
-    from runtime.checkpoint import load_checkpoint
+    from runtime.model.checkpoint import load_checkpoint
     run = tmp_path / "run"
     shutil.copytree(checkpoint, run / "model")
     (run / "loss.csv").write_text("step,total,x0,joints,velocity,foot_contact,seconds,"

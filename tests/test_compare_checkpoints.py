@@ -6,9 +6,9 @@ import json
 import pytest
 import torch
 
-from runtime.checkpoint import load_checkpoint, save_checkpoint
-from runtime.network import AMDConfig, AMDNetwork
-from runtime.schedule import ScheduleConfig
+from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+from runtime.model.network import AMDConfig, AMDNetwork
+from runtime.model.schedule import ScheduleConfig
 from support import ROOT, untrained_network
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 

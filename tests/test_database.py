@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
-from runtime.database import (FORMAT_VERSION, META_FILE, TENSORS_FILE, MotionDatabase,
+from runtime.retrieval.database import (FORMAT_VERSION, META_FILE, TENSORS_FILE, MotionDatabase,
                               build_database, fit_window, main)
 
 DIM = 263

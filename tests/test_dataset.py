@@ -6,10 +6,10 @@ import random
 import numpy as np
 import pytest
 
-from runtime.dataset import MotionDataset, parse_text_line, read_texts
-from runtime.dataset_build import BuildConfig, assign_splits, build_dataset, format_stats
-from runtime.features import recover_joints
-from runtime.sources import Take
+from runtime.data.dataset import MotionDataset, parse_text_line, read_texts
+from runtime.data.build import BuildConfig, assign_splits, build_dataset, format_stats
+from runtime.motion.features import recover_joints
+from runtime.data.sources import Take
 from support import SHARED
 from conftest import requires_shared
 
@@ -119,7 +119,7 @@ def test_loader_reads_the_build(small_build):
 
 
 def test_complex_threshold_is_the_top_quartile():
-    from runtime.dataset_build import complex_threshold
+    from runtime.data.build import complex_threshold
     counts = [2] * 219 + [3] * 312 + [4] * 114 + [5] * 39 + [6] * 3
     assert complex_threshold(counts) == 4          # 156 of 687 reach 4 scripts
     assert complex_threshold([2, 2, 2]) == 3        # never below three scripts

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.decompose import (OFFLINE, SIMULTANEOUS, base_form, clean_script, clear_cache,
+from runtime.text.decompose import (OFFLINE, SIMULTANEOUS, base_form, clean_script, clear_cache,
                                decompose, decompose_many, split_actions)
 
 

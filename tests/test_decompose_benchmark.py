@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.decompose_benchmark import (format_benchmark, load_examples, main,
+from runtime.evaluation.decompose_benchmark import (format_benchmark, load_examples, main,
                                          match_scripts, normalise_script, run_benchmark, score)
 from support import SHARED
 

@@ -52,7 +52,7 @@ def server():
 @pytest.fixture
 def llm_on(addon, server):
     import bpy
-    from runtime.decompose import clear_cache
+    from runtime.text.decompose import clear_cache
     prefs = addon.preferences.addon_preferences(bpy.context)
     prefs.use_llm, prefs.llm_model = True, "tiny"
     prefs.llm_base_url = f"http://127.0.0.1:{server.server_port}/v1"
@@ -129,7 +129,7 @@ def test_a_slow_llm_runs_off_the_main_thread_and_cancel_changes_nothing(addon, l
     assert bpy.ops.amd.cancel() == {"FINISHED"}
     job.wait(30)
     import importlib
-    sampling = importlib.import_module(addon.__name__.rpartition(".")[0] + ".runtime.sampling")
+    sampling = importlib.import_module(addon.__name__.rpartition(".")[0] + ".runtime.model.sampling")
     assert isinstance(job.error, sampling.Cancelled)         # the add-on's own runtime
     assert [s.text for s in settings.scripts] == ["the animator's own script"]
 

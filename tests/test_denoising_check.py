@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.checkpoint import load_checkpoint
-from runtime.database import build_database
-from runtime.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
+from runtime.model.checkpoint import load_checkpoint
+from runtime.retrieval.database import build_database
+from runtime.model.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
 from runtime.pipeline import AMDPipeline
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 

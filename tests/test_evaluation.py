@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.checkpoint import load_checkpoint, save_checkpoint
-from runtime.evaluation import EvaluationConfig, evaluate
-from runtime.evaluator import Evaluator, EvaluatorConfig, EvaluatorNetworks
-from runtime.features import Normalizer, extract_features
+from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+from runtime.evaluation.report import EvaluationConfig, evaluate
+from runtime.evaluation.evaluator import Evaluator, EvaluatorConfig, EvaluatorNetworks
+from runtime.motion.features import Normalizer, extract_features
 from support import untrained_network
-from runtime.network import AMDConfig, AMDNetwork
+from runtime.model.network import AMDConfig, AMDNetwork
 from runtime.pipeline import AMDPipeline
-from runtime.schedule import ScheduleConfig
-from runtime.word_vectors import MiniLMWordVectors
+from runtime.model.schedule import ScheduleConfig
+from runtime.evaluation.word_vectors import MiniLMWordVectors
 
 CAPTIONS = ["a person walks forward.#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0",
             "someone waves the left hand.#someone/PRON wave/VERB the/DET left/ADJ hand/NOUN#0.0#0.0",

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.evaluator import (EvaluatorConfig, EvaluatorNetworks, MotionEncoderBiGRUCo,
+from runtime.evaluation.evaluator import (EvaluatorConfig, EvaluatorNetworks, MotionEncoderBiGRUCo,
                                MovementConvEncoder, TextEncoderBiGRUCo, contrastive_loss,
                                format_sanity, load_evaluator, load_official_evaluator, main,
                                sanity_check, train_evaluator)
-from runtime.features import Normalizer
-from runtime.word_vectors import (POS_INDEX, GloveVectors, MiniLMWordVectors,
+from runtime.motion.features import Normalizer
+from runtime.evaluation.word_vectors import (POS_INDEX, GloveVectors, MiniLMWordVectors,
                                   load_plain_pickle)
 
 TINY = EvaluatorConfig(text_hidden=32, movement_hidden=32, movement_latent=32,
@@ -347,7 +347,7 @@ def test_trained_evaluator_separates_matched_from_mismatched(trained, synthetic_
     distance = np.linalg.norm(texts[:, None] - emb[None], axis=-1)        # (N, N)
     same = np.array([[classes[a] == classes[b] for b in ids] for a in ids])
     assert distance[same].mean() < 0.5 * distance[~same].mean()
-    from runtime import metrics
+    from runtime.evaluation import metrics
     top = metrics.r_precision(texts, emb, batch_size=4, top_k=3)
     assert top[0] > 0.8                                                  # chance: 0.25
 

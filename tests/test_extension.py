@@ -25,7 +25,7 @@ def test_manifest_validates():
 def test_zip_holds_the_extension_and_nothing_else(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert "amd_blender/__init__.py" in names and "runtime/features.py" in names
+    assert "amd_blender/__init__.py" in names and "runtime/motion/features.py" in names
     for excluded in ("tests/", "scripts/", ".ci/", ".venv/", "build/", "requirements.lock",
                      "benchmarks/", "assets/evaluator/"):
         assert not any(n.startswith(excluded) for n in names), excluded

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.features import (HUMANML3D_LAYOUT, FeatureLayout, Normalizer, extract_features,
+from runtime.motion.features import (HUMANML3D_LAYOUT, FeatureLayout, Normalizer, extract_features,
                               recover_joints, recover_rot6d_rotations, _inverse_kinematics)
-from runtime.skeleton import HUMANML3D, mirror_joints
+from runtime.motion.skeleton import HUMANML3D, mirror_joints
 from support import REFERENCE
 
 
@@ -78,7 +78,7 @@ def test_rot6d_decoding_inverts_extraction(reference):
     decoded = recover_rot6d_rotations(features)[:, 1:]
     # Reproduce the quaternions extraction encoded (same preprocessing) and compare as
     # rotations (q and -q are the same rotation).
-    from runtime.features import uniform_skeleton
+    from runtime.motion.features import uniform_skeleton
     expected = _inverse_kinematics(_preprocessed(joints), HUMANML3D)[:-1, 1:]
     dots = np.abs(np.sum(decoded * expected, axis=-1))
     assert dots.min() > 1 - 1e-5
@@ -120,8 +120,8 @@ def test_fit_uses_one_std_per_group_like_humanml3d(reference):
 
 def _preprocessed(joints):
     """What extract_features does before IK (uniform skeleton, floor, origin, facing)."""
-    from runtime.features import uniform_skeleton, _forward_direction, _t
-    from runtime.quaternion import qbetween, qrot
+    from runtime.motion.features import uniform_skeleton, _forward_direction, _t
+    from runtime.motion.quaternion import qbetween, qrot
     p = uniform_skeleton(np.asarray(joints, np.float64))
     p[..., 1] -= p.min(axis=(0, 1))[1]
     p -= p[0, 0] * np.array([1.0, 0.0, 1.0])
@@ -131,7 +131,7 @@ def _preprocessed(joints):
 
 def _reference_like(rng):
     """A walking-ish synthetic motion on the template skeleton (no ../shared needed)."""
-    from runtime.pose import forward_kinematics, rest_offsets
+    from runtime.motion.pose import forward_kinematics, rest_offsets
     frames = 40
     local = np.zeros((frames, 22, 4))
     local[..., 0] = 1.0

@@ -3,13 +3,13 @@ clip (rigid bones, HumanML3D's own contact channels)."""
 import numpy as np
 import pytest
 
-from runtime import metrics
-from runtime.features import extract_features, recover_joints
-from runtime.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
+from runtime.evaluation import metrics
+from runtime.motion.features import extract_features, recover_joints
+from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
                                   clean_motion, contact_runs, detect_contacts,
                                   editable_frames, foot_acceleration, replace_positions)
-from runtime.pose import forward_kinematics, rest_offsets
-from runtime.skeleton import HUMANML3D
+from runtime.motion.pose import forward_kinematics, rest_offsets
+from runtime.motion.skeleton import HUMANML3D
 
 L_ANKLE, L_TOE, R_ANKLE, R_TOE = 7, 10, 8, 11
 
@@ -220,11 +220,11 @@ def test_bad_input_is_one_clear_line():
 @pytest.fixture(scope="module")
 def pipeline(tmp_path_factory, reference):
     import torch
-    from runtime.checkpoint import load_checkpoint, save_checkpoint
-    from runtime.features import Normalizer
-    from runtime.network import AMDConfig, AMDNetwork
+    from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+    from runtime.motion.features import Normalizer
+    from runtime.model.network import AMDConfig, AMDNetwork
     from runtime.pipeline import AMDPipeline
-    from runtime.schedule import ScheduleConfig
+    from runtime.model.schedule import ScheduleConfig
     from support import untrained_network
     torch.manual_seed(0)
     model = untrained_network(AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
@@ -236,7 +236,7 @@ def pipeline(tmp_path_factory, reference):
 
 def _request(prompt="walk forward", cleanup=FootCleanupConfig(), seconds=2.0):
     from runtime.pipeline import GenerationRequest
-    from runtime.sampling import SamplingConfig
+    from runtime.model.sampling import SamplingConfig
     return GenerationRequest(prompt, seconds=seconds, sampling=SamplingConfig(steps=3, seed=2),
                              foot_cleanup=cleanup)
 
@@ -274,7 +274,7 @@ def test_inbetween_keeps_every_frame_outside_the_range_bit_exact(pipeline, refer
 
 
 def test_upper_body_edit_leaves_the_kept_legs_alone(pipeline, reference):
-    from runtime.skeleton import LOWER_BODY_JOINTS
+    from runtime.motion.skeleton import LOWER_BODY_JOINTS
     features = reference[0][:64].copy()
     result = pipeline.edit_upper_body(features, 10, 50, _request("wave"))
     original = recover_joints(features.astype(np.float64))
@@ -301,10 +301,10 @@ def test_a_free_foot_keeps_its_path_when_the_pelvis_comes_down():
 def test_the_maths_imports_without_torch_and_shares_humanml3ds_threshold():
     import subprocess
     import sys
-    from runtime.features import FOOT_CONTACT_THRESHOLD
+    from runtime.motion.features import FOOT_CONTACT_THRESHOLD
     from support import ROOT
     assert FootCleanupConfig().max_step == pytest.approx(np.sqrt(FOOT_CONTACT_THRESHOLD))
-    code = ("import sys, runtime.foot_cleanup as f; import numpy as np; "
+    code = ("import sys, runtime.motion.foot_cleanup as f; import numpy as np; "
             "f.clean_feet(np.zeros((3, 22, 3)) + np.arange(22)[:, None] * 0.1); "
             "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,

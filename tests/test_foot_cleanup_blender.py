@@ -10,9 +10,9 @@ retarget carries the planted feet over.
 import numpy as np
 import pytest
 
-from runtime.foot_cleanup import clean_motion
-from runtime.retarget import resample, retarget, to_blender
-from runtime.skeleton import HUMANML3D
+from runtime.motion.foot_cleanup import clean_motion
+from runtime.retarget.retarget import resample, retarget, to_blender
+from runtime.motion.skeleton import HUMANML3D
 from test_generate_blender import rigify  # noqa: F401  (the fixture)
 
 FEET = (7, 8, 10, 11)

@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from runtime.retarget import resample, to_blender
-from runtime.skeleton import HUMANML3D
+from runtime.retarget.retarget import resample, to_blender
+from runtime.motion.skeleton import HUMANML3D
 
 SINGLE_CHILD_BONES = [j for j in range(1, 22)
                       if j not in (1, 2, 3, 13, 14, 12)]  # bones leaving the pelvis or spine3
@@ -89,9 +89,9 @@ def _mixamo_rig(bpy):
     """A Mixamo-named rig as an FBX import gives it: A-pose arms, 'mixamorig:' prefix,
     bones in centimetres under an object scaled 0.01, every bone's Y axis along the bone
     but rolled differently from Blender's defaults."""
-    from runtime.retarget import to_blender as tb
-    from runtime.pose import rest_offsets
-    from runtime.rig_map import MIXAMO
+    from runtime.retarget.retarget import to_blender as tb
+    from runtime.motion.pose import rest_offsets
+    from runtime.retarget.rig_map import MIXAMO
     offsets = tb(rest_offsets(np.asarray(HUMANML3D.bone_lengths))) * 100.0
     heads = np.zeros((22, 3))
     for j, p in enumerate(HUMANML3D.parents):
@@ -458,7 +458,7 @@ def test_real_mocap_lands_on_the_builtin_armature_within_a_centimetre(addon, ref
     rigid real motion, HumanML3D's reference clip, instead of the model's output. The scene
     runs at the clip's 20 fps so that no resampling blurs the comparison."""
     import bpy
-    from runtime.retarget import retarget
+    from runtime.retarget.retarget import retarget
     _, joints = reference
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 20, 1.0
     bpy.ops.amd.create_armature()

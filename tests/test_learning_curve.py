@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.learning_curve import plot_learning_curves, read_rows
+from runtime.model.learning_curve import plot_learning_curves, read_rows
 
 
 def _run(folder, checks=True):

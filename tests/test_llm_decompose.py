@@ -14,8 +14,8 @@ import pytest
 
 from support import loopback_server
 
-from runtime.decompose import clear_cache, decompose, split_actions
-from runtime.llm_decompose import (MAX_SCRIPT_CHARS, MAX_SCRIPTS, PROMPT, LLMConfig,
+from runtime.text.decompose import clear_cache, decompose, split_actions
+from runtime.text.llm_decompose import (MAX_SCRIPT_CHARS, MAX_SCRIPTS, PROMPT, LLMConfig,
                                    LLMDecomposer, LLMError, LLMFallbackWarning, extract_json,
                                    validate_scripts)
 
@@ -234,7 +234,7 @@ def test_real_local_server():
     base_url = os.environ.get("AMD_LLM_BASE_URL")
     if not base_url:
         pytest.skip("set AMD_LLM_BASE_URL (and AMD_LLM_MODEL) to an OpenAI-compatible server; "
-                    "runtime/llm_decompose.py says how to run one locally")
+                    "runtime/text/llm_decompose.py says how to run one locally")
     if not _reachable(base_url):
         pytest.skip(f"no OpenAI-compatible server answers at {base_url}")
     decomposer = LLMDecomposer(LLMConfig(base_url, os.environ.get("AMD_LLM_MODEL", "local"),

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from runtime.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration, activation_statistics,
+from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration, activation_statistics,
                              confidence_interval, diversity, euclidean_distance_matrix, fid,
                              floating, floor_penetration, foot_skating_ratio, frechet_distance,
                              jerk, matching_score, multimodality, physical_metrics, r_precision,
                              smoothness_ratios, travel_speed)
-from runtime.skeleton import HUMANML3D
+from runtime.motion.skeleton import HUMANML3D
 
 FPS = 20.0
 FOOT_HEIGHT = 0.02  # m: the standing figure's feet, well inside the 5 cm contact band

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from runtime.bvh import BvhError, parse_bvh
-from runtime.mocap import TARGET_FPS, detect_family, leg_length, load_mocap, resample
-from runtime.motion_bvh import write_motion_bvh
-from runtime.skeleton import HUMANML3D
+from runtime.motion.bvh import BvhError, parse_bvh
+from runtime.data.mocap import TARGET_FPS, detect_family, leg_length, load_mocap, resample
+from runtime.motion.motion_bvh import write_motion_bvh
+from runtime.motion.skeleton import HUMANML3D
 from conftest import requires_shared
 
 L_SHOULDER, R_SHOULDER, HEAD = 16, 17, 15
@@ -27,7 +27,7 @@ def test_unknown_rig_is_named_in_the_error():
 
 
 def test_wrong_units_are_caught(tmp_path):
-    from runtime.pose import forward_kinematics, rest_offsets
+    from runtime.motion.pose import forward_kinematics, rest_offsets
     local = np.tile([1.0, 0, 0, 0], (5, 22, 1))
     # A 22-joint motion whose BVH is in metres although the family is centimetres.
     joints = forward_kinematics(local, np.tile([0, 0.9, 0], (5, 1)),
@@ -64,8 +64,8 @@ def test_real_rigs_map_to_a_plausible_human(extracted_sources, relative, skip, f
 
 @requires_shared
 def test_character_creator_leading_t_pose_is_dropped(extracted_sources):
-    from runtime.bvh import read_bvh
-    from runtime.mocap import CHARACTER_CREATOR, map_to_smpl
+    from runtime.motion.bvh import read_bvh
+    from runtime.data.mocap import CHARACTER_CREATOR, map_to_smpl
     path = extracted_sources["cmu"] / "iclone-cmu/All_BVH/subjects/007/007_07.bvh"
     raw = map_to_smpl(read_bvh(path), CHARACTER_CREATOR)
     assert np.abs(raw[1] - raw[0]).max() > 2.0       # the prepended T-pose, metres away

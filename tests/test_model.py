@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.checkpoint import load_checkpoint, save_checkpoint
-from runtime.features import HUMANML3D_LAYOUT, Normalizer, recover_joints
-from runtime.guidance import Conditioning, combine, guided_canonical, guided_reference
+from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+from runtime.motion.features import HUMANML3D_LAYOUT, Normalizer, recover_joints
+from runtime.model.guidance import Conditioning, combine, guided_canonical, guided_reference
 from support import untrained_network
-from runtime.network import FORMAT_VERSION, AMDConfig, AMDNetwork
+from runtime.model.network import FORMAT_VERSION, AMDConfig, AMDNetwork
 from runtime.pipeline import AMDPipeline, GenerationRequest
-from runtime.sampling import Cancelled, SampleTrace, SamplingConfig, sample
-from runtime.schedule import DiffusionSchedule, ScheduleConfig
+from runtime.model.sampling import Cancelled, SampleTrace, SamplingConfig, sample
+from runtime.model.schedule import DiffusionSchedule, ScheduleConfig
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
                  dropout=0.0, max_frames=48, max_scripts=4)
@@ -199,8 +199,8 @@ def test_inbetween_keeps_outside_exactly(pipeline, reference):
 
 
 def test_upper_body_edit_keeps_lower_body_exactly(pipeline, reference):
-    from runtime.editing import lower_body_columns
-    from runtime.skeleton import LOWER_BODY_JOINTS
+    from runtime.model.editing import lower_body_columns
+    from runtime.motion.skeleton import LOWER_BODY_JOINTS
     features, _ = reference
     motion = features[:48].copy()
     result = pipeline.edit_upper_body(motion, 8, 40, _request(prompt="wave both arms"))

@@ -9,13 +9,13 @@ import pytest
 import torch
 
 from support import untrained_network
-from runtime.checkpoint import load_checkpoint, save_checkpoint
-from runtime.denoising_check import CleanBatch, x0_errors
-from runtime.features import Normalizer
-from runtime.losses import snr_weights
-from runtime.network import AMDConfig, AMDNetwork, patchify
-from runtime.schedule import DiffusionSchedule, ScheduleConfig
-from runtime.training import EMA, ema_decay_at
+from runtime.model.checkpoint import load_checkpoint, save_checkpoint
+from runtime.model.denoising_check import CleanBatch, x0_errors
+from runtime.motion.features import Normalizer
+from runtime.model.losses import snr_weights
+from runtime.model.network import AMDConfig, AMDNetwork, patchify
+from runtime.model.schedule import DiffusionSchedule, ScheduleConfig
+from runtime.model.training import EMA, ema_decay_at
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
                  max_frames=48, max_scripts=4)
@@ -124,7 +124,7 @@ def test_x0_errors_of_a_network_that_predicts_zero_are_the_data_power():
 
 
 def test_frames_start_as_linear_interpolation_between_token_centres():
-    from runtime.network import TokenUpsampling
+    from runtime.model.network import TokenUpsampling
     up = TokenUpsampling(3, 4)
     constant = torch.ones(2, 5, 3) * torch.tensor([1.0, -2.0, 0.5])
     assert torch.allclose(up(constant), torch.ones(2, 20, 3) * torch.tensor([1.0, -2.0, 0.5]))

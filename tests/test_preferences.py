@@ -100,7 +100,7 @@ def test_llm_on_gives_a_decomposer_with_that_config(addon, prefs):
     prefs.use_llm = True
     prefs.llm_base_url, prefs.llm_model = " http://127.0.0.1:8080/v1 ", "smollm2"
     decomposer = addon.preferences.llm_decomposer(bpy.context)
-    runtime = sys.modules[ADDON_MODULE + ".runtime.llm_decompose"]
+    runtime = sys.modules[ADDON_MODULE + ".runtime.text.llm_decompose"]
     assert isinstance(decomposer, runtime.LLMDecomposer)
     config = decomposer.config
     assert (config.base_url, config.model, config.api_key) == (

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from runtime.pose import rest_offsets
-from runtime.retarget import RigRest, retarget, to_blender, to_humanml3d
-from runtime.skeleton import HUMANML3D
+from runtime.motion.pose import rest_offsets
+from runtime.retarget.retarget import RigRest, retarget, to_blender, to_humanml3d
+from runtime.motion.skeleton import HUMANML3D
 
 
 def _tpose_heads() -> np.ndarray:
@@ -154,7 +154,7 @@ def test_root_bone_must_not_ride_on_the_hips():
 
 
 def test_resample_keeps_duration_and_end_points():
-    from runtime.retarget import resample
+    from runtime.retarget.retarget import resample
     x = np.linspace(0, 1, 21)[:, None]                        # 1 s at 20 fps
     y = resample(x, 20, 24)
     assert len(y) == 25 and y[0, 0] == 0 and y[-1, 0] == pytest.approx(1.0)
@@ -162,7 +162,7 @@ def test_resample_keeps_duration_and_end_points():
 
 
 def test_ground_similarity_recovers_a_placement(reference):
-    from runtime.retarget import fit_ground_similarity
+    from runtime.retarget.retarget import fit_ground_similarity
     _, joints = reference
     angle, scale, shift = 0.7, 1.3, np.array([2.0, 0.1, -1.0])
     rot = np.array([[np.cos(angle), 0, -np.sin(angle)], [0, 1, 0],
@@ -173,7 +173,7 @@ def test_ground_similarity_recovers_a_placement(reference):
 
 
 def test_complete_joints_fills_what_a_rig_lacks(reference):
-    from runtime.retarget import complete_joints
+    from runtime.retarget.retarget import complete_joints
     _, joints = reference
     partial = joints.astype(np.float64).copy()
     partial[:, [6, 13, 14, 10]] = np.nan            # spine2, both collars, left toe
@@ -286,7 +286,7 @@ def test_colocated_bones_give_defined_finite_rotations(reference):
 
 
 def test_degenerate_vectors_never_give_nan():
-    from runtime.retarget import _shortest_arc
+    from runtime.retarget.retarget import _shortest_arc
     a = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 0], [1e-14, 0, 0], [1, 0, 0]])
     b = np.array([[0, 0, -1.0], [0, 0, 2.0], [1, 0, 0], [0, 1, 0], [-1, 1e-12, 0]])
     r = _shortest_arc(a, b)
@@ -340,7 +340,7 @@ def test_twist_is_continuous_when_the_rest_direction_is_opposite(reference):
     """Legs pointing up at rest (as in the Character Creator files) put the walk's legs
     about half a turn from the rest direction, where the shortest arc's twist flips. Each
     frame may turn a bone only by its change of direction plus TWIST_PULL."""
-    from runtime.retarget import TWIST_PULL
+    from runtime.retarget.retarget import TWIST_PULL
     _, joints = reference
     heads = _tpose_heads()
     for leg in ((1, 4, 7, 10), (2, 5, 8, 11)):
@@ -364,7 +364,7 @@ def test_twist_is_continuous_when_the_rest_direction_is_opposite(reference):
 
 
 def test_landing_problems_name_what_went_wrong(reference):
-    from runtime.retarget import landing_problems
+    from runtime.retarget.retarget import landing_problems
     _, joints = reference
     rest, mapping = _rig(_tpose_heads())
     result = retarget(joints, rest, mapping)
@@ -388,7 +388,7 @@ def test_edits_keep_the_twist_the_animation_has(reference):
     """Guided by the orientations bones have now (an edit's kept animation), a bone
     pointing where it already points keeps its twist exactly instead of taking the
     parent's: the edited range joins the kept keys without a roll."""
-    from runtime.retarget import directing_children
+    from runtime.retarget.retarget import directing_children
     _, joints = reference
     rest, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=7).as_matrix())
     plain = retarget(joints, rest, mapping)

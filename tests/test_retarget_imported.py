@@ -19,8 +19,8 @@ shipped model at a few denoising steps.
 import numpy as np
 import pytest
 
-from runtime.retarget import TWIST_PULL, resample, retarget
-from runtime.skeleton import HUMANML3D
+from runtime.retarget.retarget import TWIST_PULL, resample, retarget
+from runtime.motion.skeleton import HUMANML3D
 
 # family: (archive, file inside it, importer scale to metres)
 FAMILIES = {
@@ -39,7 +39,7 @@ PROMPT = "a person walks forward, then waves with the right hand"
 @pytest.fixture(scope="module")
 def walk(extracted_sources):
     """Four seconds of a real Bandai walk: HumanML3D joints (T, 22, 3), 20 fps."""
-    from runtime.mocap import load_mocap
+    from runtime.data.mocap import load_mocap
     key, rel = WALK
     return load_mocap(extracted_sources[key] / rel).joints[:80]
 
@@ -255,7 +255,7 @@ def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
     """The add-on's animated armature through Blender's FBX exporter and importer: the
     keys survive (same frames, the bones where they were)."""
     import bpy
-    from runtime.retarget import to_blender  # noqa: F401  (runtime importable: same process)
+    from runtime.retarget.retarget import to_blender  # noqa: F401  (runtime importable: same process)
     bpy.ops.amd.create_armature()
     obj = bpy.context.scene.amd.target
     _settings(bpy, obj, seconds=2.0)

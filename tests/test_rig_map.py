@@ -1,9 +1,9 @@
 """Bone-map detection on the rigs animators bring: presets and the name-and-hierarchy guess."""
 import pytest
 
-from runtime.retarget import missing_joints
-from runtime.rig_map import BUILTIN, MIXAMO, RIGIFY_METARIG, detect_bone_map
-from runtime.skeleton import HUMANML3D
+from runtime.retarget.retarget import missing_joints
+from runtime.retarget.rig_map import BUILTIN, MIXAMO, RIGIFY_METARIG, detect_bone_map
+from runtime.motion.skeleton import HUMANML3D
 
 
 def _sides(pairs, left, right):

@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from runtime.schedule import DiffusionSchedule, ScheduleConfig
+from runtime.model.schedule import DiffusionSchedule, ScheduleConfig
 
 
 def test_cosine_schedule_golden_values():

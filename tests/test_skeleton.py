@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from runtime.skeleton import HUMANML3D, KIT, mirror_joints, skeleton_for
+from runtime.motion.skeleton import HUMANML3D, KIT, mirror_joints, skeleton_for
 
 
 def test_parents_follow_the_kinematic_chains():

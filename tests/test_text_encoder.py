@@ -1,6 +1,6 @@
 import numpy as np
 
-from runtime.text_encoder import EMBEDDING_DIM, TextEncoder
+from runtime.text.text_encoder import EMBEDDING_DIM, TextEncoder
 
 
 def test_minilm_embeds_offline_and_caches():
@@ -31,7 +31,7 @@ def refuse(*args, **kwargs):
 socket.socket.connect = refuse
 socket.create_connection = refuse
 before = dict(os.environ)
-from runtime.text_encoder import TextEncoder
+from runtime.text.text_encoder import TextEncoder
 vector = TextEncoder().encode(["walk forward"])
 print("RESULT", json.dumps({"shape": list(vector.shape),
                             "changed": sorted(k for k in set(before) | set(os.environ)

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from conftest import requires_shared
-from runtime.dataset import MotionDataset
-from runtime.dataset_build import BuildConfig, build_dataset
-from runtime.losses import LossWeights
-from runtime.network import AMDConfig, AMDNetwork
-from runtime.training import TrainConfig, train
+from runtime.data.dataset import MotionDataset
+from runtime.data.build import BuildConfig, build_dataset
+from runtime.model.losses import LossWeights
+from runtime.model.network import AMDConfig, AMDNetwork
+from runtime.model.training import TrainConfig, train
 from support import ROOT, SHARED
 
 TAKES = ("bn2_raise-up-left-hand_normal_001", "bn2_run_normal_001",
@@ -52,9 +52,9 @@ def test_tiny_model_overfits_and_reproduces_its_motion(tiny_dataset, tmp_path):
     assert (tmp_path / "run" / "loss.png").is_file()
     assert (tmp_path / "run" / "loss.csv").read_text().count("\n") == 1 + 50
 
-    from runtime.features import recover_joints
+    from runtime.motion.features import recover_joints
     from runtime.pipeline import AMDPipeline, GenerationRequest
-    from runtime.sampling import SamplingConfig
+    from runtime.model.sampling import SamplingConfig
     pipeline = AMDPipeline.from_paths(tmp_path / "run" / "model")
     data = MotionDataset(tiny_dataset, "train", normalize=False)
     motions = {mid: feats for mid, feats, _ in data.entries}
@@ -119,7 +119,7 @@ def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
 def test_captions_without_scripts_are_decomposed_once_and_cached(tmp_path):
     """A HumanML3D-shaped folder (no scripts/): the training data decomposes its captions
     with the offline splitter and caches them next to the dataset."""
-    from runtime.training import DECOMPOSED_FILE, decomposed_scripts
+    from runtime.model.training import DECOMPOSED_FILE, decomposed_scripts
     rng = np.random.default_rng(0)
     (tmp_path / "new_joint_vecs").mkdir()
     (tmp_path / "texts").mkdir()
@@ -142,7 +142,7 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
     """``train --init CHECKPOINT`` with no state in --out: the run goes on from the
     checkpoint's step count with its (float16) weights, as a fresh clone does from
     assets/default_model."""
-    from runtime.checkpoint import export_checkpoint, load_checkpoint
+    from runtime.model.checkpoint import export_checkpoint, load_checkpoint
     # Seed 1 here and 0 below: a run that ignored --init would start from seed 0's weights,
     # far from these.
     first = train(_config(tiny_dataset, tmp_path / "a", steps=4, checkpoint_every=4, seed=1),
@@ -172,8 +172,8 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
 
 
 def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):
-    from runtime.text_encoder import shared_encoder
-    from runtime.training import cached_embeddings
+    from runtime.text.text_encoder import shared_encoder
+    from runtime.model.training import cached_embeddings
 
     class Counting:
         calls = 0
@@ -193,7 +193,7 @@ def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):
 
 @requires_shared
 def test_the_x0_check_batch_is_each_motions_first_window(tiny_dataset):
-    from runtime.denoising_check import first_windows_batch
+    from runtime.model.denoising_check import first_windows_batch
     data = MotionDataset(tiny_dataset, "train", max_length=40)
     batch = first_windows_batch(data, 3)
     assert batch.motion.shape[0] == 3 and batch.mask.shape == batch.motion.shape[:2]

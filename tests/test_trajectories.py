@@ -3,11 +3,11 @@ each pipeline generates and the PNG (on the tiny world of the evaluation tests).
 import numpy as np
 import pytest
 
-from runtime.checkpoint import load_checkpoint
+from runtime.model.checkpoint import load_checkpoint
 from runtime.pipeline import AMDPipeline
-from runtime.sampling import SamplingConfig
-from runtime.skeleton import HUMANML3D
-from runtime.trajectories import (TRACKED_JOINTS, TRAJECTORY_PROMPTS, generate_rows,
+from runtime.model.sampling import SamplingConfig
+from runtime.motion.skeleton import HUMANML3D
+from runtime.evaluation.trajectories import (TRACKED_JOINTS, TRAJECTORY_PROMPTS, generate_rows,
                                   joint_heights, nearest_real_takes, plot_trajectories,
                                   speed_table, travel_speeds)
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)

@@ -1,15 +1,15 @@
 import numpy as np
 import pytest
 
-from runtime.transitions import from_root_relative, join_clips, to_root_relative
+from runtime.data.transitions import from_root_relative, join_clips, to_root_relative
 
 FEET = [7, 8, 10, 11]
 
 
 def _walk(frames, speed=0.05, turn=0.0, phase=0.0):
     """A stick figure walking along its facing direction (metres per frame, radians)."""
-    from runtime.pose import forward_kinematics, rest_offsets
-    from runtime.skeleton import HUMANML3D
+    from runtime.motion.pose import forward_kinematics, rest_offsets
+    from runtime.motion.skeleton import HUMANML3D
     t = np.arange(frames)
     swing = 0.4 * np.sin(0.3 * t + phase)
     local = np.zeros((frames, 22, 4))

@@ -1,8 +1,8 @@
 """The out-of-vocabulary threshold against the shipped database: the figures recorded beside
-``runtime.database.CLOSE_MATCH`` (benchmarks/vocabulary.py) still hold."""
+``runtime.retrieval.database.CLOSE_MATCH`` (benchmarks/vocabulary.py) still hold."""
 import importlib.util
 
-from runtime.database import CLOSE_MATCH, MotionDatabase, Retrieved, vocabulary_notice
+from runtime.retrieval.database import CLOSE_MATCH, MotionDatabase, Retrieved, vocabulary_notice
 from runtime.defaults import DEFAULT_DATABASE
 from support import ROOT
 

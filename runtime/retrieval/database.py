@@ -10,8 +10,8 @@ On disk a folder holds ``database.safetensors`` (embeddings, the windows concate
 float16, offsets, lengths) and ``database.json`` (format version, row metadata, Mean/Std,
 build settings, counts): plain arrays and text, nothing that runs code when read.
 
-    python -m runtime.database build --dataset build/dataset --out build/database
-    python -m runtime.database query --db build/database "walk forward" "wave with the right hand"
+    python -m runtime.retrieval.database build --dataset build/dataset --out build/database
+    python -m runtime.retrieval.database query --db build/database "walk forward" "wave with the right hand"
 """
 from __future__ import annotations
 
@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import read_texts
-from .features import Normalizer
-from .text_encoder import EMBEDDING_DIM, shared_encoder
+from ..data.dataset import read_texts
+from ..motion.features import Normalizer
+from ..text.text_encoder import EMBEDDING_DIM, shared_encoder
 
 FORMAT_VERSION = 1
 TENSORS_FILE, META_FILE = "database.safetensors", "database.json"
@@ -412,7 +412,7 @@ def _query_command(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.database",
+    parser = argparse.ArgumentParser(prog="python -m runtime.retrieval.database",
                                      description="AMD's retrieval database")
     commands = parser.add_subparsers(dest="command", required=True)
     build = commands.add_parser("build", help="build from a dataset's training split")
@@ -429,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
     query.add_argument("scripts", nargs="+")
     query.set_defaults(run=_query_command)
     args = parser.parse_args(argv)
-    from .cli import run_command
+    from ..cli import run_command
     return run_command(args)
 
 

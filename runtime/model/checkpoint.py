@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .features import Normalizer
+from ..motion.features import Normalizer
 from .network import AMDNetwork
 from .schedule import DiffusionSchedule, ScheduleConfig
 

@@ -6,7 +6,7 @@ time order. Scripts drop the subject, put the verb in base form, keep body side 
 happen at the same time share one script joined with ``SIMULTANEOUS`` ("jog + wave").
 
 Backends sit behind one interface (any callable with a ``cache_key``); ``decompose`` caches
-by (backend, text). The default is the offline splitter below; ``runtime.llm_decompose``
+by (backend, text). The default is the offline splitter below; ``runtime.text.llm_decompose``
 adds an LLM that falls back to it.
 
 Why rules and not a dependency parser: spaCy is on PyPI, but its English models are not.
@@ -28,7 +28,7 @@ from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
 
-from .captions import SCRIPT_SEPARATOR, SIMULTANEOUS
+from ..data.captions import SCRIPT_SEPARATOR, SIMULTANEOUS
 
 __all__ = ["SCRIPT_SEPARATOR", "SIMULTANEOUS", "Decomposer", "OfflineSplitter", "OFFLINE",
            "decompose", "decompose_many", "clear_cache", "split_actions", "clean_script",

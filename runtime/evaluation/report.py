@@ -11,8 +11,8 @@ from 0 to 1 with FID and Multimodality, drawn like the paper's trade-off figure.
 Beside the paper's figures, the measures that see what an animator sees (issue 10): mean
 joint acceleration (cm/frame²) and its and jerk's ratios to the real motions of the same
 texts; the x0 reconstruction error per noise level on a fixed set of held-out real motions
-(``runtime.denoising_check``); and joint heights over time for a fixed set of prompts beside
-real takes of the same actions, with each motion's travel speed (``runtime.trajectories``).
+(``runtime.model.denoising_check``); and joint heights over time for a fixed set of prompts beside
+real takes of the same actions, with each motion's travel speed (``runtime.evaluation.trajectories``).
 
 Quick and full mode share this code path; they differ only in counts (``EvaluationConfig``).
 Outputs in ``out_dir``: ``report.md`` (the tables, machine, settings, checkpoint, wall time),
@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .dataset import MotionDataset
-from .foot_cleanup import bone_length_change, clean_motion, foot_acceleration
-from .denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
-from .pipeline import FPS, AMDPipeline, GenerationRequest
-from .sampling import SamplingConfig
+from ..data.dataset import MotionDataset
+from ..motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration
+from ..model.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
+from ..pipeline import FPS, AMDPipeline, GenerationRequest
+from ..model.sampling import SamplingConfig
 from .trajectories import (TRAJECTORY_PROMPTS, generate_rows, nearest_real_takes,
                            plot_trajectories, speed_table, travel_speeds)
 
@@ -77,7 +77,7 @@ class EvaluationConfig:
 
 
 METHODS = ("real", "amd", "lambda_0", "lambda_1", "ntd", "ntds", "retrieval")
-# Rows that are also reported after the foot clean-up (runtime.foot_cleanup), on the very
+# Rows that are also reported after the foot clean-up (runtime.motion.foot_cleanup), on the very
 # same motions: "<method>_feet".
 CLEANED = ("real", "amd")
 LABELS = {"real_feet": "Real motions + foot clean-up",
@@ -125,8 +125,8 @@ class Evaluation:
         return out
 
     def _retrieve(self, caption: str, frames: int) -> np.ndarray:
-        from .database import fit_window
-        from .text_encoder import shared_encoder
+        from ..retrieval.database import fit_window
+        from ..text.text_encoder import shared_encoder
         database = self.pipeline.database
         if database is None:
             raise ValueError("the retrieval baseline needs a retrieval database")
@@ -153,7 +153,7 @@ class Evaluation:
                    "mm_dist": metrics.matching_score(texts, emb),
                    "diversity": metrics.diversity(emb, pairs=min(self.config.diversity_pairs,
                                                                  len(emb) - 1), rng=rng)}
-        from .features import recover_joints
+        from ..motion.features import recover_joints
         joints = [recover_joints(m.astype(np.float64)) for m in motions]
         physical = [metrics.physical_metrics(j, fps=FPS) for j in joints]
         for key in physical[0]:
@@ -251,7 +251,7 @@ class Evaluation:
 
 
 def _physical(features: np.ndarray) -> dict[str, float]:
-    from .features import recover_joints
+    from ..motion.features import recover_joints
     return metrics.physical_metrics(recover_joints(features.astype(np.float64)), fps=FPS)
 
 

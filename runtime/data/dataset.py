@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from .captions import SCRIPT_SEPARATOR
-from .features import FeatureLayout, Normalizer
-from .skeleton import Skeleton, skeleton_for
+from ..motion.features import FeatureLayout, Normalizer
+from ..motion.skeleton import Skeleton, skeleton_for
 
 
 

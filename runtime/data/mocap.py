@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import Bvh, BvhError, read_bvh
-from .skeleton import HUMANML3D
+from ..motion.bvh import Bvh, BvhError, read_bvh
+from ..motion.skeleton import HUMANML3D
 
 TARGET_FPS = 20.0
 
@@ -74,7 +74,7 @@ CHARACTER_CREATOR = _family(
      "l_elbow": ("CC_Base_L_Forearm",), "l_wrist": ("CC_Base_L_Hand",)},
     "_L_", "_R_", 0.01)
 
-# The 22-joint skeleton this project writes (runtime.motion_bvh), centimetres.
+# The 22-joint skeleton this project writes (runtime.motion.motion_bvh), centimetres.
 AMD_22 = RigFamily("amd-22", ("pelvis", "l_hip", "spine3", "r_wrist"),
                    tuple((name,) for name in HUMANML3D.names), 0.01)
 

@@ -38,7 +38,7 @@ import urllib.request
 import warnings
 from dataclasses import dataclass, field
 
-from .captions import SIMULTANEOUS
+from ..data.captions import SIMULTANEOUS
 from .decompose import clean_script, split_actions
 
 PROMPT = "Please decompose the following action into simple actions: {sentence}"

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from .skeleton import HUMANML3D
+from ..motion.skeleton import HUMANML3D
 
 TRAJECTORY_PROMPTS = ("a person walks forward, waves with the right hand and then bows",
                       "a person waves with the right hand",
@@ -55,8 +55,8 @@ def nearest_real_takes(dataset_root: str | Path, prompts=TRAJECTORY_PROMPTS, *,
                        split: str = "test", max_frames: int = 196) -> list[RealTake]:
     """For each prompt the take of ``split`` whose caption is nearest by MiniLM cosine (ties:
     the first in the split's order), cropped to its first ``max_frames`` frames."""
-    from .dataset import MotionDataset
-    from .text_encoder import shared_encoder
+    from ..data.dataset import MotionDataset
+    from ..text.text_encoder import shared_encoder
     data = MotionDataset(dataset_root, split, normalize=False, max_length=max_frames)
     if not len(data):
         raise ValueError(f"the {split} split of {dataset_root} has no motions")
@@ -75,8 +75,8 @@ def nearest_real_takes(dataset_root: str | Path, prompts=TRAJECTORY_PROMPTS, *,
 def generate_rows(pipelines: dict, takes: list[RealTake], sampling) -> list[TrajectoryRow]:
     """Each labelled pipeline generates every prompt at its real take's length (one window at
     most) with the same sampling settings and seed."""
-    from .features import recover_joints
-    from .pipeline import FPS, GenerationRequest
+    from ..motion.features import recover_joints
+    from ..pipeline import FPS, GenerationRequest
     rows = [TrajectoryRow(t.prompt, t, recover_joints(t.features.astype(np.float64)))
             for t in takes]
     for label, pipeline in pipelines.items():

@@ -28,11 +28,11 @@ import torch
 from torch import nn
 
 from .checkpoint import save_checkpoint
-from .dataset import MotionDataset
+from ..data.dataset import MotionDataset
 from .losses import LossWeights, diffusion_losses, snr_weights
 from .network import AMDConfig, AMDNetwork
 from .schedule import DiffusionSchedule, ScheduleConfig
-from .text_encoder import shared_encoder
+from ..text.text_encoder import shared_encoder
 
 # (motion_id, scripts, frames) -> raw reference features (frames, F) or None
 ReferenceFn = Callable[[str, tuple[str, ...], int], "np.ndarray | None"]
@@ -99,8 +99,8 @@ def decomposed_scripts(dataset: MotionDataset) -> dict[str, tuple[str, ...]]:
     missing = sorted({e[2].caption for e in dataset.entries if e[2].scripts is None})
     if not missing:
         return {}
-    from .decompose import decompose_many
-    from .sources import cache_dir
+    from ..text.decompose import decompose_many
+    from ..data.sources import cache_dir
     import hashlib
     candidates = [dataset.root / DECOMPOSED_FILE,
                   cache_dir() / "decomposed" / (hashlib.sha256(str(dataset.root.resolve())
@@ -127,7 +127,7 @@ def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
     AMD_CACHE when it is read-only) under a hash of the texts: encoding the ~30,000 captions
     and scripts of a training set takes minutes on 2 cores, at every start or resume."""
     import hashlib
-    from .sources import cache_dir
+    from ..data.sources import cache_dir
     key = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:20] + ".npy"
     candidates = [Path(root) / "text_embeddings" / key, cache_dir() / "text_embeddings" / key]
     for path in candidates:
@@ -204,8 +204,8 @@ def database_references(database, k: int = 8) -> ReferenceFn:
     """References for training samples from the retrieval database, never from the sample's
     own take (its motion or its mirror), so branch B learns to use a similar motion rather
     than to copy the answer."""
-    from .database import fit_window
-    from .dataset_build import unmirrored_id as take
+    from ..retrieval.database import fit_window
+    from ..data.build import unmirrored_id as take
 
     def references(motion_id: str, scripts: tuple[str, ...], frames: int):
         if frames < len(scripts):

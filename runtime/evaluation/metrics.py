@@ -20,7 +20,7 @@ import numpy as np
 from scipy import linalg
 from scipy.stats import norm
 
-from .skeleton import HUMANML3D
+from ..motion.skeleton import HUMANML3D
 
 # HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
 FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))  # (7, 8, 10, 11)

@@ -83,8 +83,8 @@ def held_out_batch(pipeline, dataset_root, split: str = "test", count: int = 32,
     decomposition) and, with ``references`` and a database, the retrieved reference motion."""
     import numpy as np
 
-    from .dataset import MotionDataset
-    from .pipeline import GenerationRequest, _stack
+    from ..data.dataset import MotionDataset
+    from ..pipeline import GenerationRequest, _stack
     data = MotionDataset(dataset_root, split, normalize=False, max_length=pipeline.window)
     first: dict[str, int] = {}
     for index, (motion_id, _, _) in enumerate(data.entries):

@@ -17,7 +17,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from .skeleton import HUMANML3D
+from ..motion.skeleton import HUMANML3D
 
 JOINTS = HUMANML3D.names
 

@@ -31,9 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR
+from ..defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PARTS = ("decomposition", "retrieval", "text encoding", "sampling", "other")
 BENCH_PROMPT = "a person walks forward, waves with the right hand and then bows"
 
@@ -77,8 +77,8 @@ class _PartTimer:
 
 @contextmanager
 def _timed_parts(pipeline, timer: _PartTimer):
-    from . import pipeline as pipeline_module
-    from .text_encoder import shared_encoder
+    from .. import pipeline as pipeline_module
+    from ..text.text_encoder import shared_encoder
     targets = [(pipeline, "scripts_for", "decomposition"),
                (shared_encoder(), "encode", "text encoding"),
                (pipeline_module, "sample", "sampling")]
@@ -112,7 +112,7 @@ def _peak_rss_mb() -> float:
 
 def timed_generation(pipeline, request) -> dict:
     """One generation with the text cache emptied: seconds per part and in total."""
-    from .text_encoder import shared_encoder
+    from ..text.text_encoder import shared_encoder
     shared_encoder().clear_cache()
     timer = _PartTimer()
     with _timed_parts(pipeline, timer):
@@ -132,8 +132,8 @@ def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: i
     """FID of generations against the real motions of the same ``texts`` captions of
     ``split`` (a fixed draw), one figure per labelled SamplingConfig."""
     from . import metrics
-    from .dataset import MotionDataset
-    from .pipeline import FPS, GenerationRequest
+    from ..data.dataset import MotionDataset
+    from ..pipeline import FPS, GenerationRequest
     data = MotionDataset(dataset, split, normalize=False, max_length=pipeline.window)
     if len(data) < 2:
         raise ValueError(f"the {split} split of {dataset} has fewer than 2 captions")
@@ -156,9 +156,9 @@ def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: i
 _COLD_START = """
 import json, time
 began = time.perf_counter()
-from runtime.bench import _peak_rss_mb
+from runtime.evaluation.bench import _peak_rss_mb
 from runtime.pipeline import AMDPipeline
-from runtime.text_encoder import shared_encoder
+from runtime.text.text_encoder import shared_encoder
 imported = time.perf_counter()
 pipeline = AMDPipeline.from_paths({checkpoint!r}, {database!r})
 loaded = time.perf_counter()
@@ -187,9 +187,9 @@ def cold_start(checkpoint: str, database: str | None) -> dict:
 def run_bench(config: BenchConfig, progress=print) -> dict:
     import torch
 
-    from .pipeline import AMDPipeline, GenerationRequest
-    from .sampling import SamplingConfig
-    from .text_encoder import shared_encoder
+    from ..pipeline import AMDPipeline, GenerationRequest
+    from ..model.sampling import SamplingConfig
+    from ..text.text_encoder import shared_encoder
     steps = config.steps or SamplingConfig().steps
     if config.threads:
         torch.set_num_threads(config.threads)

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .features import FeatureLayout, recover_joints
-from .skeleton import HUMANML3D
+from ..motion.features import FeatureLayout, recover_joints
+from ..motion.skeleton import HUMANML3D
 
 
 @dataclass(frozen=True)

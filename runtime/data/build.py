@@ -11,7 +11,7 @@ frames of each script, shared by all captions of a motion), ``stats.json`` and
 
 Items: every take (Bandai-Namco clip or CMU trial), its mirror ("M" prefix, left/right
 swapped in the text too: HumanML3D's augmentation) and composites of 2-4 Bandai clips of
-one split joined by ``runtime.transitions`` with their composite captions and scripts.
+one split joined by ``runtime.data.transitions`` with their composite captions and scripts.
 
 Splits are drawn per take, stratified by content, before anything is derived from the
 takes, so a test take's clip, mirror and composites are all in test. ``complex`` is the
@@ -34,25 +34,28 @@ from pathlib import Path
 import numpy as np
 
 from .captions import Caption, bandai_captions, cmu_captions, composite_caption, mirror_caption
-from .features import Normalizer, extract_features, recover_joints
+from ..motion.features import Normalizer, extract_features, recover_joints
 from .mocap import TARGET_FPS, load_mocap
-from .skeleton import mirror_joints
+from ..motion.skeleton import mirror_joints
 from .sources import ATTRIBUTION, Take, all_takes, cache_dir, extract_archives
 from .transitions import join_clips
 
 BUILD_VERSION = 1  # bump when the outputs of the same inputs change
 
-# The build is reused only if the code that shapes its outputs is unchanged too.
-_JOINT_MODULES = ("bvh.py", "mocap.py", "sources.py")
-_OUTPUT_MODULES = _JOINT_MODULES + ("captions.py", "features.py", "quaternion.py",
-                                    "skeleton.py", "transitions.py", "dataset_build.py")
+# The build is reused only if the code that shapes its outputs is unchanged too (paths
+# relative to runtime/; the hash is of their contents).
+_RUNTIME = Path(__file__).resolve().parents[1]
+_JOINT_MODULES = ("motion/bvh.py", "data/mocap.py", "data/sources.py")
+_OUTPUT_MODULES = _JOINT_MODULES + ("data/captions.py", "motion/features.py",
+                                    "motion/quaternion.py", "motion/skeleton.py",
+                                    "data/transitions.py", "data/build.py")
 
 
 @lru_cache(maxsize=None)
 def _code_hash(modules: tuple[str, ...]) -> str:
     digest = hashlib.sha256()
     for name in modules:
-        digest.update((Path(__file__).parent / name).read_bytes())
+        digest.update((_RUNTIME / name).read_bytes())
     return digest.hexdigest()[:16]
 
 # Contents whose clips repeat a cycle, so any window of at least a second and a half still

@@ -11,7 +11,7 @@ Figures are micro-averaged over all scripts: precision (predicted scripts that m
 recall (reference scripts that are matched), F1, and the exact-count rate (captions split
 into exactly as many scripts as the reference).
 
-``python -m runtime.decompose_benchmark [--tsv PATH]`` prints them with the misses.
+``python -m runtime.evaluation.decompose_benchmark [--tsv PATH]`` prints them with the misses.
 """
 from __future__ import annotations
 
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .captions import SCRIPT_SEPARATOR, SIMULTANEOUS
-from .decompose import Decomposer, decompose
+from ..data.captions import SCRIPT_SEPARATOR, SIMULTANEOUS
+from ..text.decompose import Decomposer, decompose
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 THRESHOLD = 0.8
 Encode = Callable[[list[str]], np.ndarray]   # texts -> (N, D) L2-normalised
 
@@ -121,7 +121,7 @@ def run_benchmark(tsv_path: Path | str | None = None, backend: Decomposer | None
     """Decompose every example caption with ``backend`` (default: offline) and score it."""
     examples = load_examples(Path(tsv_path) if tsv_path is not None else default_tsv())
     if encode is None:
-        from .text_encoder import shared_encoder
+        from ..text.text_encoder import shared_encoder
         encode = shared_encoder().encode
     predictions = [decompose(example.sentence, backend) for example in examples]
     result = score(predictions, [example.scripts for example in examples], encode)
@@ -148,7 +148,7 @@ def format_benchmark(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.decompose_benchmark",
+    parser = argparse.ArgumentParser(prog="python -m runtime.evaluation.decompose_benchmark",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--tsv", default=None,
                         help=f"examples file (default: {default_tsv()})")
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     backend = None
     if args.base_url:
-        from .llm_decompose import LLMConfig, LLMDecomposer
+        from ..text.llm_decompose import LLMConfig, LLMDecomposer
         backend = LLMDecomposer(LLMConfig(base_url=args.base_url, model=args.model,
                                           api_key=os.environ.get("AMD_LLM_API_KEY"),
                                           timeout=args.timeout))

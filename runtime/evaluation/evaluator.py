@@ -21,7 +21,7 @@ deliberate differences from the reference, each simpler or safer here:
 * a shifted pair whose caption or motion equals the positive's is not used as a negative,
   and the shift is never 0 (the reference draws it from [0, B - 1), so now and then every
   "negative" of a batch is its positive);
-* our word vectors are MiniLM's wordpiece embeddings, not GloVe (``runtime.word_vectors``),
+* our word vectors are MiniLM's wordpiece embeddings, not GloVe (``runtime.evaluation.word_vectors``),
   so figures from our evaluator are comparable with each other, not with published ones.
 
 Files of an evaluator folder: ``config.json`` (format version, ``EvaluatorConfig``,
@@ -46,8 +46,8 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
-from .defaults import DEFAULT_EVALUATOR
-from .features import Normalizer
+from ..defaults import DEFAULT_EVALUATOR
+from ..motion.features import Normalizer
 from .word_vectors import POS_DIM, GloveVectors, MiniLMWordVectors, WordVectorizer
 
 FORMAT_VERSION = 1
@@ -477,7 +477,7 @@ def train_evaluator(dataset_root: str | Path, out_dir: str | Path,
     """
     from tqdm import tqdm
 
-    from .dataset import MotionDataset
+    from ..data.dataset import MotionDataset
     data = MotionDataset(dataset_root, "train", normalize=False,
                          min_length=config.min_motion_length, max_length=10 ** 9)
     groups = _grouped(data.entries)
@@ -541,7 +541,7 @@ def sanity_check(evaluator: Evaluator, dataset_root: str | Path, split: str = "t
     at chance on shuffled ones.
     """
     from . import metrics
-    from .dataset import MotionDataset
+    from ..data.dataset import MotionDataset
     data = MotionDataset(dataset_root, split, normalize=False,
                          min_length=evaluator.config.min_motion_length, max_length=10 ** 9)
     rng = random.Random(seed)
@@ -602,7 +602,7 @@ def _sanity_command(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.evaluator",
+    parser = argparse.ArgumentParser(prog="python -m runtime.evaluation.evaluator",
                                      description="Guo et al.'s text-motion evaluator")
     commands = parser.add_subparsers(dest="command", required=True)
     train = commands.add_parser("train", help="train on a dataset's train split")
@@ -633,7 +633,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
-    from .cli import run_command
+    from ..cli import run_command
     return run_command(args)
 
 

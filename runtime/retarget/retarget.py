@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
-from .skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
+from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
+from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 
 LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
 RIGHT_LEG = (2, 5, 8)
@@ -125,7 +125,7 @@ def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotations (T, 3, 3) best taking rest directions (K, 3) onto current ones (T, K, 3)."""
     import torch
 
-    from .pose import kabsch
+    from ..motion.pose import kabsch
     return kabsch(torch.from_numpy(np.ascontiguousarray(rest)),
                   torch.from_numpy(np.ascontiguousarray(current))).numpy()
 
@@ -309,7 +309,7 @@ def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
     """Basis quaternions (T, B, 4) that give posed orientations ``world`` (T, B, 3, 3)."""
     import torch
 
-    from .quaternion import matrix_to_quaternion, qfix
+    from ..motion.quaternion import matrix_to_quaternion, qfix
     local = np.empty_like(world)
     for b, p in enumerate(rest.parents):
         rb = rest.orientations[b]
@@ -563,7 +563,7 @@ def complete_joints(partial: np.ndarray) -> np.ndarray:
     (spine segments, collars, neck, toes): interior joints on the line between their
     nearest known parent and child at template-length proportions, end joints continuing
     their parent bone by the template length."""
-    from .pose import children_of
+    from ..motion.pose import children_of
     joints = np.array(partial, np.float64)
     known = ~np.isnan(joints).any(axis=(0, 2))
     lengths = np.asarray(HUMANML3D.bone_lengths)

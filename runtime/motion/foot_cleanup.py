@@ -36,7 +36,7 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 from .skeleton import HUMANML3D
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
-# ``clean_motion``) imports ``runtime.features`` (torch) when it is called.
+# ``clean_motion``) imports ``runtime.motion.features`` (torch) when it is called.
 
 _UP = 1
 # (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
@@ -56,7 +56,7 @@ class FootCleanupConfig:
     ankle_height: float = 0.08
     toe_height: float = 0.04
     # Metres per frame: HumanML3D's foot_detect velocity threshold, the square root of its
-    # feet_thre (runtime.features.FOOT_CONTACT_THRESHOLD = 0.002 m², checked by a test).
+    # feet_thre (runtime.motion.features.FOOT_CONTACT_THRESHOLD = 0.002 m², checked by a test).
     max_step: float = float(np.sqrt(0.002))
     speed_smoothing: float = 1.0     # frames: gaussian sigma on the path the speed is read from
     min_run: int = 3                 # frames; shorter contact runs are ignored

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .bvh import write_bvh
-from .mocap import AMD_22, TARGET_FPS, load_mocap
+from ..data.mocap import AMD_22, TARGET_FPS, load_mocap
 from .pose import bone_lengths, children_of, local_rotations, rest_offsets, rotation_matrices
 from .skeleton import HUMANML3D
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .features import FeatureLayout, recover_root
-from .quaternion import qrot
-from .skeleton import LOWER_BODY_JOINTS
+from ..motion.features import FeatureLayout, recover_root
+from ..motion.quaternion import qrot
+from ..motion.skeleton import LOWER_BODY_JOINTS
 
 
 def check_range(frames: int, start: int, end: int) -> None:

@@ -80,7 +80,7 @@ HUMANML3D = Skeleton(
 # The rig rest pose (a T-pose) as unit bone directions, HumanML3D axes: spine, neck and
 # head up, arms along +-X, legs down, feet forward, with the SMPL configuration of the
 # pelvis's and spine3's children (measured on the HumanML3D reference clip, where they are
-# rigid to 1e-6). ``runtime.pose`` fits rotations against it; the add-on builds its
+# rigid to 1e-6). ``runtime.motion.pose`` fits rotations against it; the add-on builds its
 # armature from it.
 _X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
 _NEG_X, _NEG_Y = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)
@@ -129,7 +129,7 @@ def to_humanml3d(points: np.ndarray) -> np.ndarray:
 # ankles, feet (the method's "root and leg joints").
 LOWER_BODY_JOINTS = (0, 1, 2, 4, 5, 7, 8, 10, 11)
 # Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
-# Here rather than in runtime.retarget (which needs torch) so that Detect Bones can check a
+# Here rather than in runtime.retarget.retarget (which needs torch) so that Detect Bones can check a
 # bone map in a Blender where the runtime's packages are not installed yet.
 REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .skeleton import HUMANML3D, Skeleton
+from ..motion.skeleton import HUMANML3D, Skeleton
 
 HEADING_SMOOTHING_SIGMA = 3.0  # frames; only shapes the blend, exact elsewhere
 

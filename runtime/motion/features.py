@@ -245,7 +245,7 @@ def recover_rot6d_rotations(features, skeleton: Skeleton = HUMANML3D) -> np.ndar
     index j > 0 rotates the raw offset direction of the bone ending at j, relative to its
     chain predecessor (relative to the root rotation for the first joint of a chain). This
     is the exact inverse of what ``extract_features`` stores; rig rotations for
-    retargeting come from ``runtime.pose`` instead, which works from positions.
+    retargeting come from ``runtime.motion.pose`` instead, which works from positions.
     """
     x = torch.as_tensor(np.asarray(features, dtype=np.float64))
     layout = FeatureLayout.for_dim(x.shape[-1])

@@ -1,7 +1,7 @@
 """Learning curves of a training run against CPU-hours: loss and the x0 check.
 
 ``loss.csv`` (every ``log_every`` steps) and ``x0_check.csv`` (every checkpoint, written by
-``runtime.training``) carry the run's accumulated process CPU time, so a run resumed
+``runtime.model.training``) carry the run's accumulated process CPU time, so a run resumed
 across sessions and thread settings plots on one axis.
 """
 from __future__ import annotations

@@ -30,9 +30,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
 from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.motion.skeleton import FPS  # noqa: E402
 
 PROMPTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward",
            "a person walks backward", "a person turns around and walks away",
@@ -75,7 +77,7 @@ def real_motions(limit: int) -> list[tuple[str, list[np.ndarray]]]:
     dataset = ROOT / "build" / "dataset"
     if (dataset / "test.txt").is_file() and limit > 0:
         ids = [i for i in (dataset / "test.txt").read_text().split() if i][:limit]
-        motions = [np.load(dataset / "new_joint_vecs" / f"{i}.npy")[:196] for i in ids]
+        motions = [np.load(dataset / "new_joint_vecs" / f"{i}.npy")[:MAX_MOTION_FRAMES] for i in ids]
         motions = [m for m in motions if len(m) >= 3]
         if motions:
             sets.append((f"our dataset, test split ({len(motions)} motions)", motions))
@@ -101,9 +103,9 @@ def test_captions(count: int) -> list[tuple[str, float]]:
     dataset = ROOT / "build" / "dataset"
     if count <= 0 or not (dataset / "test.txt").is_file():
         return []
-    data = MotionDataset(dataset, "test", normalize=False, max_length=196)
+    data = MotionDataset(dataset, "test", normalize=False, max_length=MAX_MOTION_FRAMES)
     picks = np.random.default_rng(0).choice(len(data), min(count, len(data)), replace=False)
-    return [(data.entries[i][2].caption, min(len(data.entries[i][1]), 196) / 20.0) for i in picks]
+    return [(data.entries[i][2].caption, min(len(data.entries[i][1]), MAX_MOTION_FRAMES) / FPS) for i in picks]
 
 
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),

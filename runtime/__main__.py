@@ -77,7 +77,7 @@ def _train(args) -> int:
                       encoder_layers=args.encoder_layers, frames_per_token=args.frames_per_token)
     config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         device=args.device, max_frames=args.max_frames,
+                         device=args.device, max_frames=args.max_frames or model.max_frames,
                          checkpoint_every=args.checkpoint_every, subset=args.subset,
                          bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
                          init_from=args.init)
@@ -253,7 +253,8 @@ def _edit_command(args, upper_body: bool) -> int:
         raise ValueError(f"{source} is not a .npy feature file ({error})") from None
     pipeline = _pipeline(args)
     from dataclasses import replace
-    request = replace(_request(args, prompt), seconds=len(features) / 20.0)
+    from .motion.skeleton import FPS
+    request = replace(_request(args, prompt), seconds=len(features) / FPS)
     bar, on_step = _progress()
     edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
     result = edit(features, args.start, args.end, request, on_step=on_step)
@@ -370,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="continue from this checkpoint's weights and step count when --out "
                          "has no training state (e.g. assets/default_model: a fresh clone "
                          "resumes the shipped model's run); its model config is used")
-    tr.add_argument("--max-frames", type=int, default=200)
+    tr.add_argument("--max-frames", type=int, default=None,
+                    help="training crops (default: the model's window)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--checkpoint-every", type=int, default=1000)

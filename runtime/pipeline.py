@@ -20,12 +20,12 @@ import torch
 from .model.checkpoint import Checkpoint, load_checkpoint
 from .model.editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
 from .motion.features import FeatureLayout, recover_joints
+from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
 from .text.text_encoder import shared_encoder
 
-FPS = 20
 MAX_PROMPT_CHARS = 2000
 MAX_SECONDS = 120.0
 WINDOW_OVERLAP = 40  # frames two neighbouring windows share when a motion is long

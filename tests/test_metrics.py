@@ -10,9 +10,8 @@ from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration
                              floating, floor_penetration, foot_skating_ratio, frechet_distance,
                              jerk, matching_score, multimodality, physical_metrics, r_precision,
                              smoothness_ratios, travel_speed)
-from runtime.motion.skeleton import HUMANML3D
+from runtime.motion.skeleton import FPS, HUMANML3D
 
-FPS = 20.0
 FOOT_HEIGHT = 0.02  # m: the standing figure's feet, well inside the 5 cm contact band
 
 

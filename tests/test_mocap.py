@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from runtime.motion.bvh import BvhError, parse_bvh
-from runtime.data.mocap import TARGET_FPS, detect_family, leg_length, load_mocap, resample
+from runtime.motion.skeleton import FPS
+from runtime.data.mocap import detect_family, leg_length, load_mocap, resample
 from runtime.motion.motion_bvh import write_motion_bvh
 from runtime.motion.skeleton import HUMANML3D
 from conftest import requires_shared
@@ -16,7 +17,7 @@ def test_resample_to_20_fps_interpolates_linearly():
     joints = np.repeat(np.stack([t, 2 * t, 0 * t], -1)[:, None], 22, axis=1)
     out = resample(joints, 30.0)
     assert out.shape == (21, 22, 3)
-    np.testing.assert_allclose(out[:, 0, 0], np.arange(21) / TARGET_FPS, atol=1e-12)
+    np.testing.assert_allclose(out[:, 0, 0], np.arange(21) / FPS, atol=1e-12)
 
 
 def test_unknown_rig_is_named_in_the_error():
@@ -50,7 +51,7 @@ def test_real_rigs_map_to_a_plausible_human(extracted_sources, relative, skip, f
     assert clip.family == family
     joints = clip.joints
     duration = (clip.source_frames - 1 - skip) / clip.source_fps
-    assert len(joints) == int(np.floor(duration * TARGET_FPS + 1e-6)) + 1
+    assert len(joints) == int(np.floor(duration * FPS + 1e-6)) + 1
     assert 0.6 <= leg_length(joints) <= 1.0                      # metres
     height = joints[:, HEAD, 1] - joints[:, :, 1].min(axis=1)
     assert np.median(height) > 1.1                                # Y is up

@@ -33,10 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .dataset import MAX_MOTION_FRAMES
 from .captions import Caption, bandai_captions, cmu_captions, composite_caption, mirror_caption
 from ..motion.features import Normalizer, extract_features, recover_joints
-from .mocap import TARGET_FPS, load_mocap
-from ..motion.skeleton import mirror_joints
+from .mocap import load_mocap
+from ..motion.skeleton import FPS, mirror_joints
 from .sources import ATTRIBUTION, Take, all_takes, cache_dir, extract_archives
 from .transitions import join_clips
 
@@ -75,7 +76,7 @@ class BuildConfig:
     val_fraction: float = 0.05
     composites_per_take: float = 0.5    # composites per atomic Bandai take of the split
     min_frames: int = 20                # 1 s at 20 fps; shorter takes are dropped
-    max_composite_frames: int = 196     # one model window (9.8 s)
+    max_composite_frames: int = MAX_MOTION_FRAMES  # 9.8 s
     blend_frames: int = 10
     min_trim_frames: int = 30
     limit_per_source: int | None = None  # a small build for tests and quick looks
@@ -350,8 +351,8 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     stats = {
         "takes": len(takes), "takes_used": len(joints_of), "takes_dropped": errors,
         "items": len(items), "by_kind": {k: len(v) for k, v in sorted(kinds.items())},
-        "hours": round(sum(frames.values()) / TARGET_FPS / 3600, 3),
-        "hours_source_clips": round(sum(frames[it.item_id] for it in kinds["clip"]) / TARGET_FPS / 3600, 3),
+        "hours": round(sum(frames.values()) / FPS / 3600, 3),
+        "hours_source_clips": round(sum(frames[it.item_id] for it in kinds["clip"]) / FPS / 3600, 3),
         "captions": len(captions_all),
         "scripts_per_caption": _summary([len(c.scripts) for c in captions_all]),
         "frames_per_item": _summary(list(frames.values())),

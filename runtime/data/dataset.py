@@ -16,7 +16,11 @@ import numpy as np
 
 from .captions import SCRIPT_SEPARATOR
 from ..motion.features import FeatureLayout, Normalizer
-from ..motion.skeleton import Skeleton, skeleton_for
+from ..motion.skeleton import FPS, Skeleton, skeleton_for
+
+# HumanML3D's longest motion (9.8 s): the loader crops to it, composites fit in it, the
+# database's reference windows and the evaluator's motions are at most this long.
+MAX_MOTION_FRAMES = 196
 
 
 
@@ -66,7 +70,7 @@ class MotionDataset:
     """One split of a HumanML3D-layout folder, as (motion window, one caption) samples."""
 
     def __init__(self, root: str | Path, split: str = "train", *, normalize: bool = True,
-                 min_length: int = 20, max_length: int = 196, fps: float = 20.0):
+                 min_length: int = 20, max_length: int = MAX_MOTION_FRAMES, fps: float = FPS):
         self.root = Path(root)
         split_file = self.root / f"{split}.txt"
         if not split_file.is_file():

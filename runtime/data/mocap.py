@@ -13,9 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..motion.bvh import Bvh, BvhError, read_bvh
-from ..motion.skeleton import HUMANML3D
-
-TARGET_FPS = 20.0
+from ..motion.skeleton import FPS, HUMANML3D
 
 
 @dataclass(frozen=True)
@@ -92,7 +90,7 @@ def detect_family(names: list[str]) -> RigFamily:
 
 @dataclass(frozen=True)
 class MocapClip:
-    joints: np.ndarray      # (T, 22, 3) metres, Y-up, TARGET_FPS
+    joints: np.ndarray      # (T, 22, 3) metres, Y-up, FPS
     family: str
     source_fps: float
     source_frames: int
@@ -110,7 +108,7 @@ def map_to_smpl(bvh: Bvh, family: RigFamily) -> np.ndarray:
     return smpl * family.metres_per_unit
 
 
-def resample(joints: np.ndarray, source_fps: float, target_fps: float = TARGET_FPS) -> np.ndarray:
+def resample(joints: np.ndarray, source_fps: float, target_fps: float = FPS) -> np.ndarray:
     """Linear interpolation in time of positions (F, J, 3) onto the target frame rate."""
     duration = (len(joints) - 1) / source_fps
     count = int(np.floor(duration * target_fps + 1e-6)) + 1

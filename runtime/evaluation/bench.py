@@ -133,7 +133,8 @@ def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: i
     ``split`` (a fixed draw), one figure per labelled SamplingConfig."""
     from . import metrics
     from ..data.dataset import MotionDataset
-    from ..pipeline import FPS, GenerationRequest
+    from ..motion.skeleton import FPS
+    from ..pipeline import GenerationRequest
     data = MotionDataset(dataset, split, normalize=False, max_length=pipeline.window)
     if len(data) < 2:
         raise ValueError(f"the {split} split of {dataset} has fewer than 2 captions")

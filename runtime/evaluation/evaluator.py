@@ -46,6 +46,7 @@ import torch
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
+from ..data.dataset import MAX_MOTION_FRAMES
 from ..defaults import DEFAULT_EVALUATOR
 from ..motion.features import Normalizer
 from .word_vectors import POS_DIM, GloveVectors, MiniLMWordVectors, WordVectorizer
@@ -71,7 +72,7 @@ class EvaluatorConfig:
     embedding_dim: int = 512        # dim_coemb_hidden: the shared text-motion space
     max_text_len: int = 20          # words kept per caption, before sos/eos
     unit_length: int = 4            # frames per movement: the conv stack's down-sampling
-    max_motion_length: int = 196    # frames (9.8 s at 20 fps); longer motions are cropped
+    max_motion_length: int = MAX_MOTION_FRAMES  # longer motions are cropped
     min_motion_length: int = 40     # shorter motions are not used for training or sanity
 
     @property

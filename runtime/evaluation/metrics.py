@@ -20,7 +20,7 @@ import numpy as np
 from scipy import linalg
 from scipy.stats import norm
 
-from ..motion.skeleton import HUMANML3D
+from ..motion.skeleton import FPS, HUMANML3D
 
 # HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
 FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))  # (7, 8, 10, 11)
@@ -230,7 +230,7 @@ def confidence_interval(values, confidence: float = 0.95) -> tuple[float, float]
 
 # --- physical plausibility ---------------------------------------------------------------
 
-def foot_skating_ratio(joints, *, fps: float = 20.0, height: float = CONTACT_HEIGHT,
+def foot_skating_ratio(joints, *, fps: float = FPS, height: float = CONTACT_HEIGHT,
                        speed: float = SKATING_SPEED) -> float:
     """Share of foot contacts that slide.
 
@@ -282,7 +282,7 @@ def acceleration(joints) -> float:
     return float(np.linalg.norm(second, axis=-1).mean() * 100.0)
 
 
-def travel_speed(joints, *, fps: float = 20.0, net: bool = False) -> float:
+def travel_speed(joints, *, fps: float = FPS, net: bool = False) -> float:
     """Horizontal (xz) speed of the pelvis, m/s: the mean frame-to-frame speed along its
     path, or with ``net`` the straight-line distance from the first to the last frame over
     the duration (which frame-to-frame jitter does not inflate)."""
@@ -295,7 +295,7 @@ def travel_speed(joints, *, fps: float = 20.0, net: bool = False) -> float:
     return float(np.linalg.norm(np.diff(pelvis, axis=0), axis=-1).mean() * fps)
 
 
-def jerk(joints, *, fps: float = 20.0) -> float:
+def jerk(joints, *, fps: float = FPS) -> float:
     """Mean magnitude of the third time derivative of joint positions, m/s^3, by third forward
     differences (``Δ³x · fps³``, exact for cubic trajectories), over frames and joints."""
     joints = _joint_positions(joints)
@@ -305,7 +305,7 @@ def jerk(joints, *, fps: float = 20.0) -> float:
     return float(np.linalg.norm(third, axis=-1).mean())
 
 
-def physical_metrics(joints, *, fps: float = 20.0) -> dict[str, float]:
+def physical_metrics(joints, *, fps: float = FPS) -> dict[str, float]:
     """The physical metrics with their default thresholds (acceleration in cm/frame²)."""
     return {"foot_skating": foot_skating_ratio(joints, fps=fps),
             "floor_penetration": floor_penetration(joints),

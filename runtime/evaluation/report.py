@@ -33,7 +33,8 @@ from . import metrics
 from ..data.dataset import MotionDataset
 from ..motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration
 from ..model.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
-from ..pipeline import FPS, AMDPipeline, GenerationRequest
+from ..motion.skeleton import FPS
+from ..pipeline import AMDPipeline, GenerationRequest
 from ..model.sampling import SamplingConfig
 from .trajectories import (TRAJECTORY_PROMPTS, generate_rows, nearest_real_takes,
                            plot_trajectories, speed_table, travel_speeds)

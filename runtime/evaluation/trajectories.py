@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from ..motion.skeleton import HUMANML3D
+from ..data.dataset import MAX_MOTION_FRAMES
+from ..motion.skeleton import FPS, HUMANML3D
 
 TRAJECTORY_PROMPTS = ("a person walks forward, waves with the right hand and then bows",
                       "a person waves with the right hand",
@@ -52,7 +53,7 @@ def joint_heights(joints, names=TRACKED_JOINTS) -> np.ndarray:
 
 
 def nearest_real_takes(dataset_root: str | Path, prompts=TRAJECTORY_PROMPTS, *,
-                       split: str = "test", max_frames: int = 196) -> list[RealTake]:
+                       split: str = "test", max_frames: int = MAX_MOTION_FRAMES) -> list[RealTake]:
     """For each prompt the take of ``split`` whose caption is nearest by MiniLM cosine (ties:
     the first in the split's order), cropped to its first ``max_frames`` frames."""
     from ..data.dataset import MotionDataset
@@ -76,7 +77,7 @@ def generate_rows(pipelines: dict, takes: list[RealTake], sampling) -> list[Traj
     """Each labelled pipeline generates every prompt at its real take's length (one window at
     most) with the same sampling settings and seed."""
     from ..motion.features import recover_joints
-    from ..pipeline import FPS, GenerationRequest
+    from ..pipeline import GenerationRequest
     rows = [TrajectoryRow(t.prompt, t, recover_joints(t.features.astype(np.float64)))
             for t in takes]
     for label, pipeline in pipelines.items():
@@ -87,7 +88,7 @@ def generate_rows(pipelines: dict, takes: list[RealTake], sampling) -> list[Traj
     return rows
 
 
-def travel_speeds(rows: list[TrajectoryRow], fps: float = 20.0) -> list[dict]:
+def travel_speeds(rows: list[TrajectoryRow], fps: float = FPS) -> list[dict]:
     """Per prompt and per motion (real, then each label): pelvis horizontal speed in m/s along
     its path and net (first to last frame)."""
     out = []
@@ -100,7 +101,7 @@ def travel_speeds(rows: list[TrajectoryRow], fps: float = 20.0) -> list[dict]:
     return out
 
 
-def speed_table(rows: list[TrajectoryRow], fps: float = 20.0) -> str:
+def speed_table(rows: list[TrajectoryRow], fps: float = FPS) -> str:
     lines = ["| prompt | motion | pelvis speed m/s (path) | (net) | accel cm/frame² |",
              "|---|---|---|---|---|"]
     for r in travel_speeds(rows, fps):
@@ -109,7 +110,7 @@ def speed_table(rows: list[TrajectoryRow], fps: float = 20.0) -> str:
     return "\n".join(lines)
 
 
-def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = 20.0) -> Path:
+def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = FPS) -> Path:
     """One row per prompt, one column per tracked joint: height over time of the real take
     (black) and of each generation; the legend gives each motion's pelvis speed."""
     if not rows:

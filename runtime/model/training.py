@@ -55,7 +55,7 @@ class TrainConfig:
     reference_share: float = 0.5     # share of samples routed to branch B
     cond_drop: float = 0.1           # c_l = ∅
     reference_drop: float = 0.05     # c_s and m dropped too (branch B)
-    max_frames: int = 200            # training crops: the model window
+    max_frames: int = AMDConfig.max_frames  # training crops: the model window
     min_frames: int = 20
     seed: int = 0
     log_every: int = 50

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .skeleton import HUMANML3D
+from .skeleton import FPS, HUMANML3D
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
 # ``clean_motion``) imports ``runtime.motion.features`` (torch) when it is called.
@@ -361,7 +361,7 @@ def bone_length_change(before, after) -> float:
     return float(np.abs(a - b).max())
 
 
-def foot_acceleration(joints, *, fps: float = 20.0) -> float:
+def foot_acceleration(joints, *, fps: float = FPS) -> float:
     """Mean magnitude of the feet's second differences (ankles, toes), m/s²: jitter shows."""
     joints = _check_joints(joints)
     if len(joints) < 3:

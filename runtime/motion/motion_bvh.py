@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from .bvh import write_bvh
-from ..data.mocap import AMD_22, TARGET_FPS, load_mocap
+from ..data.mocap import AMD_22, load_mocap
 from .pose import bone_lengths, children_of, local_rotations, rest_offsets, rotation_matrices
-from .skeleton import HUMANML3D
+from .skeleton import FPS, HUMANML3D
 
 _END_SITE_LENGTH = 0.08  # metres: gives the leaf bones (head, hands, feet) a visible length
 
 
-def write_motion_bvh(path: str | Path, joints: np.ndarray, fps: float = TARGET_FPS) -> None:
+def write_motion_bvh(path: str | Path, joints: np.ndarray, fps: float = FPS) -> None:
     """Write joint positions (T, 22, 3) in metres as a BVH."""
     joints = np.asarray(joints, np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (22, 3):

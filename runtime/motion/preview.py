@@ -5,10 +5,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .skeleton import HUMANML3D, Skeleton
+from .skeleton import FPS, HUMANML3D, Skeleton
 
 
-def write_preview(path: str | Path, joints: np.ndarray, title: str, fps: float = 20.0,
+def write_preview(path: str | Path, joints: np.ndarray, title: str, fps: float = FPS,
                   skeleton: Skeleton = HUMANML3D, every: int = 2) -> None:
     """joints (T, J, 3) metres, Y-up -> GIF at fps / every (the title wraps at 60 chars)."""
     import matplotlib

@@ -11,6 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# HumanML3D's frame rate: every motion in runtime (joints, features, the model's window,
+# caption time spans in texts/ID.txt) is sampled at it.
+FPS = 20.0
+
 
 @dataclass(frozen=True)
 class Skeleton:

@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data.dataset import read_texts
+from ..data.dataset import MAX_MOTION_FRAMES, read_texts
 from ..motion.features import Normalizer
+from ..motion.skeleton import FPS
 from ..text.text_encoder import EMBEDDING_DIM, shared_encoder
 
 FORMAT_VERSION = 1
@@ -46,7 +47,6 @@ TIE_DECIMALS = 6
 # above except 7 of 46 (0.39-0.58), 5 of which retrieve a wrong action anyway ("crouch
 # down" -> "sit down", "do a spin" -> "turn"). 0.64 lies in the gap 0.617-0.666.
 CLOSE_MATCH = 0.64
-FPS = 20.0  # HumanML3D's frame rate: caption time spans in texts/ID.txt are in seconds
 
 
 @dataclass(frozen=True)
@@ -259,7 +259,7 @@ def fit_window(window: np.ndarray, frames: int) -> np.ndarray:
 # ---------------------------------------------------------------------- building
 
 def build_database(dataset_root: str | Path, out_dir: str | Path, *, split: str = "train",
-                   max_rows_per_script: int = 16, max_window: int = 196, seed: int = 0,
+                   max_rows_per_script: int = 16, max_window: int = MAX_MOTION_FRAMES, seed: int = 0,
                    progress: bool = True,
                    decompose: Callable[[str], list[str]] | None = None) -> MotionDatabase:
     """Build from ``split`` of a HumanML3D-layout folder, save to ``out_dir`` and return it.

@@ -144,7 +144,7 @@ def _request(args, prompt: str):
 
 def _write_outputs(result, out: Path, prompt: str, args) -> None:
     import numpy as np
-    from .motion.motion_bvh import write_motion_bvh
+    from .data.motion_bvh import write_motion_bvh
     from .motion.preview import write_preview
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "features.npy", result.features)

@@ -5,7 +5,7 @@ import pytest
 from runtime.motion.bvh import BvhError, parse_bvh
 from runtime.motion.skeleton import FPS
 from runtime.data.mocap import detect_family, leg_length, load_mocap, resample
-from runtime.motion.motion_bvh import write_motion_bvh
+from runtime.data.motion_bvh import write_motion_bvh
 from runtime.motion.skeleton import HUMANML3D
 from conftest import requires_shared
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from runtime.motion.motion_bvh import read_motion_bvh, write_motion_bvh
+from runtime.data.motion_bvh import read_motion_bvh, write_motion_bvh
 from runtime.motion.pose import forward_kinematics, local_rotations, rest_offsets, bone_lengths
 from runtime.motion.skeleton import HUMANML3D
 

@@ -72,7 +72,7 @@ CHARACTER_CREATOR = _family(
      "l_elbow": ("CC_Base_L_Forearm",), "l_wrist": ("CC_Base_L_Hand",)},
     "_L_", "_R_", 0.01)
 
-# The 22-joint skeleton this project writes (runtime.motion.motion_bvh), centimetres.
+# The 22-joint skeleton this project writes (runtime.data.motion_bvh), centimetres.
 AMD_22 = RigFamily("amd-22", ("pelvis", "l_hip", "spine3", "r_wrist"),
                    tuple((name,) for name in HUMANML3D.names), 0.01)
 

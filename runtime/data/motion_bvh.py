@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import write_bvh
-from ..data.mocap import AMD_22, load_mocap
-from .pose import bone_lengths, children_of, local_rotations, rest_offsets, rotation_matrices
-from .skeleton import FPS, HUMANML3D
+from ..motion.bvh import write_bvh
+from .mocap import AMD_22, load_mocap
+from ..motion.pose import bone_lengths, children_of, local_rotations, rest_offsets, rotation_matrices
+from ..motion.skeleton import FPS, HUMANML3D
 
 _END_SITE_LENGTH = 0.08  # metres: gives the leaf bones (head, hands, feet) a visible length
 

@@ -5,7 +5,8 @@ import torch
 
 from runtime.model.checkpoint import load_checkpoint
 from runtime.retrieval.database import build_database
-from runtime.model.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
+from runtime.evaluation.held_out import branch_errors, held_out_batch
+from runtime.model.denoising_check import CHECK_TIMESTEPS
 from runtime.pipeline import AMDPipeline
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 

@@ -32,7 +32,8 @@ import numpy as np
 from . import metrics
 from ..data.dataset import MotionDataset
 from ..motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration
-from ..model.denoising_check import CHECK_TIMESTEPS, branch_errors, held_out_batch
+from ..model.denoising_check import CHECK_TIMESTEPS
+from .held_out import branch_errors, held_out_batch
 from ..motion.skeleton import FPS
 from ..pipeline import AMDPipeline, GenerationRequest
 from ..model.sampling import SamplingConfig

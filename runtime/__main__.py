@@ -1,7 +1,10 @@
 """Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
 
-Commands: build-dataset, build-db, decompose, benchmark-decompose, train, generate,
-inbetween, edit, evaluate, vocabulary.
+Commands: build-dataset, build-db, query-db, decompose, benchmark-decompose, train, generate,
+inbetween, edit, evaluate, evaluator (train, sanity), export-model, vocabulary, bench.
+
+The only argument parser of the project: every other module takes plain arguments or
+config dataclasses, so this file is where an option is named, defaulted and documented.
 """
 from __future__ import annotations
 
@@ -34,10 +37,50 @@ def _build_dataset(args) -> int:
     return 0
 
 
+def run_command(args) -> int:
+    """Run ``args.run(args)``; expected failures print ``error: ...`` and return 2."""
+    try:
+        return args.run(args)
+    except (ValueError, OSError, RuntimeError) as error:  # FileNotFoundError is an OSError
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
 def _build_db(args) -> int:
-    from .retrieval.database import main as database_main
-    return database_main(["build", "--dataset", args.dataset, "--out", args.out]
-                         + (["--quiet"] if args.quiet else []))
+    import time
+    from .retrieval.database import MotionDatabase, build_database, size_on_disk
+    given = {} if args.max_window is None else {"max_window": args.max_window}
+    started = time.perf_counter()
+    database = build_database(args.dataset, args.out, max_rows_per_script=args.max_rows,
+                              seed=args.seed, progress=not args.quiet, **given)
+    build_s = time.perf_counter() - started
+    started = time.perf_counter()
+    MotionDatabase.load(args.out)
+    load_s = time.perf_counter() - started
+    print(f"database in {args.out}")
+    print(f"rows            {len(database)} (of {database.settings['candidate_rows']} before "
+          f"the cap of {args.max_rows} per script)")
+    print(f"unique scripts  {database.unique_scripts()}")
+    print(f"frames          {len(database.motions)}")
+    print(f"spans from      {database.settings['spans']}")
+    print(f"size on disk    {size_on_disk(args.out) / 1e6:.2f} MB")
+    print(f"build time      {build_s:.1f} s")
+    print(f"load time       {load_s * 1000:.1f} ms (target < 1 s)")
+    return 0
+
+
+def _query_db(args) -> int:
+    from .retrieval.database import MotionDatabase
+    database = MotionDatabase.load(args.database)
+    for script, hits in zip(args.scripts, database.query(args.scripts, k=args.k)):
+        print(f'"{script}"')
+        for rank, hit in enumerate(hits, 1):
+            print(f"  {rank}. {hit.similarity:.3f}  {hit.script!r}  {hit.motion_id} "
+                  f"({hit.length} frames)  {hit.caption!r}")
+    return 0
 
 
 def _llm_backend(args):
@@ -47,8 +90,9 @@ def _llm_backend(args):
         return None
     import os
     from .text.llm_decompose import LLMConfig, LLMDecomposer
+    timeout = {} if getattr(args, "timeout", None) is None else {"timeout": args.timeout}
     return LLMDecomposer(LLMConfig(base_url=args.llm_url, model=args.llm_model,
-                                   api_key=os.environ.get("AMD_LLM_API_KEY") or None))
+                                   api_key=os.environ.get("AMD_LLM_API_KEY") or None, **timeout))
 
 
 def _llm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,8 +110,9 @@ def _decompose(args) -> int:
 
 
 def _benchmark(args) -> int:
-    from .evaluation.decompose_benchmark import main as benchmark_main
-    return benchmark_main(["--tsv", args.tsv] if args.tsv else [])
+    from .evaluation.decompose_benchmark import format_benchmark, run_benchmark
+    print(format_benchmark(run_benchmark(args.tsv, _llm_backend(args))))
+    return 0
 
 
 def _train(args) -> int:
@@ -269,7 +314,7 @@ def _evaluate(args) -> int:
     evaluator_dir = Path(args.evaluator)
     if not (evaluator_dir / "config.json").is_file():
         raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
-                                "`python -m runtime.evaluation.evaluator train`)")
+                                "`python -m runtime evaluator train`)")
     pipeline = _pipeline(args)
     config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
         seed=args.seed, lam=args.lam, guidance=args.guidance)
@@ -280,6 +325,40 @@ def _evaluate(args) -> int:
     print(f"wrote {args.out}/report.md, results.json, lambda_sweep.png "
           f"in {document['wall_seconds']:.0f} s")
     return 0
+
+
+def _train_evaluator(args) -> int:
+    import numpy as np
+    from dataclasses import replace
+    from .evaluation.evaluator import EvaluatorConfig, train_evaluator
+    _set_threads(args)
+    defaults = EvaluatorConfig()
+    config = replace(defaults, text_hidden=args.text_hidden or defaults.text_hidden,
+                     movement_hidden=args.movement_hidden or defaults.movement_hidden,
+                     movement_latent=args.movement_hidden or defaults.movement_latent,
+                     motion_hidden=args.motion_hidden or defaults.motion_hidden)
+    result = train_evaluator(args.dataset, args.out, config, steps=args.steps,
+                             batch_size=args.batch_size, seed=args.seed,
+                             progress=not args.quiet, lr=args.lr, half=args.fp16)
+    tail = result["loss"][-100:]
+    final = f", final loss {np.mean(tail):.4f}" if tail else ""
+    print(f"evaluator in {args.out} ({result['seconds']:.0f} s{final})")
+    return 0
+
+
+def _evaluator_sanity(args) -> int:
+    from .evaluation.evaluator import format_sanity, load_evaluator, sanity_check
+    _set_threads(args)
+    result = sanity_check(load_evaluator(args.evaluator), args.dataset, args.split,
+                          seed=args.seed)
+    print(format_sanity(result))
+    return 0
+
+
+def _set_threads(args) -> None:
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
 
 
 def _bench(args) -> int:
@@ -336,11 +415,24 @@ def main(argv: list[str] | None = None) -> int:
     build.add_argument("--quiet", action="store_true", help="no progress bars")
     build.set_defaults(run=_build_dataset)
 
-    db = commands.add_parser("build-db", help="build the retrieval database")
-    db.add_argument("--dataset", default=str(DEFAULT_DATASET))
-    db.add_argument("--out", default=str(DEFAULT_DATABASE))
-    db.add_argument("--quiet", action="store_true")
+    db = commands.add_parser("build-db", help="build the retrieval database from a dataset's "
+                             "training split")
+    db.add_argument("--dataset", default=str(DEFAULT_DATASET),
+                    help="HumanML3D-layout dataset folder")
+    db.add_argument("--out", default=str(DEFAULT_DATABASE), help="database folder to write")
+    db.add_argument("--max-rows", type=int, default=16, help="rows kept per script")
+    db.add_argument("--max-window", type=int, default=None,
+                    help="frames per window (default: HumanML3D's longest motion, 196)")
+    db.add_argument("--seed", type=int, default=0)
+    db.add_argument("--quiet", action="store_true", help="no progress bar")
     db.set_defaults(run=_build_db)
+
+    query = commands.add_parser("query-db", help="the database's top rows for each script")
+    query.add_argument("scripts", nargs="+")
+    query.add_argument("--database", default=str(SHIPPED_DATABASE),
+                       help="database folder (default: the shipped assets/default_database)")
+    query.add_argument("-k", type=int, default=3, help="rows per script")
+    query.set_defaults(run=_query_db)
 
     dec = commands.add_parser("decompose", help="split a prompt into anatomical scripts")
     dec.add_argument("prompt", nargs="+")
@@ -348,7 +440,11 @@ def main(argv: list[str] | None = None) -> int:
     dec.set_defaults(run=_decompose)
 
     bench = commands.add_parser("benchmark-decompose", help="decomposition accuracy")
-    bench.add_argument("--tsv", default=None)
+    bench.add_argument("--tsv", default=None, help="examples file (default: "
+                       "../shared/data/decomposition-examples.tsv, or $AMD_SHARED/data/...)")
+    _llm_arguments(bench)
+    bench.add_argument("--timeout", type=float, default=60.0,
+                       help="seconds per LLM request (with --llm-url)")
     bench.set_defaults(run=_benchmark)
 
     tr = commands.add_parser("train", help="train AMD (torchrun for several processes)")
@@ -404,6 +500,34 @@ def main(argv: list[str] | None = None) -> int:
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
 
+    evaluator = commands.add_parser("evaluator", help="Guo et al.'s text-motion evaluator")
+    evaluator_commands = evaluator.add_subparsers(dest="evaluator_command", required=True)
+    ev_train = evaluator_commands.add_parser("train", help="train on a dataset's train split")
+    ev_train.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
+    ev_train.add_argument("--out", required=True, help="evaluator folder to write")
+    ev_train.add_argument("--steps", type=int, default=3000)
+    ev_train.add_argument("--batch-size", type=int, default=32)
+    ev_train.add_argument("--lr", type=float, default=1e-4)
+    ev_train.add_argument("--seed", type=int, default=0)
+    ev_train.add_argument("--text-hidden", type=int, default=None, help="default 512")
+    ev_train.add_argument("--movement-hidden", type=int, default=None,
+                          help="movement encoder hidden and latent width, default 512")
+    ev_train.add_argument("--motion-hidden", type=int, default=None, help="default 1024")
+    ev_train.add_argument("--fp16", action="store_true",
+                          help="store the weights as float16 (as assets/evaluator is)")
+    ev_train.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev_train.set_defaults(run=_train_evaluator)
+    sanity = evaluator_commands.add_parser("sanity", help="R-Precision of real pairs vs shuffled")
+    sanity.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="evaluator folder (default: the shipped assets/evaluator)")
+    sanity.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
+    sanity.add_argument("--split", default="test")
+    sanity.add_argument("--seed", type=int, default=0)
+    sanity.set_defaults(run=_evaluator_sanity)
+    for command in (ev_train, sanity):
+        command.add_argument("--threads", type=int, default=None,
+                             help="torch CPU threads (1 is fastest on a busy machine)")
+
     exp = commands.add_parser("export-model", help="a checkpoint in float16 with its training "
                                                    "logs and learning curves (what ships)")
     exp.add_argument("checkpoint", help="e.g. build/train/model")
@@ -435,7 +559,6 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     # Warnings (an LLM that fell back to the offline splitter) read as one line each.
     warnings.formatwarning = lambda message, *_args, **_kw: f"warning: {message}\n"
-    from .cli import run_command
     return run_command(args)
 
 

@@ -9,7 +9,8 @@ import pytest
 from safetensors.numpy import load_file, save_file
 
 from runtime.retrieval.database import (FORMAT_VERSION, META_FILE, TENSORS_FILE, MotionDatabase,
-                              build_database, fit_window, main)
+                              build_database, fit_window)
+from runtime.__main__ import main
 
 DIM = 263
 # motion id -> (frames, captions, scripts line or None, script spans or None)
@@ -287,17 +288,17 @@ def test_span_count_must_match_scripts(tmp_path):
 
 def test_command_line_build_query_and_errors(dataset, tmp_path, capsys):
     out = tmp_path / "db"
-    assert main(["build", "--dataset", str(dataset), "--out", str(out), "--quiet"]) == 0
+    assert main(["build-db", "--dataset", str(dataset), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     for line in ("rows            8", "unique scripts  5", "size on disk", "build time",
                  "load time"):
         assert line in printed, line
-    assert main(["query", "--db", str(out), "walk forwards", "raise the left arm"]) == 0
+    assert main(["query-db", "--database", str(out), "walk forwards", "raise the left arm"]) == 0
     printed = capsys.readouterr().out.splitlines()
     assert printed[0] == '"walk forwards"' and "'walk forward'" in printed[1]
     assert printed[4] == '"raise the left arm"' and "'raise left hand'" in printed[5]
-    assert main(["query", "--db", str(tmp_path / "nowhere"), "kick"]) == 2
+    assert main(["query-db", "--database", str(tmp_path / "nowhere"), "kick"]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and error[0].startswith("error:") and "nowhere" in error[0]
-    assert main(["build", "--dataset", str(tmp_path / "none"), "--out", str(out)]) == 2
+    assert main(["build-db", "--dataset", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert "train.txt not found" in capsys.readouterr().err

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.evaluation.decompose_benchmark import (format_benchmark, load_examples, main,
+from runtime.evaluation.decompose_benchmark import (format_benchmark, load_examples,
                                          match_scripts, normalise_script, run_benchmark, score)
+from runtime.__main__ import main
 from support import SHARED
 
 EXAMPLES = SHARED / "data" / "decomposition-examples.tsv"
@@ -81,7 +82,7 @@ def test_load_examples_skips_the_header_and_normalises(tmp_path):
 
 
 def test_missing_tsv_is_one_error_line_and_exit_2(tmp_path, capsys):
-    assert main(["--tsv", str(tmp_path / "absent.tsv")]) == 2
+    assert main(["benchmark-decompose", "--tsv", str(tmp_path / "absent.tsv")]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.strip().count("\n") == 0 and "absent.tsv" in captured.err

@@ -16,8 +16,9 @@ import torch
 
 from runtime.evaluation.evaluator import (EvaluatorConfig, EvaluatorNetworks, MotionEncoderBiGRUCo,
                                MovementConvEncoder, TextEncoderBiGRUCo, contrastive_loss,
-                               format_sanity, load_evaluator, load_official_evaluator, main,
+                               format_sanity, load_evaluator, load_official_evaluator,
                                sanity_check, train_evaluator)
+from runtime.__main__ import main
 from runtime.motion.features import Normalizer
 from runtime.evaluation.word_vectors import (POS_INDEX, GloveVectors, MiniLMWordVectors,
                                   load_plain_pickle)
@@ -466,7 +467,7 @@ def test_sanity_check_is_above_chance_and_shuffling_destroys_it(trained, synthet
     assert result["r_precision"][2] > 2.5 * result["chance"][2]
     assert result["r_precision_shuffled"][2] < result["r_precision"][2] - 0.1
     assert result["matching_score"] < result["matching_score_shuffled"]
-    assert main(["sanity", "--evaluator", str(out), "--dataset", str(root)]) == 0
+    assert main(["evaluator", "sanity", "--evaluator", str(out), "--dataset", str(root)]) == 0
     printed = capsys.readouterr().out
     assert printed.strip() == format_sanity(result)
     assert "real captions" in printed and "shuffled captions" in printed and "chance" in printed
@@ -475,13 +476,13 @@ def test_sanity_check_is_above_chance_and_shuffling_destroys_it(trained, synthet
 def test_cli_trains_and_reports_errors(synthetic_dataset, tmp_path, capsys):
     root, _ = synthetic_dataset
     out = tmp_path / "cli"
-    assert main(["train", "--dataset", str(root), "--out", str(out), "--steps", "3",
+    assert main(["evaluator", "train", "--dataset", str(root), "--out", str(out), "--steps", "3",
                  "--batch-size", "4", "--text-hidden", "8", "--movement-hidden", "8",
                  "--motion-hidden", "8", "--quiet"]) == 0
     evaluator = load_evaluator(out)
     assert (evaluator.config.text_hidden, evaluator.config.motion_hidden) == (8, 8)
     assert evaluator.info["steps"] == 3 and "evaluator in" in capsys.readouterr().out
-    assert main(["sanity", "--evaluator", str(tmp_path / "none"), "--dataset", str(root)]) == 2
+    assert main(["evaluator", "sanity", "--evaluator", str(tmp_path / "none"), "--dataset", str(root)]) == 2
     assert "error:" in capsys.readouterr().err
 
 

@@ -137,15 +137,13 @@ def test_the_full_run_parses(monkeypatch):
     """Each line of the hours-long block is accepted by the real parser of its command
     (nothing runs: ``run_command`` is where the work would start)."""
     import runtime.__main__
-    import runtime.cli
-    import runtime.evaluation.evaluator
     parsed = []
-    monkeypatch.setattr(runtime.cli, "run_command", lambda args: parsed.append(args) or 0)
+    monkeypatch.setattr(runtime.__main__, "run_command", lambda args: parsed.append(args) or 0)
     blocks = section_blocks()
     for command in blocks[2]:
         assert command[1] == "-m"
-        main = {"runtime": runtime.__main__.main, "runtime.evaluation.evaluator": runtime.evaluation.evaluator.main}
-        assert main[command[2]](command[3:]) == 0, command
+        assert command[2] == "runtime", command
+        assert runtime.__main__.main(command[3:]) == 0, command
     assert len(parsed) == len(blocks[2])
     train = parsed[2]
     assert train.init == "assets/default_model" and train.steps == 200000 and train.bf16

@@ -11,14 +11,12 @@ Figures are micro-averaged over all scripts: precision (predicted scripts that m
 recall (reference scripts that are matched), F1, and the exact-count rate (captions split
 into exactly as many scripts as the reference).
 
-``python -m runtime.evaluation.decompose_benchmark [--tsv PATH]`` prints them with the misses.
+``python -m runtime benchmark-decompose [--tsv PATH]`` prints them with the misses.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import re
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -145,33 +143,3 @@ def format_benchmark(result: dict) -> str:
         lines += [f"    missed:   {s}" for s in detail["missed"]]
         lines += [f"    extra:    {s}" for s in detail["extra"]]
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.evaluation.decompose_benchmark",
-                                     description=__doc__.split("\n\n")[0])
-    parser.add_argument("--tsv", default=None,
-                        help=f"examples file (default: {default_tsv()})")
-    parser.add_argument("--base-url", default=None,
-                        help="benchmark an OpenAI-compatible server instead of the offline "
-                             "splitter, e.g. http://127.0.0.1:8080/v1")
-    parser.add_argument("--model", default="local", help="model name for --base-url")
-    parser.add_argument("--timeout", type=float, default=60.0, help="seconds per request")
-    args = parser.parse_args(argv)
-    backend = None
-    if args.base_url:
-        from ..text.llm_decompose import LLMConfig, LLMDecomposer
-        backend = LLMDecomposer(LLMConfig(base_url=args.base_url, model=args.model,
-                                          api_key=os.environ.get("AMD_LLM_API_KEY"),
-                                          timeout=args.timeout))
-    try:
-        result = run_benchmark(args.tsv, backend)
-    except (ValueError, OSError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    print(format_benchmark(result))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

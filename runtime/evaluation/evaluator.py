@@ -33,10 +33,8 @@ GloVe evaluator ``word_vectors.safetensors`` + ``words.json``.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import random
-import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -47,7 +45,6 @@ from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from ..data.dataset import MAX_MOTION_FRAMES
-from ..defaults import DEFAULT_EVALUATOR
 from ..motion.features import Normalizer
 from .word_vectors import POS_DIM, GloveVectors, MiniLMWordVectors, WordVectorizer
 
@@ -577,66 +574,3 @@ def format_sanity(result: dict) -> str:
         mm = f"{result[dist]:.3f}" if dist else ""
         lines.append(row.format(label, *(f"{v:.3f}" for v in result[key]), mm))
     return "\n".join(line.rstrip() for line in lines)
-
-
-# ---------------------------------------------------------------------- CLI
-def _train_command(args) -> int:
-    defaults = EvaluatorConfig()
-    config = replace(defaults, text_hidden=args.text_hidden or defaults.text_hidden,
-                     movement_hidden=args.movement_hidden or defaults.movement_hidden,
-                     movement_latent=args.movement_hidden or defaults.movement_latent,
-                     motion_hidden=args.motion_hidden or defaults.motion_hidden)
-    result = train_evaluator(args.dataset, args.out, config, steps=args.steps,
-                             batch_size=args.batch_size, seed=args.seed,
-                             progress=not args.quiet, lr=args.lr, half=args.fp16)
-    tail = result["loss"][-100:]
-    final = f", final loss {np.mean(tail):.4f}" if tail else ""
-    print(f"evaluator in {args.out} ({result['seconds']:.0f} s{final})")
-    return 0
-
-
-def _sanity_command(args) -> int:
-    result = sanity_check(load_evaluator(args.evaluator), args.dataset, args.split,
-                          seed=args.seed)
-    print(format_sanity(result))
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.evaluation.evaluator",
-                                     description="Guo et al.'s text-motion evaluator")
-    commands = parser.add_subparsers(dest="command", required=True)
-    train = commands.add_parser("train", help="train on a dataset's train split")
-    train.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
-    train.add_argument("--out", required=True, help="evaluator folder to write")
-    train.add_argument("--steps", type=int, default=3000)
-    train.add_argument("--batch-size", type=int, default=32)
-    train.add_argument("--lr", type=float, default=1e-4)
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--text-hidden", type=int, default=None, help="default 512")
-    train.add_argument("--movement-hidden", type=int, default=None,
-                       help="movement encoder hidden and latent width, default 512")
-    train.add_argument("--motion-hidden", type=int, default=None, help="default 1024")
-    train.add_argument("--fp16", action="store_true",
-                       help="store the weights as float16 (as assets/evaluator is)")
-    train.add_argument("--quiet", action="store_true", help="no progress bar")
-    train.set_defaults(run=_train_command)
-    sanity = commands.add_parser("sanity", help="R-Precision of real pairs vs shuffled")
-    sanity.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
-                        help="evaluator folder (default: the shipped assets/evaluator)")
-    sanity.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
-    sanity.add_argument("--split", default="test")
-    sanity.add_argument("--seed", type=int, default=0)
-    sanity.set_defaults(run=_sanity_command)
-    for command in (train, sanity):
-        command.add_argument("--threads", type=int, default=None,
-                             help="torch CPU threads (1 is fastest on a busy machine)")
-    args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    from ..cli import run_command
-    return run_command(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

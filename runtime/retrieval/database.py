@@ -10,15 +10,12 @@ On disk a folder holds ``database.safetensors`` (embeddings, the windows concate
 float16, offsets, lengths) and ``database.json`` (format version, row metadata, Mean/Std,
 build settings, counts): plain arrays and text, nothing that runs code when read.
 
-    python -m runtime.retrieval.database build --dataset build/dataset --out build/database
-    python -m runtime.retrieval.database query --db build/database "walk forward" "wave with the right hand"
+    python -m runtime build-db --dataset build/dataset --out build/database
+    python -m runtime query-db --database build/database "walk forward" "wave with the right hand"
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-import time
 import warnings
 from collections import defaultdict
 from collections.abc import Callable
@@ -374,64 +371,6 @@ def _read_windows(root: Path, rows: list[Row]) -> list[np.ndarray]:
     return windows
 
 
-# ---------------------------------------------------------------------- command line
-
-def _folder_bytes(folder: Path) -> int:
-    return sum(p.stat().st_size for p in (folder / TENSORS_FILE, folder / META_FILE))
-
-
-def _build_command(args) -> int:
-    started = time.perf_counter()
-    database = build_database(args.dataset, args.out, max_rows_per_script=args.max_rows,
-                              max_window=args.max_window, seed=args.seed,
-                              progress=not args.quiet)
-    build_s = time.perf_counter() - started
-    started = time.perf_counter()
-    MotionDatabase.load(args.out)
-    load_s = time.perf_counter() - started
-    print(f"database in {args.out}")
-    print(f"rows            {len(database)} (of {database.settings['candidate_rows']} before "
-          f"the cap of {args.max_rows} per script)")
-    print(f"unique scripts  {database.unique_scripts()}")
-    print(f"frames          {len(database.motions)}")
-    print(f"spans from      {database.settings['spans']}")
-    print(f"size on disk    {_folder_bytes(Path(args.out)) / 1e6:.2f} MB")
-    print(f"build time      {build_s:.1f} s")
-    print(f"load time       {load_s * 1000:.1f} ms (target < 1 s)")
-    return 0
-
-
-def _query_command(args) -> int:
-    database = MotionDatabase.load(args.db)
-    for script, hits in zip(args.scripts, database.query(args.scripts, k=args.k)):
-        print(f'"{script}"')
-        for rank, hit in enumerate(hits, 1):
-            print(f"  {rank}. {hit.similarity:.3f}  {hit.script!r}  {hit.motion_id} "
-                  f"({hit.length} frames)  {hit.caption!r}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m runtime.retrieval.database",
-                                     description="AMD's retrieval database")
-    commands = parser.add_subparsers(dest="command", required=True)
-    build = commands.add_parser("build", help="build from a dataset's training split")
-    build.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
-    build.add_argument("--out", required=True, help="database folder to write")
-    build.add_argument("--max-rows", type=int, default=16, help="rows kept per script")
-    build.add_argument("--max-window", type=int, default=196, help="frames per window")
-    build.add_argument("--seed", type=int, default=0)
-    build.add_argument("--quiet", action="store_true", help="no progress bar")
-    build.set_defaults(run=_build_command)
-    query = commands.add_parser("query", help="top rows for each script")
-    query.add_argument("--db", required=True, help="database folder")
-    query.add_argument("-k", type=int, default=3, help="rows per script")
-    query.add_argument("scripts", nargs="+")
-    query.set_defaults(run=_query_command)
-    args = parser.parse_args(argv)
-    from ..cli import run_command
-    return run_command(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def size_on_disk(folder: str | Path) -> int:
+    """Bytes of a database folder's two files."""
+    return sum((Path(folder) / name).stat().st_size for name in (TENSORS_FILE, META_FILE))

@@ -18,10 +18,10 @@ import numpy as np
 
 import bpy
 
-from . import dependencies, jobs, keyframes, preferences, rig
+from . import actions, dependencies, jobs, keyframes, preferences, rig
+from ..runtime.motion.skeleton import FPS
 from .properties import generation_request
 
-MODEL_FPS = 20
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
 JOIN_SECONDS = 0.3             # how long the joins at the ends of an edited range blend
 NAME_CHARS = 48
@@ -174,12 +174,6 @@ def _show_references(settings, hits) -> None:
         jobs.last_notices.append(("WARNING", notice[0].upper() + notice[1:]))
 
 
-def _keep_previous(action) -> None:
-    """An action the user had on the target stays in the file after we replace it."""
-    if action is not None and not action.use_fake_user and action.users <= 1:
-        action.use_fake_user = True
-
-
 @dataclass
 class _Solve:
     """Everything the main thread reads from the rig before the worker starts. Blender
@@ -235,13 +229,6 @@ def _solve_inputs(context, target, *, for_edit: bool = False) -> _Solve:
                   action.name if action is not None else None,
                   settings.floor + rig.sole_clearance(target, rest, joint_bones, reference,
                                                       context.scene))
-
-
-def _channel_values(context, solve: _Solve, retargeted, bones: list[int], frames):
-    if solve.evaluate:
-        return rig.evaluated_channels(context, solve.target, solve.rest, retargeted, bones,
-                                      frames)
-    return retargeted.rotations[:, bones], retargeted.locations[:, bones]
 
 
 # --------------------------------------------------------------------------- the job mixin
@@ -395,7 +382,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             decided = _decided(job, request, model)
             pipeline = _loader(job, model.checkpoint, model.database, None)()
             result = pipeline.generate(decided, on_step=job.step)
-            joints = resample(result.joints, MODEL_FPS, solve.fps)
+            joints = resample(result.joints, FPS, solve.fps)
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor)
@@ -403,8 +390,11 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         def apply(context, output):
             result, retargeted = output
             solve.resolve(context)
-            action = _write_new_action(context, solve, retargeted, _action_name(request.prompt),
-                                       start)
+            try:
+                action = actions.write_new_action(context, solve, retargeted,
+                                                  _action_name(request.prompt), start)
+            except ValueError as error:   # non-finite values: nothing was written
+                raise UserError(str(error)) from None
             _remember_scripts(context, result)
             frames = len(retargeted.rotations)
             return _checked(context, solve, retargeted, start + np.arange(frames),
@@ -412,14 +402,6 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                             f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
                             f"action {action.name!r}; {retargeted.carrier}")
         return Plan("Generate", work, apply)
-
-
-def _current_action(target):
-    """(action, slot): slot is None before Blender 4.4's layered actions."""
-    data = target.animation_data
-    if data is None or data.action is None:
-        return None, None
-    return data.action, getattr(data, "action_slot", None) if keyframes.LAYERED else None
 
 
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
@@ -436,71 +418,7 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     return message
 
 
-def _write_new_action(context, solve: _Solve, retargeted, name: str, start: int):
-    """A new action with the retargeted keys. Rigs solved by the maths get a key on every
-    bone (unmapped ones hold the reference pose), so no pose an older action left on a
-    bone lingers; constraint rigs get keys on the solved bones only."""
-    from ..runtime.retarget.retarget import OBJECT
-    target = solve.target
-    previous = _current_action(target)
-    switches = rig.rigify_switches(target) if solve.kind == "Rigify rig" else {}
-    moved = tuple(b for b in retargeted.moved if b != OBJECT)
-    if solve.evaluate:
-        bones = sorted(set(solve.joint_bones.values()) | set(moved))
-        located = moved
-    else:
-        bones = list(range(len(solve.rest.names)))
-        located = tuple(b for b in bones if not solve.rest.connected[b])
-    location = tuple(target.location)
-    action = keyframes.new_action(target, name)
-    try:
-        if switches:
-            rig.prepare_rigify(target)
-        frames = start + np.arange(len(retargeted.rotations), dtype=np.float64)
-        quats, locs = _channel_values(context, solve, retargeted, bones, frames)
-        channels = rig.channels_for(target, solve.rest, bones, frames, quats, locs, located)
-        if retargeted.object_offsets is not None:
-            channels += rig.object_channels(frames, np.asarray(location) + retargeted.object_offsets)
-        keyframes.write_channels(action, target, channels)
-    except ValueError as error:   # non-finite values: nothing is written
-        _put_back(target, previous, action, switches)
-        target.location = location
-        raise UserError(f"Cannot retarget onto {target.name!r}: {error}") from None
-    except BaseException:
-        _put_back(target, previous, action, switches)
-        target.location = location
-        raise
-    _keep_previous(previous[0])
-    return action
-
-
-def _put_back(target, previous, action, switches) -> None:
-    """Undo a failed apply: the previous (action, slot) back, Rigify switches back, ours gone."""
-    previous_action, previous_slot = previous
-    if previous_action is not None:
-        keyframes.assign_action(target, previous_action, slot=previous_slot)
-    elif target.animation_data is not None:
-        target.animation_data.action = None
-    for name, value in switches.items():
-        target.pose.bones[name]["IK_FK"] = value
-    if action is not None and action.users == 0:
-        bpy.data.actions.remove(action)
-
-
 # --------------------------------------------------------------------------- editing
-def _same_slot(copy, slot):
-    """The copied action's counterpart of ``slot`` (a copy gets its own slots)."""
-    if slot is None:
-        return None
-    return next((s for s in copy.slots if s.identifier == slot.identifier), None)
-
-
-def _keyed_range(action) -> tuple[int, int]:
-    """First and last keyed frame (``frame_range`` is the manual range when one is set)."""
-    frames = getattr(action, "curve_frame_range", None) or action.frame_range
-    return int(round(frames[0])), int(round(frames[1]))
-
-
 def _edit_range(context, target) -> tuple[int, int, int, int]:
     """First and last scene frame (inclusive) to regenerate, and the action's keyed range."""
     settings, scene = context.scene.amd, context.scene
@@ -520,25 +438,22 @@ def _edit_range(context, target) -> tuple[int, int, int, int]:
         first, last = int(round(selected[0])) + 1, int(round(selected[-1])) - 1
     if first > last:
         raise UserError(f"The range {first}..{last} is inverted or empty")
-    low, high = _keyed_range(action)
+    low, high = actions.keyed_range(action)
     if first <= low or last >= high:
         raise UserError(f"The range {first}..{last} must lie inside the action's keys "
                         f"({low}..{high}) with animation on both sides to join")
     return first, last, low, high
 
 
-def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int):
-    """The rig's own animation around the range as HumanML3D features, and how to put
-    the model's joints back where the rig is."""
-    from ..runtime.motion.features import extract_features, recover_joints
-    from ..runtime.retarget.retarget import complete_joints, resample
-    from ..runtime.motion.skeleton import to_humanml3d
-    margin = int(round(CONTEXT_SECONDS * solve.fps))
-    window = np.arange(max(low, first - margin), min(high, last + margin) + 1)
-    model_frames = int(round((len(window) - 1) * MODEL_FPS / solve.fps)) + 1
-    if model_frames - 1 > 196:
-        raise UserError(f"The range with its context is {len(window) / solve.fps:.1f} s; "
-                        f"edit at most about {196 / MODEL_FPS - 2 * CONTEXT_SECONDS:.0f} s at once")
+def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int,
+                 max_frames: int):
+    """The rig's own animation around the range as the model's features
+    (``runtime.retarget.range_edit``), and the bones' orientations to keep their twist."""
+    from ..runtime.retarget.range_edit import rig_window, window_frames
+    try:
+        window = window_frames(first, last, low, high, solve.fps, CONTEXT_SECONDS, max_frames)
+    except ValueError as error:
+        raise UserError(str(error)) from None
     bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
     heads, orientations = rig.evaluated_pose(context, solve.target, bone_names, window,
                                              world=True)                     # (F, K, 3)
@@ -551,18 +466,9 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
         raise UserError(f"The action of {solve.target.name!r} has non-finite values: "
                         f"{', '.join(first_bad)} (and the bones below); fix or regenerate it "
                         "first")
-    partial = np.full((len(window), 22, 3), np.nan)
-    partial[:, list(solve.joint_bones)] = to_humanml3d(heads)
-    joints = complete_joints(partial)                                        # (F, 22, 3)
-    joints20 = resample(joints, solve.fps, MODEL_FPS, model_frames)
-    features = extract_features(joints20)                                    # (T, 263)
-    start = int(round((first - window[0]) * MODEL_FPS / solve.fps))
-    end = int(round((last + 1 - window[0]) * MODEL_FPS / solve.fps))
-    start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
-    canonical = recover_joints(features.astype(np.float64))
     # The new bones keep the twist the animation has (continuity into the kept keys).
     guides = {b: orientations[:, k] for k, b in enumerate(solve.joint_bones.values())}
-    return window, features, (start, end), canonical, joints20[:len(features)], guides
+    return rig_window(heads, list(solve.joint_bones), window, solve.fps, first, last), guides
 
 
 def _mapped_ancestor(rest, name: str, among: set[str]):
@@ -583,8 +489,13 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
                         "edit reads and writes the FK controls")
     model = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
-    window, features, (start, end), canonical, original, guides = _read_window(
-        context, solve, first, last, low, high)
+    from ..runtime.model.config import model_config
+    try:   # the loaded model's window, read without torch
+        max_frames = model_config(model.checkpoint).max_frames
+    except (OSError, ValueError) as error:
+        raise UserError(f"Cannot read the AMD model at {model.checkpoint}: {error}") from None
+    read, guides = _read_window(context, solve, first, last, low, high, max_frames)
+    window, features, start, end = read.frames, read.features, read.start, read.end
     written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
     written = {solve.joint_bones[j] for j in written_joints}
     if not upper_body:   # a connected hips bone's path is written on the bone that carries it
@@ -603,40 +514,38 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
         result = edit(features, start, end, decided, on_step=job.step)
-        placed = fit_ground_similarity(canonical, original)(result.joints)
-        joints = resample(placed, MODEL_FPS, solve.fps, len(window))
+        placed = fit_ground_similarity(read.canonical, read.joints)(result.joints)
+        joints = resample(placed, FPS, solve.fps, len(window))
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
                                 guides=guides)
 
     def apply(context, output):
         result, retargeted = output
+        from ..runtime.retarget.range_edit import join_borders
         target = solve.resolve(context)
-        previous = _current_action(target)
+        previous = actions.current_action(target)
         action = previous[0]
         copy = action.copy()
         copy.name = f"{action.name} {label}"
         try:
-            keyframes.assign_action(target, copy, slot=_same_slot(copy, previous[1]))
-            # Only the range is written, so only the range is solved (the context frames
-            # were the model's to see).
-            inside = (window >= first) & (window <= last)
-            frames = window[inside].astype(np.float64)
-            in_range = replace(retargeted, rotations=retargeted.rotations[inside],
-                               locations=retargeted.locations[inside],
-                               world=retargeted.world[inside], heads=retargeted.heads[inside])
-            quats, locs = _channel_values(context, solve, in_range, written, frames)
-            quats, locs = _join_borders(window[inside], first, last, quats, locs, border,
-                                        int(round(JOIN_SECONDS * solve.fps)))
-            keyframes.write_channels(copy, target, rig.channels_for(
-                target, solve.rest, written, frames, quats, locs, retargeted.moved,
-                previous_eulers=eulers))
+            with actions.put_back_on_error(target, previous, copy):
+                keyframes.assign_action(target, copy, slot=actions.same_slot(copy, previous[1]))
+                # Only the range is written, so only the range is solved (the context
+                # frames were the model's to see).
+                inside = (window >= first) & (window <= last)
+                frames = window[inside].astype(np.float64)
+                in_range = replace(retargeted, rotations=retargeted.rotations[inside],
+                                   locations=retargeted.locations[inside],
+                                   world=retargeted.world[inside], heads=retargeted.heads[inside])
+                quats, locs = actions.channel_values(context, solve, in_range, written, frames)
+                quats, locs = join_borders(window[inside], first, last, quats, locs, border,
+                                           int(round(JOIN_SECONDS * solve.fps)))
+                keyframes.write_channels(copy, target, rig.channels_for(
+                    target, solve.rest, written, frames, quats, locs, retargeted.moved,
+                    previous_eulers=eulers))
         except ValueError as error:   # non-finite values: nothing is written
-            _put_back(target, previous, copy, {})
             raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
-        except BaseException:
-            _put_back(target, previous, copy, {})
-            raise
-        _keep_previous(action)
+        actions.keep_previous(action)
         _remember_scripts(context, result)
         message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)")
@@ -649,45 +558,6 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         return _checked(context, solve, checked, window[core], message, floor=False,
                         path=not upper_body, joints=written_joints)
     return Plan(label, work, apply)
-
-
-def _join_borders(window, first, last, quats, locs, border, span: int):
-    """Inertialized joins (Bollo, GDC 2016): at each end of the range the new curves start
-    where the kept animation, continued at its own velocity, would be, and the difference
-    decays smoothly to nothing over ``span`` frames. The model keeps the frames outside
-    the range, but nothing forces its first new frame to continue them; this does."""
-    (q_a, l_a), (q_b, l_b), (q_c, l_c), (q_d, l_d) = border      # first-2, first-1, last+1, last+2
-    i0, i1 = int(np.searchsorted(window, first)), int(np.searchsorted(window, last))
-    quats, locs = quats.copy(), locs.copy()
-    # The kept keys' signs are the curve's own: turn each new block to their hemisphere so
-    # no key pair straddles q and -q (interpolation through zero between them).
-    flip = (quats[i0] * q_b).sum(-1) < 0                                     # (K,)
-    quats[:, flip] *= -1
-    q_a, q_c, q_d = (_same_hemisphere(q, r) for q, r in ((q_a, q_b), (q_c, quats[i1]),
-                                                         (q_d, quats[i1])))
-    start_q, start_l = 2 * q_b - q_a - quats[i0], 2 * l_b - l_a - locs[i0]
-    end_q, end_l = 2 * q_c - q_d - quats[i1], 2 * l_c - l_d - locs[i1]
-    length = i1 - i0 + 1
-    if length == 1:  # one frame between kept keys: halfway between both continuations
-        quats[i0] += 0.5 * (start_q + end_q)
-        locs[i0] += 0.5 * (start_l + end_l)
-    else:
-        span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
-        fade = 1.0 - _smoothstep(np.arange(span) / span)                   # (span,) 1 -> 0
-        quats[i0:i0 + span] += fade[:, None, None] * start_q
-        locs[i0:i0 + span] += fade[:, None, None] * start_l
-        quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
-        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
-    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
-    return quats, locs
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    return x * x * (3 - 2 * x)
-
-
-def _same_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    return np.where(((q * reference).sum(-1) < 0)[:, None], -q, q)
 
 
 class AMD_OT_inbetween(_GenerationOperator, bpy.types.Operator):

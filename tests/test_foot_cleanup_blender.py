@@ -45,7 +45,7 @@ def _feet_on_rig(bpy, addon, target, joints, heads_of):
     solve = addon.operators._solve_inputs(bpy.context, target)
     moved = resample(joints, 20, 20)
     result = retarget(moved, solve.rest, solve.joint_bones)
-    addon.operators._write_new_action(bpy.context, solve, result, "AMD planted", 1)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD planted", 1)
     names = [heads_of[j] for j in range(22)]
     rig = []
     for f in range(len(moved)):

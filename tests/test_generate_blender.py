@@ -468,7 +468,7 @@ def test_real_mocap_lands_on_the_builtin_armature_within_a_centimetre(addon, ref
     solve = addon.operators._solve_inputs(bpy.context, target)
     moved = resample(joints, 20, fps)
     result = retarget(moved, solve.rest, solve.joint_bones)
-    addon.operators._write_new_action(bpy.context, solve, result, "AMD reference", 1)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD reference", 1)
     names = list(HUMANML3D.names)
     rig = _armature_heads(bpy, target, names, 1 + np.arange(len(moved)))
     placed = to_blender(moved) * result.scale

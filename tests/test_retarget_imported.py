@@ -176,7 +176,7 @@ def test_real_walk_lands_on_imported_rigs(addon, extracted_sources, walk, family
     joints = resample(walk, 20, _fps(bpy))
     result = retarget(joints, solve.rest, solve.joint_bones, floor=solve.floor,
                       root_motion=root_motion, root_bone=solve.root_bone)
-    addon.operators._write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
     frames = 1 + np.arange(len(joints))
     report = addon.operators._checked(bpy.context, solve, result, frames, "done")
     m = _measure(bpy, addon, obj, frames, result.target)
@@ -203,7 +203,7 @@ def test_a_bad_landing_is_a_warning_not_success(addon, extracted_sources, walk):
     joints = resample(walk, 20, _fps(bpy))
     result = retarget(joints, solve.rest, solve.joint_bones, floor=0.25)
     solve.floor = 0.0     # as if the floor moved: the feet now land 25 cm above it
-    addon.operators._write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
     level, message = addon.operators._checked(bpy.context, solve, result,
                                               1 + np.arange(len(joints)), "done")
     assert level == {"WARNING"} and "25.0 cm above the floor" in message

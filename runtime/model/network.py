@@ -40,42 +40,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-FORMAT_VERSION = 2
-
-
-@dataclass(frozen=True)
-class AMDConfig:
-    feature_dim: int = 263          # HumanML3D features per frame (251 for KIT-ML)
-    text_dim: int = 384             # MiniLM sentence embedding
-    latent_dim: int = 256           # token width everywhere
-    num_heads: int = 4
-    ff_dim: int = 1024
-    fusion_layers: int = 4          # the shared Fusion Block
-    encoder_layers: int = 1         # E_s and E_l each
-    dropout: float = 0.0            # under-trained, not over-fitted: no dropout by default
-    max_frames: int = 200           # the window: 10 s at 20 fps, 50 motion tokens
-    max_scripts: int = 16
-    frames_per_token: int = 4       # motion frames read and written by one token
-    reference_frames_per_token: int = 8
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "AMDConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown model config keys {sorted(unknown)}")
-        return cls(**data)
-
+from .config import FORMAT_VERSION, AMDConfig, read_config  # noqa: F401 (re-exported)
 
 def sinusoidal(positions: torch.Tensor, dim: int) -> torch.Tensor:
     """Transformer sinusoids for integer or real positions (...,) -> (..., dim)."""
@@ -358,18 +329,10 @@ class AMDNetwork(nn.Module):
         from safetensors import SafetensorError
         from safetensors.torch import load_file
         folder = Path(folder)
-        config_path, weights = folder / "config.json", folder / "model.safetensors"
-        for path in (config_path, weights):
-            if not path.is_file():
-                raise FileNotFoundError(f"checkpoint file missing: {path}")
-        try:
-            config = json.loads(config_path.read_text())
-        except json.JSONDecodeError as error:
-            raise ValueError(f"{config_path} is not valid JSON ({error.msg})") from None
-        version = config.get("format_version")
-        if version != FORMAT_VERSION:
-            raise ValueError(f"{config_path}: checkpoint format {version!r}, "
-                             f"this code reads format {FORMAT_VERSION}")
+        weights = folder / "model.safetensors"
+        config = read_config(folder)
+        if not weights.is_file():
+            raise FileNotFoundError(f"checkpoint file missing: {weights}")
         model = cls(AMDConfig.from_dict(config["model"]))
         try:
             state = load_file(str(weights), device=device)

@@ -1,0 +1,101 @@
+"""Editing a frame range of a rig's own animation, the maths without Blender: which frames
+the model sees, the rig's sampled joints as the model's features, and the joins of the new
+curves into the kept keys at both ends. The add-on samples the rig (``amd_blender.rig``) and
+writes the keys; everything between is here, so it is tested without bpy."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..motion.features import extract_features, recover_joints
+from ..motion.skeleton import FPS, HUMANML3D, to_humanml3d
+from .retarget import complete_joints, resample
+
+
+@dataclass(frozen=True)
+class RigWindow:
+    """The rig's animation around an edited range, at the model's frame rate."""
+    frames: np.ndarray       # (F,) scene frames read: the range and its context on each side
+    features: np.ndarray     # (T, 263) of the rig's joints, T = model frames - 1
+    start: int               # the range in feature frames, [start, end)
+    end: int
+    canonical: np.ndarray    # (T, 22, 3) joints recovered from ``features`` (canonical place)
+    joints: np.ndarray       # (T, 22, 3) the rig's joints (world place), for the fit back
+
+
+def window_frames(first: int, last: int, low: int, high: int, fps: float,
+                  context_seconds: float, max_frames: int) -> np.ndarray:
+    """Scene frames to read for regenerating ``first..last`` (inclusive): the range with up
+    to ``context_seconds`` of kept animation on each side, inside the keyed ``low..high``.
+    ValueError when that is longer than ``max_frames`` model frames (the model's window)."""
+    margin = int(round(context_seconds * fps))
+    frames = np.arange(max(low, first - margin), min(high, last + margin) + 1)
+    if _model_frames(len(frames), fps) - 1 > max_frames:
+        raise ValueError(f"The range with its context is {len(frames) / fps:.1f} s; edit at "
+                         f"most about {max_frames / FPS - 2 * context_seconds:.0f} s at once")
+    return frames
+
+
+def _model_frames(scene_frames: int, fps: float) -> int:
+    return int(round((scene_frames - 1) * FPS / fps)) + 1
+
+
+def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: float,
+               first: int, last: int) -> RigWindow:
+    """``heads`` (F, K, 3): world positions (Blender axes) of the bones standing for
+    HumanML3D ``joints`` (K indices) on scene ``frames`` at ``fps``. Unmapped joints are
+    completed from their neighbours; the range ``first..last`` becomes feature frames."""
+    partial = np.full((len(frames), HUMANML3D.num_joints, 3), np.nan)
+    partial[:, list(joints)] = to_humanml3d(heads)
+    completed = complete_joints(partial)                                     # (F, 22, 3)
+    at_model_rate = resample(completed, fps, FPS, _model_frames(len(frames), fps))
+    features = extract_features(at_model_rate)                               # (T, 263)
+    start = int(round((first - frames[0]) * FPS / fps))
+    end = int(round((last + 1 - frames[0]) * FPS / fps))
+    start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
+    canonical = recover_joints(features.astype(np.float64))
+    return RigWindow(frames, features, start, end, canonical, at_model_rate[:len(features)])
+
+
+def join_borders(window, first, last, quats, locs, border, span: int):
+    """Inertialized joins (Bollo, GDC 2016): at each end of the range the new curves start
+    where the kept animation, continued at its own velocity, would be, and the difference
+    decays smoothly to nothing over ``span`` frames. The model keeps the frames outside
+    the range, but nothing forces its first new frame to continue them; this does.
+
+    ``quats`` (F, K, 4) and ``locs`` (F, K, 3) are the new channels on scene frames
+    ``window``; ``border`` the kept channels ((quats (K, 4), locs (K, 3)) each) at
+    first-2, first-1, last+1 and last+2."""
+    (q_a, l_a), (q_b, l_b), (q_c, l_c), (q_d, l_d) = border      # first-2, first-1, last+1, last+2
+    i0, i1 = int(np.searchsorted(window, first)), int(np.searchsorted(window, last))
+    quats, locs = quats.copy(), locs.copy()
+    # The kept keys' signs are the curve's own: turn each new block to their hemisphere so
+    # no key pair straddles q and -q (interpolation through zero between them).
+    flip = (quats[i0] * q_b).sum(-1) < 0                                     # (K,)
+    quats[:, flip] *= -1
+    q_a, q_c, q_d = (_same_hemisphere(q, r) for q, r in ((q_a, q_b), (q_c, quats[i1]),
+                                                         (q_d, quats[i1])))
+    start_q, start_l = 2 * q_b - q_a - quats[i0], 2 * l_b - l_a - locs[i0]
+    end_q, end_l = 2 * q_c - q_d - quats[i1], 2 * l_c - l_d - locs[i1]
+    length = i1 - i0 + 1
+    if length == 1:  # one frame between kept keys: halfway between both continuations
+        quats[i0] += 0.5 * (start_q + end_q)
+        locs[i0] += 0.5 * (start_l + end_l)
+    else:
+        span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
+        fade = 1.0 - _smoothstep(np.arange(span) / span)                   # (span,) 1 -> 0
+        quats[i0:i0 + span] += fade[:, None, None] * start_q
+        locs[i0:i0 + span] += fade[:, None, None] * start_l
+        quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
+        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    return quats, locs
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    return x * x * (3 - 2 * x)
+
+
+def _same_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    return np.where(((q * reference).sum(-1) < 0)[:, None], -q, q)

@@ -1,0 +1,89 @@
+"""The maths of editing a rig's frame range, without Blender (runtime.retarget.range_edit)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime.motion.skeleton import FPS, HUMANML3D, rest_offsets, to_blender
+from runtime.retarget.range_edit import join_borders, rig_window, window_frames
+
+
+def _standing() -> np.ndarray:
+    """The template skeleton's rest pose, (22, 3) metres, Y-up, feet near y = 0."""
+    offsets = rest_offsets(np.asarray(HUMANML3D.bone_lengths))
+    joints = np.zeros((HUMANML3D.num_joints, 3))
+    for j in range(1, HUMANML3D.num_joints):
+        joints[j] = joints[HUMANML3D.parents[j]] + offsets[j]
+    return joints - [0.0, joints[:, 1].min(), 0.0]
+
+
+def test_the_window_is_the_range_with_context_inside_the_keys():
+    frames = window_frames(100, 130, 1, 400, 30.0, 2.0, max_frames=200)
+    assert (frames[0], frames[-1]) == (40, 190) and np.array_equal(np.diff(frames), np.ones(150))
+    assert window_frames(100, 130, 90, 135, 30.0, 2.0, 200).tolist() == list(range(90, 136))
+
+
+def test_the_cap_is_the_models_window_not_a_constant():
+    # 178 frames at 30 fps with 2 s of context each side: 298 scene frames, 198 features at
+    # 20 fps. A 200-frame model takes them; the add-on's old fixed cap (196) refused.
+    longest = window_frames(300, 477, 1, 2000, 30.0, 2.0, max_frames=200)
+    assert len(longest) == 298 and round((len(longest) - 1) * FPS / 30.0) == 198
+    with pytest.raises(ValueError, match=r"is 9.9 s; edit at most about 6 s at once"):
+        window_frames(300, 477, 1, 2000, 30.0, 2.0, max_frames=196)
+    with pytest.raises(ValueError, match=r"with its context is"):
+        window_frames(300, 500, 1, 2000, 30.0, 2.0, max_frames=200)
+
+
+def test_the_rigs_joints_become_the_models_features_and_range():
+    fps, frames = 30.0, np.arange(10, 71)                          # 2 s of scene frames
+    walk = _standing()[None] + np.linspace(0, 1.4, len(frames))[:, None, None] * [0, 0, 1]
+    heads = to_blender(walk)                                        # what Blender reports
+    read = rig_window(heads, list(range(22)), frames, fps, first=25, last=54)
+    assert read.features.shape == (40, 263)                        # 41 model frames - 1
+    assert (read.start, read.end) == (10, 30)                      # frames 25..54 at 20 fps
+    np.testing.assert_allclose(read.joints[:, 0, 2], np.linspace(0, 1.4, 41)[:40], atol=1e-9)
+    # the features are HumanML3D's: recovered joints walk the same path in canonical place
+    travelled = np.linalg.norm(read.canonical[-1, 0, [0, 2]] - read.canonical[0, 0, [0, 2]])
+    assert travelled == pytest.approx(1.4 * 39 / 40, abs=2e-3)
+
+
+def test_unmapped_joints_are_completed_from_their_neighbours():
+    fps, frames = 20.0, np.arange(0, 30)
+    pose = np.repeat(_standing()[None], len(frames), axis=0)
+    mapped = [j for j in range(22) if j not in (3, 6, 13, 14)]     # no spine1/2, collars
+    read = rig_window(to_blender(pose[:, mapped]), mapped, frames, fps, 5, 20)
+    assert np.isfinite(read.features).all()
+    np.testing.assert_allclose(read.joints[:, mapped], pose[:29, mapped], atol=1e-9)
+
+
+def _border(q_before, q_after, l_before=0.0, l_after=0.0):
+    k = len(q_before)
+    loc = lambda v: np.full((k, 3), v)                              # noqa: E731
+    return ((q_before, loc(l_before)), (q_before, loc(l_before)),
+            (q_after, loc(l_after)), (q_after, loc(l_after)))
+
+
+def test_joins_start_where_the_kept_animation_continues_and_fade_out():
+    window = np.arange(0, 30)
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (30, 2, 1))
+    locs = np.zeros((30, 2, 3))
+    # kept animation: still at location 0 before, 1 m after; the new curves sit at 0.5 m
+    quats, joined = join_borders(window, 5, 24, identity, locs + 0.5,
+                                 _border(identity[0], identity[0], 0.0, 1.0), span=6)
+    assert joined[5] == pytest.approx(np.zeros((2, 3)))             # continues the kept 0
+    assert joined[24] == pytest.approx(np.ones((2, 3)))             # lands on the kept 1
+    assert joined[11:19] == pytest.approx(np.full((8, 2, 3), 0.5))  # untouched in between
+    steps = np.diff(joined[5:12, 0, 0])
+    assert (steps > 0).all() and steps[0] < steps[2]                # eases out, no jump
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0)
+
+
+def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():
+    window = np.arange(0, 20)
+    q = np.array([0.9, 0.1, 0.3, 0.3]) / np.linalg.norm([0.9, 0.1, 0.3, 0.3])
+    new = np.tile(q, (20, 1, 1))
+    border = _border(np.array([q]), np.array([q]))
+    same, _ = join_borders(window, 4, 15, new, np.zeros((20, 1, 3)), border, span=4)
+    flipped, _ = join_borders(window, 4, 15, -new, np.zeros((20, 1, 3)), border, span=4)
+    np.testing.assert_allclose(flipped, same, atol=1e-12)
+    np.testing.assert_allclose(same, new, atol=1e-12)              # nothing to join

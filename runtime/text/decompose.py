@@ -26,6 +26,7 @@ import re
 import threading
 from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field, replace
+from enum import Enum
 from typing import Protocol
 
 from ..data.captions import SCRIPT_SEPARATOR, SIMULTANEOUS
@@ -257,9 +258,28 @@ def _subject_then_verb(words: list[str], j: int) -> bool:
 
 # --- clauses ---------------------------------------------------------------------------------
 
+class Relation(Enum):
+    """How a clause relates in time to the clauses before it."""
+    SEQUENCE = "seq"                    # after the previous one ("then", ", and")
+    SIMULTANEOUS = "sim"                # with the previous one ("while", "as")
+    AFTER = "after"                     # before the previous one: "X after Y" is Y, X
+    DROP = "drop"                       # not an action ("as if ...")
+    FRONT_BEFORE = "front_before"       # a fronted "before ..., X": this clause comes after X
+    FRONT_SIMULTANEOUS = "front_sim"    # a fronted "while ..., X": with X
+    MARK_SIMULTANEOUS = "mark_sim"      # a trailing "at the same time": the previous clause
+                                        # is simultaneous with the one before it
+
+
+# The relation a subordinator gives its clause, after the main clause or fronted before it.
+_SUBORDINATE = {"after": Relation.AFTER, "while": Relation.SIMULTANEOUS,
+                "whilst": Relation.SIMULTANEOUS, "as": Relation.SIMULTANEOUS}
+_FRONTED = {"before": Relation.FRONT_BEFORE, "while": Relation.FRONT_SIMULTANEOUS,
+            "whilst": Relation.FRONT_SIMULTANEOUS, "as": Relation.FRONT_SIMULTANEOUS}
+
+
 @dataclass
 class _Chunk:
-    relation: str                  # seq | sim | after | drop | front_before | front_sim
+    relation: Relation             # how this clause relates to the ones before
     words: list[str] = field(default_factory=list)
     plain_and: bool = False        # joined by a bare "and" (right-node raising candidate)
     new_sentence: bool = False
@@ -405,8 +425,7 @@ def _boundary(words: list[str], i: int, chunk: _Chunk, sentence_progressive: boo
     if empty and w in _SUBORDINATORS and i + 1 < len(words) \
             and words[i + 1] not in ("that", "this", "which"):
         # a fronted subordinate clause: "before sitting down, the person ..."
-        return {"before": "front_before", "while": "front_sim", "whilst": "front_sim",
-                "as": "front_sim"}.get(w, "seq"), 1, False
+        return _FRONTED.get(w, Relation.SEQUENCE), 1, False
     if empty:
         return None
     nxt = words[i + 1] if i + 1 < len(words) else None
@@ -419,51 +438,53 @@ def _boundary(words: list[str], i: int, chunk: _Chunk, sentence_progressive: boo
                                   or words[j:j + 2] in _AFTER_THAT
                                   or words[j:j + 4] == ["at", "the", "same", "time"]):
             sim = words[j] in _SIMULTANEOUS_WORDS or words[j] == "at"
-            strong = "sim" if sim else strong or "seq"
+            strong = Relation.SIMULTANEOUS if sim else strong or Relation.SEQUENCE
             j += 4 if words[j] == "at" else 2 if words[j] == "after" else 1
         if strong:
             return strong, j - i, False
         if words[j:j + 2] == ["followed", "by"]:
-            return "seq", j + 2 - i, False
+            return Relation.SEQUENCE, j + 2 - i, False
         if w == "," and j < len(words) and words[j] in _SUBORDINATORS:
             return None  # the subordinator itself opens the clause
         verb = _verb_at(words, j, guess=_verb_context(words[j - 1]))
         if verb and not _noun_coordination(words, j, chunk):
             participle = words[j].endswith("ing")
             # "while waving and smiling": the participles share the "while"
-            sim = participle and (chunk.relation in ("sim", "front_sim")
+            sim = participle and (chunk.relation in (Relation.SIMULTANEOUS,
+                                                     Relation.FRONT_SIMULTANEOUS)
                                   or w == "," and not sentence_progressive)
-            return ("sim" if sim else "seq"), j - i, w == "and" and j == i + 1
+            relation = Relation.SIMULTANEOUS if sim else Relation.SEQUENCE
+            return relation, j - i, w == "and" and j == i + 1
         if _subject_then_verb(words, j):
-            return "seq", j - i, False
+            return Relation.SEQUENCE, j - i, False
         return None
     if w in _STRONG and (w != "next" or nxt != "to"):
-        return "seq", 1, False
+        return Relation.SEQUENCE, 1, False
     if w in _SIMULTANEOUS_WORDS or words[i:i + 4] == ["at", "the", "same", "time"]:
         consumed = 1 if w in _SIMULTANEOUS_WORDS else 4
         if i + consumed >= len(words) or words[i + consumed] in _SENTENCE_ENDS:
-            return "mark_sim", consumed, False   # "walks and waves at the same time"
-        return "sim", consumed, False
+            # "walks and waves at the same time"
+            return Relation.MARK_SIMULTANEOUS, consumed, False
+        return Relation.SIMULTANEOUS, consumed, False
     if w == "as" and nxt in ("if", "though"):
-        return "drop", 2, False
+        return Relation.DROP, 2, False
     if w in _SUBORDINATORS and w not in ("when", "once"):
         if nxt in ("that", "this", "which"):
-            return ("seq", 2, False) if w == "after" else None
+            return (Relation.SEQUENCE, 2, False) if w == "after" else None
         if _verb_at(words, i + 1) or _subject_then_verb(words, i + 1):
-            relation = {"after": "after", "while": "sim", "whilst": "sim", "as": "sim"}
-            return relation.get(w, "seq"), 1, False
+            return _SUBORDINATE.get(w, Relation.SEQUENCE), 1, False
         return None
     if words[i:i + 2] == ["followed", "by"]:
-        return "seq", 2, False
+        return Relation.SEQUENCE, 2, False
     parsed = _parse(chunk.words)
     if _subject_then_verb(words, i) and parsed:
-        return "seq", 0, False
+        return Relation.SEQUENCE, 0, False
     # "walks forward holding a cup": a participle after a finished finite verb phrase
     previous = words[i - 1]
     if (w.endswith("ing") and _verb_at(words, i) and parsed and not sentence_progressive
             and not parsed.ing and parsed.verb not in _TAKES_GERUND
             and previous not in _PREPOSITIONS and previous not in _verb_words(chunk.words)):
-        return "sim", 0, False
+        return Relation.SIMULTANEOUS, 0, False
     return None
 
 
@@ -492,12 +513,12 @@ def _verb_words(words: list[str]) -> set[str]:
 
 
 def _chunks(words: list[str]) -> list[_Chunk]:
-    chunks = [_Chunk("seq", new_sentence=True)]
+    chunks = [_Chunk(Relation.SEQUENCE, new_sentence=True)]
     progressive = False
     i = 0
     while i < len(words):
         if words[i] in _SENTENCE_ENDS:
-            chunks.append(_Chunk("seq", new_sentence=words[i] != ";"))
+            chunks.append(_Chunk(Relation.SEQUENCE, new_sentence=words[i] != ";"))
             progressive = progressive and words[i] == ";"
             i += 1
             continue
@@ -509,9 +530,9 @@ def _chunks(words: list[str]) -> list[_Chunk]:
             relation, consumed, plain_and = found
             fronted = consumed == 1 and words[i] in _SUBORDINATORS \
                 and not _strip_leading(chunks[-1].words)
-            if relation == "mark_sim":
+            if relation is Relation.MARK_SIMULTANEOUS:
                 if len(chunks) > 1 and not chunks[-1].new_sentence:
-                    chunks[-1].relation = "sim"
+                    chunks[-1].relation = Relation.SIMULTANEOUS
             elif fronted:
                 chunks[-1].relation = relation
             else:
@@ -580,7 +601,7 @@ def split_actions(text: str) -> list[str]:
         if chunk.new_sentence:
             groups.extend(tail)
             tail, last = [], -1
-        if chunk.relation == "drop":
+        if chunk.relation is Relation.DROP:
             continue
         clause = _parse(chunk.words)
         if clause is None:
@@ -599,13 +620,14 @@ def split_actions(text: str) -> list[str]:
                 shared_verb += clause.verb + " and "   # "flex and grasp the foot"
                 continue
         script, shared_verb = shared_verb + _render(clause), ""
-        if chunk.relation == "front_before":
+        if chunk.relation is Relation.FRONT_BEFORE:
             tail.append([script])
-        elif chunk.relation == "front_sim" or (chunk.relation == "sim" and last < 0):
+        elif (chunk.relation is Relation.FRONT_SIMULTANEOUS
+              or chunk.relation is Relation.SIMULTANEOUS and last < 0):
             pending_sim.append(script)
-        elif chunk.relation == "sim":
+        elif chunk.relation is Relation.SIMULTANEOUS:
             groups[last].append(script)
-        elif chunk.relation == "after" and last >= 0:
+        elif chunk.relation is Relation.AFTER and last >= 0:
             groups.insert(last, [script])
         else:
             groups.append([script, *pending_sim])

@@ -40,10 +40,6 @@ def pipeline_for(checkpoint, database, decomposer=None, on_loading: Callable[[],
         return _pipelines[key]
 
 
-def is_loaded(checkpoint, database, decomposer=None) -> bool:
-    return (str(checkpoint), str(database), getattr(decomposer, "cache_key", None)) in _pipelines
-
-
 def forget_pipelines() -> None:
     with _pipelines_lock:
         _pipelines.clear()
@@ -59,7 +55,6 @@ class Job:
     result: Any = None
     error: BaseException | None = None
     started: float = field(default_factory=time.monotonic)
-    history: list = field(default_factory=list)    # every message shown, oldest first
     notices: list = field(default_factory=list)    # (level, line) for the panel, see notify
     _cancel: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
@@ -82,7 +77,6 @@ class Job:
     def say(self, message: str) -> None:
         """What the panel and the status bar show now."""
         self.message = message
-        self.history.append(message)
 
     def notify(self, line: str, level: str = "WARNING") -> None:
         """Something the user must know about the result (the panel shows it after the

@@ -6,25 +6,29 @@ import pytest
 
 
 def test_progress_and_cancel(addon):
-    started = threading.Event()
+    """Cancel shows "cancelling…" at once, and the sampler's next step is told to stop."""
+    stepped, go, answers = threading.Event(), threading.Event(), []
 
     def work(job):
-        for step in range(1, 10_000):
-            started.set()
-            if not job.step(step, 10_000):
-                raise RuntimeError("stopped")
-            time.sleep(0.001)
+        answers.append(job.step(1, 10))
+        stepped.set()
+        go.wait(10)                  # the test cancels here: no step can overwrite its message
+        answers.append(job.step(2, 10))
+        if not answers[-1]:
+            raise RuntimeError("stopped")
         return "finished"
     job = addon.jobs.Job("Generate", work).start()
-    assert started.wait(10)
-    assert addon.jobs.current() is job
+    assert stepped.wait(10)
+    assert addon.jobs.current() is job and job.message == "Generate: step 1 of 10"
     with pytest.raises(RuntimeError, match="still running"):
         addon.jobs.Job("Other", lambda job: None).start()
     assert addon.jobs.cancel_current()
+    assert job.message == "Generate: cancelling…" and job.cancelled
+    go.set()
     job.wait(10)
-    assert job.done and job.cancelled and job.result is None
-    assert "cancelling" in job.history[-1] or "step" in job.history[-1]
-    assert 0 < job.fraction < 1
+    assert answers == [True, False]          # the step after the cancel returned False
+    assert job.done and job.result is None and str(job.error) == "stopped"
+    assert job.fraction == pytest.approx(0.2)
     assert addon.jobs.current() is None and not addon.jobs.cancel_current()
 
 
@@ -44,10 +48,9 @@ def test_first_generation_says_it_is_loading(addon):
     def work(job):
         return addon.operators._loader(job, checkpoint, database, None)()
     first = addon.jobs.Job("Generate", work).start().wait(120)
-    assert first.error is None and first.history[0].startswith("Loading the AMD model")
-    assert addon.jobs.is_loaded(checkpoint, database)
+    assert first.error is None and first.message.startswith("Loading the AMD model")
     second = addon.jobs.Job("Generate", work).start().wait(120)
-    assert second.result is first.result and second.history == []   # cached: no notice
+    assert second.result is first.result and second.message == "Starting…"  # cached: no notice
 
 
 def test_generate_is_refused_while_a_job_runs(addon):

@@ -107,10 +107,3 @@ def cont6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     z = z / z.norm(dim=-1, keepdim=True)
     y = torch.linalg.cross(z, x, dim=-1)
     return torch.stack([x, y, z], dim=-1)
-
-
-def yaw_quaternion(angle: torch.Tensor) -> torch.Tensor:
-    """Rotation by ``angle`` radians about +Y."""
-    half = angle / 2
-    zeros = torch.zeros_like(angle)
-    return torch.stack([torch.cos(half), zeros, torch.sin(half), zeros], dim=-1)

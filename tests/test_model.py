@@ -12,7 +12,7 @@ from runtime.motion.features import HUMANML3D_LAYOUT, Normalizer, recover_joints
 from runtime.model.guidance import Conditioning, combine, guided_canonical, guided_reference
 from support import untrained_network
 from runtime.model.network import FORMAT_VERSION, AMDConfig, AMDNetwork
-from runtime.pipeline import AMDPipeline, GenerationRequest
+from runtime.pipeline import WINDOW_OVERLAP, AMDPipeline, GenerationRequest
 from runtime.model.sampling import Cancelled, SampleTrace, SamplingConfig, sample
 from runtime.model.schedule import DiffusionSchedule, ScheduleConfig
 
@@ -220,17 +220,37 @@ def test_bad_edit_ranges(pipeline, reference):
             pipeline.inbetween(features[:48], start, end, _request(prompt="jump"))
 
 
-def test_long_motion_is_continuous(pipeline):
-    """30 s from a tiny random model: windows overlap and are in-betweened, so the seams
-    are no larger than the motion's ordinary frame-to-frame steps."""
+def test_long_motion_windows_are_stitched_on_their_overlap(pipeline, monkeypatch):
+    """30 s in windows of the model's length: each window after the first is given the
+    previous frames it overlaps as known (in-betweened from them), and the motion is every
+    window's output, bit for bit, where that window lies. On a random model frame steps are
+    large everywhere, so only this exact bookkeeping shows a broken overlap or stitch."""
+    calls = []
+    sample_window = pipeline._sample_window
+
+    def spy(caption, scripts, frames, request, generator, on_step, known_raw=None,
+            known=None, progress_offset=(0, 1)):
+        raw, retrieved, rate = sample_window(caption, scripts, frames, request, generator,
+                                             on_step, known_raw, known, progress_offset)
+        calls.append((known_raw, known, raw))
+        return raw, retrieved, rate
+    monkeypatch.setattr(pipeline, "_sample_window", spy)
     prompt = " then ".join(["walk forward", "turn left", "wave", "jump", "sit down", "stand up"])
-    result = pipeline.generate(_request(prompt=prompt, seconds=30.0))
-    assert result.features.shape == (600, 263)
-    window, overlap = pipeline.window, 40
-    steps = np.abs(np.diff(result.features, axis=0)).max(axis=1)                 # (599,)
-    seams = [s + overlap - 1 for s in range(window - overlap, 600 - window, window - overlap)]
-    assert steps[seams].max() <= np.percentile(steps, 99) * 1.5
-    assert np.isfinite(result.joints).all()
+    result = pipeline.generate(_request(prompt=prompt, seconds=30.0, foot_cleanup=None))
+    assert result.features.shape == (600, 263) and np.isfinite(result.joints).all()
+    window, step = pipeline.window, pipeline.window - WINDOW_OVERLAP
+    starts = list(range(0, 600 - window, step)) + [600 - window]
+    assert len(calls) == len(starts) and calls[0][1] is None
+    for (given, known, raw), start, previous_end in zip(calls, starts,
+                                                        [0] + [s + window for s in starts]):
+        assert raw.shape == (window, 263)
+        assert np.array_equal(result.features[start:start + window], raw), start
+        if start == 0:
+            continue
+        shared = previous_end - start                  # frames the previous windows made
+        assert shared >= WINDOW_OVERLAP
+        assert known[:shared].all() and not known[shared:].any(), start
+        assert np.array_equal(given[:shared], result.features[start:start + shared]), start
 
 
 def test_batched_generation_pads_and_masks(pipeline):

@@ -2,6 +2,8 @@
 shared examples."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,9 @@ from runtime.__main__ import main
 from support import SHARED
 
 EXAMPLES = SHARED / "data" / "decomposition-examples.tsv"
+# Sentences written the way animators phrase requests, without looking at the splitter's
+# lexicon (the shared examples above were in view while it was written, which flatters it).
+HELD_OUT = Path(__file__).parent / "data" / "decomposition-held-out.tsv"
 
 
 def _unit(*xs):
@@ -103,3 +108,15 @@ def test_offline_splitter_reaches_the_target_on_the_shared_examples():
     result = run_benchmark(EXAMPLES)
     assert result["sentences"] >= 40
     assert result["f1"] >= 0.85, format_benchmark(result)
+
+
+def test_offline_splitter_on_sentences_written_without_its_lexicon():
+    """Measured: F1 0.855, exact count 0.944 on 36 sentences (63 scripts); the misses are
+    kept or dropped manner words ("behind cover", "nervously"), "keeps running", and two
+    unknown verbs after "and" ("almost falls", "and bows"). The floor sits below that and
+    fails without the clause connectives (F1 0.678, exact 0.694) or without verb
+    recognition (lexicon and suffix guessing off: F1 0.121). The motion-verb list alone is
+    not what carries it: emptied, the suffix guesser scores 0.896 here."""
+    result = run_benchmark(HELD_OUT)
+    assert result["sentences"] == 36
+    assert result["f1"] >= 0.80 and result["exact_count"] >= 0.85, format_benchmark(result)

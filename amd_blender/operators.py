@@ -19,7 +19,7 @@ import numpy as np
 import bpy
 
 from . import actions, dependencies, jobs, keyframes, preferences, rig
-from ..runtime.motion.skeleton import FPS
+from ..runtime.motion.skeleton import FPS, PELVIS
 from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
@@ -500,7 +500,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     written = {solve.joint_bones[j] for j in written_joints}
     if not upper_body:   # a connected hips bone's path is written on the bone that carries it
         from ..runtime.retarget.retarget import root_carrier
-        carrier = root_carrier(solve.rest, solve.joint_bones[0])
+        carrier = root_carrier(solve.rest, solve.joint_bones[PELVIS])
         written |= {carrier} if carrier >= 0 else set()
     written = sorted(written)
     written_names = [solve.rest.names[b] for b in written]

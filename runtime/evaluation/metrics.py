@@ -20,10 +20,9 @@ import numpy as np
 from scipy import linalg
 from scipy.stats import norm
 
-from ..motion.skeleton import FPS, HUMANML3D
+from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS
 
 # HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
-FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))  # (7, 8, 10, 11)
 CONTACT_HEIGHT = 0.05  # m: a foot joint below this is on the ground (GMD's thresh_height)
 # m/s: GMD's foot skating ratio (Karunratanakul et al. 2023, "Guided Motion Diffusion for
 # Controllable Human Motion Synthesis"; its calculate_skating_ratio, copied by later
@@ -289,7 +288,7 @@ def travel_speed(joints, *, fps: float = FPS, net: bool = False) -> float:
     joints = _joint_positions(joints)
     if joints.shape[0] < 2:
         raise ValueError("travel speed needs at least 2 frames")
-    pelvis = joints[:, HUMANML3D.index("pelvis"), _GROUND_AXES]              # (T, 2)
+    pelvis = joints[:, PELVIS, _GROUND_AXES]              # (T, 2)
     if net:
         return float(np.linalg.norm(pelvis[-1] - pelvis[0]) * fps / (len(pelvis) - 1))
     return float(np.linalg.norm(np.diff(pelvis, axis=0), axis=-1).mean() * fps)

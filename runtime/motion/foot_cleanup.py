@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .skeleton import FPS, HUMANML3D
+from .skeleton import FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
 # ``clean_motion``) imports ``runtime.motion.features`` (torch) when it is called.
@@ -41,7 +41,7 @@ from .skeleton import FPS, HUMANML3D
 _UP = 1
 # (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
 # 2, 3 the right ones (the order ``extract_features`` writes them in).
-LEGS = ((1, 4) + HUMANML3D.feet_left, (2, 5) + HUMANML3D.feet_right)
+LEGS = (LEFT_LEG[:2] + HUMANML3D.feet_left, RIGHT_LEG[:2] + HUMANML3D.feet_right)
 FOOT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right          # (7, 10, 8, 11)
 _LEG_JOINTS = frozenset(j for leg in LEGS for j in leg[1:])       # what IK moves
 
@@ -313,7 +313,7 @@ def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndar
     joints = np.asarray(joints, np.float64)
     ric = joints[:, 1:] - joints[:, :1] * np.array([1.0, 0.0, 1.0])                   # (T, J-1, 3)
     ric = qrot(r_rot[:, None].expand(-1, ric.shape[1], -1), torch.from_numpy(ric)).numpy()
-    out[rows, layout.root_y.start] = joints[rows, 0, _UP]
+    out[rows, layout.root_y.start] = joints[rows, PELVIS, _UP]
     out[rows, layout.ric] = ric[rows].reshape(len(rows), -1)
     # local_vel row t is frame t to t + 1 in frame t's facing; the last row has no next frame.
     step_rows = rows[rows < len(features) - 1]

@@ -129,13 +129,21 @@ def to_humanml3d(points: np.ndarray) -> np.ndarray:
     return np.asarray(points, np.float64) @ HML_TO_BLENDER
 
 
+# HumanML3D joints by name, for code that means one joint (indices come from the names).
+PELVIS, HEAD = HUMANML3D.index("pelvis"), HUMANML3D.index("head")
+LEFT_LEG = tuple(HUMANML3D.index(n) for n in ("l_hip", "l_knee", "l_ankle"))
+RIGHT_LEG = tuple(HUMANML3D.index(n) for n in ("r_hip", "r_knee", "r_ankle"))
+# Ankles and toes in index order (7, 8, 10, 11); the contact channels' order is
+# HUMANML3D.feet_left + feet_right instead.
+FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").
-LOWER_BODY_JOINTS = (0, 1, 2, 4, 5, 7, 8, 10, 11)
+LOWER_BODY_JOINTS = tuple(sorted({PELVIS, *LEFT_LEG, *RIGHT_LEG, *FOOT_JOINTS}))
 # Joints a rig must map for a retarget to mean anything: pelvis, legs, arms, and the head.
-# Here rather than in runtime.retarget.retarget (which needs torch) so that Detect Bones can check a
-# bone map in a Blender where the runtime's packages are not installed yet.
-REQUIRED_JOINTS = (0, 1, 2, 4, 5, 7, 8, 16, 17, 18, 19, 20, 21, 15)
+# Here rather than in runtime.retarget.retarget (which needs torch) so that Detect Bones can
+# check a bone map in a Blender where the runtime's packages are not installed yet.
+REQUIRED_JOINTS = (PELVIS, *sorted(LEFT_LEG + RIGHT_LEG), *(HUMANML3D.index(n) for n in (
+    "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist")), HEAD)
 
 
 def missing_joints(joint_bones: dict[int, int]) -> list[str]:

@@ -39,10 +39,8 @@ import numpy as np
 
 from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
+from ..motion.skeleton import FOOT_JOINTS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
 
-LEFT_LEG = (1, 4, 7)     # l_hip, l_knee, l_ankle
-RIGHT_LEG = (2, 5, 8)
-FOOT_JOINTS = (7, 8, 10, 11)
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
 # Most a bone's twist is pulled back towards its parent's per frame: continuity first, so
@@ -386,7 +384,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     joints = np.asarray(joints, np.float64)
     if not np.isfinite(joints).all():
         raise ValueError("the motion has non-finite joint positions")
-    hips = joint_bones[0]
+    hips = joint_bones[PELVIS]
     if root_motion == "ROOT":
         if root_bone is None:
             raise ValueError("root motion on the root bone needs a root bone")
@@ -448,7 +446,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
             shown = shown + offsets[:, None]
         return targets, offsets, heads, locations, shown
 
-    pelvis_world = world_joints[:, 0].copy()
+    pelvis_world = world_joints[:, PELVIS].copy()
     targets, offsets, heads, locations, shown = place(pelvis_world)
     if not in_rig_space:
         feet = [joint_bones[j] for j in FOOT_JOINTS if j in joint_bones]
@@ -496,10 +494,10 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
             problems.append(f"the lowest foot is {abs(error) * 100:.1f} cm "
                             f"{'above' if error > 0 else 'below'} the floor (z = {floor:g})")
     if path:
-        off = np.linalg.norm(landed[:, 0] - target[:, 0], axis=-1).max()
+        off = np.linalg.norm(landed[:, PELVIS] - target[:, PELVIS], axis=-1).max()
         if off > FLOOR_TOLERANCE:
             problems.append(f"the hips are up to {off * 100:.1f} cm off the generated path")
-    lean = _angles(landed[:, 15] - landed[:, 0], target[:, 15] - target[:, 0]).max()
+    lean = _angles(landed[:, HEAD] - landed[:, PELVIS], target[:, HEAD] - target[:, PELVIS]).max()
     if lean > UPRIGHT_TOLERANCE:
         problems.append(f"the body is up to {lean:.0f}° off the generated trunk direction "
                         "(not upright)")

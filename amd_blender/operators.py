@@ -628,7 +628,8 @@ class AMD_OT_decompose(_GenerationOperator, bpy.types.Operator):
                 settings.scripts.add().text = text
             _show_references(settings, hits)
             settings.use_scripts = True
-            return f"{len(scripts)} script(s): " + " | ".join(scripts)
+            from ..runtime.data.captions import SCRIPT_SEPARATOR
+            return f"{len(scripts)} script(s): " + SCRIPT_SEPARATOR.join(scripts)
         return Plan("Decompose", work, apply)
 
 

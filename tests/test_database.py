@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file, save_file
 
+from runtime.data.captions import SCRIPT_SEPARATOR
 from runtime.retrieval.database import (FORMAT_VERSION, META_FILE, TENSORS_FILE, MotionDatabase,
                               build_database, fit_window)
 from runtime.__main__ import main
@@ -91,7 +92,7 @@ def test_windows_are_the_script_spans_of_the_raw_features(database, dataset):
     for i, row in enumerate(database.rows):
         frames, _, scripts, spans = TRAIN[row.motion_id]
         source = features_of(row.motion_id, frames)
-        span = spans[scripts.split(" | ").index(row.script)]
+        span = spans[scripts.split(SCRIPT_SEPARATOR).index(row.script)]
         if row.motion_id == "long_run":  # 250 frames > max_window 196: the centred 196
             span = [27, 223]
         assert [row.start, row.end] == span, row

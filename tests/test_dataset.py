@@ -6,6 +6,7 @@ import random
 import numpy as np
 import pytest
 
+from runtime.data.captions import SCRIPT_SEPARATOR
 from runtime.data.dataset import MotionDataset, parse_text_line, read_texts
 from runtime.data.build import BuildConfig, assign_splits, build_dataset, format_stats
 from runtime.motion.features import recover_joints
@@ -61,7 +62,7 @@ def test_mirrors_composites_and_captions(small_build):
     mirrored = (out / "texts" / f"M{take}.txt").read_text()
     assert "right hand" in original and "left hand" in mirrored and "right hand" not in mirrored
     composite = next(i for i in sorted(ids) if i.startswith("cmp_"))
-    scripts = (out / "scripts" / f"{composite}.txt").read_text().splitlines()[0].split(" | ")
+    scripts = (out / "scripts" / f"{composite}.txt").read_text().splitlines()[0].split(SCRIPT_SEPARATOR)
     assert len(scripts) >= 2
     frames = len(np.load(out / "new_joint_vecs" / f"{composite}.npy"))
     assert frames <= config.max_composite_frames
@@ -89,7 +90,7 @@ def test_splits_are_by_take(small_build):
     for motion_id in complex_ids:
         assert motion_id.lstrip("M").startswith("cmp_test")
         first = (out / "scripts" / f"{motion_id}.txt").read_text().splitlines()[0]
-        assert len(first.split(" | ")) >= stats["complex_min_scripts"] >= 3
+        assert len(first.split(SCRIPT_SEPARATOR)) >= stats["complex_min_scripts"] >= 3
     composites = [i for i in splits["train"] if i.startswith("cmp_")]
     assert all(i.startswith(("cmp_train", "Mcmp_train")) for i in composites)
 

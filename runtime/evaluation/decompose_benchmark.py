@@ -16,7 +16,6 @@ into exactly as many scripts as the reference).
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,7 +43,7 @@ class Example:
 
 def normalise_script(script: str) -> str:
     """Lowercase, single spaces, simultaneous parts as "a + b" in sorted order."""
-    parts = [" ".join(p.split()).lower().strip(" .,;") for p in re.split(r"\+", script)]
+    parts = [" ".join(p.split()).lower().strip(" .,;") for p in script.split(SIMULTANEOUS.strip())]
     return SIMULTANEOUS.join(sorted(p for p in parts if p))
 
 

@@ -647,7 +647,7 @@ def clean_script(script: str) -> str:
     """Normalise one script written elsewhere (an LLM): lowercase, no subject, base-form
     verb, possessives as "the", simultaneous parts joined by " + "."""
     parts = []
-    for part in re.split(r"\s*\+\s*", script.strip()):
+    for part in re.split(rf"\s*{re.escape(SIMULTANEOUS.strip())}\s*", script.strip()):
         clause = _parse(_tokenize(part))
         parts.append(_render(clause) if clause else _plain(part))
     return SIMULTANEOUS.join(p for p in parts if p)

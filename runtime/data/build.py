@@ -47,7 +47,7 @@ BUILD_VERSION = 1  # bump when the outputs of the same inputs change
 # relative to runtime/; the hash is of their contents).
 _RUNTIME = Path(__file__).resolve().parents[1]
 _JOINT_MODULES = ("motion/bvh.py", "data/mocap.py", "data/sources.py")
-_OUTPUT_MODULES = _JOINT_MODULES + ("data/captions.py", "motion/features.py",
+_OUTPUT_MODULES = _JOINT_MODULES + ("data/captions.py", "data/lexicon.py", "motion/features.py",
                                     "motion/quaternion.py", "motion/skeleton.py",
                                     "data/transitions.py", "data/build.py")
 

@@ -58,10 +58,6 @@ def x0_errors(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch,
     return errors
 
 
-def format_errors(errors: dict[int, float]) -> str:
-    return "  ".join(f"t={t}: {e:.4f}" for t, e in errors.items())
-
-
 def first_windows_batch(dataset, count: int, references=None) -> CleanBatch:
     """The first ``count`` samples of a split (each motion's first window and caption),
     with their caption and script embeddings and, when ``references`` is a ReferenceFn,

@@ -24,12 +24,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.defaults import DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
-from runtime.evaluation.report import (Evaluation, EvaluationConfig, trajectory_sampling,  # noqa: E402
-                                x0_table)
+from runtime.evaluation.report import (Evaluation, EvaluationConfig,  # noqa: E402
+                                       trajectory_sampling, x0_table)
 from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
 from runtime.pipeline import AMDPipeline  # noqa: E402
 from runtime.evaluation.trajectories import (generate_rows, nearest_real_takes,  # noqa: E402
-                                  plot_trajectories, speed_table, travel_speeds)
+                                             plot_trajectories, speed_table, travel_speeds)
 
 KEYS = ("r_precision_top1", "r_precision_top3", "fid", "mm_dist", "diversity",
         "multimodality", "foot_skating", "floating", "acceleration", "acceleration_ratio",

@@ -4,8 +4,8 @@ import re
 import pytest
 
 from runtime.data.captions import (BANDAI_CONTENTS, BANDAI_STYLES, SCRIPT_SEPARATOR, Caption,
-                                   bandai_captions, bandai_scripts, cmu_captions, cmu_scripts,
-                                   composite_caption, mirror_caption, parse_bandai_name)
+                                    bandai_captions, bandai_scripts, cmu_captions, cmu_scripts,
+                                    composite_caption, mirror_caption, parse_bandai_name)
 from runtime.data.lexicon import lexicon_gaps, tokenize
 
 DATASET_1_CONTENTS = ("walk", "walk-back", "walk-left", "walk-right", "run", "dash", "bow", "bye",

@@ -10,7 +10,7 @@ from safetensors.numpy import load_file, save_file
 
 from runtime.data.captions import SCRIPT_SEPARATOR
 from runtime.retrieval.database import (FORMAT_VERSION, META_FILE, TENSORS_FILE, MotionDatabase,
-                              build_database, fit_window)
+                                        build_database, fit_window)
 from runtime.__main__ import main
 
 DIM = 263

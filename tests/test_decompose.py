@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from runtime.text.decompose import (OFFLINE, SIMULTANEOUS, base_form, clean_script, clear_cache,
-                               decompose, decompose_many, split_actions)
+                                     decompose, decompose_many, split_actions)
 
 
 @pytest.fixture(autouse=True)

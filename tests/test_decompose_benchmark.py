@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from runtime.evaluation.decompose_benchmark import (format_benchmark, load_examples,
-                                         match_scripts, normalise_script, run_benchmark, score)
+                                                     match_scripts, normalise_script,
+                                                     run_benchmark, score)
 from runtime.__main__ import main
 from support import SHARED
 

@@ -14,14 +14,15 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.evaluation.evaluator import (EvaluatorConfig, EvaluatorNetworks, MotionEncoderBiGRUCo,
-                               MovementConvEncoder, TextEncoderBiGRUCo, contrastive_loss,
-                               format_sanity, load_evaluator, load_official_evaluator,
-                               sanity_check, train_evaluator)
+from runtime.evaluation.evaluator import (EvaluatorConfig, EvaluatorNetworks,
+                                           MotionEncoderBiGRUCo, MovementConvEncoder,
+                                           TextEncoderBiGRUCo, contrastive_loss, format_sanity,
+                                           load_evaluator, load_official_evaluator, sanity_check,
+                                           train_evaluator)
 from runtime.__main__ import main
 from runtime.motion.features import Normalizer
 from runtime.evaluation.word_vectors import (POS_INDEX, GloveVectors, MiniLMWordVectors,
-                                  load_plain_pickle)
+                                             load_plain_pickle)
 
 TINY = EvaluatorConfig(text_hidden=32, movement_hidden=32, movement_latent=32,
                        motion_hidden=32, embedding_dim=16)

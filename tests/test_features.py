@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from runtime.motion.features import (HUMANML3D_LAYOUT, FeatureLayout, Normalizer, extract_features,
-                              recover_joints, recover_rot6d_rotations, _inverse_kinematics)
+from runtime.motion.features import (HUMANML3D_LAYOUT, FeatureLayout, Normalizer,
+                                      extract_features, recover_joints, recover_rot6d_rotations,
+                                      _inverse_kinematics)
 from runtime.motion.skeleton import HUMANML3D, mirror_joints
 from support import REFERENCE
 

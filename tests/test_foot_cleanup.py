@@ -6,8 +6,8 @@ import pytest
 from runtime.evaluation import metrics
 from runtime.motion.features import extract_features, recover_joints
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
-                                  clean_motion, contact_runs, detect_contacts,
-                                  editable_frames, foot_acceleration, replace_positions)
+                                         clean_motion, contact_runs, detect_contacts,
+                                         editable_frames, foot_acceleration, replace_positions)
 from runtime.motion.pose import forward_kinematics, rest_offsets
 from runtime.motion.skeleton import HUMANML3D
 

@@ -16,8 +16,8 @@ from support import loopback_server
 
 from runtime.text.decompose import clear_cache, decompose, split_actions
 from runtime.text.llm_decompose import (MAX_SCRIPT_CHARS, MAX_SCRIPTS, PROMPT, LLMConfig,
-                                   LLMDecomposer, LLMError, LLMFallbackWarning, extract_json,
-                                   validate_scripts)
+                                        LLMDecomposer, LLMError, LLMFallbackWarning, extract_json,
+                                        validate_scripts)
 
 CAPTION = "a person walks forward and then waves with the right hand"
 OFFLINE = split_actions(CAPTION)

@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration, activation_statistics,
-                             confidence_interval, diversity, euclidean_distance_matrix, fid,
-                             floating, floor_penetration, foot_skating_ratio, frechet_distance,
-                             jerk, matching_score, multimodality, physical_metrics, r_precision,
-                             smoothness_ratios, travel_speed)
+from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration,
+                                         activation_statistics, confidence_interval, diversity,
+                                         euclidean_distance_matrix, fid, floating,
+                                         floor_penetration, foot_skating_ratio, frechet_distance,
+                                         jerk, matching_score, multimodality, physical_metrics,
+                                         r_precision, smoothness_ratios, travel_speed)
 from runtime.motion.skeleton import FPS, HUMANML3D
 
 FOOT_HEIGHT = 0.02  # m: the standing figure's feet, well inside the 5 cm contact band

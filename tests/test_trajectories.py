@@ -8,8 +8,8 @@ from runtime.pipeline import AMDPipeline
 from runtime.model.sampling import SamplingConfig
 from runtime.motion.skeleton import HUMANML3D
 from runtime.evaluation.trajectories import (TRACKED_JOINTS, TRAJECTORY_PROMPTS, generate_rows,
-                                  joint_heights, nearest_real_takes, plot_trajectories,
-                                  speed_table, travel_speeds)
+                                             joint_heights, nearest_real_takes, plot_trajectories,
+                                             speed_table, travel_speeds)
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 
 

@@ -15,7 +15,7 @@ metrics``), the largest bone-length change, the feet's mean acceleration and the
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
-included (``runtime.evaluation``, quick mode, these steps).
+included (``runtime.evaluation.report``, quick mode, these steps).
 """
 from __future__ import annotations
 
@@ -30,9 +30,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from runtime import metrics  # noqa: E402
-from runtime.features import recover_joints  # noqa: E402
-from runtime.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
+from runtime.evaluation import metrics  # noqa: E402
+from runtime.motion.features import recover_joints  # noqa: E402
+from runtime.motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.motion.skeleton import FPS  # noqa: E402
 
 PROMPTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward",
            "a person walks backward", "a person turns around and walks away",
@@ -75,7 +77,7 @@ def real_motions(limit: int) -> list[tuple[str, list[np.ndarray]]]:
     dataset = ROOT / "build" / "dataset"
     if (dataset / "test.txt").is_file() and limit > 0:
         ids = [i for i in (dataset / "test.txt").read_text().split() if i][:limit]
-        motions = [np.load(dataset / "new_joint_vecs" / f"{i}.npy")[:196] for i in ids]
+        motions = [np.load(dataset / "new_joint_vecs" / f"{i}.npy")[:MAX_MOTION_FRAMES] for i in ids]
         motions = [m for m in motions if len(m) >= 3]
         if motions:
             sets.append((f"our dataset, test split ({len(motions)} motions)", motions))
@@ -86,7 +88,7 @@ def generated(prompts: list[tuple[str, float]], steps: int) -> list[np.ndarray]:
     """(prompt, seconds) pairs through the shipped model, 32 at a time, clean-up off."""
     from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
     from runtime.pipeline import AMDPipeline, GenerationRequest
-    from runtime.sampling import SamplingConfig
+    from runtime.model.sampling import SamplingConfig
     pipeline = AMDPipeline.from_paths(DEFAULT_CHECKPOINT, DEFAULT_DATABASE)
     requests = [GenerationRequest(prompt, seconds=seconds, foot_cleanup=None,
                                   sampling=SamplingConfig(steps=steps, seed=0))
@@ -97,13 +99,13 @@ def generated(prompts: list[tuple[str, float]], steps: int) -> list[np.ndarray]:
 
 def test_captions(count: int) -> list[tuple[str, float]]:
     """The first caption of ``count`` test-split motions at the motion's own length."""
-    from runtime.dataset import MotionDataset
+    from runtime.data.dataset import MotionDataset
     dataset = ROOT / "build" / "dataset"
     if count <= 0 or not (dataset / "test.txt").is_file():
         return []
-    data = MotionDataset(dataset, "test", normalize=False, max_length=196)
+    data = MotionDataset(dataset, "test", normalize=False, max_length=MAX_MOTION_FRAMES)
     picks = np.random.default_rng(0).choice(len(data), min(count, len(data)), replace=False)
-    return [(data.entries[i][2].caption, min(len(data.entries[i][1]), 196) / 20.0) for i in picks]
+    return [(data.entries[i][2].caption, min(len(data.entries[i][1]), MAX_MOTION_FRAMES) / FPS) for i in picks]
 
 
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
@@ -152,8 +154,8 @@ def main() -> None:
 
 def with_fid(args) -> None:
     from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
-    from runtime.evaluation import Evaluation, EvaluationConfig, physical_table
-    from runtime.evaluator import load_evaluator
+    from runtime.evaluation.report import Evaluation, EvaluationConfig, physical_table
+    from runtime.evaluation.evaluator import load_evaluator
     from runtime.pipeline import AMDPipeline
     config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=args.steps)
     run = Evaluation(AMDPipeline.from_paths(DEFAULT_CHECKPOINT, DEFAULT_DATABASE),

@@ -1,7 +1,10 @@
 """Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
 
-Commands: build-dataset, build-db, decompose, benchmark-decompose, train, generate,
-inbetween, edit, evaluate, vocabulary.
+Commands: build-dataset, build-db, query-db, decompose, benchmark-decompose, train, generate,
+inbetween, edit, evaluate, evaluator (train, sanity), export-model, vocabulary, bench.
+
+The only argument parser of the project: every other module takes plain arguments or
+config dataclasses, so this file is where an option is named, defaulted and documented.
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ SHIPPED_DATABASE = defaults.DEFAULT_DATABASE
 
 
 def _build_dataset(args) -> int:
-    from .dataset_build import BuildConfig, build_dataset, format_stats
+    from .data.build import BuildConfig, build_dataset, format_stats
     config = BuildConfig(shared_data=Path(args.data), out_dir=Path(args.out), seed=args.seed,
                          limit_per_source=args.limit, workers=args.workers)
     stats = build_dataset(config, progress=not args.quiet)
@@ -34,10 +37,50 @@ def _build_dataset(args) -> int:
     return 0
 
 
+def run_command(args) -> int:
+    """Run ``args.run(args)``; expected failures print ``error: ...`` and return 2."""
+    try:
+        return args.run(args)
+    except (ValueError, OSError, RuntimeError) as error:  # FileNotFoundError is an OSError
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
 def _build_db(args) -> int:
-    from .database import main as database_main
-    return database_main(["build", "--dataset", args.dataset, "--out", args.out]
-                         + (["--quiet"] if args.quiet else []))
+    import time
+    from .retrieval.database import MotionDatabase, build_database, size_on_disk
+    given = {} if args.max_window is None else {"max_window": args.max_window}
+    started = time.perf_counter()
+    database = build_database(args.dataset, args.out, max_rows_per_script=args.max_rows,
+                              seed=args.seed, progress=not args.quiet, **given)
+    build_s = time.perf_counter() - started
+    started = time.perf_counter()
+    MotionDatabase.load(args.out)
+    load_s = time.perf_counter() - started
+    print(f"database in {args.out}")
+    print(f"rows            {len(database)} (of {database.settings['candidate_rows']} before "
+          f"the cap of {args.max_rows} per script)")
+    print(f"unique scripts  {database.unique_scripts()}")
+    print(f"frames          {len(database.motions)}")
+    print(f"spans from      {database.settings['spans']}")
+    print(f"size on disk    {size_on_disk(args.out) / 1e6:.2f} MB")
+    print(f"build time      {build_s:.1f} s")
+    print(f"load time       {load_s * 1000:.1f} ms (target < 1 s)")
+    return 0
+
+
+def _query_db(args) -> int:
+    from .retrieval.database import MotionDatabase
+    database = MotionDatabase.load(args.database)
+    for script, hits in zip(args.scripts, database.query(args.scripts, k=args.k)):
+        print(f'"{script}"')
+        for rank, hit in enumerate(hits, 1):
+            print(f"  {rank}. {hit.similarity:.3f}  {hit.script!r}  {hit.motion_id} "
+                  f"({hit.length} frames)  {hit.caption!r}")
+    return 0
 
 
 def _llm_backend(args):
@@ -46,9 +89,10 @@ def _llm_backend(args):
     if not getattr(args, "llm_url", None):
         return None
     import os
-    from .llm_decompose import LLMConfig, LLMDecomposer
+    from .text.llm_decompose import LLMConfig, LLMDecomposer
+    timeout = {} if getattr(args, "timeout", None) is None else {"timeout": args.timeout}
     return LLMDecomposer(LLMConfig(base_url=args.llm_url, model=args.llm_model,
-                                   api_key=os.environ.get("AMD_LLM_API_KEY") or None))
+                                   api_key=os.environ.get("AMD_LLM_API_KEY") or None, **timeout))
 
 
 def _llm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,7 +102,7 @@ def _llm_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _decompose(args) -> int:
-    from .decompose import decompose
+    from .text.decompose import decompose
     scripts = decompose(_prompt(args), backend=_llm_backend(args))
     for i, script in enumerate(scripts, 1):
         print(f"{i}. {script}")
@@ -66,24 +110,25 @@ def _decompose(args) -> int:
 
 
 def _benchmark(args) -> int:
-    from .decompose_benchmark import main as benchmark_main
-    return benchmark_main(["--tsv", args.tsv] if args.tsv else [])
+    from .evaluation.decompose_benchmark import format_benchmark, run_benchmark
+    print(format_benchmark(run_benchmark(args.tsv, _llm_backend(args))))
+    return 0
 
 
 def _train(args) -> int:
-    from .network import AMDConfig
-    from .training import TrainConfig, database_references, train
+    from .model.network import AMDConfig
+    from .model.training import TrainConfig, database_references, train
     model = AMDConfig(latent_dim=args.latent, ff_dim=4 * args.latent, fusion_layers=args.layers,
                       encoder_layers=args.encoder_layers, frames_per_token=args.frames_per_token)
     config = TrainConfig(dataset=args.dataset, out_dir=args.out, model=model, steps=args.steps,
                          batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         device=args.device, max_frames=args.max_frames,
+                         device=args.device, max_frames=args.max_frames or model.max_frames,
                          checkpoint_every=args.checkpoint_every, subset=args.subset,
                          bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
                          init_from=args.init)
     references = None
     if args.database:
-        from .database import MotionDatabase
+        from .retrieval.database import MotionDatabase
         references = database_references(MotionDatabase.load(args.database))
     result = train(config, references, progress=not args.quiet, resume=not args.fresh)
     if result.losses:
@@ -125,14 +170,14 @@ def _pipeline(args):
     backend = _llm_backend(args)
     decomposer = None
     if backend is not None:
-        from .decompose import decompose
+        from .text.decompose import decompose
         decomposer = lambda text: decompose(text, backend=backend)  # noqa: E731
     return AMDPipeline.from_paths(checkpoint, database, decomposer)
 
 
 def _request(args, prompt: str):
     from .pipeline import GenerationRequest
-    from .sampling import SamplingConfig
+    from .model.sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
     request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
@@ -144,15 +189,15 @@ def _request(args, prompt: str):
 
 def _write_outputs(result, out: Path, prompt: str, args) -> None:
     import numpy as np
-    from .motion_bvh import write_motion_bvh
-    from .preview import write_preview
+    from .data.motion_bvh import write_motion_bvh
+    from .motion.preview import write_preview
     out.mkdir(parents=True, exist_ok=True)
     np.save(out / "features.npy", result.features)
     np.save(out / "joints.npy", result.joints)
     write_motion_bvh(out / "motion.bvh", result.joints)
     if not args.no_preview:
         write_preview(out / "preview.gif", result.joints, prompt)
-    from .database import vocabulary_notice
+    from .retrieval.database import vocabulary_notice
     notice = vocabulary_notice(result.references)
     if notice:
         notice += "; `python -m runtime vocabulary` lists the actions it knows"
@@ -196,8 +241,8 @@ def _shown_database(args) -> str | None:
 
 
 def _export_model(args) -> int:
-    from .checkpoint import export_checkpoint
-    from .learning_curve import plot_learning_curves
+    from .model.checkpoint import export_checkpoint
+    from .model.learning_curve import plot_learning_curves
     export_checkpoint(args.checkpoint, args.out)
     print(f"float16 checkpoint in {args.out}")
     if (Path(args.out) / "loss.csv").is_file():
@@ -206,7 +251,7 @@ def _export_model(args) -> int:
 
 
 def _vocabulary(args) -> int:
-    from .database import MotionDatabase
+    from .retrieval.database import MotionDatabase
     database = Path(args.database)
     if not (database / "database.json").is_file():
         raise FileNotFoundError(f"no retrieval database at {database}")
@@ -253,7 +298,8 @@ def _edit_command(args, upper_body: bool) -> int:
         raise ValueError(f"{source} is not a .npy feature file ({error})") from None
     pipeline = _pipeline(args)
     from dataclasses import replace
-    request = replace(_request(args, prompt), seconds=len(features) / 20.0)
+    from .motion.skeleton import FPS
+    request = replace(_request(args, prompt), seconds=len(features) / FPS)
     bar, on_step = _progress()
     edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
     result = edit(features, args.start, args.end, request, on_step=on_step)
@@ -263,12 +309,12 @@ def _edit_command(args, upper_body: bool) -> int:
 
 
 def _evaluate(args) -> int:
-    from .evaluation import EvaluationConfig, evaluate
-    from .evaluator import load_evaluator
+    from .evaluation.report import EvaluationConfig, evaluate
+    from .evaluation.evaluator import load_evaluator
     evaluator_dir = Path(args.evaluator)
     if not (evaluator_dir / "config.json").is_file():
         raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
-                                "`python -m runtime.evaluator train`)")
+                                "`python -m runtime evaluator train`)")
     pipeline = _pipeline(args)
     config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
         seed=args.seed, lam=args.lam, guidance=args.guidance)
@@ -281,9 +327,43 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _train_evaluator(args) -> int:
+    import numpy as np
+    from dataclasses import replace
+    from .evaluation.evaluator import EvaluatorConfig, train_evaluator
+    _set_threads(args)
+    defaults = EvaluatorConfig()
+    config = replace(defaults, text_hidden=args.text_hidden or defaults.text_hidden,
+                     movement_hidden=args.movement_hidden or defaults.movement_hidden,
+                     movement_latent=args.movement_hidden or defaults.movement_latent,
+                     motion_hidden=args.motion_hidden or defaults.motion_hidden)
+    result = train_evaluator(args.dataset, args.out, config, steps=args.steps,
+                             batch_size=args.batch_size, seed=args.seed,
+                             progress=not args.quiet, lr=args.lr, half=args.fp16)
+    tail = result["loss"][-100:]
+    final = f", final loss {np.mean(tail):.4f}" if tail else ""
+    print(f"evaluator in {args.out} ({result['seconds']:.0f} s{final})")
+    return 0
+
+
+def _evaluator_sanity(args) -> int:
+    from .evaluation.evaluator import format_sanity, load_evaluator, sanity_check
+    _set_threads(args)
+    result = sanity_check(load_evaluator(args.evaluator), args.dataset, args.split,
+                          seed=args.seed)
+    print(format_sanity(result))
+    return 0
+
+
+def _set_threads(args) -> None:
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+
+
 def _bench(args) -> int:
     from dataclasses import fields
-    from .bench import BenchConfig, format_bench, run_bench
+    from .evaluation.bench import BenchConfig, format_bench, run_bench
     given = {f.name: getattr(args, f.name) for f in fields(BenchConfig)
              if getattr(args, f.name, None) is not None}   # unset options keep the defaults
     if args.no_database:
@@ -315,7 +395,7 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-preview", action="store_true")
     parser.add_argument("--no-foot-cleanup", action="store_true",
                         help="keep the model's feet as sampled (default: plant them during "
-                        "contacts, runtime.foot_cleanup)")
+                        "contacts, runtime.motion.foot_cleanup)")
     _llm_arguments(parser)
 
 
@@ -335,11 +415,24 @@ def main(argv: list[str] | None = None) -> int:
     build.add_argument("--quiet", action="store_true", help="no progress bars")
     build.set_defaults(run=_build_dataset)
 
-    db = commands.add_parser("build-db", help="build the retrieval database")
-    db.add_argument("--dataset", default=str(DEFAULT_DATASET))
-    db.add_argument("--out", default=str(DEFAULT_DATABASE))
-    db.add_argument("--quiet", action="store_true")
+    db = commands.add_parser("build-db", help="build the retrieval database from a dataset's "
+                             "training split")
+    db.add_argument("--dataset", default=str(DEFAULT_DATASET),
+                    help="HumanML3D-layout dataset folder")
+    db.add_argument("--out", default=str(DEFAULT_DATABASE), help="database folder to write")
+    db.add_argument("--max-rows", type=int, default=16, help="rows kept per script")
+    db.add_argument("--max-window", type=int, default=None,
+                    help="frames per window (default: HumanML3D's longest motion, 196)")
+    db.add_argument("--seed", type=int, default=0)
+    db.add_argument("--quiet", action="store_true", help="no progress bar")
     db.set_defaults(run=_build_db)
+
+    query = commands.add_parser("query-db", help="the database's top rows for each script")
+    query.add_argument("scripts", nargs="+")
+    query.add_argument("--database", default=str(SHIPPED_DATABASE),
+                       help="database folder (default: the shipped assets/default_database)")
+    query.add_argument("-k", type=int, default=3, help="rows per script")
+    query.set_defaults(run=_query_db)
 
     dec = commands.add_parser("decompose", help="split a prompt into anatomical scripts")
     dec.add_argument("prompt", nargs="+")
@@ -347,7 +440,11 @@ def main(argv: list[str] | None = None) -> int:
     dec.set_defaults(run=_decompose)
 
     bench = commands.add_parser("benchmark-decompose", help="decomposition accuracy")
-    bench.add_argument("--tsv", default=None)
+    bench.add_argument("--tsv", default=None, help="examples file (default: "
+                       "../shared/data/decomposition-examples.tsv, or $AMD_SHARED/data/...)")
+    _llm_arguments(bench)
+    bench.add_argument("--timeout", type=float, default=60.0,
+                       help="seconds per LLM request (with --llm-url)")
     bench.set_defaults(run=_benchmark)
 
     tr = commands.add_parser("train", help="train AMD (torchrun for several processes)")
@@ -370,7 +467,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="continue from this checkpoint's weights and step count when --out "
                          "has no training state (e.g. assets/default_model: a fresh clone "
                          "resumes the shipped model's run); its model config is used")
-    tr.add_argument("--max-frames", type=int, default=200)
+    tr.add_argument("--max-frames", type=int, default=None,
+                    help="training crops (default: the model's window)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--checkpoint-every", type=int, default=1000)
@@ -401,6 +499,34 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
+
+    evaluator = commands.add_parser("evaluator", help="Guo et al.'s text-motion evaluator")
+    evaluator_commands = evaluator.add_subparsers(dest="evaluator_command", required=True)
+    ev_train = evaluator_commands.add_parser("train", help="train on a dataset's train split")
+    ev_train.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
+    ev_train.add_argument("--out", required=True, help="evaluator folder to write")
+    ev_train.add_argument("--steps", type=int, default=3000)
+    ev_train.add_argument("--batch-size", type=int, default=32)
+    ev_train.add_argument("--lr", type=float, default=1e-4)
+    ev_train.add_argument("--seed", type=int, default=0)
+    ev_train.add_argument("--text-hidden", type=int, default=None, help="default 512")
+    ev_train.add_argument("--movement-hidden", type=int, default=None,
+                          help="movement encoder hidden and latent width, default 512")
+    ev_train.add_argument("--motion-hidden", type=int, default=None, help="default 1024")
+    ev_train.add_argument("--fp16", action="store_true",
+                          help="store the weights as float16 (as assets/evaluator is)")
+    ev_train.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev_train.set_defaults(run=_train_evaluator)
+    sanity = evaluator_commands.add_parser("sanity", help="R-Precision of real pairs vs shuffled")
+    sanity.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="evaluator folder (default: the shipped assets/evaluator)")
+    sanity.add_argument("--dataset", required=True, help="HumanML3D-layout dataset folder")
+    sanity.add_argument("--split", default="test")
+    sanity.add_argument("--seed", type=int, default=0)
+    sanity.set_defaults(run=_evaluator_sanity)
+    for command in (ev_train, sanity):
+        command.add_argument("--threads", type=int, default=None,
+                             help="torch CPU threads (1 is fastest on a busy machine)")
 
     exp = commands.add_parser("export-model", help="a checkpoint in float16 with its training "
                                                    "logs and learning curves (what ships)")
@@ -433,7 +559,6 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
     # Warnings (an LLM that fell back to the offline splitter) read as one line each.
     warnings.formatwarning = lambda message, *_args, **_kw: f"warning: {message}\n"
-    from .cli import run_command
     return run_command(args)
 
 

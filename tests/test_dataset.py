@@ -6,10 +6,11 @@ import random
 import numpy as np
 import pytest
 
-from runtime.dataset import MotionDataset, parse_text_line, read_texts
-from runtime.dataset_build import BuildConfig, assign_splits, build_dataset, format_stats
-from runtime.features import recover_joints
-from runtime.sources import Take
+from runtime.data.captions import SCRIPT_SEPARATOR
+from runtime.data.dataset import MotionDataset, parse_text_line, read_texts
+from runtime.data.build import BuildConfig, assign_splits, build_dataset, format_stats
+from runtime.motion.features import recover_joints
+from runtime.data.sources import Take
 from support import SHARED
 from conftest import requires_shared
 
@@ -61,7 +62,7 @@ def test_mirrors_composites_and_captions(small_build):
     mirrored = (out / "texts" / f"M{take}.txt").read_text()
     assert "right hand" in original and "left hand" in mirrored and "right hand" not in mirrored
     composite = next(i for i in sorted(ids) if i.startswith("cmp_"))
-    scripts = (out / "scripts" / f"{composite}.txt").read_text().splitlines()[0].split(" | ")
+    scripts = (out / "scripts" / f"{composite}.txt").read_text().splitlines()[0].split(SCRIPT_SEPARATOR)
     assert len(scripts) >= 2
     frames = len(np.load(out / "new_joint_vecs" / f"{composite}.npy"))
     assert frames <= config.max_composite_frames
@@ -89,7 +90,7 @@ def test_splits_are_by_take(small_build):
     for motion_id in complex_ids:
         assert motion_id.lstrip("M").startswith("cmp_test")
         first = (out / "scripts" / f"{motion_id}.txt").read_text().splitlines()[0]
-        assert len(first.split(" | ")) >= stats["complex_min_scripts"] >= 3
+        assert len(first.split(SCRIPT_SEPARATOR)) >= stats["complex_min_scripts"] >= 3
     composites = [i for i in splits["train"] if i.startswith("cmp_")]
     assert all(i.startswith(("cmp_train", "Mcmp_train")) for i in composites)
 
@@ -119,7 +120,7 @@ def test_loader_reads_the_build(small_build):
 
 
 def test_complex_threshold_is_the_top_quartile():
-    from runtime.dataset_build import complex_threshold
+    from runtime.data.build import complex_threshold
     counts = [2] * 219 + [3] * 312 + [4] * 114 + [5] * 39 + [6] * 3
     assert complex_threshold(counts) == 4          # 156 of 687 reach 4 scripts
     assert complex_threshold([2, 2, 2]) == 3        # never below three scripts

@@ -10,9 +10,9 @@ retarget carries the planted feet over.
 import numpy as np
 import pytest
 
-from runtime.foot_cleanup import clean_motion
-from runtime.retarget import resample, retarget, to_blender
-from runtime.skeleton import HUMANML3D
+from runtime.motion.foot_cleanup import clean_motion
+from runtime.retarget.retarget import resample, retarget, to_blender
+from runtime.motion.skeleton import HUMANML3D
 from test_generate_blender import rigify  # noqa: F401  (the fixture)
 
 FEET = (7, 8, 10, 11)
@@ -45,7 +45,7 @@ def _feet_on_rig(bpy, addon, target, joints, heads_of):
     solve = addon.operators._solve_inputs(bpy.context, target)
     moved = resample(joints, 20, 20)
     result = retarget(moved, solve.rest, solve.joint_bones)
-    addon.operators._write_new_action(bpy.context, solve, result, "AMD planted", 1)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD planted", 1)
     names = [heads_of[j] for j in range(22)]
     rig = []
     for f in range(len(moved)):

@@ -1,6 +1,6 @@
 import numpy as np
 
-from runtime.text_encoder import EMBEDDING_DIM, TextEncoder
+from runtime.text.text_encoder import EMBEDDING_DIM, TextEncoder
 
 
 def test_minilm_embeds_offline_and_caches():
@@ -47,7 +47,7 @@ socket.socket.connect = refuse
 socket.create_connection = refuse
 before = dict(os.environ)
 import sys
-from runtime.text_encoder import TextEncoder
+from runtime.text.text_encoder import TextEncoder
 vector = TextEncoder().encode(["walk forward"])
 assert "sentence_transformers" not in sys.modules and "transformers" not in sys.modules
 print("RESULT", json.dumps({"shape": list(vector.shape),

@@ -1,0 +1,565 @@
+"""Training AMD: mixture routing, condition dropout, x0 + geometric losses, AdamW, EMA.
+
+Each sample is routed to branch A or B at random (the paper's mixture of p_theta1 and
+p_theta2). Condition dropout for classifier-free guidance: 10% of samples get c_l = ∅.
+For branch B that keeps c_s and m, which is exactly the unconditional term of B_s;
+another ``reference_drop`` share also loses c_s and m (the paper masks "the related
+action information" too), so B also knows what to do when retrieval has nothing.
+
+Runs on CPU, on one GPU, or on several processes/GPUs/machines under ``torchrun``
+(DistributedDataParallel, gloo on CPU, nccl on CUDA): each rank draws its own batches from
+a generator seeded by (seed, rank, step), so a resumed run continues the same stream.
+Only rank 0 logs and writes checkpoints.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import random
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from .checkpoint import save_checkpoint
+from ..data.dataset import MotionDataset
+from .losses import LossWeights, diffusion_losses, snr_weights
+from .network import AMDConfig, AMDNetwork
+from .schedule import DiffusionSchedule, ScheduleConfig
+from ..text.text_encoder import shared_encoder
+
+# (motion_id, scripts, frames) -> raw reference features (frames, F) or None
+ReferenceFn = Callable[[str, tuple[str, ...], int], "np.ndarray | None"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    dataset: str
+    out_dir: str
+    model: AMDConfig = AMDConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
+    losses: LossWeights = LossWeights()
+    steps: int = 20_000
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    grad_clip: float = 1.0
+    warmup_steps: int = 500          # linear learning-rate warm-up, then constant
+    ema_decay: float = 0.999         # reached after the EMA's own warm-up (see ema_decay_at)
+    reference_share: float = 0.5     # share of samples routed to branch B
+    cond_drop: float = 0.1           # c_l = ∅
+    reference_drop: float = 0.05     # c_s and m dropped too (branch B)
+    max_frames: int = AMDConfig.max_frames  # training crops: the model window
+    min_frames: int = 20
+    seed: int = 0
+    log_every: int = 50
+    checkpoint_every: int = 1000
+    eval_samples: int = 32           # fixed evaluation batch size (0: none)
+    check_samples: int = 32          # held-out motions for the x0 check per checkpoint (0: none)
+    subset: int = 0                  # train on the first N motions only (the sanity check)
+    bf16: bool = False               # bfloat16 autocast for the forward pass (CPU AMX, GPUs)
+    threads: int = 0                 # torch intra-op threads (0: torch's default)
+    init_from: str | None = None     # checkpoint to continue from when out_dir has no state
+    device: str = "auto"
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(asdict(self), default=str))
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    losses: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+    # The same fixed batch (samples, noise and timesteps spread over the whole schedule)
+    # scored before training and with the final EMA weights: a like-for-like measure.
+    initial_eval_loss: float = float("nan")
+    final_eval_loss: float = float("nan")
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+DECOMPOSED_FILE = "scripts_decomposed.json"
+
+
+def decomposed_scripts(dataset: MotionDataset) -> dict[str, tuple[str, ...]]:
+    """Scripts for captions the dataset has none for (real HumanML3D, KIT-ML), decomposed
+    once with the offline splitter and cached next to the dataset (or in AMD_CACHE when
+    the dataset folder is read-only)."""
+    missing = sorted({e[2].caption for e in dataset.entries if e[2].scripts is None})
+    if not missing:
+        return {}
+    from ..text.decompose import decompose_many
+    from ..data.sources import cache_dir
+    import hashlib
+    candidates = [dataset.root / DECOMPOSED_FILE,
+                  cache_dir() / "decomposed" / (hashlib.sha256(str(dataset.root.resolve())
+                                                               .encode()).hexdigest()[:16] + ".json")]
+    cached: dict[str, list[str]] = {}
+    for path in candidates:
+        if path.is_file():
+            cached.update(json.loads(path.read_text()))
+    todo = [c for c in missing if c not in cached]
+    if todo:
+        cached.update(zip(todo, decompose_many(todo)))
+        for path in candidates:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(json.dumps(cached, indent=0))
+                break
+            except OSError:
+                continue
+    return {c: tuple(cached[c]) for c in missing}
+
+
+def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
+    """MiniLM embeddings of ``texts`` (N, 384), kept on disk beside the dataset (or in
+    AMD_CACHE when it is read-only) under a hash of the texts: encoding the ~30,000 captions
+    and scripts of a training set takes minutes on 2 cores, at every start or resume."""
+    import hashlib
+    from ..data.sources import cache_dir
+    key = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:20] + ".npy"
+    candidates = [Path(root) / "text_embeddings" / key, cache_dir() / "text_embeddings" / key]
+    for path in candidates:
+        if path.is_file():
+            vectors = np.load(path)
+            if vectors.shape == (len(texts), 384):
+                return vectors
+    vectors = encoder.encode(texts)
+    for path in candidates:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.save(path, vectors)
+            break
+        except OSError:
+            continue
+    return vectors
+
+
+class Batches:
+    """Turns dataset entries into padded tensors with text embeddings and references."""
+
+    def __init__(self, dataset: MotionDataset, reference_fn: ReferenceFn | None,
+                 max_scripts: int, subset=None):
+        self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
+        self.decomposed = decomposed_scripts(dataset)
+        encoder = shared_encoder()
+        indices = range(len(dataset.entries)) if subset is None else subset
+        texts = {dataset.entries[i][2].caption for i in indices}
+        texts |= {s for i in indices for s in self.scripts_of(i)}
+        ordered = sorted(texts)
+        self.embedding = dict(zip(ordered, cached_embeddings(dataset.root, ordered, encoder)))
+
+    def scripts_of(self, index: int) -> tuple[str, ...]:
+        record = self.dataset.entries[index][2]
+        scripts = record.scripts or self.decomposed.get(record.caption) or (record.caption,)
+        return tuple(scripts)[: self.max_scripts]
+
+    def make(self, indices: list[int], rng: random.Random,
+             crop: bool = True) -> dict[str, torch.Tensor]:
+        """Padded tensors for ``indices``: random windows, or each motion's first (crop=False)."""
+        samples = [self.dataset.random_window(i, rng) if crop else self.dataset[i]
+                   for i in indices]
+        n = max(s.length for s in samples)
+        feature_dim = self.dataset.layout.dim
+        b = len(samples)
+        motion = torch.zeros(b, n, feature_dim)
+        mask = torch.zeros(b, n, dtype=torch.bool)
+        s_max = max(len(self.scripts_of(i)) for i in indices)
+        script_emb = torch.zeros(b, s_max, 384)
+        script_mask = torch.zeros(b, s_max, dtype=torch.bool)
+        reference = torch.zeros(b, n, feature_dim)
+        reference_mask = torch.zeros(b, n, dtype=torch.bool)
+        text_emb = torch.zeros(b, 384)
+        for row, (i, sample) in enumerate(zip(indices, samples)):
+            motion[row, :sample.length] = torch.from_numpy(sample.features)
+            mask[row, :sample.length] = True
+            text_emb[row] = torch.from_numpy(self.embedding[sample.text.caption])
+            scripts = self.scripts_of(i)
+            for k, script in enumerate(scripts):
+                script_emb[row, k] = torch.from_numpy(self.embedding[script])
+            script_mask[row, :len(scripts)] = True
+            if self.reference_fn is not None:
+                raw = self.reference_fn(sample.motion_id, scripts, sample.length)
+                if raw is not None:
+                    ref = self.dataset.normalizer.normalize(raw[:sample.length])
+                    reference[row, :len(ref)] = torch.from_numpy(np.asarray(ref, np.float32))
+                    reference_mask[row, :len(ref)] = True
+        return {"motion": motion, "mask": mask, "text_emb": text_emb, "script_emb": script_emb,
+                "script_mask": script_mask, "reference": reference,
+                "reference_mask": reference_mask}
+
+
+def database_references(database, k: int = 8) -> ReferenceFn:
+    """References for training samples from the retrieval database, never from the sample's
+    own take (its motion or its mirror), so branch B learns to use a similar motion rather
+    than to copy the answer."""
+    from ..retrieval.database import fit_window
+    from ..data.build import unmirrored_id as take
+
+    def references(motion_id: str, scripts: tuple[str, ...], frames: int):
+        if frames < len(scripts):
+            return None
+        edges = np.linspace(0, frames, len(scripts) + 1).round().astype(int)
+        shares = np.diff(edges).tolist()
+        hits = database.query(list(scripts), k=k, target_lengths=shares)
+        parts = []
+        for candidates, share in zip(hits, shares):
+            chosen = next((c for c in candidates if take(c.motion_id) != take(motion_id)), None)
+            if chosen is None:
+                return None
+            parts.append(fit_window(database.window(chosen.row), share))
+        return np.concatenate(parts, axis=0)
+
+    return references
+
+
+@torch.no_grad()
+def fixed_batch_loss(model: AMDNetwork, batches: Batches, schedule: DiffusionSchedule,
+                     count: int, seed: int, weights: LossWeights, device) -> float:
+    """x0 loss of ``model`` on a fixed batch: the same samples, noise and timesteps (evenly
+    spread over the schedule) every call; half the samples through each branch."""
+    was_training = model.training
+    model.eval()
+    rng = random.Random(seed)
+    dataset = batches.dataset
+    batch = {k: v.to(device) for k, v in batches.make(
+        [rng.randrange(len(dataset)) for _ in range(count)], rng).items()}
+    generator = torch.Generator().manual_seed(seed)
+    t = torch.linspace(0, schedule.num_train_timesteps - 1, count).round().long().to(device)
+    noise = torch.randn(batch["motion"].shape, generator=generator).to(device)
+    x_t = schedule.add_noise(batch["motion"], noise, t)
+    use_reference = (torch.arange(count) % 2 == 1).to(device)
+    pred = model(x_t, t, batch["text_emb"], batch["mask"], use_reference, batch["script_emb"],
+                 batch["script_mask"], batch["reference"], batch["reference_mask"])
+    mean = torch.as_tensor(dataset.normalizer.mean, device=device)
+    std = torch.as_tensor(dataset.normalizer.std, device=device)
+    terms = diffusion_losses(pred, batch["motion"], batch["mask"], mean, std, weights,
+                             dataset.layout)
+    model.train(was_training)
+    return float(terms["total"])
+
+
+def ema_decay_at(updates: int, decay: float) -> float:
+    """The EMA's decay after ``updates`` updates: (1 + n) / (10 + n), capped at ``decay``.
+    Without this warm-up a decay of 0.999 still holds a third of the initial (random)
+    weights after 1,000 steps; with it the average follows the early, fast-moving weights
+    and reaches the full decay after about 9,000 updates."""
+    return min(decay, (1 + updates) / (10 + updates))
+
+
+class EMA(nn.Module):
+    """Exponential moving average of a model's weights (state keys as AveragedModel's:
+    ``module.*`` and ``n_averaged``)."""
+
+    def __init__(self, model: nn.Module, decay: float):
+        super().__init__()
+        import copy
+        self.module = copy.deepcopy(model).eval().requires_grad_(False)
+        self.register_buffer("n_averaged", torch.tensor(0, dtype=torch.long))
+        self.decay = decay
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        decay = ema_decay_at(int(self.n_averaged), self.decay)
+        for average, current in zip(self.module.state_dict().values(),
+                                    model.state_dict().values()):
+            if average.is_floating_point():
+                average.lerp_(current.detach(), 1 - decay)
+            else:
+                average.copy_(current)
+        self.n_averaged += 1
+
+
+def _learning_rate(config: "TrainConfig", step: int) -> float:
+    if config.warmup_steps <= 0:
+        return config.lr
+    return config.lr * min(1.0, (step + 1) / config.warmup_steps)
+
+
+def _distributed() -> tuple[int, int]:
+    if "RANK" in os.environ and "WORLD_SIZE" in os.environ:
+        import torch.distributed as dist
+        if not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def _save_training_state(folder: Path, model: nn.Module, ema: nn.Module,
+                         optimizer: torch.optim.Optimizer, step: int,
+                         seconds: float = 0.0, cpu_seconds: float = 0.0) -> None:
+    """Resumable state without pickle: tensors in safetensors, the rest in JSON.
+    ``seconds`` and ``cpu_seconds`` are the training wall and process CPU time over every
+    run so far, so CPU-hours add up across sessions and thread settings."""
+    from safetensors.torch import save_file
+    folder.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+              str(folder / "model.safetensors"))
+    # The whole EMA: its n_averaged counter decides how the next update mixes.
+    save_file({k: v.detach().cpu().contiguous() for k, v in ema.state_dict().items()},
+              str(folder / "ema.safetensors"))
+    tensors, meta = {}, {"step": step, "seconds": seconds, "cpu_seconds": cpu_seconds,
+                         "param_groups": [],
+                         "state_steps": {}}
+    for group in optimizer.param_groups:
+        meta["param_groups"].append({k: v for k, v in group.items() if k != "params"})
+    positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
+                                                 for p in g["params"])}
+    for param, state in optimizer.state.items():
+        position = positions[id(param)]
+        for key, value in state.items():
+            if torch.is_tensor(value) and value.dim() > 0:
+                tensors[f"{position}.{key}"] = value.detach().cpu().contiguous()
+            else:
+                meta["state_steps"][f"{position}.{key}"] = float(value)
+    save_file(tensors, str(folder / "optimizer.safetensors"))
+    (folder / "state.json").write_text(json.dumps(meta, indent=2))
+
+
+def _load_training_state(folder: Path, model: nn.Module, ema: nn.Module,
+                         optimizer: torch.optim.Optimizer, device) -> tuple[int, float, float]:
+    from safetensors.torch import load_file
+    model.load_state_dict(load_file(str(folder / "model.safetensors"), device=str(device)))
+    ema.load_state_dict(load_file(str(folder / "ema.safetensors"), device=str(device)))
+    meta = json.loads((folder / "state.json").read_text())
+    tensors = load_file(str(folder / "optimizer.safetensors"), device=str(device))
+    positions = {id(p): i for i, p in enumerate(p for g in optimizer.param_groups
+                                                 for p in g["params"])}
+    state = {}
+    for key, value in tensors.items():
+        position, name = key.split(".", 1)
+        state.setdefault(int(position), {})[name] = value
+    for key, value in meta["state_steps"].items():
+        position, name = key.split(".", 1)
+        state.setdefault(int(position), {})[name] = torch.tensor(value)
+    optimizer.load_state_dict({"state": state, "param_groups": [
+        {**g, "params": [positions[id(p)] for p in group["params"]]}
+        for g, group in zip(meta["param_groups"], optimizer.param_groups)]})
+    return int(meta["step"]), float(meta.get("seconds", 0.0)), float(meta.get("cpu_seconds", 0.0))
+
+
+def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
+          progress: bool = True, resume: bool = True) -> TrainResult:
+    from tqdm import tqdm
+
+    rank, world = _distributed()
+    device = _device(config.device)
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    out = Path(config.out_dir)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    dataset = MotionDataset(config.dataset, "train", min_length=config.min_frames,
+                            max_length=config.max_frames)
+    if len(dataset) == 0:
+        raise ValueError(f"{config.dataset}: the train split has no motions")
+    if config.subset:
+        dataset.entries = dataset.entries[:config.subset]
+    # The model's window is the training crop length: one home for it in a run.
+    model_config = replace(config.model, feature_dim=dataset.layout.dim,
+                           max_frames=config.max_frames)
+    initial = None
+    if config.init_from and not (resume and (out / "train_state" / "state.json").is_file()):
+        from .checkpoint import load_checkpoint
+        initial = load_checkpoint(config.init_from)
+        model_config = initial.model.config
+    torch.manual_seed(config.seed)
+    model = AMDNetwork(model_config).to(device)
+    ema = EMA(model, config.ema_decay)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
+                                  weight_decay=config.weight_decay)
+    schedule = DiffusionSchedule(config.schedule)
+    batches = Batches(dataset, reference_fn, model_config.max_scripts)
+    mean = torch.as_tensor(dataset.normalizer.mean, device=device)
+    std = torch.as_tensor(dataset.normalizer.std, device=device)
+
+    start, earlier_seconds, earlier_cpu = 0, 0.0, 0.0
+    if initial is not None:
+        # The shipped checkpoint holds EMA weights only (what a commit can afford): they
+        # seed both the model and its average; the optimizer restarts, and the learning-
+        # rate warm-up eases it in again.
+        model.load_state_dict(initial.model.state_dict())
+        ema = EMA(model, config.ema_decay)
+        start = int(initial.info.get("steps", 0))
+        earlier_seconds = float(initial.info.get("train_seconds", 0.0))
+        earlier_cpu = float(initial.info.get("train_cpu_seconds", 0.0))
+        ema.n_averaged.fill_(start)
+    state_dir = out / "train_state"
+    if resume and (state_dir / "state.json").is_file():
+        start, earlier_seconds, earlier_cpu = _load_training_state(state_dir, model, ema,
+                                                                   optimizer, device)
+    trainable: nn.Module = model
+    if world > 1:
+        trainable = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=True)
+
+    log_path = out / "loss.csv"
+    check = None
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        if initial is not None:
+            import shutil
+            from .checkpoint import TRAINING_LOGS
+            for name in TRAINING_LOGS:  # the shipped run's curve goes on in this folder
+                if (Path(config.init_from) / name).is_file() and not (out / name).is_file():
+                    shutil.copyfile(Path(config.init_from) / name, out / name)
+        if start == 0 or not log_path.is_file():
+            log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
+                                "cpu_seconds\n")
+        else:
+            _truncate_logs(out, start)
+        check = _x0_check(config, dataset, reference_fn)
+    result = TrainResult(start)
+    if config.eval_samples and rank == 0:
+        result.initial_eval_loss = fixed_batch_loss(model, batches, schedule, config.eval_samples,
+                                                    config.seed + 1, config.losses, device)
+    began, began_cpu = time.time(), time.process_time()
+    bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
+               disable=not progress or rank != 0, unit="step")
+    for step in bar:
+        rng = random.Random(hash((config.seed, rank, step)) & 0xFFFFFFFF)
+        generator = torch.Generator().manual_seed((config.seed * 1_000_003 + rank) * 7919 + step)
+        batch = {k: v.to(device) for k, v in batches.make(
+            [rng.randrange(len(dataset)) for _ in range(config.batch_size)], rng).items()}
+        b = batch["motion"].shape[0]
+        t = torch.randint(0, schedule.num_train_timesteps, (b,), generator=generator).to(device)
+        noise = torch.randn(batch["motion"].shape, generator=generator).to(device)
+        x_t = schedule.add_noise(batch["motion"], noise, t)
+        use_reference = (torch.rand(b, generator=generator) < config.reference_share).to(device)
+        drop_text = (torch.rand(b, generator=generator) < config.cond_drop).to(device)
+        drop_refs = use_reference & (torch.rand(b, generator=generator) < config.reference_drop).to(device)
+        text = model.text_or_null(batch["text_emb"], drop_text | drop_refs)
+        script_mask = batch["script_mask"] & ~drop_refs[:, None]
+        ref_mask = batch["reference_mask"] & ~drop_refs[:, None]
+        for group in optimizer.param_groups:
+            group["lr"] = _learning_rate(config, step - (start if initial is not None else 0))
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.bf16):
+            pred = trainable(x_t, t, text, batch["mask"], use_reference, batch["script_emb"],
+                             script_mask, batch["reference"] * ref_mask[..., None], ref_mask)
+        weight = snr_weights(schedule.alphas_cumprod, t, config.losses.snr_cap)  # (B,)
+        terms = diffusion_losses(pred.float(), batch["motion"], batch["mask"], mean, std,
+                                 config.losses, dataset.layout, weight)
+        optimizer.zero_grad(set_to_none=True)
+        terms["total"].backward()
+        nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        optimizer.step()
+        ema.update(model)
+        loss = float(terms["total"].detach())
+        if not math.isfinite(loss):
+            raise FloatingPointError(f"training diverged at step {step} (loss {loss})")
+        result.losses.append(loss)
+        result.steps = step + 1
+        if rank == 0:
+            bar.set_postfix(loss=f"{loss:.4f}")
+            if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
+                with open(log_path, "a") as handle:
+                    row = [step + 1] + [f"{float(terms[k].detach()) if k in terms else 0.0:.6f}"
+                                        for k in ("total", "x0", "joints", "velocity",
+                                                  "foot_contact")]
+                    handle.write(",".join(map(str, row))
+                                 + f",{earlier_seconds + time.time() - began:.1f}"
+                                 + f",{earlier_cpu + time.process_time() - began_cpu:.1f}\n")
+            if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
+                seconds = earlier_seconds + time.time() - began
+                cpu = earlier_cpu + time.process_time() - began_cpu
+                _write_outputs(out, model, ema, optimizer, step + 1, dataset, config, seconds,
+                               cpu)
+                if check is not None:
+                    _log_x0_check(out, ema.module, schedule, check, step + 1, seconds, cpu)
+    result.seconds = time.time() - began
+    if config.eval_samples and rank == 0:
+        result.final_eval_loss = fixed_batch_loss(ema.module, batches, schedule,
+                                                  config.eval_samples, config.seed + 1,
+                                                  config.losses, device)
+    if world > 1:
+        import torch.distributed as dist
+        dist.barrier()
+    return result
+
+
+def _truncate_logs(out: Path, step: int) -> None:
+    """Drop log rows past the step a run resumes from: a run stopped between checkpoints
+    logged steps it will now train again."""
+    from .checkpoint import TRAINING_LOGS
+    for name in TRAINING_LOGS:
+        path = out / name
+        if path.is_file():
+            header, *rows = path.read_text().splitlines()
+            kept = [r for r in rows if int(r.split(",", 1)[0]) <= step]
+            path.write_text("\n".join([header, *kept]) + "\n")
+
+
+def _x0_check(config: TrainConfig, train_set: MotionDataset, reference_fn):
+    """The held-out batch the x0 check scores at every checkpoint (val split), or None."""
+    from .denoising_check import first_windows_batch
+    if not config.check_samples:
+        return None
+    try:
+        held_out = MotionDataset(config.dataset, "val", min_length=config.min_frames,
+                                 max_length=config.max_frames)
+    except FileNotFoundError:
+        return None
+    if len(held_out) == 0:
+        return None
+    return first_windows_batch(held_out, config.check_samples, reference_fn)
+
+
+def _log_x0_check(out: Path, model: AMDNetwork, schedule: DiffusionSchedule, batch,
+                  step: int, seconds: float, cpu_seconds: float) -> None:
+    """One row per checkpoint in x0_check.csv: the EMA model's x0 error on held-out motions
+    at each check timestep, canonical and reference branch."""
+    from .denoising_check import CHECK_TIMESTEPS, x0_errors
+    path = out / "x0_check.csv"
+    if not path.is_file():
+        path.write_text("step,seconds,cpu_seconds,branch,"
+                        + ",".join(f"t{t}" for t in CHECK_TIMESTEPS)
+                        + "\n")
+    with open(path, "a") as handle:
+        for branch in ("canonical", "reference"):
+            errors = x0_errors(model, schedule, batch, CHECK_TIMESTEPS, branch=branch)
+            handle.write(f"{step},{seconds:.1f},{cpu_seconds:.1f},{branch},"
+                         + ",".join(f"{errors[t]:.5f}" for t in CHECK_TIMESTEPS) + "\n")
+
+
+def _write_outputs(out: Path, model, ema, optimizer, step: int, dataset: MotionDataset,
+                   config: TrainConfig, seconds: float = 0.0, cpu_seconds: float = 0.0) -> None:
+    _save_training_state(out / "train_state", model, ema, optimizer, step, seconds, cpu_seconds)
+    world = int(os.environ.get("WORLD_SIZE", 1))
+    info = {"steps": step, "train_seconds": round(seconds, 1),
+            "train_cpu_seconds": round(cpu_seconds, 1), "world_size": world,
+            "dataset": str(config.dataset), "train": config.to_dict()}
+    save_checkpoint(out / "model", ema.module, dataset.normalizer, config.schedule, info)
+    plot_losses(out / "loss.csv", out / "loss.png")
+
+
+def plot_losses(csv_path: Path, png_path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(csv_path) as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows:
+        return
+    steps = [int(r["step"]) for r in rows]
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    for key in ("total", "x0", "joints", "velocity", "foot_contact"):
+        axis.plot(steps, [max(float(r[key]), 1e-8) for r in rows], label=key)
+    axis.set_yscale("log")
+    axis.set_xlabel("step")
+    axis.set_ylabel("loss")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(png_path, dpi=100)
+    plt.close(figure)

@@ -23,6 +23,7 @@ from .features import FeatureLayout, recover_joints
 from .foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .guidance import Conditioning
 from .sampling import SampleTrace, SamplingConfig, sample
+from .unconditional import unconditional_conditioning, unconditional_sampling
 from .text_encoder import shared_encoder
 
 FPS = 20
@@ -41,10 +42,16 @@ class GenerationRequest:
     references: bool = True                  # False: NTDS, no reference motions
     # Planted feet after sampling (runtime.foot_cleanup); None leaves the model's joints.
     foot_cleanup: FootCleanupConfig | None = FootCleanupConfig()
+    # True: no text at all, the model's unconditional branch (c_l = ∅, λ = 0); only by
+    # this explicit choice, an empty prompt is otherwise an error.
+    unconditional: bool = False
 
     def validate(self) -> None:
-        if not self.prompt or not self.prompt.strip():
-            raise ValueError("the prompt is empty")
+        if self.unconditional:
+            if self.scripts:
+                raise ValueError("no-prompt generation takes no scripts")
+        elif not self.prompt or not self.prompt.strip():
+            raise ValueError("the prompt is empty (or choose no-prompt generation)")
         if len(self.prompt) > MAX_PROMPT_CHARS:
             raise ValueError(f"the prompt is {len(self.prompt)} characters long; "
                              f"at most {MAX_PROMPT_CHARS} are accepted")
@@ -110,6 +117,8 @@ class AMDPipeline:
 
     # ------------------------------------------------------------------ text side
     def scripts_for(self, request: GenerationRequest) -> list[str]:
+        if request.unconditional:
+            return []
         if request.scripts:
             return [s.strip() for s in request.scripts if s.strip()]
         if not request.decompose:
@@ -121,6 +130,8 @@ class AMDPipeline:
 
     def _conditioning(self, caption: str, scripts: list[str], frames: int,
                       use_references: bool):
+        if not scripts:
+            return unconditional_conditioning(self.model, frames, self.layout.dim), []
         encoder = shared_encoder()
         text_emb = torch.from_numpy(encoder.encode([caption]))                # (1, 384)
         scripts = scripts[: self.model.config.max_scripts]
@@ -151,6 +162,7 @@ class AMDPipeline:
             known_mask_t = torch.from_numpy(known)[None]
         trace = SampleTrace()
         window_index, window_count = progress_offset
+        sampling = unconditional_sampling(request)
 
         def step_callback(step, total, x0):
             if on_step is None:
@@ -158,7 +170,7 @@ class AMDPipeline:
             return on_step(window_index * total + step, window_count * total,
                            norm.denormalize(x0[0].numpy()))
 
-        x0 = sample(self.model, self.checkpoint.schedule, cond, request.sampling, generator,
+        x0 = sample(self.model, self.checkpoint.schedule, cond, sampling, generator,
                     on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace)
         raw = norm.denormalize(x0[0].numpy().astype(np.float64)).astype(np.float32)
         if known is not None:
@@ -170,7 +182,7 @@ class AMDPipeline:
                  on_step: StepCallback | None = None) -> GenerationResult:
         request.validate()
         scripts = self.scripts_for(request)
-        if not scripts:
+        if not scripts and not request.unconditional:
             raise ValueError("the prompt gave no actions to generate")
         total = int(round(request.seconds * FPS))
         generator = torch.Generator().manual_seed(request.sampling.seed)
@@ -218,7 +230,7 @@ class AMDPipeline:
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
             inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
-            if not inside:  # a window between two long scripts: the nearest one
+            if not inside and scripts:  # a window between two long scripts: the nearest one
                 inside = [scripts[int(np.argmin(np.abs(centres - (start + self.window / 2))))]]
             caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
             if pieces is None:
@@ -261,6 +273,8 @@ class AMDPipeline:
             raise ValueError(f"editing works on at most {self.window} frames at a time "
                              f"(the motion has {len(features)}); pass a window around the range")
         scripts = self.scripts_for(request)
+        if not scripts and not request.unconditional:
+            raise ValueError("the prompt gave no actions to generate")
         generator = torch.Generator().manual_seed(request.sampling.seed)
         raw, retrieved, rate = self._sample_window(request.prompt, scripts, len(features),
                                                    request, generator, on_step,
@@ -291,3 +305,48 @@ class AMDPipeline:
         nothing generated to plant and is not run."""
         known = upper_body_mask(len(features), start, end, self.layout)
         return self._edit(features, start, end, request, known, on_step)
+
+    def edit_joints(self, features: np.ndarray, start: int, end: int, joints,
+                    request: GenerationRequest,
+                    on_step: StepCallback | None = None) -> GenerationResult:
+        """Regenerate the features of ``joints`` (indices, ``runtime.joint_groups``) on
+        frames [start, end); every feature of the other joints comes back bit for bit.
+
+        The whole body is the in-between; the upper body is Edit Upper Body. A group with
+        the pelvis regenerates the root path, which then gets the in-between's root fix;
+        the foot clean-up runs only on the whole body (planting a foot moves the pelvis,
+        which would move joints the edit keeps)."""
+        from .joint_groups import edits_root, joint_group_mask
+        joints = tuple(sorted(set(int(j) for j in joints)))
+        if len(joints) == self.layout.num_joints:
+            return self.inbetween(features, start, end, request, on_step)
+        known = joint_group_mask(len(features), start, end, joints, self.layout)
+        result = self._edit(features, start, end, request, known, on_step)
+        if not edits_root(joints):
+            return result
+        original = np.asarray(features, np.float32)
+        fixed = keep_known(match_root_path(result.features, original, start, end, self.layout),
+                           original, known)
+        return self._result(fixed, result.scripts, result.references, result.branch_rate)
+
+    def extend(self, features: np.ndarray, request: GenerationRequest, *, before: bool = False,
+               on_step: StepCallback | None = None) -> GenerationResult:
+        """The motion with ``request.seconds`` of new motion after its last frame (or, with
+        ``before``, before its first): in-betweening with one side known. The original
+        frames come back bit for bit; the model sees as many of them as fit in its window."""
+        from .extend import extension_window, join_extension, open_end_weights
+        request.validate()
+        features = np.asarray(features, np.float32)
+        if features.ndim != 2 or features.shape[1] != self.layout.dim:
+            raise ValueError(f"expected motion features (T, {self.layout.dim}), got {features.shape}")
+        window = extension_window(features, int(round(request.seconds * FPS)), self.window,
+                                  before)
+        result = self._edit(window.given, window.start, window.end, request, window.known,
+                            on_step)
+        whole = join_extension(features, result.features, window, before)
+        new = len(whole) - len(features)
+        start, end = (0, new) if before else (len(features), len(whole))
+        editable = open_end_weights(len(whole), start, end,
+                                    (request.foot_cleanup or FootCleanupConfig()).blend)
+        return self._result(whole, result.scripts, result.references, result.branch_rate,
+                            request.foot_cleanup, editable)

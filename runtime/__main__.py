@@ -1,7 +1,7 @@
 """Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
 
 Commands: build-dataset, build-db, decompose, benchmark-decompose, train, generate,
-inbetween, edit, evaluate, vocabulary.
+inbetween, edit, extend, evaluate, vocabulary.
 """
 from __future__ import annotations
 
@@ -135,7 +135,8 @@ def _request(args, prompt: str):
     from .sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
-    request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
+    request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling,
+                                unconditional=getattr(args, "no_prompt", False))
     if getattr(args, "no_foot_cleanup", False):
         from dataclasses import replace
         request = replace(request, foot_cleanup=None)
@@ -151,7 +152,7 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     np.save(out / "joints.npy", result.joints)
     write_motion_bvh(out / "motion.bvh", result.joints)
     if not args.no_preview:
-        write_preview(out / "preview.gif", result.joints, prompt)
+        write_preview(out / "preview.gif", result.joints, prompt or "(no prompt)")
     from .database import vocabulary_notice
     notice = vocabulary_notice(result.references)
     if notice:
@@ -161,7 +162,9 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
                "frames": len(result.features), "reference_branch_rate": result.branch_rate,
                "checkpoint": str(args.checkpoint), "database": _shown_database(args),
                "references": [dict(r.__dict__, close=r.close) for r in result.references],
-               "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup)}
+               "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup),
+               "no_prompt": getattr(args, "no_prompt", False),
+               "variation": getattr(args, "variation", None)}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
     if result.foot_cleanup is not None:
         info = summary["foot_cleanup"]
@@ -230,10 +233,13 @@ def _progress():
 
 
 def _generate(args) -> int:
-    prompt = _prompt(args)
+    from .edit_commands import prompt_of, variations_command
+    prompt = prompt_of(args)
     request = _request(args, prompt)
     request.validate()
     pipeline = _pipeline(args)
+    if args.variations != 1:
+        return variations_command(args, request, pipeline, _progress, _write_outputs, prompt)
     bar, on_step = _progress()
     result = pipeline.generate(request, on_step=on_step)
     bar.close()
@@ -242,21 +248,23 @@ def _generate(args) -> int:
 
 
 def _edit_command(args, upper_body: bool) -> int:
-    import numpy as np
-    prompt = _prompt(args)
-    source = Path(args.motion)
-    if not source.is_file():
-        raise FileNotFoundError(f"motion features not found: {source}")
-    try:
-        features = np.load(source)
-    except ValueError as error:
-        raise ValueError(f"{source} is not a .npy feature file ({error})") from None
+    from .edit_commands import load_features, prompt_of
+    prompt = prompt_of(args)
+    features = load_features(args.motion)
+    joints = None
+    if getattr(args, "joints", None):
+        from .joint_groups import parse_joints
+        joints = parse_joints(args.joints)
     pipeline = _pipeline(args)
     from dataclasses import replace
     request = replace(_request(args, prompt), seconds=len(features) / 20.0)
     bar, on_step = _progress()
     edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-    result = edit(features, args.start, args.end, request, on_step=on_step)
+    if joints is not None:
+        result = pipeline.edit_joints(features, args.start, args.end, joints, request,
+                                      on_step=on_step)
+    else:
+        result = edit(features, args.start, args.end, request, on_step=on_step)
     bar.close()
     _write_outputs(result, Path(args.out), prompt, args)
     return 0
@@ -378,9 +386,13 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(run=_train)
 
+    from .edit_commands import add_no_prompt
     gen = commands.add_parser("generate", help="text to motion")
-    gen.add_argument("prompt", nargs="+")
+    gen.add_argument("prompt", nargs="*")
     gen.add_argument("--seconds", type=float, default=6.0)
+    gen.add_argument("--variations", type=int, default=1,
+                     help="N candidates in one batched run, in --out/variation_1 … _N")
+    add_no_prompt(gen)
     _sampling_arguments(gen)
     gen.set_defaults(run=_generate)
 
@@ -388,11 +400,29 @@ def main(argv: list[str] | None = None) -> int:
         edit = commands.add_parser(name, help=("regenerate the upper body of" if upper else
                                                "in-between") + " a frame range of a motion")
         edit.add_argument("motion", help="features .npy (T, 263), e.g. a generate output")
-        edit.add_argument("prompt", nargs="+")
+        edit.add_argument("prompt", nargs="*")
         edit.add_argument("--start", type=int, required=True)
         edit.add_argument("--end", type=int, required=True)
+        if upper:
+            edit.add_argument("--joints", default=None,
+                              help="regenerate these instead of the upper body: groups "
+                              "(left_arm, right_arm, arms, head, legs, upper_body, whole_body) "
+                              "and/or joint names, comma-separated")
+        add_no_prompt(edit)
         _sampling_arguments(edit)
         edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
+
+    ext = commands.add_parser("extend", help="continue a motion after its last frame (or "
+                              "before its first) for --seconds")
+    ext.add_argument("motion", help="features .npy (T, 263), e.g. a generate output")
+    ext.add_argument("prompt", nargs="*")
+    ext.add_argument("--seconds", type=float, default=2.0, help="how much to add")
+    ext.add_argument("--before", action="store_true", help="prepend instead of extending")
+    add_no_prompt(ext)
+    _sampling_arguments(ext)
+    from .edit_commands import extend_command
+    ext.set_defaults(run=lambda a: extend_command(a, _pipeline, _request, _progress,
+                                                  _write_outputs))
 
     ev = commands.add_parser("evaluate", help="the paper's metrics, ablations and λ sweep")
     ev.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),

@@ -350,3 +350,10 @@ class AMDPipeline:
                                     (request.foot_cleanup or FootCleanupConfig()).blend)
         return self._result(whole, result.scripts, result.references, result.branch_rate,
                             request.foot_cleanup, editable)
+
+    def generate_variations(self, request: GenerationRequest, count: int,
+                            on_step: StepCallback | None = None) -> list[GenerationResult]:
+        """``count`` candidates for one request in one batched sampling run
+        (``runtime.variations``)."""
+        from .variations import generate_variations
+        return generate_variations(self, request, count, on_step)

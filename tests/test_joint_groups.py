@@ -154,3 +154,20 @@ def test_no_prompt_only_by_choice(pipeline):
         pipeline.generate(_request(unconditional=True, scripts=("wave",)))
     long = pipeline.generate(_request(prompt="", seconds=4.0, unconditional=True))
     assert long.features.shape == (80, LAYOUT.dim)
+
+
+# --------------------------------------------------------------------------- variations
+def test_variations_are_one_batched_sampling_run(pipeline, monkeypatch):
+    import runtime.variations as variations
+    calls = []
+    real = variations.sample
+
+    def counting(model, schedule, cond, *args, **kw):
+        calls.append(cond.mask.shape[0])
+        return real(model, schedule, cond, *args, **kw)
+    monkeypatch.setattr(variations, "sample", counting)
+    results = pipeline.generate_variations(_request(seconds=1.0), 4)
+    assert calls == [4] and len(results) == 4
+    assert len({r.features.tobytes() for r in results}) == 4             # all different
+    again = pipeline.generate_variations(_request(seconds=1.0), 4)
+    assert all(np.array_equal(a.features, b.features) for a, b in zip(results, again))

@@ -1,13 +1,16 @@
 """The Blender side of AMD for Blender: panel, operators, retargeting.
 
 Its modules register in order and unregister in reverse: preferences, the data
-(``Scene.amd``, ``Object.amd``), Create Armature, the generation operators, the panel.
+(``Scene.amd``, ``Object.amd``), Create Armature, the generation operators, Edit Joints and
+Extend, Variations, the panel and its newer sub-panels.
 """
 from __future__ import annotations
 
-from . import character, gui, operators, preferences, properties
+from . import (character, edit_operators, gui, operators, panels, preferences, properties,
+               variations)
 
-_MODULES = (preferences, properties, character, operators, gui)
+_MODULES = (preferences, properties, character, operators, edit_operators, variations, gui,
+            panels)
 
 
 def register() -> None:

@@ -97,6 +97,7 @@ class AMD_PT_generate(_SidebarPanel, bpy.types.Panel):
         column.prop(settings, "steps")
         column.prop(settings, "seed")
         layout.prop(settings, "foot_cleanup")
+        layout.prop(settings, "no_prompt")
         if missing := dependencies.missing():
             box = layout.box()
             box.label(text="Needs " + ", ".join(missing), icon="ERROR")

@@ -110,7 +110,7 @@ def _decided(job: jobs.Job, request, model: _Model):
     notice for the panel, and the offline splitter's scripts are used."""
     from ..runtime.decompose import decompose
     from ..runtime.sampling import Cancelled
-    if request.scripts or not request.decompose:
+    if request.scripts or not request.decompose or request.unconditional:
         return request
     for level, line in model.notices:
         job.notify(line, level)
@@ -573,9 +573,14 @@ def _mapped_ancestor(rest, name: str, among: set[str]):
     return rest.names[p] if p >= 0 else None
 
 
-def _edit_plan(context, label: str, upper_body: bool) -> Plan:
-    from ..runtime.skeleton import LOWER_BODY_JOINTS
+def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
+    """In-between (``upper_body`` False), Edit Upper Body, or, with ``joints`` (indices,
+    ``runtime.joint_groups``), an edit of those joints only."""
+    from ..runtime.joint_groups import edits_root, joints_of
     request = _request(context)
+    edited = (tuple(joints) if joints is not None
+              else joints_of(["upper_body" if upper_body else "whole_body"]))
+    custom = joints is not None
     target = _target(context)
     solve = _solve_inputs(context, target, for_edit=True)
     if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
@@ -585,9 +590,11 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
     first, last, low, high = _edit_range(context, target)
     window, features, (start, end), canonical, original, guides = _read_window(
         context, solve, first, last, low, high)
-    written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
+    written_joints = [j for j in solve.joint_bones if j in edited]
+    if not written_joints:
+        raise UserError(f"None of the joints to edit has a bone on {target.name!r}")
     written = {solve.joint_bones[j] for j in written_joints}
-    if not upper_body:   # a connected hips bone's path is written on the bone that carries it
+    if edits_root(edited):   # a connected hips bone's path is written on the bone that carries it
         from ..runtime.retarget import root_carrier
         carrier = root_carrier(solve.rest, solve.joint_bones[0])
         written |= {carrier} if carrier >= 0 else set()
@@ -601,8 +608,12 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         from ..runtime.retarget import fit_ground_similarity, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
-        edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-        result = edit(features, start, end, decided, on_step=job.step)
+        if custom:
+            result = pipeline.edit_joints(features, start, end, edited, decided,
+                                          on_step=job.step)
+        else:
+            edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
+            result = edit(features, start, end, decided, on_step=job.step)
         placed = fit_ground_similarity(canonical, original)(result.joints)
         joints = resample(placed, MODEL_FPS, solve.fps, len(window))
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
@@ -647,7 +658,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
             return message
         checked = replace(retargeted, target=retargeted.target[core])
         return _checked(context, solve, checked, window[core], message, floor=False,
-                        path=not upper_body, joints=written_joints)
+                        path=edits_root(edited), joints=written_joints)
     return Plan(label, work, apply)
 
 

@@ -14,6 +14,14 @@ def _armature_only(_self, obj) -> bool:
     return obj.type == "ARMATURE"
 
 
+def _edit_group_items():
+    """The presets of ``runtime.joint_groups`` (numpy only: no torch needed) and Custom."""
+    from ..runtime.joint_groups import PRESETS
+    return tuple([(key.upper(), label, f"Regenerate the {label.lower()}; every other joint "
+                   "keeps its keys") for key, (label, _names) in PRESETS.items()]
+                 + [("CUSTOM", "Custom", "The joints ticked below")])
+
+
 class AMD_PG_script(bpy.types.PropertyGroup):
     text: bpy.props.StringProperty(
         name="Script", description="One anatomical script: a single action of one body part")
@@ -111,6 +119,21 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     scripts_index: bpy.props.IntProperty(name="Active Script", description="Selected row")
     references: bpy.props.CollectionProperty(type=AMD_PG_reference, name="References",
                                              description="Reference motions found for the scripts")
+    no_prompt: bpy.props.BoolProperty(
+        name="No Prompt", description="Generate without any text: the model's "
+        "unconditional motion (the prompt and scripts are ignored)", default=False)
+    edit_group: bpy.props.EnumProperty(
+        name="Joints", description="Which body part Edit Joints regenerates; every other "
+        "joint keeps its keys exactly", items=_edit_group_items(), default="UPPER_BODY")
+    edit_joints: bpy.props.BoolVectorProperty(
+        name="Custom Joints", description="The joints Edit Joints regenerates with Joints: "
+        "Custom", size=22, default=(False,) * 22)
+    extend_seconds: bpy.props.FloatProperty(
+        name="Extend By", description="How much new motion Extend and Prepend add",
+        default=2.0, min=0.05, max=8.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
+    variations: bpy.props.IntProperty(
+        name="Variations", description="How many candidates Generate Variations makes "
+        "(in one sampling run), shown side by side", default=3, min=2, max=8)
 
 
 def generation_request(context):
@@ -125,9 +148,12 @@ def generation_request(context):
     if settings.use_scripts:
         scripts = tuple(s.text.strip() for s in settings.scripts if s.text.strip()) or None
     prompt = settings.prompt_text.as_string() if settings.prompt_text else settings.prompt
+    if settings.no_prompt:
+        prompt, scripts = "", None
     return GenerationRequest(prompt=" ".join(prompt.split()), seconds=settings.seconds,
                              sampling=sampling, scripts=scripts,
-                             foot_cleanup=FootCleanupConfig() if settings.foot_cleanup else None)
+                             foot_cleanup=FootCleanupConfig() if settings.foot_cleanup else None,
+                             unconditional=settings.no_prompt)
 
 
 classes = (AMD_PG_script, AMD_PG_reference, AMD_PG_bone, AMD_PG_rig, AMD_PG_settings)

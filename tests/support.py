@@ -100,6 +100,8 @@ class Recorder:
         module, name = idname.split(".")
         assert hasattr(getattr(bpy.ops, module), name), f"no operator {idname}"
         self.log["operators"].append(idname)
+        import types
+        return types.SimpleNamespace()   # what the panel sets on it (operator properties)
 
 
 def untrained_network(config, seed: int = 0):

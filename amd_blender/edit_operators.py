@@ -1,0 +1,205 @@
+"""Edit Joints (any body part on a range), Extend and Prepend, on the shared worker.
+
+Both run like In-between (``operators._GenerationOperator``: a worker thread, progress,
+Cancel, one undo step) and work on a copy of the action: every key of the joints they keep
+and every key outside what they write stays bit for bit.
+
+Extend continues the action after its last key (Prepend: before its first) by
+``Extend By`` seconds: the model sees the last (first) two seconds of the animation as
+kept frames and generates the rest of its window, and the new keys join the kept ones like
+the in-between's borders (offset blending from the kept keys' own continuation).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+import bpy
+
+from . import keyframes, rig
+from . import operators as ops
+
+
+def edited_joints(settings) -> tuple[int, ...]:
+    """The joint indices the panel's Joints setting names (a preset, or the ticked ones)."""
+    from ..runtime.joint_groups import joints_of
+    if settings.edit_group == "CUSTOM":
+        picked = tuple(j for j in range(22) if settings.edit_joints[j])
+        if not picked:
+            raise ops.UserError("Tick at least one joint to edit (Joints: Custom)")
+        return picked
+    return joints_of([settings.edit_group.lower()])
+
+
+class AMD_OT_edit_joints(ops._GenerationOperator, bpy.types.Operator):
+    """Regenerate the chosen joints on the selected frame range from the prompt; every
+    other joint keeps its keys exactly, the root path too unless the legs are edited (the
+    result is a copy of the action)"""
+    bl_idname = "amd.edit_joints"
+    bl_label = "Edit Joints"
+
+    def plan(self, context) -> ops.Plan:
+        from ..runtime.joint_groups import PRESETS
+        settings = context.scene.amd
+        joints = edited_joints(settings)
+        group = settings.edit_group.lower()
+        label = PRESETS[group][0] if group in PRESETS else "Joints"
+        return ops._edit_plan(context, label, upper_body=False, joints=joints)
+
+
+# --------------------------------------------------------------------------- extend
+def _rigify_in_fk(solve, target) -> None:
+    if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
+        raise ops.UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: "
+                            "the edit reads and writes the FK controls")
+
+
+def at_times(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (K, ...) at fractional indices ``times`` (M,), clamped."""
+    times = np.clip(np.asarray(times, np.float64), 0, len(values) - 1)
+    low = np.floor(times).astype(int)
+    high = np.minimum(low + 1, len(values) - 1)
+    w = (times - low).reshape((-1,) + (1,) * (values.ndim - 1))
+    return values[low] * (1 - w) + values[high] * w
+
+
+def join_one_side(quats, locs, near, far, span: int, at_end: bool):
+    """The in-between's inertialized join on one side only: the new block (T, K, 4/3)
+    starts (``at_end``: ends) where the kept keys continued at their own velocity would
+    be, and the difference fades out (smoothstep) over ``span`` frames. ``near`` is the
+    kept key next to the border, ``far`` the one beyond it, each (quats (K, 4), locs)."""
+    (q1, l1), (q2, l2) = near, far
+    quats, locs = quats.copy(), locs.copy()
+    i = -1 if at_end else 0
+    flip = (quats[i] * q1).sum(-1) < 0                                        # (K,)
+    quats[:, flip] *= -1
+    q2 = ops._same_hemisphere(q2, q1)
+    dq, dl = 2 * q1 - q2 - quats[i], 2 * l1 - l2 - locs[i]
+    span = max(1, min(span, len(quats)))
+    fade = 1.0 - ops._smoothstep(np.arange(span) / span)                     # 1 -> 0
+    if at_end:
+        quats[-span:] += fade[::-1, None, None] * dq
+        locs[-span:] += fade[::-1, None, None] * dl
+    else:
+        quats[:span] += fade[:, None, None] * dq
+        locs[:span] += fade[:, None, None] * dl
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    return quats, locs
+
+
+def _extend_plan(context, before: bool) -> ops.Plan:
+    from ..runtime.extend import MIN_CONTEXT
+    label = "Prepend" if before else "Extend"
+    request = ops._request(context)
+    settings = context.scene.amd
+    target = ops._target(context)
+    solve = ops._solve_inputs(context, target, for_edit=True)
+    _rigify_in_fk(solve, target)
+    model = ops._model_paths(context)
+    action = target.animation_data.action if target.animation_data else None
+    if action is None:
+        raise ops.UserError(f"{target.name!r} has no action to {label.lower()}; Generate one "
+                            "first")
+    low, high = ops._keyed_range(action)
+    fps = solve.fps
+    if (high - low) * ops.MODEL_FPS / fps < MIN_CONTEXT + 1:
+        raise ops.UserError(f"The action of {target.name!r} is too short to continue: key a "
+                            "few frames first")
+    new = max(1, int(round(settings.extend_seconds * fps)))                 # scene frames
+    first, last = (low - new, low - 1) if before else (high + 1, high + new)
+    window, features, _, _, original, guides = ops._read_window(context, solve, first, last,
+                                                                low, high)
+    kept = len(features)
+    if before:    # model frame N is scene frame `low`
+        generated = math.ceil(new * ops.MODEL_FPS / fps)
+        origin = low - generated * fps / ops.MODEL_FPS
+    else:         # model frame 0 is the window's first scene frame
+        generated = max(1, math.ceil((last - window[0]) * ops.MODEL_FPS / fps) + 1 - kept)
+        origin = float(window[0])
+    request = replace(request, seconds=generated / ops.MODEL_FPS)
+    frames = np.arange(first, last + 1, dtype=np.float64)
+    times = (frames - origin) * ops.MODEL_FPS / fps                         # model frames
+    mapped = sorted(solve.joint_bones)
+    written = {solve.joint_bones[j] for j in mapped}
+    from ..runtime.retarget import root_carrier
+    carrier = root_carrier(solve.rest, solve.joint_bones[0])
+    written = sorted(written | ({carrier} if carrier >= 0 else set()))
+    names = [solve.rest.names[b] for b in written]
+    border = [low, low + 1] if before else [high, high - 1]
+    near_far = rig.evaluated_basis(context, target, names, border)
+    eulers = rig.evaluated_eulers(context, target, names, border[0])
+    hold = {b: np.repeat(g[:1] if before else g[-1:], len(frames), axis=0)
+            for b, g in guides.items()}
+
+    def work(job):
+        from ..runtime.retarget import fit_ground_similarity, retarget
+        decided = ops._decided(job, request, model)
+        pipeline = ops._loader(job, model.checkpoint, model.database, None)()
+        result = pipeline.extend(features, decided, before=before, on_step=job.step)
+        keep = slice(generated, generated + kept) if before else slice(0, kept)
+        placed = fit_ground_similarity(result.joints[keep], original)(result.joints)
+        return result, retarget(at_times(placed, times), solve.rest, solve.joint_bones,
+                                in_rig_space=True, guides=hold)
+
+    def apply(context, output):
+        result, retargeted = output
+        target = solve.resolve(context)
+        previous = ops._current_action(target)
+        copy = previous[0].copy()
+        copy.name = f"{previous[0].name} {label}"
+        try:
+            keyframes.assign_action(target, copy, slot=ops._same_slot(copy, previous[1]))
+            quats, locs = ops._channel_values(context, solve, retargeted, written, frames)
+            quats, locs = join_one_side(quats, locs, near_far[0], near_far[1],
+                                        int(round(ops.JOIN_SECONDS * fps)), at_end=before)
+            keyframes.write_channels(copy, target, rig.channels_for(
+                target, solve.rest, written, frames, quats, locs, retargeted.moved,
+                previous_eulers=eulers))
+        except ValueError as error:   # non-finite values: nothing is written
+            ops._put_back(target, previous, copy, {})
+            raise ops.UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
+        except BaseException:
+            ops._put_back(target, previous, copy, {})
+            raise
+        ops._keep_previous(previous[0])
+        ops._remember_scripts(context, result)
+        scene = context.scene
+        scene.frame_start, scene.frame_end = min(scene.frame_start, first), max(scene.frame_end, last)
+        message = (f"{label}: frames {first}..{last} of {target.name!r} generated into action "
+                   f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+        span = int(round(ops.JOIN_SECONDS * fps))
+        core = np.arange(len(frames) - span) if before else np.arange(span, len(frames))
+        if not len(core):
+            return message
+        checked = replace(retargeted, target=retargeted.target[core])
+        return ops._checked(context, solve, checked, frames[core], message, floor=False,
+                            path=True, joints=mapped)
+    return ops.Plan(label, work, apply)
+
+
+class AMD_OT_extend(ops._GenerationOperator, bpy.types.Operator):
+    """Continue the target's action after its last key (or before its first) for Extend By
+    seconds from the prompt; every existing key is kept (the result is a copy)"""
+    bl_idname = "amd.extend"
+    bl_label = "Extend"
+
+    before: bpy.props.BoolProperty(
+        name="Prepend", description="Generate before the first key instead of after the last",
+        default=False)
+
+    @classmethod
+    def description(cls, _context, properties) -> str:
+        if properties.before:
+            return ("Generate motion before the first key of the target's action for Extend "
+                    "By seconds, leading into it; every existing key is kept")
+        return ("Continue the target's action after its last key for Extend By seconds; "
+                "every existing key is kept")
+
+    def plan(self, context) -> ops.Plan:
+        return _extend_plan(context, self.before)
+
+
+classes = (AMD_OT_edit_joints, AMD_OT_extend)
+register, unregister = bpy.utils.register_classes_factory(classes)

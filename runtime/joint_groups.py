@@ -16,10 +16,14 @@ foot contacts and the lower-body joints kept).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .features import FeatureLayout
 from .skeleton import HUMANML3D, LOWER_BODY_JOINTS
+
+if TYPE_CHECKING:  # numpy and the skeleton only: the panel lists the groups without torch
+    from .features import FeatureLayout
 
 _NAMES = HUMANML3D.names
 LEGS = tuple(_NAMES[j] for j in LOWER_BODY_JOINTS)

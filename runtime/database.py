@@ -153,6 +153,29 @@ class MotionDatabase:
         parts = [fit_window(self.window(r.row), n) for r, n in zip(chosen, shares)]
         return np.concatenate(parts, axis=0), chosen                          # (R, D)
 
+    def reference_layout(self, scripts: list[str], total_frames: int,
+                         spans: list[tuple[int, int]], k: int = 1,
+                         rng: np.random.Generator | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, list[Retrieved]]:
+        """Like ``reference_motion``, each script's window fitted to its own [first, end)
+        frames (``runtime.timing``) instead of an equal share: raw features (R, D), the
+        mask (R,) of frames some span covers (the rest are zero, the model sees no
+        reference there), and the rows chosen. Consecutive spans covering every frame give
+        exactly ``reference_motion``'s layout."""
+        if not scripts or len(spans) != len(scripts):
+            raise ValueError(f"{len(spans)} spans for {len(scripts)} scripts")
+        lengths = [end - first for first, end in spans]
+        if min(lengths) < 1 or min(f for f, _ in spans) < 0 or max(e for _, e in spans) > total_frames:
+            raise ValueError(f"spans {spans} do not fit in {total_frames} frames")
+        hits = self.query(scripts, k=k, target_lengths=lengths)
+        chosen = [h[int(rng.integers(len(h)))] if rng is not None else h[0] for h in hits]
+        motion = np.zeros((total_frames, self.motions.shape[1]), np.float32)   # (R, D)
+        mask = np.zeros(total_frames, bool)                                    # (R,)
+        for r, (first, end) in zip(chosen, spans):
+            motion[first:end] = fit_window(self.window(r.row), end - first)
+            mask[first:end] = True
+        return motion, mask, chosen
+
     def _retrieved(self, row: int, similarity: float, query: str = "") -> Retrieved:
         r = self.rows[row]
         return Retrieved(row, r.motion_id, r.caption, r.script, similarity,

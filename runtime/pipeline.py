@@ -4,8 +4,9 @@
 raw (de-normalised) HumanML3D features plus the recovered joints.
 
 Long prompts: a motion longer than the model's window is generated window by window; the
-scripts are laid out on one timeline (equal shares, in order), each window is conditioned
-on the scripts that fall in it, and every window after the first is in-betweened from the
+scripts are laid out on one timeline (equal shares, in order, or the request's ``timing``,
+``runtime.timing``), each window is conditioned on the scripts that fall in it (with a
+timing: whose spans reach into it, their references laid out on their spans), and every window after the first is in-betweened from the
 last ``overlap`` frames of the one before, which it keeps exactly, so there is no seam.
 """
 from __future__ import annotations
@@ -25,6 +26,7 @@ from .guidance import Conditioning
 from .sampling import SampleTrace, SamplingConfig, sample
 from .unconditional import unconditional_conditioning, unconditional_sampling
 from .text_encoder import shared_encoder
+from .timing import ScriptSpan, check_spans, span_frames, window_spans
 
 FPS = 20
 MAX_PROMPT_CHARS = 2000
@@ -45,11 +47,16 @@ class GenerationRequest:
     # True: no text at all, the model's unconditional branch (c_l = ∅, λ = 0); only by
     # this explicit choice, an empty prompt is otherwise an error.
     unconditional: bool = False
+    # When each script happens (runtime.timing); its scripts are the scripts. None: equal
+    # shares in order, exactly as without timing.
+    timing: tuple[ScriptSpan, ...] | None = None
 
     def validate(self) -> None:
         if self.unconditional:
             if self.scripts:
                 raise ValueError("no-prompt generation takes no scripts")
+            if self.timing:
+                raise ValueError("no-prompt generation takes no timing")
         elif not self.prompt or not self.prompt.strip():
             raise ValueError("the prompt is empty (or choose no-prompt generation)")
         if len(self.prompt) > MAX_PROMPT_CHARS:
@@ -60,6 +67,18 @@ class GenerationRequest:
                              f"got {self.seconds:g}")
         if round(self.seconds * FPS) < 2:
             raise ValueError("the duration is shorter than two frames")
+        if self.timing is not None:
+            check_spans(self.timing, self.seconds)
+            span_frames(self.timing, int(round(self.seconds * FPS)), FPS)
+            if self.scripts is not None:
+                given = [s.strip() for s in self.scripts if s.strip()]
+                timed = [span.script for span in self.timing]
+                if unknown := [t for t in timed if t not in given]:
+                    raise ValueError(f"the timing names {unknown[0]!r}, which is not one of "
+                                     f"the scripts {given}")
+                if timed != given:
+                    raise ValueError(f"the timing has {len(timed)} spans for the scripts "
+                                     f"{given}; give each script one span, in order")
         self.sampling.validate()
         if self.foot_cleanup is not None:
             self.foot_cleanup.validate()
@@ -119,6 +138,8 @@ class AMDPipeline:
     def scripts_for(self, request: GenerationRequest) -> list[str]:
         if request.unconditional:
             return []
+        if request.timing:
+            return [span.script for span in request.timing]
         if request.scripts:
             return [s.strip() for s in request.scripts if s.strip()]
         if not request.decompose:
@@ -128,23 +149,36 @@ class AMDPipeline:
         from .decompose import decompose
         return decompose(request.prompt)
 
+    def _timing_frames(self, request: GenerationRequest, total: int):
+        """[first, end) frames per timed script, or None (equal shares)."""
+        return None if not request.timing else span_frames(request.timing, total, FPS)
+
     def _conditioning(self, caption: str, scripts: list[str], frames: int,
-                      use_references: bool):
+                      use_references: bool, spans: list[tuple[int, int]] | None = None):
+        """``spans``: each script's [first, end) frames for its reference (None: equal
+        shares); frames no span covers get no reference (masked)."""
         if not scripts:
             return unconditional_conditioning(self.model, frames, self.layout.dim), []
         encoder = shared_encoder()
         text_emb = torch.from_numpy(encoder.encode([caption]))                # (1, 384)
         scripts = scripts[: self.model.config.max_scripts]
+        if spans is not None:
+            spans = spans[: len(scripts)]
         script_emb = torch.from_numpy(encoder.encode(scripts))[None]          # (1, S, 384)
         script_mask = torch.ones(1, len(scripts), dtype=torch.bool)
         reference = torch.zeros(1, frames, self.layout.dim)
         reference_mask = torch.zeros(1, frames, dtype=torch.bool)
         retrieved = []
         if use_references and self.database is not None:
-            raw, retrieved = self.database.reference_motion(scripts, frames)
+            if spans is None:
+                raw, retrieved = self.database.reference_motion(scripts, frames)
+                covered = np.ones(frames, bool)
+            else:
+                raw, covered, retrieved = self.database.reference_layout(scripts, frames, spans)
             normalised = self.checkpoint.normalizer.normalize(raw).astype(np.float32)
+            normalised[~covered] = 0.0
             reference[0] = torch.from_numpy(normalised)
-            reference_mask[:] = True
+            reference_mask[0] = torch.from_numpy(covered)
         mask = torch.ones(1, frames, dtype=torch.bool)
         return Conditioning(text_emb, mask, script_emb, script_mask, reference,
                             reference_mask), retrieved
@@ -153,8 +187,9 @@ class AMDPipeline:
     def _sample_window(self, caption: str, scripts: list[str], frames: int,
                        request: GenerationRequest, generator: torch.Generator,
                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
-                       known: np.ndarray | None = None, progress_offset=(0, 1)):
-        cond, retrieved = self._conditioning(caption, scripts, frames, request.references)
+                       known: np.ndarray | None = None, progress_offset=(0, 1), spans=None):
+        cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
+                                             spans)
         norm = self.checkpoint.normalizer
         known_t = known_mask_t = None
         if known is not None:
@@ -188,7 +223,8 @@ class AMDPipeline:
         generator = torch.Generator().manual_seed(request.sampling.seed)
         if total <= self.window:
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
-                                                       generator, on_step)
+                                                       generator, on_step,
+                                                       spans=self._timing_frames(request, total))
             return self._result(raw, scripts, retrieved, rate, request.foot_cleanup)
         return self._generate_long(request, scripts, total, generator, on_step)
 
@@ -207,7 +243,7 @@ class AMDPipeline:
         if max(frames) > self.window:
             raise ValueError(f"generate_batch takes motions of at most {self.window} frames")
         scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
-        parts = [self._conditioning(r.prompt, s, n, r.references)
+        parts = [self._conditioning(r.prompt, s, n, r.references, self._timing_frames(r, n))
                  for r, s, n in zip(requests, scripts, frames)]
         cond = _stack([c for c, _ in parts], max(frames))
         sampling = requests[0].sampling
@@ -227,15 +263,25 @@ class AMDPipeline:
         starts = list(range(0, total - self.window, step)) + [total - self.window]
         edges = np.linspace(0, total, len(scripts) + 1)
         centres = (edges[:-1] + edges[1:]) / 2
+        timed = self._timing_frames(request, total)
+        if timed is not None:
+            centres = np.array([(a + b) / 2 for a, b in timed])
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
-            inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
+            spans = None
+            if timed is not None:  # the scripts whose spans reach into the window
+                reach = window_spans(timed, start, self.window)
+                inside, spans = [scripts[i] for i, _ in reach], [ab for _, ab in reach]
+            else:
+                inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
             if not inside and scripts:  # a window between two long scripts: the nearest one
                 inside = [scripts[int(np.argmin(np.abs(centres - (start + self.window / 2))))]]
+                spans = None
             caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
             if pieces is None:
                 raw, retrieved, rate = self._sample_window(
-                    caption, inside, self.window, request, generator, on_step, progress_offset=(w, len(starts)))
+                    caption, inside, self.window, request, generator, on_step, progress_offset=(w, len(starts)),
+                    spans=spans)
                 pieces = raw
             else:
                 shared = len(pieces) - start                       # frames kept from before
@@ -245,7 +291,7 @@ class AMDPipeline:
                 known[:shared] = True
                 raw, retrieved, rate = self._sample_window(
                     caption, inside, self.window, request, generator, on_step,
-                    known_raw=given, known=known, progress_offset=(w, len(starts)))
+                    known_raw=given, known=known, progress_offset=(w, len(starts)), spans=spans)
                 pieces = np.concatenate([pieces, raw[shared:]], axis=0)
             retrieved_all += retrieved
             rates.append(rate)

@@ -43,7 +43,8 @@ def generate_variations(pipeline, request, count: int, on_step=None) -> list:
     if not scripts and not request.unconditional:
         raise ValueError("the prompt gave no actions to generate")
     single, retrieved = pipeline._conditioning(request.prompt, scripts, frames,
-                                               request.references)
+                                               request.references,
+                                               pipeline._timing_frames(request, frames))
     norm = pipeline.checkpoint.normalizer
     trace = SampleTrace()
 

@@ -1,0 +1,188 @@
+"""Timing per script: parsing and checks, the reference layout on each script's span, the
+windows of a long motion, and that no timing is exactly the old equal shares."""
+import numpy as np
+import pytest
+import torch
+
+from runtime.checkpoint import load_checkpoint, save_checkpoint
+from runtime.database import build_database
+from runtime.features import Normalizer
+from runtime.network import AMDConfig
+from runtime.pipeline import FPS, AMDPipeline, GenerationRequest
+from runtime.sampling import SamplingConfig
+from runtime.schedule import ScheduleConfig
+from runtime.timing import (ScriptSpan, check_spans, equal_spans, parse_timing, span_frames,
+                            spans_summary, window_spans)
+from support import untrained_network
+from test_database import TEST, TRAIN, features_of, half, write_dataset
+
+TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
+                 dropout=0.0, max_frames=48, max_scripts=4)
+
+
+# ---------------------------------------------------------------- the text form
+
+def test_consecutive_durations_and_explicit_starts():
+    assert parse_timing("walk forward:3,wave:2") == (ScriptSpan("walk forward", 0.0, 3.0),
+                                                     ScriptSpan("wave", 3.0, 2.0))
+    spans = parse_timing(" walk  forward :3 , wave@4:1.5, kick:0.5")
+    assert spans == (ScriptSpan("walk forward", 0.0, 3.0), ScriptSpan("wave", 4.0, 1.5),
+                     ScriptSpan("kick", 5.5, 0.5))
+    assert parse_timing("walk forward + wave@1:2")[0] == ScriptSpan("walk forward + wave", 1, 2)
+    assert spans_summary(spans, 20) == [
+        {"script": "walk forward", "start_s": 0.0, "duration_s": 3.0, "frames": [0, 60]},
+        {"script": "wave", "start_s": 4.0, "duration_s": 1.5, "frames": [80, 110]},
+        {"script": "kick", "start_s": 5.5, "duration_s": 0.5, "frames": [110, 120]}]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "empty"), ("walk:3,,wave:2", "empty entry"), ("walk:3,", "empty entry"),
+    ("walk forward", "no duration"), (":3", "names no script"), ("walk:three", "not a number"),
+    ("walk@x:3", "the start 'x' is not a number"), ("walk:nan", "finite"),
+    ("walk:0", "must be positive"), ("walk:-1", "must be positive"),
+    ("walk@-1:2", "before the motion"),
+    ("walk:3,wave@2:2", "'wave' \\(from 2 s\\) overlaps 'walk' \\(until 3 s\\)"),
+    ("walk@4:1,wave@0:1", "overlaps"),
+])
+def test_bad_timings_say_what_is_wrong(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_timing(text)
+
+
+def test_spans_must_fit_the_motion():
+    spans = parse_timing("walk forward:3,wave:2")
+    check_spans(spans, 5.0)
+    with pytest.raises(ValueError, match="'wave' ends at 5 s, after the motion's 4 s"):
+        check_spans(spans, 4.0)
+    with pytest.raises(ValueError, match="covers no frame"):
+        span_frames(parse_timing("walk:1,wave:0.01"), 40, 20)
+
+
+def test_equal_spans_are_the_old_equal_shares_in_frames():
+    for scripts, seconds in [(["a", "b"], 6.0), (["a", "b", "c"], 7.3), (["a"] * 4, 2.45)]:
+        total = int(round(seconds * FPS))
+        edges = np.linspace(0, total, len(scripts) + 1).round().astype(int)
+        assert span_frames(equal_spans(scripts, seconds), total, FPS) == \
+            list(zip(edges[:-1], edges[1:]))
+
+
+def test_window_spans_clip_to_the_window():
+    frames = [(0, 60), (60, 100), (150, 200)]
+    assert window_spans(frames, 40, 48) == [(0, (0, 20)), (1, (20, 48))]
+    assert window_spans(frames, 100, 48) == []  # a gap: nothing reaches
+    assert window_spans(frames, 120, 48) == [(2, (30, 48))]
+
+
+# ---------------------------------------------------------------- the reference layout
+
+@pytest.fixture(scope="module")
+def database(tmp_path_factory):
+    root = write_dataset(tmp_path_factory.mktemp("dataset"), TRAIN, TEST)
+    return build_database(root, tmp_path_factory.mktemp("db") / "db", progress=False)
+
+
+def test_reference_layout_fills_each_span_and_masks_the_gaps(database):
+    motion, mask, hits = database.reference_layout(["raise left hand", "walk forward"], 60,
+                                                   [(5, 15), (30, 60)])
+    assert motion.shape == (60, 263) and [h.script for h in hits] == ["raise left hand",
+                                                                      "walk forward"]
+    np.testing.assert_array_equal(mask, np.r_[[False] * 5, [True] * 10, [False] * 15,
+                                              [True] * 30])
+    raise_window = half(features_of("raise_kick", 60)[0:25])
+    np.testing.assert_array_equal(motion[5:15], raise_window[7:17])   # centred crop of 25
+    np.testing.assert_array_equal(motion[30:], half(features_of("walk_d", 30)))
+    assert not motion[~mask].any()
+    # Consecutive spans over every frame: exactly the equal-share layout.
+    old, old_hits = database.reference_motion(["raise left hand", "walk forward"], 60)
+    new, new_mask, new_hits = database.reference_layout(["raise left hand", "walk forward"],
+                                                        60, [(0, 30), (30, 60)])
+    np.testing.assert_array_equal(old, new)
+    assert new_mask.all() and old_hits == new_hits
+
+
+# ---------------------------------------------------------------- through the pipeline
+
+@pytest.fixture(scope="module")
+def pipeline(database, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("ckpt")
+    save_checkpoint(folder, untrained_network(TINY),
+                    Normalizer(database.mean, database.std), ScheduleConfig(), {"note": "random"})
+    return AMDPipeline(load_checkpoint(folder), database=database)
+
+
+def _request(**kw):
+    kw.setdefault("sampling", SamplingConfig(steps=3, seed=2))
+    kw.setdefault("foot_cleanup", None)
+    return GenerationRequest(**kw)
+
+
+def test_conditioning_puts_each_reference_on_its_span(pipeline, database):
+    request = _request(prompt="raise the left hand, then walk forward", seconds=2.4,
+                       timing=parse_timing("raise left hand@0.5:0.5,walk forward@1.2:1.2"))
+    assert pipeline.scripts_for(request) == ["raise left hand", "walk forward"]
+    frames = pipeline._timing_frames(request, 48)
+    assert frames == [(10, 20), (24, 48)]
+    cond, hits = pipeline._conditioning(request.prompt, pipeline.scripts_for(request), 48,
+                                        True, frames)
+    expected = np.zeros(48, bool)
+    expected[10:20] = expected[24:48] = True
+    np.testing.assert_array_equal(cond.reference_mask[0].numpy(), expected)
+    reference = cond.reference[0].numpy()
+    assert not reference[~expected].any() and np.abs(reference[expected]).sum(1).min() > 0
+    walk = database.window(hits[1].row)
+    np.testing.assert_allclose(
+        reference[24:48], Normalizer(database.mean, database.std).normalize(
+            walk[np.arange(24) % len(walk)] if len(walk) < 24 else
+            walk[(len(walk) - 24) // 2:][:24]), rtol=1e-5, atol=1e-5)
+
+
+def test_no_timing_and_equal_timing_are_bit_identical(pipeline):
+    plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       scripts=("raise left hand", "walk forward")))
+    timed = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       timing=equal_spans(["raise left hand", "walk forward"],
+                                                          2.4)))
+    assert plain.scripts == timed.scripts
+    np.testing.assert_array_equal(plain.features, timed.features)
+    other = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       timing=parse_timing("raise left hand:0.4,walk forward:2")))
+    assert not np.array_equal(plain.features, other.features)
+
+
+def test_long_motion_windows_see_the_scripts_active_in_them(pipeline, monkeypatch):
+    seen = []
+    original = pipeline._sample_window
+
+    def spy(caption, scripts, frames, request, *args, spans=None, **kw):
+        seen.append((list(scripts), spans))
+        return original(caption, scripts, frames, request, *args, spans=spans, **kw)
+
+    monkeypatch.setattr(pipeline, "_sample_window", spy)
+    # 6 s = 120 frames in windows of 48 starting 0, 8, ..., 72 (overlap 40).
+    timing = parse_timing("walk forward:1,raise left hand@3:1,kick:2")
+    result = pipeline.generate(_request(prompt="walk, raise, kick", seconds=6.0, timing=timing))
+    assert result.features.shape[0] == 120
+    starts = list(range(0, 120 - 48, 8)) + [72]
+    assert len(seen) == len(starts)
+    frames = [(0, 20), (60, 80), (80, 120)]
+    for (scripts, spans), start in zip(seen, starts):
+        reach = window_spans(frames, start, 48)
+        if reach:
+            assert scripts == [["walk forward", "raise left hand", "kick"][i] for i, _ in reach]
+            assert spans == [ab for _, ab in reach]
+        else:
+            assert len(scripts) == 1 and spans is None
+    assert seen[0] == (["walk forward"], [(0, 20)])
+    assert seen[-1] == (["raise left hand", "kick"], [(0, 8), (8, 48)])
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(timing=parse_timing("walk:3,wave:4")), "'wave' ends at 7 s, after the motion's 6 s"),
+    (dict(timing=parse_timing("walk:3"), scripts=("walk", "wave")), "1 spans"),
+    (dict(timing=parse_timing("run:3"), scripts=("walk",)), "names 'run', which is not"),
+    (dict(timing=parse_timing("walk:3"), unconditional=True, prompt=""), "no timing"),
+])
+def test_requests_with_bad_timings_fail_before_sampling(kw, message):
+    kw.setdefault("prompt", "walk then wave")
+    with pytest.raises(ValueError, match=message):
+        _request(seconds=6.0, **kw).validate()

@@ -135,7 +135,15 @@ def _request(args, prompt: str):
     from .sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
-    request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling,
+    timing, seconds = None, args.seconds
+    if getattr(args, "timing", None) is not None:
+        from .timing import parse_timing
+        timing = parse_timing(args.timing)
+        if seconds is None:   # the motion lasts as long as its timing
+            seconds = max(span.end_s for span in timing)
+    args.timing_spans = timing
+    request = GenerationRequest(prompt=prompt, seconds=6.0 if seconds is None else seconds,
+                                sampling=sampling, timing=timing,
                                 unconditional=getattr(args, "no_prompt", False))
     if getattr(args, "no_foot_cleanup", False):
         from dataclasses import replace
@@ -164,15 +172,19 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
                "references": [dict(r.__dict__, close=r.close) for r in result.references],
                "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup),
                "no_prompt": getattr(args, "no_prompt", False),
-               "variation": getattr(args, "variation", None)}
+               "variation": getattr(args, "variation", None), "timing": _timing_summary(args)}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
     if result.foot_cleanup is not None:
         info = summary["foot_cleanup"]
         print(f"feet planted: {info['runs']} contact runs, pelvis lowered at most "
               f"{info['max_pelvis_drop_m'] * 100:.1f} cm (--no-foot-cleanup skips this)")
     print("scripts:")
+    spans = {span["script"]: span for span in summary["timing"] or []}
     for i, script in enumerate(result.scripts, 1):
-        print(f"  {i}. {script}")
+        span = spans.get(script)
+        print(f"  {i}. {script}" + (f" ({span['start_s']:g}–{span['start_s'] + span['duration_s']:g} s, "
+                                    f"frames {span['frames'][0]}–{span['frames'][1]})"
+                                    if span else ""))
     if result.references:
         print("references:")
         for r in result.references:
@@ -184,6 +196,14 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
         print(f"notice: {notice}")
     print(f"wrote {out}/features.npy, joints.npy, motion.bvh"
           + ("" if args.no_preview else ", preview.gif") + ", generation.json")
+
+
+def _timing_summary(args) -> list[dict] | None:
+    """Each timed script's span in seconds and frames; None: equal shares."""
+    from .timing import spans_summary
+    spans = getattr(args, "timing_spans", None)
+    from .pipeline import FPS
+    return None if spans is None else spans_summary(spans, FPS)
 
 
 def _cleanup_summary(report) -> dict | None:
@@ -389,7 +409,12 @@ def main(argv: list[str] | None = None) -> int:
     from .edit_commands import add_no_prompt
     gen = commands.add_parser("generate", help="text to motion")
     gen.add_argument("prompt", nargs="*")
-    gen.add_argument("--seconds", type=float, default=6.0)
+    gen.add_argument("--seconds", type=float, default=None,
+                     help="length of the motion (default: the end of --timing, else 6)")
+    gen.add_argument("--timing", default=None,
+                     help="when each script happens, in seconds: 'walk forward:3,wave:2' "
+                     "(consecutive) or 'script@start:duration'; its scripts are the scripts "
+                     "(the prompt stays the caption); default: equal shares")
     gen.add_argument("--variations", type=int, default=1,
                      help="N candidates in one batched run, in --out/variation_1 … _N")
     add_no_prompt(gen)

@@ -2,15 +2,15 @@
 
 Its modules register in order and unregister in reverse: preferences, the data
 (``Scene.amd``, ``Object.amd``), Create Armature, the generation operators, Edit Joints and
-Extend, Variations, the panel and its newer sub-panels.
+Extend, Variations, the panel and its newer sub-panels, Timing per script.
 """
 from __future__ import annotations
 
 from . import (character, edit_operators, gui, operators, panels, preferences, properties,
-               variations)
+               script_timing, variations)
 
 _MODULES = (preferences, properties, character, operators, edit_operators, variations, gui,
-            panels)
+            panels, script_timing)
 
 
 def register() -> None:

@@ -769,6 +769,8 @@ class AMD_OT_decompose(_GenerationOperator, bpy.types.Operator):
                 settings.scripts.add().text = text
             _show_references(settings, hits)
             settings.use_scripts = True
+            from .script_timing import set_equal_shares
+            set_equal_shares(settings)
             return f"{len(scripts)} script(s): " + " | ".join(scripts)
         return Plan("Decompose", work, apply)
 
@@ -858,6 +860,8 @@ class AMD_OT_script_add(bpy.types.Operator):
         settings.scripts.add().text = "a person waves with the right hand"
         settings.scripts_index = len(settings.scripts) - 1
         settings.use_scripts = True
+        from .script_timing import set_equal_shares
+        set_equal_shares(settings)
         return {"FINISHED"}
 
 
@@ -875,6 +879,8 @@ class AMD_OT_script_remove(bpy.types.Operator):
         settings = context.scene.amd
         settings.scripts.remove(settings.scripts_index)
         settings.scripts_index = max(0, min(settings.scripts_index, len(settings.scripts) - 1))
+        from .script_timing import set_equal_shares
+        set_equal_shares(settings)
         return {"FINISHED"}
 
 

@@ -25,6 +25,14 @@ def _edit_group_items():
 class AMD_PG_script(bpy.types.PropertyGroup):
     text: bpy.props.StringProperty(
         name="Script", description="One anatomical script: a single action of one body part")
+    # Timing per script (amd_blender.script_timing), used when the settings' use_timing is on.
+    start: bpy.props.FloatProperty(
+        name="Start", description="When the script starts, from the generated motion's "
+        "first frame", default=0.0, min=0.0, max=120.0, subtype="TIME_ABSOLUTE",
+        unit="TIME_ABSOLUTE")
+    duration: bpy.props.FloatProperty(
+        name="Duration", description="How long the script lasts", default=1.0, min=0.05,
+        max=120.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
 
 
 class AMD_PG_reference(bpy.types.PropertyGroup):
@@ -119,6 +127,10 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     scripts_index: bpy.props.IntProperty(name="Active Script", description="Selected row")
     references: bpy.props.CollectionProperty(type=AMD_PG_reference, name="References",
                                              description="Reference motions found for the scripts")
+    use_timing: bpy.props.BoolProperty(
+        name="Timing per Script", description="Give each edited script its own Start and "
+        "Duration (off: equal shares of the Duration, in order)", default=False,
+        update=lambda settings, _context: _equal_shares(settings))
     no_prompt: bpy.props.BoolProperty(
         name="No Prompt", description="Generate without any text: the model's "
         "unconditional motion (the prompt and scripts are ignored)", default=False)
@@ -136,6 +148,12 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
         "(in one sampling run), shown side by side", default=3, min=2, max=8)
 
 
+def _equal_shares(settings) -> None:
+    if settings.use_timing:   # turning it on starts from the equal shares
+        from .script_timing import set_equal_shares
+        set_equal_shares(settings)
+
+
 def generation_request(context):
     """The scene's settings as a ``runtime.pipeline.GenerationRequest``."""
     from ..runtime.foot_cleanup import FootCleanupConfig
@@ -150,8 +168,9 @@ def generation_request(context):
     prompt = settings.prompt_text.as_string() if settings.prompt_text else settings.prompt
     if settings.no_prompt:
         prompt, scripts = "", None
+    from .script_timing import timing_of
     return GenerationRequest(prompt=" ".join(prompt.split()), seconds=settings.seconds,
-                             sampling=sampling, scripts=scripts,
+                             sampling=sampling, scripts=scripts, timing=timing_of(settings),
                              foot_cleanup=FootCleanupConfig() if settings.foot_cleanup else None,
                              unconditional=settings.no_prompt)
 

@@ -110,7 +110,7 @@ def _decided(job: jobs.Job, request, model: _Model):
     notice for the panel, and the offline splitter's scripts are used."""
     from ..runtime.text.decompose import decompose
     from ..runtime.model.sampling import Cancelled
-    if request.scripts or not request.decompose:
+    if request.scripts or not request.decompose or request.unconditional:
         return request
     for level, line in model.notices:
         job.notify(line, level)
@@ -479,9 +479,14 @@ def _mapped_ancestor(rest, name: str, among: set[str]):
     return rest.names[p] if p >= 0 else None
 
 
-def _edit_plan(context, label: str, upper_body: bool) -> Plan:
-    from ..runtime.motion.skeleton import LOWER_BODY_JOINTS
+def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
+    """In-between (``upper_body`` False), Edit Upper Body, or, with ``joints`` (indices,
+    ``runtime.model.joint_groups``), an edit of those joints only."""
+    from ..runtime.model.joint_groups import edits_root, joints_of
     request = _request(context)
+    edited = (tuple(joints) if joints is not None
+              else joints_of(["upper_body" if upper_body else "whole_body"]))
+    custom = joints is not None
     target = _target(context)
     solve = _solve_inputs(context, target, for_edit=True)
     if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
@@ -496,9 +501,11 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         raise UserError(f"Cannot read the AMD model at {model.checkpoint}: {error}") from None
     read, guides = _read_window(context, solve, first, last, low, high, max_frames)
     window, features, start, end = read.frames, read.features, read.start, read.end
-    written_joints = [j for j in solve.joint_bones if not (upper_body and j in LOWER_BODY_JOINTS)]
+    written_joints = [j for j in solve.joint_bones if j in edited]
+    if not written_joints:
+        raise UserError(f"None of the joints to edit has a bone on {target.name!r}")
     written = {solve.joint_bones[j] for j in written_joints}
-    if not upper_body:   # a connected hips bone's path is written on the bone that carries it
+    if edits_root(edited):   # a connected hips bone's path is written on the bone that carries it
         from ..runtime.retarget.retarget import root_carrier
         carrier = root_carrier(solve.rest, solve.joint_bones[PELVIS])
         written |= {carrier} if carrier >= 0 else set()
@@ -512,8 +519,12 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
         from ..runtime.retarget.retarget import fit_ground_similarity, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
-        edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-        result = edit(features, start, end, decided, on_step=job.step)
+        if custom:
+            result = pipeline.edit_joints(features, start, end, edited, decided,
+                                          on_step=job.step)
+        else:
+            edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
+            result = edit(features, start, end, decided, on_step=job.step)
         placed = fit_ground_similarity(read.canonical, read.joints)(result.joints)
         joints = resample(placed, FPS, solve.fps, len(window))
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
@@ -556,7 +567,7 @@ def _edit_plan(context, label: str, upper_body: bool) -> Plan:
             return message
         checked = replace(retargeted, target=retargeted.target[core])
         return _checked(context, solve, checked, window[core], message, floor=False,
-                        path=not upper_body, joints=written_joints)
+                        path=edits_root(edited), joints=written_joints)
     return Plan(label, work, apply)
 
 
@@ -629,6 +640,8 @@ class AMD_OT_decompose(_GenerationOperator, bpy.types.Operator):
             _show_references(settings, hits)
             settings.use_scripts = True
             from ..runtime.data.captions import SCRIPT_SEPARATOR
+            from .script_timing import set_equal_shares
+            set_equal_shares(settings)
             return f"{len(scripts)} script(s): " + SCRIPT_SEPARATOR.join(scripts)
         return Plan("Decompose", work, apply)
 
@@ -718,6 +731,8 @@ class AMD_OT_script_add(bpy.types.Operator):
         settings.scripts.add().text = "a person waves with the right hand"
         settings.scripts_index = len(settings.scripts) - 1
         settings.use_scripts = True
+        from .script_timing import set_equal_shares
+        set_equal_shares(settings)
         return {"FINISHED"}
 
 
@@ -735,6 +750,8 @@ class AMD_OT_script_remove(bpy.types.Operator):
         settings = context.scene.amd
         settings.scripts.remove(settings.scripts_index)
         settings.scripts_index = max(0, min(settings.scripts_index, len(settings.scripts) - 1))
+        from .script_timing import set_equal_shares
+        set_equal_shares(settings)
         return {"FINISHED"}
 
 

@@ -1,7 +1,7 @@
 """Command line: ``python -m runtime COMMAND``. Errors are one line and a non-zero exit.
 
 Commands: build-dataset, build-db, query-db, decompose, benchmark-decompose, train, generate,
-inbetween, edit, evaluate, evaluator (train, sanity), export-model, vocabulary, bench.
+inbetween, edit, extend, evaluate, evaluator (train, sanity), export-model, vocabulary, bench.
 
 The only argument parser of the project: every other module takes plain arguments or
 config dataclasses, so this file is where an option is named, defaulted and documented.
@@ -139,10 +139,26 @@ def _train(args) -> int:
 
 
 def _prompt(args) -> str:
+    """The prompt words; empty only with --no-prompt (and then it must be empty)."""
     prompt = " ".join(args.prompt).strip()
+    if getattr(args, "no_prompt", False):
+        if prompt:
+            raise ValueError("--no-prompt and a prompt contradict each other")
+        return ""
     if not prompt:
-        raise ValueError("the prompt is empty")
+        raise ValueError("the prompt is empty (--no-prompt generates without one)")
     return prompt
+
+
+def _load_features(path: str):
+    import numpy as np
+    source = Path(path)
+    if not source.is_file():
+        raise FileNotFoundError(f"motion features not found: {source}")
+    try:
+        return np.load(source)
+    except ValueError as error:
+        raise ValueError(f"{source} is not a .npy feature file ({error})") from None
 
 
 def _database_path(args) -> Path | None:
@@ -180,7 +196,16 @@ def _request(args, prompt: str):
     from .model.sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
-    request = GenerationRequest(prompt=prompt, seconds=args.seconds, sampling=sampling)
+    timing, seconds = None, args.seconds
+    if getattr(args, "timing", None) is not None:
+        from .text.timing import parse_timing
+        timing = parse_timing(args.timing)
+        if seconds is None:   # the motion lasts as long as its timing
+            seconds = max(span.end_s for span in timing)
+    args.timing_spans = timing
+    request = GenerationRequest(prompt=prompt, seconds=6.0 if seconds is None else seconds,
+                                sampling=sampling, timing=timing,
+                                unconditional=getattr(args, "no_prompt", False))
     if getattr(args, "no_foot_cleanup", False):
         from dataclasses import replace
         request = replace(request, foot_cleanup=None)
@@ -196,7 +221,7 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     np.save(out / "joints.npy", result.joints)
     write_motion_bvh(out / "motion.bvh", result.joints)
     if not args.no_preview:
-        write_preview(out / "preview.gif", result.joints, prompt)
+        write_preview(out / "preview.gif", result.joints, prompt or "(no prompt)")
     from .retrieval.database import vocabulary_notice
     notice = vocabulary_notice(result.references)
     if notice:
@@ -206,15 +231,21 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
                "frames": len(result.features), "reference_branch_rate": result.branch_rate,
                "checkpoint": str(args.checkpoint), "database": _shown_database(args),
                "references": [dict(r.__dict__, close=r.close) for r in result.references],
-               "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup)}
+               "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup),
+               "no_prompt": getattr(args, "no_prompt", False),
+               "variation": getattr(args, "variation", None), "timing": _timing_summary(args)}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
     if result.foot_cleanup is not None:
         info = summary["foot_cleanup"]
         print(f"feet planted: {info['runs']} contact runs, pelvis lowered at most "
               f"{info['max_pelvis_drop_m'] * 100:.1f} cm (--no-foot-cleanup skips this)")
     print("scripts:")
+    spans = {span["script"]: span for span in summary["timing"] or []}
     for i, script in enumerate(result.scripts, 1):
-        print(f"  {i}. {script}")
+        span = spans.get(script)
+        print(f"  {i}. {script}" + (f" ({span['start_s']:g}–{span['start_s'] + span['duration_s']:g} s, "
+                                    f"frames {span['frames'][0]}–{span['frames'][1]})"
+                                    if span else ""))
     if result.references:
         print("references:")
         for r in result.references:
@@ -226,6 +257,14 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
         print(f"notice: {notice}")
     print(f"wrote {out}/features.npy, joints.npy, motion.bvh"
           + ("" if args.no_preview else ", preview.gif") + ", generation.json")
+
+
+def _timing_summary(args) -> list[dict] | None:
+    """Each timed script's span in seconds and frames; None: equal shares."""
+    from .motion.skeleton import FPS
+    from .text.timing import spans_summary
+    spans = getattr(args, "timing_spans", None)
+    return None if spans is None else spans_summary(spans, FPS)
 
 
 def _cleanup_summary(report) -> dict | None:
@@ -279,6 +318,8 @@ def _generate(args) -> int:
     request = _request(args, prompt)
     request.validate()
     pipeline = _pipeline(args)
+    if args.variations != 1:
+        return _variations(args, request, pipeline, prompt)
     bar, on_step = _progress()
     result = pipeline.generate(request, on_step=on_step)
     bar.close()
@@ -286,23 +327,54 @@ def _generate(args) -> int:
     return 0
 
 
+def _variations(args, request, pipeline, prompt: str) -> int:
+    import argparse
+    from .model.variations import check_variations
+    check_variations(request, args.variations, pipeline.window)
+    bar, on_step = _progress()
+    results = pipeline.generate_variations(request, args.variations, on_step=on_step)
+    bar.close()
+    for i, result in enumerate(results, 1):
+        print(f"variation {i} of {len(results)}:")
+        recorded = argparse.Namespace(**vars(args), variation=i)  # generation.json says which
+        _write_outputs(result, Path(args.out) / f"variation_{i}", prompt, recorded)
+    return 0
+
+
 def _edit_command(args, upper_body: bool) -> int:
-    import numpy as np
     prompt = _prompt(args)
-    source = Path(args.motion)
-    if not source.is_file():
-        raise FileNotFoundError(f"motion features not found: {source}")
-    try:
-        features = np.load(source)
-    except ValueError as error:
-        raise ValueError(f"{source} is not a .npy feature file ({error})") from None
+    features = _load_features(args.motion)
+    joints = None
+    if getattr(args, "joints", None):
+        from .model.joint_groups import parse_joints
+        joints = parse_joints(args.joints)
     pipeline = _pipeline(args)
     from dataclasses import replace
     from .motion.skeleton import FPS
     request = replace(_request(args, prompt), seconds=len(features) / FPS)
     bar, on_step = _progress()
     edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-    result = edit(features, args.start, args.end, request, on_step=on_step)
+    if joints is not None:
+        result = pipeline.edit_joints(features, args.start, args.end, joints, request,
+                                      on_step=on_step)
+    else:
+        result = edit(features, args.start, args.end, request, on_step=on_step)
+    bar.close()
+    _write_outputs(result, Path(args.out), prompt, args)
+    return 0
+
+
+def _extend(args) -> int:
+    from .model.extend import extension_window
+    from .motion.skeleton import FPS
+    prompt = _prompt(args)
+    features = _load_features(args.motion)
+    request = _request(args, prompt)
+    request.validate()
+    pipeline = _pipeline(args)
+    extension_window(features, int(round(request.seconds * FPS)), pipeline.window, args.before)
+    bar, on_step = _progress()
+    result = pipeline.extend(features, request, before=args.before, on_step=on_step)
     bar.close()
     _write_outputs(result, Path(args.out), prompt, args)
     return 0
@@ -476,9 +548,22 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(run=_train)
 
+    def no_prompt_argument(parser):
+        parser.add_argument("--no-prompt", action="store_true",
+                            help="no text at all: the model's unconditional branch "
+                                 "(give no prompt)")
+
     gen = commands.add_parser("generate", help="text to motion")
-    gen.add_argument("prompt", nargs="+")
-    gen.add_argument("--seconds", type=float, default=6.0)
+    gen.add_argument("prompt", nargs="*")
+    gen.add_argument("--seconds", type=float, default=None,
+                     help="length of the motion (default: the end of --timing, else 6)")
+    gen.add_argument("--timing", default=None,
+                     help="when each script happens, in seconds: 'walk forward:3,wave:2' "
+                     "(consecutive) or 'script@start:duration'; its scripts are the scripts "
+                     "(the prompt stays the caption); default: equal shares")
+    gen.add_argument("--variations", type=int, default=1,
+                     help="N candidates in one batched run, in --out/variation_1 … _N")
+    no_prompt_argument(gen)
     _sampling_arguments(gen)
     gen.set_defaults(run=_generate)
 
@@ -486,11 +571,27 @@ def main(argv: list[str] | None = None) -> int:
         edit = commands.add_parser(name, help=("regenerate the upper body of" if upper else
                                                "in-between") + " a frame range of a motion")
         edit.add_argument("motion", help="features .npy (T, 263), e.g. a generate output")
-        edit.add_argument("prompt", nargs="+")
+        edit.add_argument("prompt", nargs="*")
         edit.add_argument("--start", type=int, required=True)
         edit.add_argument("--end", type=int, required=True)
+        if upper:
+            edit.add_argument("--joints", default=None,
+                              help="regenerate these instead of the upper body: groups "
+                              "(left_arm, right_arm, arms, head, legs, upper_body, whole_body) "
+                              "and/or joint names, comma-separated")
+        no_prompt_argument(edit)
         _sampling_arguments(edit)
         edit.set_defaults(run=lambda a, upper=upper: _edit_command(a, upper), seconds=6.0)
+
+    ext = commands.add_parser("extend", help="continue a motion after its last frame (or "
+                              "before its first) for --seconds")
+    ext.add_argument("motion", help="features .npy (T, 263), e.g. a generate output")
+    ext.add_argument("prompt", nargs="*")
+    ext.add_argument("--seconds", type=float, default=2.0, help="how much to add")
+    ext.add_argument("--before", action="store_true", help="prepend instead of extending")
+    no_prompt_argument(ext)
+    _sampling_arguments(ext)
+    ext.set_defaults(run=_extend)
 
     ev = commands.add_parser("evaluate", help="the paper's metrics, ablations and λ sweep")
     ev.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),

@@ -3,25 +3,31 @@
 Runs after sampling on the 22 joint positions, before retargeting, so every rig gets it.
 
 1. **Contacts** per foot joint (ankle, toe) are the model's own predicted contact channels
-   (``FeatureLayout.foot_contact``: l_ankle, l_toe, r_ankle, r_toe) agreed with height and
-   speed: the joint is below a height over the floor (MoMask's ``remove_fs`` uses about 6 cm /
-   3 cm for its ankle / toe; HumanML3D's ankle joint sits higher, see
-   ``FootCleanupConfig``) and its step to the next frame is below HumanML3D's
+   (``FeatureLayout.foot_contact``: l_ankle, l_toe, r_ankle, r_toe) agreed with height: the
+   joint is below a height over the floor (MoMask's ``remove_fs`` uses about 6 cm / 3 cm
+   for its ankle / toe; HumanML3D's ankle joint sits higher, see ``FootCleanupConfig``).
+   Without channels the speed decides too: the step to the next frame below HumanML3D's
    ``foot_detect`` threshold (``feet_thre`` = 0.002 m² per frame, about 4.5 cm; read on a
-   path smoothed over about a frame). One-frame
-   gaps are closed and runs shorter than ``min_run`` frames ignored.
-2. **Locking**: each run gets one place (its mean position, never below the floor) and a
-   weight that is 1 during the run and eases (smoothstep) in and out over ``blend``
-   frames, so there is no pop. The ankle goes to its target, the toe keeps the generated
-   foot length from the ankle (a heel-down contact carries the toe along, a planted toe
-   holds its place and puts the ankle at the foot's length from it); the leg reaches the ankle by
+   path smoothed over about a frame); with them it does not, because the shipped model's
+   contact feet glide faster than that. One-frame gaps are closed, runs shorter than
+   ``min_run`` frames ignored, and each run takes in the frames next to it on which the
+   joint still touches the floor (``touch_height``, the skating measure's 5 cm).
+2. **Locking**: each run is cut into pieces that one place suits (within ``max_drift`` of
+   it, and within the leg's reach from every frame's hip); the joint holds the piece's
+   place (its mean position, never below the floor). Between two pieces, or two runs at
+   most ``swing_bridge`` frames apart, the correction eases (smoothstep) from the one the
+   first needs to the one the next needs, and a swing that would move low over the floor
+   is lifted ``step_clearance`` clear of it on a half sine: the foot steps from one place
+   to the next instead of sliding. Before the first lock and after the last it fades out
+   over at least ``blend`` frames (longer for a large correction, ``fade_step``), so there
+   is no pop. The ankle goes to its target (with the toe's correction where it has none of
+   its own, so the foot keeps its orientation); a planted toe holds its place and puts
+   the ankle at the foot's length from it; the leg reaches the ankle by
    two-bone IK (hip, knee, ankle) in the knee's generated bend plane with the generated
    thigh and shin lengths. Where a leg cannot reach, the whole body above the legs is
    lowered by at most ``max_pelvis_drop`` (smoothed over time, so it never pops either);
    a free foot keeps its own path meanwhile (its knee bends), so it never goes through the
-   floor. A leg that is straight in the generated pose has to bend its knee for that,
-   which shows as jerk on the knees (a straight-legged synthetic walk: 12 -> 65-170 m/s³;
-   the reference clip and the shipped model's output: unchanged to 2%).
+   floor.
 3. Every bone keeps its generated length on every frame (translations and IK only), and
    frames with no lock and no drop come back bit for bit. ``editable`` limits the
    clean-up to generated frames of an edit and blends it toward the kept ones.
@@ -60,11 +66,25 @@ class FootCleanupConfig:
     max_step: float = float(np.sqrt(0.002))
     speed_smoothing: float = 1.0     # frames: gaussian sigma on the path the speed is read from
     min_run: int = 3                 # frames; shorter contact runs are ignored
-    # Metres: a contact whose joint wanders further than this over the ground (a shuffle,
-    # a pivot: the slow steps that pass the speed test) is locked piece by piece. 10 cm
-    # measured best of 5 / 10 / 20 cm on 64 held-out captions from the shipped model.
-    max_drift: float = 0.1
+    # Metres: a contact whose joint wanders further than this from one place (a shuffle, a
+    # pivot, a glide) is locked piece by piece, the foot stepping between the pieces. 30 cm
+    # measured best of 10 / 20 / 30 cm on 64 held-out captions from the shipped model.
+    max_drift: float = 0.3
     bridge_gap: int = 1              # frames; gaps this short inside a contact are closed
+    # Metres: a contact takes in the frames next to it on which the joint is still this
+    # close to the floor (the skating measure's CONTACT_HEIGHT, GMD's 5 cm): a heel strike
+    # or a toe-off is on the ground, and a lock that ended before it would leave it sliding.
+    touch_height: float = 0.05
+    # The speed test vetoes a contact the model's channels report too: off, because the
+    # shipped model's contact feet glide (6 cm/frame at the median where the skating
+    # measure sees them slide, against the test's 4.5), so it kept 4 in 5 of them unlocked.
+    speed_with_channels: bool = False
+    # Frames: two locks of a foot at most this far apart are joined by one swing whose
+    # correction eases from the first lock's to the next one's (no fade to 0 between).
+    swing_bridge: int = 30
+    step_frames: int = 4             # frames a foot steps between two pieces of one contact
+    step_clearance: float = 0.06     # metres: a swing that moves is lifted this clear of the floor
+    fade_step: float = 0.02          # metres/frame a fade may add to the foot's own motion
     blend: int = 4                   # frames of ease in and out around each lock
     floor: float = 0.0               # height of the floor (HumanML3D: 0)
     max_pelvis_drop: float = 0.05    # metres the body may come down for a leg to reach
@@ -143,55 +163,134 @@ def detect_contacts(joints, channels=None, config: FootCleanupConfig = FootClean
     step = np.linalg.norm(np.diff(path, axis=0), axis=-1)                   # (T-1, 4)
     step = np.concatenate([step, step[-1:]], axis=0)                        # (T, 4)
     limit = np.array([config.ankle_height, config.toe_height] * 2)
-    contact = (feet[..., _UP] - config.floor < limit) & (step < config.max_step)
+    height = feet[..., _UP] - config.floor
+    contact = height < limit
+    if channels is None or config.speed_with_channels:
+        contact &= step < config.max_step
     if channels is not None:
         channels = np.asarray(channels, np.float64)
         if channels.shape != (len(joints), 4):
             raise ValueError(f"contact channels must be ({len(joints)}, 4), got {channels.shape}")
         contact &= channels > config.contact_probability
+    if config.touch_height > 0:
+        # A contact takes in every frame next to it on which the joint still touches the
+        # floor (the skating measure's height): a heel strike or toe-off is on the ground.
+        low = height < np.maximum(limit, config.touch_height)
+        for c in range(4):
+            seeds = np.zeros(len(joints), bool)
+            for a, b in contact_runs(contact[:, c], config.min_run, config.bridge_gap):
+                seeds[a:b] = True
+            contact[:, c] = False
+            for a, b in contact_runs(low[:, c]):
+                if seeds[a:b].any():
+                    contact[a:b, c] = True
     return contact
 
 
-def _split_drifting(points: np.ndarray, run: tuple[int, int], drift: float):
-    """Cut a run wherever the joint has moved more than ``drift`` over the ground from
-    where the piece began, so that one place suits every frame of a piece."""
+def _split_drifting(points: np.ndarray, run: tuple[int, int], config: FootCleanupConfig,
+                    hip=None, reach=None):
+    """Pieces of a run that one place each suits: a piece grows while no frame of it is
+    further than ``max_drift`` over the ground from the piece's place (its mean) and the
+    leg reaches that place from every frame's hip (``hip (T, 3)``, ``reach (T,)``); a piece
+    is at least ``min_run`` frames (where none fits, the frame is left free). ``step_frames``
+    frames after each piece that the run goes on from are left out: the foot steps there
+    from one place to the next."""
     start, end = run
+    ground = points[:, [0, 2]]
+
+    def fits(a, b):
+        piece = ground[a:b]
+        if np.linalg.norm(piece - piece.mean(axis=0), axis=-1).max() > config.max_drift:
+            return False
+        if hip is None:
+            return True
+        spot = points[a:b].mean(axis=0)
+        spot[_UP] = max(spot[_UP], config.floor)
+        return bool((np.linalg.norm(hip[a:b] - spot, axis=-1) <= reach[a:b]).all())
+
     pieces, anchor = [], start
-    for t in range(start + 1, end):
-        if np.linalg.norm(points[t, [0, 2]] - points[anchor, [0, 2]]) > drift:
-            pieces.append((anchor, t))
-            anchor = t
-    pieces.append((anchor, end))
+    while end - anchor >= config.min_run:
+        stop = anchor + config.min_run
+        if not fits(anchor, stop):
+            anchor += 1
+            continue
+        while stop < end and fits(anchor, stop + 1):
+            stop += 1
+        pieces.append((anchor, stop))
+        anchor = stop + config.step_frames
     return pieces
 
 
-def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfig,
-                  editable: np.ndarray):
-    """Where one joint should be (T, 3), how much it is locked (T,) and how many runs.
+def _fade(frames: int, correction: np.ndarray, config: FootCleanupConfig) -> int:
+    """Frames a correction fades over: ``blend``, longer for a large one, so that the fade
+    moves the foot at most ``fade_step`` per frame on top of its own path."""
+    if config.blend == 0:
+        return 0
+    need = 1.5 * float(np.linalg.norm(correction)) / config.fade_step   # smoothstep's peak slope
+    return int(min(max(config.blend, np.ceil(need)), frames))
 
-    Inside a run the joint is at the run's place. Around it the correction the run needs
-    at its first (last) frame fades out over ``blend`` frames, as MoMask's ``remove_fs``
-    interpolates: the swinging foot keeps its own path and only the landing is moved.
+
+def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfig,
+                  editable: np.ndarray, hip=None, reach=None):
+    """Where one joint should be (T, 3), how much its place matters (T,) and how many
+    locks.
+
+    Inside a lock the joint is at the lock's place (its mean position, never below the
+    floor). Between two locks at most ``swing_bridge`` frames apart (a swing) the
+    correction goes from the one the first lock needs at its last frame to the one the
+    next needs at its first, on an ease curve, and the foot is lifted where it would pass
+    lower than ``step_clearance`` over the floor: it steps rather than slides. Before the
+    first lock and after the last (or around a longer gap) the correction fades out over
+    at least ``blend`` frames, as MoMask's ``remove_fs`` interpolates.
     """
     frames = len(points)
-    runs = [piece for run in contact_runs(mask, config.min_run, config.bridge_gap)
-            for piece in _split_drifting(points, run, config.max_drift)
-            if piece[1] - piece[0] >= config.min_run]
-    total = np.zeros(frames)
+    pieces = [piece for run in contact_runs(mask, config.min_run, config.bridge_gap)
+              for piece in _split_drifting(points, run, config, hip, reach)
+              if piece[1] - piece[0] >= config.min_run]
     correction = np.zeros((frames, 3))
-    t = np.arange(frames)
-    for start, end in runs:
-        distance = np.maximum(np.maximum(start - t, t - (end - 1)), 0)           # (T,)
-        weight = _smoothstep(1.0 - distance / (config.blend + 1.0))
+    weight = np.zeros(frames)
+    spots = []
+    for start, end in pieces:
         spot = points[start:end].mean(axis=0)
         spot[_UP] = max(spot[_UP], config.floor)
-        nearest = points[np.clip(t, start, end - 1)]                             # (T, 3)
-        total += weight
-        correction += weight[:, None] * (spot - nearest)
-    # Two runs' fades may overlap: share them so that the weights never add past 1.
-    correction /= np.maximum(total, 1.0)[:, None]
-    weight = np.minimum(total, 1.0) * editable
-    return points + editable[:, None] * correction, weight, len(runs)
+        spots.append(spot)
+        correction[start:end] = spot - points[start:end]
+        weight[start:end] = 1.0
+    for k in range(len(pieces) + 1):
+        left = pieces[k - 1] if k > 0 else None
+        right = pieces[k] if k < len(pieces) else None
+        lo, hi = (left[1] if left else 0), (right[0] if right else frames)
+        if hi <= lo:
+            continue
+        c_out = (spots[k - 1] - points[lo - 1],) if left else None
+        c_in = (spots[k] - points[hi],) if right else None
+        if left and right and hi - lo <= config.swing_bridge:
+            x = (np.arange(lo, hi) - (lo - 1)) / (hi - lo + 1.0)
+            w = _smoothstep(x)[:, None]
+            swing = (1 - w) * c_out[0] + w * c_in[0]
+            # Lift where the step moves fast and low, so the foot steps rather than slides.
+            moved = points[lo - 1:hi + 1] + np.concatenate([[c_out[0]], swing, [c_in[0]]])
+            speed = np.linalg.norm(moved[2:, [0, 2]] - moved[:-2, [0, 2]], axis=-1) / 2
+            height = moved[1:-1, _UP] - config.floor
+            bump = np.sin(np.pi * x)
+            need = np.where((speed > config.fade_step) & (bump >= 0.5),
+                            np.maximum(config.step_clearance - height, 0.0), 0.0)
+            swing[:, _UP] += float(np.max(need / bump)) * bump        # at most 2x clearance
+            correction[lo:hi] = swing
+            weight[lo:hi] = 1.0
+            continue
+        half = hi - lo if left is None or right is None else (hi - lo) // 2
+        n_out = min(_fade(frames, c_out[0], config), half) if left else 0
+        if left and n_out:
+            x = np.arange(1, n_out + 1) / (n_out + 1.0)
+            correction[lo:lo + n_out] += _smoothstep(1.0 - x)[:, None] * c_out[0]
+            weight[lo:lo + n_out] = np.maximum(weight[lo:lo + n_out], _smoothstep(1.0 - x))
+        n_in = min(_fade(frames, c_in[0], config), hi - lo - n_out) if right else 0
+        if right and n_in:
+            x = np.arange(1, n_in + 1) / (n_in + 1.0)
+            correction[hi - n_in:hi] += _smoothstep(x)[:, None] * c_in[0]
+            weight[hi - n_in:hi] = np.maximum(weight[hi - n_in:hi], _smoothstep(x))
+    return points + editable[:, None] * correction, weight * editable, correction, len(pieces)
 
 
 def _two_bone_ik(hip, knee, ankle_target, pole_hint, thigh, shin):
@@ -234,17 +333,27 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     up[_UP] = 1.0
     legs, runs, need = [], 0, np.zeros(frames)
     for side, (hip, knee, ankle, toe) in enumerate(LEGS):
-        ankle_goal, wa, count_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side], config,
-                                                 editable)
-        toe_goal, wt, count_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1], config,
-                                               editable)
+        thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
+        shin = np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1)
+        foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
+        # How far from the hip a place may be for the leg to reach it (the body may come
+        # down by max_pelvis_drop): a lock never asks for more.
+        lowered = joints[:, hip] - config.max_pelvis_drop * up
+        leg = config.reach * (thigh + shin)
+        ankle_goal, wa, ca, count_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
+                                                     config, editable, lowered, leg)
+        # A placed toe carries the ankle along (below): the ankle must be reachable there.
+        toe_goal, wt, ct, count_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1],
+                                                   config, editable,
+                                                   lowered - (joints[:, ankle] - joints[:, toe]), leg)
         runs += count_a + count_t
         foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
-        # The ankle goes to its place; a planted toe pulls the ankle onto the sphere of
-        # the foot's length round it. With both planted the toe wins: the generated foot
+        # Where the ankle has no place of its own it moves with the toe (the foot keeps
+        # its generated orientation); a placed toe puts the ankle on the sphere of the
+        # foot's length round it. With both placed the toe wins: the generated foot
         # length changes from frame to frame (by 2.7 cm at the 90th percentile in the
         # shipped model), so one of the two must move by it, and the toe is on the floor.
-        target = ankle_goal
+        target = ankle_goal + ((1 - wa) * editable)[:, None] * ct
         from_toe = toe_goal + foot[:, None] * _unit(target - toe_goal)
         target = target + wt[:, None] * (from_toe - target)
         moving = np.maximum(wa, wt) > 0

@@ -58,16 +58,20 @@ def test_a_sliding_foot_is_locked_within_a_millimetre():
     assert before > 0.9 and metrics.foot_skating_ratio(result.joints, speed=0.05) == 0.0
 
 
-def test_a_long_slide_is_locked_piece_by_piece_and_stays_on_the_floor():
-    joints = _standing(60, slide=0.01)                                # 60 cm: no one place
+def test_a_long_glide_becomes_steps_that_clear_the_floor():
+    """A foot that glides 1.8 m along the floor has no one place: it is planted in pieces
+    (each within max_drift of its place) and steps from one to the next, lifted clear of
+    the floor while it moves, so no frame slides along the floor."""
+    joints = _standing(60, slide=0.03)
     result = clean_feet(joints, _all_contact(60))
-    # a shuffle, not a plant: the lock follows it in pieces of at most 10 cm whose fades
-    # overlap, so the foot holds still part of the time and moves on without a jump (at
-    # most twice the generated 1 cm per frame)
     toe = result.joints[:, L_TOE]
     steps = np.linalg.norm(np.diff(toe, axis=0), axis=-1)
-    assert result.runs > 8 and steps.max() < 0.02 and (steps < 1e-3).mean() > 0.2
-    assert toe[:, 1].min() >= -1e-9 and result.unreached < 1e-9
+    assert result.runs > 4 and (steps < 1e-3).mean() > 0.5           # mostly planted
+    moving = steps > 0.025                                            # the skating speed
+    low = (toe[1:, 1] < 0.05) & (toe[:-1, 1] < 0.05)
+    assert moving.any() and not (moving & low).any()                  # lifted while it moves
+    assert metrics.foot_skating_ratio(result.joints) < 0.02 < 0.9 < metrics.foot_skating_ratio(joints)
+    assert toe[:, 1].min() >= -1e-9 and toe[:, 1].max() < 0.15 and result.unreached < 1e-9
     assert bone_length_change(joints, result.joints) < 1e-6
 
 
@@ -95,11 +99,23 @@ def test_model_contacts_are_agreed_with_height_and_speed():
     joints = _standing(30)
     channels = np.zeros((30, 4))
     channels[5:20] = 1
-    contacts = detect_contacts(joints, channels)
+    contacts = detect_contacts(joints, channels, FootCleanupConfig(touch_height=0))  # no growth
     assert contacts[5:20].all() and not contacts[:5].any() and not contacts[20:].any()
+    # The model's contact feet glide (6 cm per frame at the median where the skating
+    # measure sees them slide): with channels the speed does not veto a contact, ...
     fast = _standing(30, slide=0.08)                                  # 8 cm per frame
-    assert not detect_contacts(fast, _all_contact(30)).any()
-    assert detect_contacts(joints).all()                              # no channels: physics
+    assert detect_contacts(fast, _all_contact(30)).all()
+    # ... without channels the speed decides, with HumanML3D's threshold
+    assert detect_contacts(joints).all() and not detect_contacts(fast).any()
+    # a contact takes in the frames next to it on which the joint still touches the floor
+    low = _standing(30, slide=0.0)
+    low[:20, :, 1] += np.linspace(0.0, 0.045, 20)[::-1, None] - 0.02  # toes 0..4.5 cm up
+    channels = np.zeros((30, 4))
+    channels[25:] = 1
+    grown = detect_contacts(low, channels)
+    height = low[:, L_TOE, 1]
+    np.testing.assert_array_equal(grown[:, 1], height < 0.05)
+    assert not detect_contacts(low, channels, FootCleanupConfig(touch_height=0))[:25].any()
 
 
 def test_short_runs_are_ignored_and_one_frame_gaps_closed():
@@ -131,7 +147,7 @@ def test_out_of_reach_lowers_the_pelvis_by_at_most_the_limit():
     config = FootCleanupConfig(max_pelvis_drop=0.03, max_drift=0.5)
     result = clean_feet(joints, _all_contact(40), config)
     drop = joints[:, 0, 1] - result.joints[:, 0, 1]
-    assert drop.max() == pytest.approx(0.03) and drop.min() >= 0
+    assert 0.01 < drop.max() <= 0.03 + 1e-9 and drop.min() >= 0
     np.testing.assert_allclose(drop, result.pelvis_drop)
     assert np.abs(np.diff(drop)).max() < 0.011                        # eased, no pop
     assert result.unreached > 0                                        # said, not hidden
@@ -142,12 +158,13 @@ def test_locks_blend_in_and_out_without_a_pop():
     joints = _standing(40, slide=0.01)
     channels = np.zeros((40, 4))
     channels[12:26] = 1
-    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    # (the feet stay on the floor around the run: without touch_height the lock ends there)
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, touch_height=0))
     offset = result.joints[:, L_ANKLE] - joints[:, L_ANKLE]
     assert np.abs(offset[:7]).max() == 0.0 and np.abs(offset[33:]).max() == 0.0
     # the correction grows and fades over the blend frames: no frame jumps
     assert np.linalg.norm(np.diff(offset, axis=0), axis=-1).max() < 0.025
-    popped = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, blend=0))
+    popped = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, blend=0, touch_height=0))
     pop = popped.joints[:, L_ANKLE] - joints[:, L_ANKLE]
 
     def jolt(x):

@@ -109,7 +109,8 @@ class FootCleanupConfig:
 @dataclass
 class FootCleanup:
     joints: np.ndarray               # (T, 22, 3) cleaned
-    contacts: np.ndarray             # (T, 4) bool, the contacts that were locked
+    contacts: np.ndarray             # (T, 4) bool, the contacts found (channel order)
+    planted: np.ndarray              # (T, 4) bool, frames on which the joint holds a place
     pelvis_drop: np.ndarray          # (T,) metres the body came down
     runs: int                        # contact runs locked
     unreached: float                 # metres: largest ankle miss where a leg was too short
@@ -290,7 +291,12 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
             x = np.arange(1, n_in + 1) / (n_in + 1.0)
             correction[hi - n_in:hi] += _smoothstep(x)[:, None] * c_in[0]
             weight[hi - n_in:hi] = np.maximum(weight[hi - n_in:hi], _smoothstep(x))
-    return points + editable[:, None] * correction, weight * editable, correction, len(pieces)
+    held = np.zeros(frames, bool)
+    for start, end in pieces:
+        held[start:end] = True
+    held &= editable >= 1.0
+    return (points + editable[:, None] * correction, weight * editable, correction, len(pieces),
+            held)
 
 
 def _two_bone_ik(hip, knee, ankle_target, pole_hint, thigh, shin):
@@ -332,6 +338,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     up = np.zeros(3)
     up[_UP] = 1.0
     legs, runs, need = [], 0, np.zeros(frames)
+    planted = np.zeros((frames, 4), bool)
     for side, (hip, knee, ankle, toe) in enumerate(LEGS):
         thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
         shin = np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1)
@@ -340,13 +347,15 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         # down by max_pelvis_drop): a lock never asks for more.
         lowered = joints[:, hip] - config.max_pelvis_drop * up
         leg = config.reach * (thigh + shin)
-        ankle_goal, wa, ca, count_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
+        ankle_goal, wa, ca, count_a, held_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
                                                      config, editable, lowered, leg)
         # A placed toe carries the ankle along (below): the ankle must be reachable there.
-        toe_goal, wt, ct, count_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1],
+        toe_goal, wt, ct, count_t, held_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1],
                                                    config, editable,
                                                    lowered - (joints[:, ankle] - joints[:, toe]), leg)
         runs += count_a + count_t
+        # a placed toe wins (below): the ankle holds its own place only where it does not
+        planted[:, 2 * side], planted[:, 2 * side + 1] = held_a & (wt == 0), held_t
         foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
         # Where the ankle has no place of its own it moves with the toe (the foot keeps
         # its generated orientation); a placed toe puts the ankle on the sphere of the
@@ -400,7 +409,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         aim = follow + wt[m, None] * (toe_goal[m] - follow)
         new_toe = new_ankle + foot[m, None] * _unit(aim - new_ankle)
         out[m, knee], out[m, ankle], out[m, toe] = new_knee, new_ankle, new_toe
-    return FootCleanup(out, contacts, drop, runs, unreached)
+    return FootCleanup(out, contacts, planted, drop, runs, unreached)
 
 
 def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndarray,

@@ -115,6 +115,7 @@ class Retargeted:
     object_offsets: np.ndarray | None = None   # (T, 3) world shift of the object (moved has OBJECT)
     target: np.ndarray | None = None           # (T, 22, 3) the generated joints, world space
     floor: float = 0.0
+    legs_solved: np.ndarray | None = None      # (T, 2) frames whose left/right leg solve_legs turned
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -263,6 +264,133 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     return deltas
 
 
+def _heads(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
+           heads: np.ndarray, chain: tuple[int, ...]) -> list[np.ndarray]:
+    """Heads (T, 3) of the bones of joints ``chain`` (hip, knee, ankle[, toe]) from the
+    hip's head in ``heads`` and ``deltas``: each head is its parent joint's head plus the
+    parent's delta applied to the reference offset (unmapped bones in between turn with
+    their parent, as ``propagate_unmapped`` has them)."""
+    ref = rest.reference_heads
+    out = [heads[:, joint_bones[chain[0]]]]
+    for parent, child in zip(chain[:-1], chain[1:]):
+        offset = ref[joint_bones[child]] - ref[joint_bones[parent]]
+        out.append(out[-1] + deltas[parent] @ offset)
+    return out
+
+
+def _partial(turn: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Rotations (T, 3, 3): ``weight (T,)`` of each rotation's angle about its axis."""
+    r = turn
+    skew = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
+                     r[..., 1, 0] - r[..., 0, 1]], -1) / 2                     # sin(angle) axis
+    sin = np.linalg.norm(skew, axis=-1)
+    angle = np.arctan2(sin, np.clip((np.trace(r, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
+    axis = np.where((sin > 1e-12)[:, None], skew / np.maximum(sin, 1e-12)[:, None], [1.0, 0, 0])
+    angle = np.where(sin > 1e-12, angle, 0.0)
+    return _axis_angle(axis, angle * weight)
+
+
+def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
+               joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
+               weights: np.ndarray | None = None) -> dict[int, np.ndarray]:
+    """Deltas whose legs reach the ankle joints of ``joints (T, 22, 3)`` (armature space,
+    scaled to the rig) from the thigh heads in ``heads (T, B, 3)``, and whose feet point
+    at the toe joints, all moved by one offset (below).
+
+    Positions alone give each bone its direction, so a rig whose thigh, shin and foot have
+    other proportions than the motion's puts its feet elsewhere (Rigify's: 3.5 cm on
+    average). Per leg: two-bone IK with the rig's own thigh and shin lengths, the knee in
+    the plane of the hip, the ankle target and the knee as the directions put it (the
+    generated bend plane); the thigh turns onto the new knee, the shin onto the target,
+    then the foot onto the toe. Each turn is the shortest arc, applied to the bone and
+    everything below it, so a rig with the motion's proportions is left as it was (to
+    rounding). Out of reach the leg points straight at the target. ``weights (T, 2)``: how
+    much each foot joint (l_ankle, l_toe, r_ankle, r_toe) is planted: a leg takes that
+    much of each turn (the larger of its two), a planted toe puts the ankle at the rig's
+    foot length from it (None: every turn whole, the ankle on its joint)."""
+    deltas = dict(deltas)
+    legs = [(hip, knee, ankle, toe) for hip, knee, ankle, toe in (LEFT_LEG + (10,), RIGHT_LEG + (11,))
+            if all(j in joint_bones for j in (hip, knee, ankle))]
+    # One offset for the whole clip and both legs moves the targets to where the rig's
+    # feet are on average (the rig's hips may sit higher or lower on its legs than the
+    # motion's): constant, so a planted foot stays planted, and 0 for the motion's own
+    # proportions.
+    offset = np.zeros(3)
+    if legs:
+        misses = np.stack([_heads(rest, joint_bones, deltas, heads, leg[:3])[2] - joints[:, leg[2]]
+                           for leg in legs], 1)                                # (T, L, 3)
+        w = np.ones(misses.shape[:2]) if weights is None else np.stack(
+            [np.maximum(weights[:, 2 * s], weights[:, 2 * s + 1])
+             for s in (0 if leg[0] == LEFT_LEG[0] else 1 for leg in legs)], 1)
+        if w.sum() > 0:
+            offset = (misses * w[..., None]).sum((0, 1)) / w.sum()
+    joints = joints + offset
+    for hip, knee, ankle, toe in legs:
+        side = 0 if hip == LEFT_LEG[0] else 1
+        weight = np.ones(len(joints)) if weights is None else np.maximum(
+            weights[:, 2 * side], weights[:, 2 * side + 1])
+        toe_weight = np.zeros(len(joints)) if weights is None or toe not in joint_bones \
+            else weights[:, 2 * side + 1]
+
+        def turned(turn):
+            return turn if weights is None else _partial(turn, weight)
+        chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
+        h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
+        ref = rest.reference_heads
+        thigh = np.linalg.norm(ref[joint_bones[knee]] - ref[joint_bones[hip]])
+        shin = np.linalg.norm(ref[joint_bones[ankle]] - ref[joint_bones[knee]])
+        if thigh < 1e-9 or shin < 1e-9:
+            continue
+        target = joints[:, ankle]
+        if toe_weight.any():
+            # A planted toe holds its place: the ankle goes onto the sphere of the rig's
+            # foot length round it (the rig's foot may be longer or shorter than the motion's).
+            length = np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]])
+            on_toe = joints[:, toe] + length * _unit(target - joints[:, toe])
+            target = target + toe_weight[:, None] * (on_toe - target)
+        d = target - h
+        dist = np.clip(np.linalg.norm(d, axis=-1), abs(thigh - shin) + 1e-9, thigh + shin)
+        u = _unit(d)
+        side = k - h
+        v = side - (side * u).sum(-1, keepdims=True) * u
+        straight = np.linalg.norm(v, axis=-1) < 1e-9 * max(thigh, 1e-9)
+        v = _unit(v)
+        cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
+        new_knee = h + thigh * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
+        new_knee = np.where(straight[:, None], h + thigh * _unit(d), new_knee)
+        turn = turned(_shortest_arc(k - h, new_knee - h))
+        for j in chain:
+            deltas[j] = turn @ deltas[j]
+        h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
+        turn = turned(_shortest_arc(a - k, h + dist[:, None] * u - k))
+        for j in chain[1:]:
+            deltas[j] = turn @ deltas[j]
+        if toe in joint_bones:
+            h, k, a, t = _heads(rest, joint_bones, deltas, heads, chain)
+            turn = turned(_shortest_arc(t - a, joints[:, toe] - a))
+            for j in chain[2:]:
+                deltas[j] = turn @ deltas[j]
+    return deltas
+
+
+def planted_legs(planted: np.ndarray, blend: int = 4) -> np.ndarray:
+    """Weights (T, 4) for ``retarget(planted=...)`` from planted foot joints (T, 4) in the
+    clean-up's order (l_ankle, l_toe, r_ankle, r_toe; ``FootCleanup.planted``): 1 where
+    the joint holds its place, easing to 0 over ``blend`` frames on either side, so the
+    leg solve never pops."""
+    planted = np.asarray(planted, bool)
+    out = planted.astype(np.float64)
+    if blend <= 0:
+        return out
+    t = np.arange(len(planted))
+    for c in range(planted.shape[1]):
+        on = np.flatnonzero(planted[:, c])
+        if len(on):
+            x = np.clip(1.0 - np.abs(t[:, None] - on[None]).min(axis=1) / (blend + 1.0), 0, 1)
+            out[:, c] = x * x * (3 - 2 * x)
+    return out
+
+
 def _pose(rest: RigRest, world: np.ndarray, targets: dict[int, np.ndarray]):
     """Heads (T, B, 3) and basis locations (T, B, 3) for posed orientations ``world`` and
     head targets of the moved bones; every other head keeps its reference offset from its
@@ -365,7 +493,8 @@ def _is_below(rest: RigRest, bone: int, ancestor: int) -> bool:
 def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
              in_rig_space: bool = False, floor: float = 0.0,
-             guides: dict[int, np.ndarray] | None = None) -> Retargeted:
+             guides: dict[int, np.ndarray] | None = None,
+             planted: np.ndarray | None = None) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -376,7 +505,11 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     ``in_rig_space``: the joints are already where the rig's bones should be (HumanML3D
     axes, world units), as when editing the rig's own animation: no scale, shift or floor.
     ``guides``: the orientations (T, 3, 3) bones have now, whose twist they keep
-    (``joint_deltas``).
+    (``joint_deltas``). ``planted (T, 4)``: how much each foot joint (l_ankle, l_toe, r_ankle, r_toe) holds
+    its place on each frame, in [0, 1] (``planted_legs`` of ``FootCleanup.planted``); there
+    the leg reaches the planted joint and the foot points at the generated toe (``solve_legs``), whatever
+    the rig's leg proportions, so a planted foot stays where the clean-up put it. None:
+    positions give directions only, as everywhere else.
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -414,14 +547,31 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
 
     deltas = joint_deltas(local, rest, joint_bones, guides)
     bone_joint = {b: j for j, b in joint_bones.items()}
-    world = np.empty((frames, len(rest.names), 3, 3))
-    for b, j in bone_joint.items():
-        world[:, b] = deltas[j] @ rest.reference_orientations[b]
-    propagate_unmapped(rest, world, bone_joint)
 
+    def orient(deltas):
+        world = np.empty((frames, len(rest.names), 3, 3))
+        for b, j in bone_joint.items():
+            world[:, b] = deltas[j] @ rest.reference_orientations[b]
+        return propagate_unmapped(rest, world, bone_joint)
+
+    world = orient(deltas)
     names = rest.names
     ground, upper, note = _carriers(rest, hips, root_motion, root_bone)
     predicted, _ = _pose(rest, world, {})
+    solved = None
+    if planted is not None:
+        planted = np.clip(np.asarray(planted, np.float64), 0.0, 1.0)
+        if planted.shape != (frames, 4):
+            raise ValueError(f"planted must be ({frames}, 4), got {planted.shape}")
+        # The hips sit on the generated pelvis (below), so the thighs' heads are where
+        # the rig's proportions put them; the legs then reach the generated ankles and
+        # aim the feet at the generated toes.
+        pelvis = rest.to_armature(world_joints[:, 0])
+        heads = predicted + (pelvis - predicted[:, hips])[:, None]
+        deltas = solve_legs(local, heads, rest, joint_bones, deltas, planted)
+        solved = np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0
+        world = orient(deltas)
+        predicted, _ = _pose(rest, world, {})
     linear = rest.matrix_world[:3, :3]
 
     def place(pelvis_world):
@@ -463,7 +613,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
                                                   | ~np.isfinite(locations).all(axis=(0, 2)))[0]})
         raise ValueError("retargeting gave non-finite values for " + ", ".join(bad))
     return Retargeted(rotations, locations, world, heads, moved, scale / rest.object_scale, note,
-                      offsets, world_joints, floor)
+                      offsets, world_joints, floor, solved)
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from runtime.foot_cleanup import clean_motion
-from runtime.retarget import resample, retarget, to_blender
+from runtime.retarget import planted_legs, resample, retarget, to_blender
 from runtime.skeleton import HUMANML3D
 from test_generate_blender import rigify  # noqa: F401  (the fixture)
 
@@ -38,13 +38,14 @@ def _cleaned_reference(reference):
     return joints, report
 
 
-def _feet_on_rig(bpy, addon, target, joints, heads_of):
-    """Retarget ``joints`` as Generate does, then the world heads of the foot bones and
-    the joints placed the way the retarget places them (scale, then one offset)."""
+def _feet_on_rig(bpy, addon, target, joints, heads_of, report, planted=None):
+    """Retarget ``joints`` as Generate does (with the legs solved where ``planted``), then
+    the world heads of the foot bones and the joints placed the way the retarget places
+    them (scale, then one offset)."""
     bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = 20, 1.0
     solve = addon.operators._solve_inputs(bpy.context, target)
     moved = resample(joints, 20, 20)
-    result = retarget(moved, solve.rest, solve.joint_bones)
+    result = retarget(moved, solve.rest, solve.joint_bones, planted=planted)
     addon.operators._write_new_action(bpy.context, solve, result, "AMD planted", 1)
     names = [heads_of[j] for j in range(22)]
     rig = []
@@ -53,23 +54,39 @@ def _feet_on_rig(bpy, addon, target, joints, heads_of):
         rig.append([tuple(target.matrix_world @ target.pose.bones[n].head) for n in names])
     rig = np.array(rig)
     placed = to_blender(moved) * result.scale * target.matrix_world.to_scale()[0]
-    # One offset for the whole clip, fitted on the feet: a rig whose hips sit elsewhere
-    # relative to its legs (Rigify's) still has to put its feet on the feet's path.
-    offset = (rig[:, FEET] - placed[:, FEET]).mean((0, 1))
+    # One offset for the whole clip, fitted on the planted foot joints: a rig whose hips
+    # sit elsewhere relative to its legs (Rigify's) still has to put its feet on the
+    # feet's path.
+    mask = report.planted[:, [0, 2, 1, 3]]
+    offset = (rig[:, FEET] - placed[:, FEET])[mask].mean(0)
     return rig, placed + offset, result.scale
 
 
 def _check(rig, placed, scale, report, label):
-    error = np.linalg.norm(rig[:, FEET] - placed[:, FEET], axis=-1) / scale      # motion m
-    still = []
+    """Distances (motion metres) of the foot bones from the placed joints on the frames
+    where a foot joint holds its place, and the steps (world units) of those bones between
+    two such frames."""
+    planted = report.planted[:len(rig)][:, [0, 2, 1, 3]]                  # FEET: 7, 8, 10, 11
+    error = (np.linalg.norm(rig[:, FEET] - placed[:, FEET], axis=-1) / scale)[planted]
+    steps = []
     for channel, joint in enumerate((7, 10, 8, 11)):
-        locked = report.contacts[:-1, channel] & report.contacts[1:, channel]
+        locked = report.planted[:-1, channel] & report.planted[1:, channel]
         step = np.linalg.norm(np.diff(rig[:, joint], axis=0), axis=-1)[locked[:len(rig) - 1]]
-        still.append(np.median(step) if len(step) else 0.0)
-    print(f"{label}: foot bones vs cleaned joints mean {error.mean() * 100:.2f} cm, max "
-          f"{error.max() * 100:.2f} cm; median step of a planted foot bone "
-          f"{max(still) * 1000:.2f} mm")
-    return error, still
+        steps.append(step)
+    steps = np.concatenate(steps)
+    print(f"{label}: planted foot bones vs cleaned joints mean {error.mean() * 100:.2f} cm, "
+          f"max {error.max() * 100:.2f} cm, {(error < 0.01).mean():.1%} under 1 cm; steps of "
+          f"a planted foot bone under 1 mm {(steps < 1e-3 * scale).mean():.1%}, largest "
+          f"{steps.max() / scale * 1000:.2f} mm")
+    return error, steps
+
+
+RIGIFY_DEFORM = {0: "DEF-spine", 1: "DEF-thigh.L", 2: "DEF-thigh.R", 3: "DEF-spine.001",
+                 4: "DEF-shin.L", 5: "DEF-shin.R", 6: "DEF-spine.002", 7: "DEF-foot.L",
+                 8: "DEF-foot.R", 9: "DEF-spine.003", 10: "DEF-toe.L", 11: "DEF-toe.R",
+                 12: "DEF-spine.004", 13: "DEF-shoulder.L", 14: "DEF-shoulder.R",
+                 15: "DEF-spine.006", 16: "DEF-upper_arm.L", 17: "DEF-upper_arm.R",
+                 18: "DEF-forearm.L", 19: "DEF-forearm.R", 20: "DEF-hand.L", 21: "DEF-hand.R"}
 
 
 def test_feet_land_on_the_cleaned_joints_on_the_builtin_armature(addon, reference):
@@ -77,35 +94,34 @@ def test_feet_land_on_the_cleaned_joints_on_the_builtin_armature(addon, referenc
     joints, report = _cleaned_reference(reference)
     bpy.ops.amd.create_armature()
     target = bpy.context.scene.amd.target
-    rig, placed, scale = _feet_on_rig(bpy, addon, target, joints,
-                                      {j: n for j, n in enumerate(HUMANML3D.names)})
-    error, still = _check(rig, placed, scale, report, "built-in armature")
-    assert error.max() < 0.01
-    assert max(still) < 1e-3
+    names = {j: n for j, n in enumerate(HUMANML3D.names)}
+    planted = planted_legs(report.planted)
+    rig, placed, scale = _feet_on_rig(bpy, addon, target, joints, names, report, planted)
+    error, steps = _check(rig, placed, scale, report, "built-in armature")
+    assert len(error) > 50 and error.max() < 0.01
+    assert steps.max() < 1e-3 * scale
 
 
-def test_planted_feet_carry_over_to_a_rigify_rig(addon, reference, rigify):
-    """Rigify's legs have other proportions than the motion's (thigh to shin to foot), and
-    the retarget turns bones, it does not place them, so its feet cannot sit on the joints
-    to 1 cm (measured: 3.5 cm mean, max 9 cm); what carries over is that a planted foot
-    slides less: median step of a planted foot bone 3.1 mm (the worst foot) against 5.1 mm
-    as captured (the rest is the proportions: on the add-on's armature, with the motion's
-    own, it is 0)."""
+@pytest.mark.parametrize("generate", [True, False], ids=["generated rig", "metarig"])
+def test_planted_feet_land_on_the_cleaned_joints_on_rigify(addon, reference, rigify, generate):
+    """Rigify's legs have other proportions than the motion's (thigh to shin to foot):
+    directions alone put its feet 3.5 cm (mean, max 9 cm) from the cleaned joints. The leg
+    solve (``retarget(planted=...)``) reaches them where a foot is planted."""
     import bpy
     from test_generate_blender import _rigify
     joints, report = _cleaned_reference(reference)
-    target = _rigify(bpy, generate=True)
+    target = _rigify(bpy, generate=generate)
     bpy.context.scene.amd.target = target
-    deform = {0: "DEF-spine", 1: "DEF-thigh.L", 2: "DEF-thigh.R", 3: "DEF-spine.001",
-              4: "DEF-shin.L", 5: "DEF-shin.R", 6: "DEF-spine.002", 7: "DEF-foot.L",
-              8: "DEF-foot.R", 9: "DEF-spine.003", 10: "DEF-toe.L", 11: "DEF-toe.R",
-              12: "DEF-spine.004", 13: "DEF-shoulder.L", 14: "DEF-shoulder.R",
-              15: "DEF-spine.006", 16: "DEF-upper_arm.L", 17: "DEF-upper_arm.R",
-              18: "DEF-forearm.L", 19: "DEF-forearm.R", 20: "DEF-hand.L", 21: "DEF-hand.R"}
-    rig, placed, scale = _feet_on_rig(bpy, addon, target, joints, deform)
-    error, still = _check(rig, placed, scale, report, "Rigify rig, cleaned")
-    raw = reference[1][FRAMES]
-    rig_raw, placed_raw, _ = _feet_on_rig(bpy, addon, target, raw, deform)
-    _, still_raw = _check(rig_raw, placed_raw, scale, report, "Rigify rig, as captured")
-    assert max(still) < 5e-3 and np.mean(still) < 0.75 * np.mean(still_raw)
-    assert error.mean() < 0.05
+    names = RIGIFY_DEFORM if generate else {
+        j: n.removeprefix("DEF-") for j, n in RIGIFY_DEFORM.items()}
+    label = "Rigify " + ("rig" if generate else "metarig")
+    rig, placed, scale = _feet_on_rig(bpy, addon, target, joints, names, report)
+    before, _ = _check(rig, placed, scale, report, f"{label}, directions only")
+    rig, placed, scale = _feet_on_rig(bpy, addon, target, joints, names, report,
+                                      planted_legs(report.planted))
+    error, steps = _check(rig, placed, scale, report, f"{label}, legs solved")
+    assert before.mean() > 0.02                     # the proportions differ: it is needed
+    # Where Rigify's leg, fully stretched, cannot reach (2 of about 150 planted frames of
+    # this clip) the foot stays short of its place.
+    assert error.mean() < 0.003 and (error < 0.01).mean() > 0.97
+    assert (steps < 1e-3 * scale).mean() > 0.9

@@ -55,7 +55,7 @@ def test_the_readme_prints_runtime_commands_only_where_this_test_runs_them():
     command named in the prose is one of them (so none escapes this test)."""
     text = README.read_text(encoding="utf-8")
     blocks = section_blocks()
-    assert [len(b) for b in blocks] == [11, 5, 7]
+    assert [len(b) for b in blocks] == [12, 5, 7]
     every = [c for block in blocks for c in block]
     outside = [c for block in _blocks(text) for c in _commands(block)]
     assert len(outside) == len(every)
@@ -102,7 +102,10 @@ def test_commands_with_the_shipped_model_run_in_a_fresh_clone(tmp_path):
     assert generated["checkpoint"].endswith("assets/default_model")
     assert generated["database"].endswith("assets/default_database")
     assert len(generated["references"]) == len(generated["scripts"]) >= 2
-    for name in ("inbetween", "edit", "edit_arm", "extend", "no_prompt",
+    timed = json.loads((clone / "build/timed/generation.json").read_text())
+    assert timed["frames"] == 100 and [t["frames"] for t in timed["timing"]] == [[0, 60],
+                                                                                [60, 100]]
+    for name in ("inbetween", "edit", "edit_arm", "extend", "no_prompt", "timed",
                  "variations/variation_1", "variations/variation_3"):
         assert (clone / "build" / name / "features.npy").is_file()
     plain = json.loads((clone / "build/plain/generation.json").read_text())

@@ -8,7 +8,8 @@ from runtime.model.checkpoint import load_checkpoint, save_checkpoint
 from runtime.retrieval.database import build_database
 from runtime.motion.features import Normalizer
 from runtime.model.network import AMDConfig
-from runtime.pipeline import FPS, AMDPipeline, GenerationRequest
+from runtime.motion.skeleton import FPS
+from runtime.pipeline import AMDPipeline, GenerationRequest
 from runtime.model.sampling import SamplingConfig
 from runtime.model.schedule import ScheduleConfig
 from runtime.text.timing import (ScriptSpan, check_spans, equal_spans, parse_timing, span_frames,

@@ -18,8 +18,9 @@ import numpy as np
 
 import bpy
 
-from . import keyframes, rig
+from . import actions, keyframes, rig
 from . import operators as ops
+from ..runtime.motion.skeleton import FPS, PELVIS
 
 
 def edited_joints(settings) -> tuple[int, ...]:
@@ -65,30 +66,6 @@ def at_times(values: np.ndarray, times: np.ndarray) -> np.ndarray:
     return values[low] * (1 - w) + values[high] * w
 
 
-def join_one_side(quats, locs, near, far, span: int, at_end: bool):
-    """The in-between's inertialized join on one side only: the new block (T, K, 4/3)
-    starts (``at_end``: ends) where the kept keys continued at their own velocity would
-    be, and the difference fades out (smoothstep) over ``span`` frames. ``near`` is the
-    kept key next to the border, ``far`` the one beyond it, each (quats (K, 4), locs)."""
-    (q1, l1), (q2, l2) = near, far
-    quats, locs = quats.copy(), locs.copy()
-    i = -1 if at_end else 0
-    flip = (quats[i] * q1).sum(-1) < 0                                        # (K,)
-    quats[:, flip] *= -1
-    q2 = ops._same_hemisphere(q2, q1)
-    dq, dl = 2 * q1 - q2 - quats[i], 2 * l1 - l2 - locs[i]
-    span = max(1, min(span, len(quats)))
-    fade = 1.0 - ops._smoothstep(np.arange(span) / span)                     # 1 -> 0
-    if at_end:
-        quats[-span:] += fade[::-1, None, None] * dq
-        locs[-span:] += fade[::-1, None, None] * dl
-    else:
-        quats[:span] += fade[:, None, None] * dq
-        locs[:span] += fade[:, None, None] * dl
-    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
-    return quats, locs
-
-
 def _extend_plan(context, before: bool) -> ops.Plan:
     from ..runtime.model.extend import MIN_CONTEXT
     label = "Prepend" if before else "Extend"
@@ -102,29 +79,30 @@ def _extend_plan(context, before: bool) -> ops.Plan:
     if action is None:
         raise ops.UserError(f"{target.name!r} has no action to {label.lower()}; Generate one "
                             "first")
-    low, high = ops._keyed_range(action)
+    low, high = actions.keyed_range(action)
     fps = solve.fps
-    if (high - low) * ops.MODEL_FPS / fps < MIN_CONTEXT + 1:
+    if (high - low) * FPS / fps < MIN_CONTEXT + 1:
         raise ops.UserError(f"The action of {target.name!r} is too short to continue: key a "
                             "few frames first")
     new = max(1, int(round(settings.extend_seconds * fps)))                 # scene frames
     first, last = (low - new, low - 1) if before else (high + 1, high + new)
-    window, features, _, _, original, guides = ops._read_window(context, solve, first, last,
-                                                                low, high)
+    read, guides = ops._read_window(context, solve, first, last, low, high,
+                                    ops.model_window(model))
+    window, features, original = read.frames, read.features, read.joints
     kept = len(features)
     if before:    # model frame N is scene frame `low`
-        generated = math.ceil(new * ops.MODEL_FPS / fps)
-        origin = low - generated * fps / ops.MODEL_FPS
+        generated = math.ceil(new * FPS / fps)
+        origin = low - generated * fps / FPS
     else:         # model frame 0 is the window's first scene frame
-        generated = max(1, math.ceil((last - window[0]) * ops.MODEL_FPS / fps) + 1 - kept)
+        generated = max(1, math.ceil((last - window[0]) * FPS / fps) + 1 - kept)
         origin = float(window[0])
-    request = replace(request, seconds=generated / ops.MODEL_FPS)
+    request = replace(request, seconds=generated / FPS)
     frames = np.arange(first, last + 1, dtype=np.float64)
-    times = (frames - origin) * ops.MODEL_FPS / fps                         # model frames
+    times = (frames - origin) * FPS / fps                         # model frames
     mapped = sorted(solve.joint_bones)
     written = {solve.joint_bones[j] for j in mapped}
     from ..runtime.retarget.retarget import root_carrier
-    carrier = root_carrier(solve.rest, solve.joint_bones[0])
+    carrier = root_carrier(solve.rest, solve.joint_bones[PELVIS])
     written = sorted(written | ({carrier} if carrier >= 0 else set()))
     names = [solve.rest.names[b] for b in written]
     border = [low, low + 1] if before else [high, high - 1]
@@ -144,26 +122,27 @@ def _extend_plan(context, before: bool) -> ops.Plan:
                                 in_rig_space=True, guides=hold)
 
     def apply(context, output):
+        from ..runtime.retarget.range_edit import join_one_side
         result, retargeted = output
         target = solve.resolve(context)
-        previous = ops._current_action(target)
+        previous = actions.current_action(target)
         copy = previous[0].copy()
         copy.name = f"{previous[0].name} {label}"
         try:
-            keyframes.assign_action(target, copy, slot=ops._same_slot(copy, previous[1]))
-            quats, locs = ops._channel_values(context, solve, retargeted, written, frames)
+            keyframes.assign_action(target, copy, slot=actions.same_slot(copy, previous[1]))
+            quats, locs = actions.channel_values(context, solve, retargeted, written, frames)
             quats, locs = join_one_side(quats, locs, near_far[0], near_far[1],
                                         int(round(ops.JOIN_SECONDS * fps)), at_end=before)
             keyframes.write_channels(copy, target, rig.channels_for(
                 target, solve.rest, written, frames, quats, locs, retargeted.moved,
                 previous_eulers=eulers))
         except ValueError as error:   # non-finite values: nothing is written
-            ops._put_back(target, previous, copy, {})
+            actions.put_back(target, previous, copy, {})
             raise ops.UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         except BaseException:
-            ops._put_back(target, previous, copy, {})
+            actions.put_back(target, previous, copy, {})
             raise
-        ops._keep_previous(previous[0])
+        actions.keep_previous(previous[0])
         ops._remember_scripts(context, result)
         scene = context.scene
         scene.frame_start, scene.frame_end = min(scene.frame_start, first), max(scene.frame_end, last)

@@ -445,6 +445,15 @@ def _edit_range(context, target) -> tuple[int, int, int, int]:
     return first, last, low, high
 
 
+def model_window(model) -> int:
+    """The loaded model's window in frames (its config's ``max_frames``), read without torch."""
+    from ..runtime.model.config import model_config
+    try:
+        return model_config(model.checkpoint).max_frames
+    except (OSError, ValueError) as error:
+        raise UserError(f"Cannot read the AMD model at {model.checkpoint}: {error}") from None
+
+
 def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int,
                  max_frames: int):
     """The rig's own animation around the range as the model's features
@@ -494,12 +503,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                         "edit reads and writes the FK controls")
     model = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
-    from ..runtime.model.config import model_config
-    try:   # the loaded model's window, read without torch
-        max_frames = model_config(model.checkpoint).max_frames
-    except (OSError, ValueError) as error:
-        raise UserError(f"Cannot read the AMD model at {model.checkpoint}: {error}") from None
-    read, guides = _read_window(context, solve, first, last, low, high, max_frames)
+    read, guides = _read_window(context, solve, first, last, low, high, model_window(model))
     window, features, start, end = read.frames, read.features, read.start, read.end
     written_joints = [j for j in solve.joint_bones if j in edited]
     if not written_joints:

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import bpy
 
+from . import actions as rig_actions  # the module; `actions` below are candidates
 from . import keyframes, rig
 from . import operators as ops
+from ..runtime.motion.skeleton import FPS
 
 TAG = "amd_variation_of"        # ghost object -> the target's name
 INDEX = "amd_variation"         # ghost object -> 1-based candidate number
@@ -80,7 +82,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
             decided = ops._decided(job, request, model)
             pipeline = ops._loader(job, model.checkpoint, model.database, None)()
             results = pipeline.generate_variations(decided, count, on_step=job.step)
-            return results, [retarget(resample(r.joints, ops.MODEL_FPS, solve.fps), solve.rest,
+            return results, [retarget(resample(r.joints, FPS, solve.fps), solve.rest,
                                       solve.joint_bones, root_motion=root_motion,
                                       root_bone=solve.root_bone, floor=solve.floor)
                              for r in results]
@@ -88,7 +90,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
         def apply(context, output):
             results, retargeted = output
             target = solve.resolve(context)
-            previous = ops._current_action(target)
+            previous = rig_actions.current_action(target)
             was_fake = previous[0].use_fake_user if previous[0] is not None else None
             switches = rig.rigify_switches(target)
             location = tuple(target.location)
@@ -101,7 +103,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                     collection = bpy.data.collections.new(COLLECTION)
                     context.scene.collection.children.link(collection)
                 for i, motion in enumerate(retargeted, 1):
-                    action = ops._write_new_action(context, solve, motion,
+                    action = rig_actions.write_new_action(context, solve, motion,
                                                    f"{name} (variation {i})", start)
                     actions.append(action)
                     # the copy plays the candidate (its action and slot come along) with the
@@ -114,7 +116,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                     collection.objects.link(ghost)
                     ghosts.append(ghost)
                     _retarget_ghost(ghost, target)
-                    ops._put_back(target, previous, None, {})
+                    rig_actions.put_back(target, previous, None, {})
             except BaseException:
                 for ghost in ghosts:
                     bpy.data.objects.remove(ghost)
@@ -124,7 +126,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                     bpy.data.collections.remove(collection)
                 raise
             finally:   # the target as it was: its action, Rigify switches, place
-                ops._put_back(target, previous, None, switches)
+                rig_actions.put_back(target, previous, None, switches)
                 target.location = location
                 if was_fake is not None:
                     previous[0].use_fake_user = was_fake
@@ -152,12 +154,12 @@ class AMD_OT_keep_variation(bpy.types.Operator):
                         + (f" for {target.name!r}" if target else ""))
             return {"CANCELLED"}
         chosen = ghosts[self.index].animation_data.action
-        previous = ops._current_action(target)
+        previous = rig_actions.current_action(target)
         remove_ghosts(target.name, keep=chosen)
         if rig.rigify_switches(target):
             rig.prepare_rigify(target)
         keyframes.assign_action(target, chosen)
-        ops._keep_previous(previous[0])
+        rig_actions.keep_previous(previous[0])
         chosen.name = chosen.name.replace(f" (variation {self.index})", "")
         self.report({"INFO"}, f"Kept variation {self.index} on {target.name!r} as action "
                     f"{chosen.name!r}")

@@ -93,6 +93,30 @@ def join_borders(window, first, last, quats, locs, border, span: int):
     return quats, locs
 
 
+def join_one_side(quats, locs, near, far, span: int, at_end: bool):
+    """The in-between's inertialized join on one side only: the new block (T, K, 4/3)
+    starts (``at_end``: ends) where the kept keys continued at their own velocity would
+    be, and the difference fades out (smoothstep) over ``span`` frames. ``near`` is the
+    kept key next to the border, ``far`` the one beyond it, each (quats (K, 4), locs)."""
+    (q1, l1), (q2, l2) = near, far
+    quats, locs = quats.copy(), locs.copy()
+    i = -1 if at_end else 0
+    flip = (quats[i] * q1).sum(-1) < 0                                        # (K,)
+    quats[:, flip] *= -1
+    q2 = _same_hemisphere(q2, q1)
+    dq, dl = 2 * q1 - q2 - quats[i], 2 * l1 - l2 - locs[i]
+    span = max(1, min(span, len(quats)))
+    fade = 1.0 - _smoothstep(np.arange(span) / span)                     # 1 -> 0
+    if at_end:
+        quats[-span:] += fade[::-1, None, None] * dq
+        locs[-span:] += fade[::-1, None, None] * dl
+    else:
+        quats[:span] += fade[:, None, None] * dq
+        locs[:span] += fade[:, None, None] * dl
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    return quats, locs
+
+
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
 

@@ -118,8 +118,10 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
         placed = fit_ground_similarity(result.joints[keep], original)(result.joints)
+        # The new frames only are retargeted; their planted feet sit at the same times.
         return result, retarget(at_times(placed, times), solve.rest, solve.joint_bones,
-                                in_rig_space=True, guides=hold)
+                                in_rig_space=True, guides=hold,
+                                planted=ops.planted_for(result, times))
 
     def apply(context, output):
         from ..runtime.retarget.range_edit import join_one_side
@@ -152,7 +154,9 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         core = np.arange(len(frames) - span) if before else np.arange(span, len(frames))
         if not len(core):
             return message
-        checked = replace(retargeted, target=retargeted.target[core])
+        checked = replace(retargeted, target=retargeted.target[core],
+                          legs_solved=None if retargeted.legs_solved is None
+                          else retargeted.legs_solved[core])
         return ops._checked(context, solve, checked, frames[core], message, floor=False,
                             path=True, joints=mapped)
     return ops.Plan(label, work, apply)

@@ -385,7 +385,9 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             joints = resample(result.joints, FPS, solve.fps)
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
-                                    floor=solve.floor)
+                                    floor=solve.floor,
+                                    planted=planted_for(result, model_times(len(joints),
+                                                                            solve.fps)))
 
         def apply(context, output):
             result, retargeted = output
@@ -404,6 +406,23 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         return Plan("Generate", work, apply)
 
 
+def model_times(frames: int, fps: float) -> np.ndarray:
+    """The model frames (fractional) that ``resample(joints, FPS, fps)`` puts on each of
+    ``frames`` scene frames: scene frame i is model time i * FPS / fps."""
+    return np.arange(frames) * FPS / fps
+
+
+def planted_for(result, times):
+    """``retarget(planted=...)`` for a generation: where the foot clean-up ran
+    (``result.foot_cleanup``), its planted foot joints at the model frames ``times`` the
+    joints were resampled at, so the rig's legs reach the planted places with the rig's
+    own leg lengths (``solve_legs``); None (directions only, as before the clean-up
+    existed) where it did not run (the checkbox off, Edit Upper Body, joint edits)."""
+    from ..runtime.retarget.retarget import planted_at
+    report = getattr(result, "foot_cleanup", None)
+    return None if report is None else planted_at(report.planted, times)
+
+
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
              floor=True, path=True):
     """``message``, or a warning naming what did not land right: the written animation is
@@ -411,8 +430,14 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     from ..runtime.retarget.retarget import landing_problems
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     target = retargeted.target[:len(frames)]
+    # Legs solved onto planted feet (retarget(planted=...)) leave the generated directions
+    # on purpose, by as much as the model's leg lengths differ from the rig's on that
+    # frame: their thigh, shin and foot are not checked there (every other bone and frame
+    # is).
+    solved = retargeted.legs_solved
     problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
-                                floor=solve.floor if floor else None, path=path, joints=joints)
+                                floor=solve.floor if floor else None, path=path, joints=joints,
+                                legs_solved=None if solved is None else solved[:len(frames)])
     if problems:
         return {"WARNING"}, f"{message}; but " + "; ".join(problems)
     return message
@@ -531,8 +556,12 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
             result = edit(features, start, end, decided, on_step=job.step)
         placed = fit_ground_similarity(read.canonical, read.joints)(result.joints)
         joints = resample(placed, FPS, solve.fps, len(window))
+        # Only the range is generated (and written): the legs are solved there only.
+        planted = planted_for(result, model_times(len(window), solve.fps))
+        if planted is not None:
+            planted = planted * ((window >= first) & (window <= last))[:, None]
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
-                                guides=guides)
+                                guides=guides, planted=planted)
 
     def apply(context, output):
         result, retargeted = output
@@ -569,7 +598,9 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         core = np.nonzero(inside & (window >= first + span) & (window <= last - span))[0]
         if not len(core):
             return message
-        checked = replace(retargeted, target=retargeted.target[core])
+        checked = replace(retargeted, target=retargeted.target[core],
+                          legs_solved=None if retargeted.legs_solved is None
+                          else retargeted.legs_solved[core])
         return _checked(context, solve, checked, window[core], message, floor=False,
                         path=edits_root(edited), joints=written_joints)
     return Plan(label, work, apply)

@@ -82,10 +82,14 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
             decided = ops._decided(job, request, model)
             pipeline = ops._loader(job, model.checkpoint, model.database, None)()
             results = pipeline.generate_variations(decided, count, on_step=job.step)
-            return results, [retarget(resample(r.joints, FPS, solve.fps), solve.rest,
-                                      solve.joint_bones, root_motion=root_motion,
-                                      root_bone=solve.root_bone, floor=solve.floor)
-                             for r in results]
+            out = []
+            for r in results:
+                joints = resample(r.joints, FPS, solve.fps)
+                out.append(retarget(joints, solve.rest, solve.joint_bones,
+                                    root_motion=root_motion, root_bone=solve.root_bone,
+                                    floor=solve.floor, planted=ops.planted_for(
+                                        r, ops.model_times(len(joints), solve.fps))))
+            return results, out
 
         def apply(context, output):
             results, retargeted = output

@@ -389,6 +389,32 @@ def planted_legs(planted: np.ndarray, blend: int = 4) -> np.ndarray:
     return out
 
 
+def planted_at(planted: np.ndarray, times: np.ndarray, blend: int = 4) -> np.ndarray:
+    """``retarget(planted=...)`` weights (M, 4) for frames at fractional source frames
+    ``times (M,)`` (the frames ``resample`` / the edits interpolate the joints at), from
+    ``planted (T, 4)`` of the source (``FootCleanup.planted``): each frame takes its
+    nearest source frame's flags (a planted joint holds one place, so there is nothing to
+    interpolate), then ``planted_legs`` eases them over ``blend`` source frames, counted
+    at the new rate."""
+    planted = np.asarray(planted, bool)
+    times = np.asarray(times, np.float64)
+    nearest = np.clip(np.rint(times), 0, len(planted) - 1).astype(int)
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+    return planted_legs(planted[nearest], max(int(round(blend / max(step, 1e-9))), 1))
+
+
+def solved_leg_joints(legs_solved: np.ndarray | None, frames: int) -> np.ndarray:
+    """(T, 22) bool: the joints whose bone (joint to its directing child: thigh, shin,
+    foot) ``solve_legs`` turned on each frame (``Retargeted.legs_solved``, left and right).
+    There the bone leaves the generated direction on purpose, to reach the planted joint
+    with the rig's own leg lengths."""
+    out = np.zeros((frames, 22), bool)
+    if legs_solved is not None:
+        for side, leg in enumerate((LEFT_LEG, RIGHT_LEG)):
+            out[:, list(leg)] = np.asarray(legs_solved, bool)[:frames, side, None]
+    return out
+
+
 def _pose(rest: RigRest, world: np.ndarray, targets: dict[int, np.ndarray]):
     """Heads (T, B, 3) and basis locations (T, B, 3) for posed orientations ``world`` and
     head targets of the moved bones; every other head keeps its reference offset from its
@@ -622,7 +648,8 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                      joint_bones: dict[int, int], *, floor: float | None = 0.0,
-                     path: bool = True, joints=None) -> list[str]:
+                     path: bool = True, joints=None,
+                     legs_solved: np.ndarray | None = None) -> list[str]:
     """What did not come out right, in words (empty: all checks pass).
 
     ``landed`` (T, 22, 3): world heads of the mapped joints' bones as Blender evaluated
@@ -631,7 +658,9 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     foot on ``floor`` (None: no floor check); the hips on the generated path (``path``);
     the trunk (pelvis to head) along the generated one; and every bone whose joint has one
     directing child pointing along the generated bone (of ``joints`` only, when given:
-    the ones that were written)."""
+    the ones that were written). ``legs_solved (T, 2)`` (``Retargeted.legs_solved``): on
+    those frames the solved leg's thigh, shin and foot are not checked for direction:
+    ``solve_legs`` turned them off it to put the planted foot on its place."""
     mapped = sorted(joint_bones)
     landed = np.asarray(landed, np.float64)
     if not np.isfinite(landed[:, mapped]).all():
@@ -653,10 +682,12 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                         "(not upright)")
     worst = {}
     checked = set(joint_bones if joints is None else joints)
+    exempt = solved_leg_joints(legs_solved, len(landed))
     for j, kids in directing_children(rest, joint_bones).items():
-        if len(kids) == 1 and j in checked:
+        if len(kids) == 1 and j in checked and not exempt[:, j].all():
             k = kids[0]
-            error = _angles(landed[:, k] - landed[:, j], target[:, k] - target[:, j]).max()
+            error = _angles(landed[:, k] - landed[:, j], target[:, k] - target[:, j])
+            error = error[~exempt[:, j]].max()
             if error > DIRECTION_TOLERANCE:
                 worst[HUMANML3D.names[j]] = error
     if worst:

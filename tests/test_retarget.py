@@ -403,3 +403,49 @@ def test_edits_keep_the_twist_the_animation_has(reference):
     for j in single:
         np.testing.assert_allclose(guided.world[:, j], guides[j], atol=1e-7)
     np.testing.assert_allclose(guided.heads, plain.heads, atol=1e-7)     # same positions
+
+
+def test_solved_legs_are_exempt_from_the_direction_check_on_solved_frames_only(reference):
+    """A leg solved onto a planted foot leaves the generated direction on purpose: the
+    check skips its thigh, shin and foot on those frames, and keeps every other bone and
+    frame (a bent shin on an unsolved frame, or a bent forearm anywhere, still shows)."""
+    from runtime.retarget.retarget import landing_problems, solved_leg_joints
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads())
+    result = retarget(joints, rest, mapping)
+    landed = result.heads[:, [mapping[j] for j in range(22)]]
+    bent = landed.copy()
+    bent[:10, 7] = bent[:10, 4] + (bent[:10, 4] - bent[:10, 1])          # left shin, frames 0-9
+    solved = np.zeros((len(landed), 2), bool)
+    assert any("l_knee" in p for p in landing_problems(bent, result.target, rest, mapping,
+                                                      legs_solved=solved))
+    solved[:10, 0] = True
+    assert landing_problems(bent, result.target, rest, mapping, legs_solved=solved) == []
+    solved[:10] = [False, True]                                # the other leg: still wrong
+    assert any("l_knee" in p for p in landing_problems(bent, result.target, rest, mapping,
+                                                      legs_solved=solved))
+    solved[:9] = [True, False]                                 # frame 9 is not solved
+    assert any("l_knee" in p for p in landing_problems(bent, result.target, rest, mapping,
+                                                      legs_solved=solved))
+    arm = landed.copy()
+    arm[:, 20] = arm[:, 18] + (arm[:, 18] - arm[:, 16])
+    assert any("l_elbow" in p for p in landing_problems(arm, result.target, rest, mapping,
+                                                       legs_solved=np.ones_like(solved)))
+    exempt = solved_leg_joints(np.array([[True, False]]), 1)[0]
+    assert set(np.flatnonzero(exempt)) == {1, 4, 7}
+
+
+def test_planted_at_takes_the_nearest_model_frame():
+    from runtime.retarget.retarget import planted_at, planted_legs
+    planted = np.zeros((40, 4), bool)
+    planted[10:20, 0] = True
+    same = planted_at(planted, np.arange(40.0))
+    np.testing.assert_array_equal(same, planted_legs(planted))
+    times = np.arange(60) * 20 / 30                        # 20 fps model, 30 fps scene
+    weights = planted_at(planted, times)
+    assert weights.shape == (60, 4)
+    full = np.flatnonzero(weights[:, 0] == 1.0)
+    np.testing.assert_array_equal(full, np.flatnonzero((np.rint(times) >= 10) & (np.rint(times) < 20)))
+    eased = np.flatnonzero((weights[:, 0] > 0) & (weights[:, 0] < 1))
+    assert len(eased) == 12                                # 4 model frames = 6 scene frames a side
+    assert not weights[:, 1:].any()

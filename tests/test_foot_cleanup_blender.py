@@ -125,3 +125,62 @@ def test_planted_feet_land_on_the_cleaned_joints_on_rigify(addon, reference, rig
     # this clip) the foot stays short of its place.
     assert error.mean() < 0.003 and (error < 0.01).mean() > 0.97
     assert (steps < 1e-3 * scale).mean() > 0.9
+
+
+# --------------------------------------------------------------------------- via Generate
+def _generate(bpy, addon, target, seconds=6.0, cleanup=True):
+    from test_generate_blender import _settings
+    settings = _settings(bpy, target, seconds=seconds)
+    settings.foot_cleanup = cleanup
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    return addon.jobs.last_output
+
+
+@pytest.mark.parametrize("kind", ["built-in armature", "Rigify rig"])
+def test_generate_puts_planted_feet_on_the_cleaned_joints(addon, rigify, kind):
+    """The whole user path: Generate passes the clean-up's planted feet to the retarget,
+    so the rig's feet are where the cleaned joints are on the frames they are planted,
+    whatever the rig's leg proportions (Rigify's differ from the model's); every other
+    bone keeps following the generated directions (test_generate_blender.py)."""
+    import bpy
+    from test_generate_blender import _check_follows, _check_planted_feet, _rigify
+    if kind == "Rigify rig":
+        target, heads_of = _rigify(bpy, generate=True), {
+            HUMANML3D.names[j]: n for j, n in RIGIFY_DEFORM.items()}
+    else:
+        bpy.ops.amd.create_armature()
+        target, heads_of = bpy.context.scene.amd.target, None
+    _generate(bpy, addon, target)
+    angles, _, heads = _check_follows(bpy, addon, target, 1, heads_of=heads_of)
+    error = _check_planted_feet(bpy, addon, target, heads, kind)
+    stretch = _check_planted_feet.stretch
+    print(f"{kind}: stretch of the legs whose planted foot is over 1 cm off: "
+          f"{np.round(stretch[error >= 0.01], 5)}")
+    assert len(error) > 40 and error.mean() < 0.01
+    # The model's legs are longer than Rigify's on some frames (its bone lengths vary):
+    # there a stretched leg cannot reach its place, as with the reference clip
+    # (test_planted_feet_land_on_the_cleaned_joints_on_rigify). Every reachable planted
+    # foot is on its joint.
+    reachable = stretch < 0.999
+    assert (error[reachable] < 0.01).mean() >= 0.97
+    if kind == "built-in armature":
+        assert (error < 0.01).mean() >= 0.97
+
+
+def test_generate_without_the_clean_up_is_what_it_was(addon):
+    """The checkbox off: no planted feet, no leg solve: the retarget is the
+    directions-only one, bit for bit."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    result, retargeted = _generate(bpy, addon, target, seconds=2.0, cleanup=False)
+    assert result.foot_cleanup is None and retargeted.legs_solved is None
+    solve = addon.operators._solve_inputs(bpy.context, target)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    plain = retarget(resample(result.joints, FPS, fps), solve.rest, solve.joint_bones,
+                     root_motion=bpy.context.scene.amd.root_motion, root_bone=solve.root_bone,
+                     floor=solve.floor)
+    np.testing.assert_array_equal(retargeted.rotations, plain.rotations)
+    np.testing.assert_array_equal(retargeted.locations, plain.locations)
+    np.testing.assert_array_equal(retargeted.heads, plain.heads)

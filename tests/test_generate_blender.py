@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from runtime.retarget.retarget import resample, to_blender
+from runtime.retarget.retarget import resample, solved_leg_joints, to_blender
 from runtime.motion.skeleton import HUMANML3D
 
 SINGLE_CHILD_BONES = [j for j in range(1, 22)
@@ -40,7 +40,14 @@ def _heads(bpy, obj, names, frames):
 
 
 def _check_follows(bpy, addon, obj, start, *, heads_of=None):
-    """Angles (deg) between the rig's and the model's single-child bones, and positions."""
+    """Angles (deg) between the rig's and the model's single-child bones, and positions.
+
+    On frames where a leg was solved onto the clean-up's planted feet
+    (``Retargeted.legs_solved``) that leg's thigh, shin and foot reach the planted joint
+    with the rig's own lengths instead of following the model's (whose lengths vary frame
+    to frame): their angles count as 0 there; ``_check_planted_feet`` checks those frames
+    by where the feet are. Every other bone, and those bones on every other frame, keeps
+    the direction check."""
     result, retargeted = addon.jobs.last_output
     mapping, _, _ = addon.rig.bone_map_of(obj)
     heads_of = heads_of or {}         # rigs whose deforming bones are not the mapped ones
@@ -55,6 +62,13 @@ def _check_follows(bpy, addon, obj, start, *, heads_of=None):
         cos = (a * b).sum(-1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
         angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
     angles = np.array(angles)
+    exempt = solved_leg_joints(retargeted.legs_solved, len(frames))
+    parents = [HUMANML3D.parents[j] for j in SINGLE_CHILD_BONES]
+    solved = exempt[:, parents].T                                          # (bones, F)
+    if solved.any():
+        print(f"{obj.name}: solved leg bones on solved frames up to {angles[solved].max():.1f}° "
+              f"off the model's directions ({solved.any(0).mean():.0%} of frames)")
+    angles = np.where(solved, 0.0, angles)
     scale = retargeted.scale * obj.matrix_world.to_scale()[0]
     placed = generated * scale
     offset = (rig[:, 0] - placed[:, 0]).mean(0)
@@ -66,6 +80,42 @@ def _check_follows(bpy, addon, obj, start, *, heads_of=None):
     if worst:
         print(f"  bones over 1°: {worst}")
     return angles, error, rig
+
+
+def _check_planted_feet(bpy, addon, obj, rig, label):
+    """Distances (model metres) of the rig's foot joints from the cleaned joints on the
+    frames where the clean-up planted them (at the scene rate, by nearest model frame, as
+    Generate passes them), the joints placed as the retarget places them (its scale, then
+    one offset for the clip, fitted on the planted feet: a rig whose hips sit elsewhere on
+    its legs, Rigify's, keeps its feet on the feet's path)."""
+    from runtime.retarget.retarget import planted_at
+    result, retargeted = addon.jobs.last_output
+    assert result.foot_cleanup is not None and retargeted.legs_solved is not None
+    frames = len(rig)
+    times = np.arange(frames) * 20 / _fps(bpy)
+    planted = planted_at(result.foot_cleanup.planted, times)[:, [0, 2, 1, 3]] == 1.0
+    # Where a toe holds its place the solve puts the ankle at the rig's foot length from
+    # it (the rig's foot is longer or shorter than the model's): the toe is what is
+    # planted there, so the ankle of that foot is not measured.
+    planted[:, :2] &= ~planted[:, 2:]
+    feet = [7, 8, 10, 11]                                # l/r ankle, l/r toe
+    scale = retargeted.scale * obj.matrix_world.to_scale()[0]
+    placed = to_blender(resample(result.joints, 20, _fps(bpy)))[:frames] * scale
+    # (the median: a few frames where the rig's stretched leg cannot reach its place
+    # must not shift the offset for all the others)
+    offset = np.median((rig[:, feet] - placed[:, feet])[planted], axis=0)
+    error = np.linalg.norm(rig[:, feet] - placed[:, feet] - offset, axis=-1)[planted] / scale
+    # how straight the leg of each measured foot is (1: fully stretched, out of reach)
+    legs = [(1, 4, 7), (2, 5, 8)] * 2
+    stretch = np.stack([np.linalg.norm(rig[:, a] - rig[:, h], axis=-1)
+                        / (np.linalg.norm(rig[:, k] - rig[:, h], axis=-1)
+                           + np.linalg.norm(rig[:, a] - rig[:, k], axis=-1))
+                        for h, k, a in legs], 1)[planted]
+    _check_planted_feet.stretch = stretch
+    print(f"{label}: planted feet vs cleaned joints via Generate: mean {error.mean() * 100:.2f} "
+          f"cm, max {error.max() * 100:.2f} cm, {(error < 0.01).mean():.1%} under 1 cm "
+          f"({planted.sum()} planted foot-frames)")
+    return error
 
 
 def _predicted(addon, obj, frames_first):
@@ -161,8 +211,11 @@ def test_generate_onto_the_builtin_armature(addon):
     frames = sorted({k.co[0] for fc in fcurves for k in fc.keyframe_points})
     assert frames[0] == 10 and len(frames) == round(2.0 * _fps(bpy))
     assert {fc.group.name for fc in fcurves} == set(HUMANML3D.names)
-    angles, error, _ = _check_follows(bpy, addon, target, 10)
+    angles, error, heads = _check_follows(bpy, addon, target, 10)
     assert angles.max() < 0.5
+    feet = _check_planted_feet(bpy, addon, target, heads, "built-in armature")
+    assert len(feet) and feet.mean() < 0.01 and np.median(feet) < 0.01   # (longer clips:
+    # test_foot_cleanup_blender.py's Generate tests)
     rig = _armature_heads(bpy, target, list(HUMANML3D.names), 10 + np.arange(len(frames)))
     np.testing.assert_allclose(rig, _predicted(addon, target, 10), atol=1e-5)
     # feet on the floor: the lowest foot joint over the clip is at the rest sole height
@@ -233,10 +286,15 @@ def test_generate_onto_a_rigify_generated_rig(addon, rigify):
               "r_collar": "DEF-shoulder.R", "spine1": "DEF-spine.001",
               "spine2": "DEF-spine.002", "spine3": "DEF-spine.003", "neck": "DEF-spine.004",
               "head": "DEF-spine.006"}
-    angles, error, _ = _check_follows(bpy, addon, target, bpy.context.scene.frame_current,
-                                      heads_of=deform)
+    angles, error, heads = _check_follows(bpy, addon, target, bpy.context.scene.frame_current,
+                                          heads_of=deform)
     limbs = [SINGLE_CHILD_BONES.index(j) for j in (4, 5, 7, 8, 10, 11, 18, 19, 20, 21)]
     assert angles[limbs].max() < 2.0
+    # Rigify's legs have other proportions than the model's: the solve puts its feet on
+    # the planted joints (directions alone: 2-3 cm off).
+    feet = _check_planted_feet(bpy, addon, target, heads, "Rigify rig")
+    assert len(feet) and feet.mean() < 0.01 and np.median(feet) < 0.01   # (longer clips:
+    # test_foot_cleanup_blender.py's Generate tests)
     # root motion on the rig's root bone: the root travels on the ground, the torso rides
     frames = 1 + np.arange(len(addon.jobs.last_output[1].rotations))
     hips_path = _heads(bpy, target, ["DEF-spine"], frames)

@@ -96,7 +96,7 @@ def _joint_names(mapping):
     return out
 
 
-def _measure(bpy, addon, obj, frames, target=None):
+def _measure(bpy, addon, obj, frames, target=None, legs_solved=None):
     """Independent figures of what landed: NaN curves, floor error, lean, travel vs facing,
     twist excess and 45° steps, direction errors."""
     mapping, _, _ = addon.rig.bone_map_of(obj)
@@ -119,9 +119,12 @@ def _measure(bpy, addon, obj, frames, target=None):
         steps += int((turn - change > 45).sum())        # turns the direction does not explain
     out["twist_excess"], out["twist_steps"] = float(max(excess)), steps
     if target is not None:
-        out["direction"] = float(max(_angles(heads[:, k] - heads[:, j],
-                                             target[:, k] - target[:, j]).max()
-                                     for j, k in LIMBS))
+        # A leg solved onto a planted foot (Retargeted.legs_solved) leaves the generated
+        # direction on purpose on those frames: its thigh and shin are not measured there.
+        from runtime.retarget.retarget import solved_leg_joints
+        exempt = solved_leg_joints(legs_solved, len(heads))
+        out["direction"] = float(max(np.where(exempt[:, j], 0.0, _angles(
+            heads[:, k] - heads[:, j], target[:, k] - target[:, j])).max() for j, k in LIMBS))
     return out
 
 
@@ -235,7 +238,7 @@ def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sou
     assert "Warning" not in out and "Generated" in out, out
     _, retargeted = addon.jobs.last_output
     frames = 1 + np.arange(len(retargeted.rotations))
-    m = _measure(bpy, addon, obj, frames, retargeted.target)
+    m = _measure(bpy, addon, obj, frames, retargeted.target, retargeted.legs_solved)
     print(f"{family} generated: {m}")
     _assert_landed(m, travels=False)
     scene = bpy.context.scene

@@ -109,20 +109,22 @@ def _measure(bpy, addon, obj, frames, target=None, legs_solved=None):
     facing = np.cross(across, [0, 0, 1.0]).mean(0)[:2]
     out["travel"] = float(np.linalg.norm(travel))
     out["travel_vs_facing"] = float(_angles(np.append(travel, 0), np.append(facing, 0)))
+    # A leg solved onto a planted foot (Retargeted.legs_solved, eased frames included) leaves
+    # the generated pose on purpose on those frames: its thigh, shin and foot are measured
+    # neither for twist (frame pairs touching a solved frame) nor for direction there.
+    from runtime.retarget.retarget import solved_leg_joints
+    exempt = solved_leg_joints(legs_solved, len(heads))                     # (T, 22)
     excess, steps = [], 0
     for j, k in LIMBS:
         rel = np.einsum("tij,tkj->tik", mats[1:, j], mats[:-1, j])
         turn = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
         d = heads[:, k] - heads[:, j]
         change = _angles(d[1:], d[:-1])
-        excess.append((turn - change).max())
-        steps += int((turn - change > 45).sum())        # turns the direction does not explain
+        unexplained = np.where(exempt[1:, j] | exempt[:-1, j], 0.0, turn - change)
+        excess.append(unexplained.max())
+        steps += int((unexplained > 45).sum())           # turns the direction does not explain
     out["twist_excess"], out["twist_steps"] = float(max(excess)), steps
     if target is not None:
-        # A leg solved onto a planted foot (Retargeted.legs_solved) leaves the generated
-        # direction on purpose on those frames: its thigh and shin are not measured there.
-        from runtime.retarget.retarget import solved_leg_joints
-        exempt = solved_leg_joints(legs_solved, len(heads))
         out["direction"] = float(max(np.where(exempt[:, j], 0.0, _angles(
             heads[:, k] - heads[:, j], target[:, k] - target[:, j])).max() for j, k in LIMBS))
     return out

@@ -388,8 +388,10 @@ def _evaluate(args) -> int:
         raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
                                 "`python -m runtime evaluator train`)")
     pipeline = _pipeline(args)
+    # --steps given: that many DDIM steps; not given: the mode's own (quick 10, full 50)
+    steps = {} if args.steps is None else {"steps": args.steps}
     config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
-        seed=args.seed, lam=args.lam, guidance=args.guidance)
+        seed=args.seed, lam=args.lam, guidance=args.guidance, **steps)
     document = evaluate(pipeline, load_evaluator(evaluator_dir), args.dataset, args.out, config,
                         checkpoint=str(args.checkpoint), evaluator_path=str(evaluator_dir),
                         progress=True)
@@ -599,7 +601,7 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--dataset", default=str(DEFAULT_DATASET))
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
     _sampling_arguments(ev)
-    ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"))
+    ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"), steps=None)
 
     evaluator = commands.add_parser("evaluator", help="Guo et al.'s text-motion evaluator")
     evaluator_commands = evaluator.add_subparsers(dest="evaluator_command", required=True)

@@ -210,3 +210,23 @@ def test_export_model_ships_half_precision_weights_with_the_learning_curve(check
     assert load_checkpoint(out).model.config == load_checkpoint(checkpoint).model.config
     assert main(["export-model", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("extra,steps", [([], 10), (["--steps", "50"], 50),
+                                         (["--full"], 50), (["--full", "--steps", "20"], 20)])
+def test_evaluate_takes_the_steps_it_is_given(checkpoint, tmp_path, monkeypatch, extra, steps):
+    """``evaluate --steps N`` samples with N DDIM steps; without it the mode's own count
+    (quick 10, full 50). The evaluation itself is replaced by a recorder: only the
+    configuration the command builds is under test here (the report has its own tests)."""
+    import runtime.evaluation.report as report
+    seen = {}
+
+    def record(pipeline, evaluator, dataset, out, config, **kwargs):
+        seen["config"] = config
+        (tmp_path / "report.md").write_text("report")
+        return {"wall_seconds": 0.0}
+    monkeypatch.setattr(report, "evaluate", record)
+    assert main(["evaluate", "--checkpoint", str(checkpoint), "--no-references",
+                 "--out", str(tmp_path), *extra]) == 0
+    assert seen["config"].steps == steps
+    assert seen["config"].mode == ("full" if "--full" in extra else "quick")

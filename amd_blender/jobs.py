@@ -18,9 +18,6 @@ from typing import Any, Callable
 _pipelines: dict[tuple, Any] = {}
 _pipelines_lock = threading.Lock()
 _current: "Job | None" = None
-# What the last finished generation produced (the runtime's result and its retarget), for
-# the panel's report and for tests that compare the rig with the generated joints.
-last_output: Any = None
 # What the panel says about the last job: ``(level, line)`` pairs, level "INFO", "WARNING" or
 # "ERROR" (the LLM fell back, nothing in the database is close, why it failed). Held here,
 # not in the scene, so a failed job changes no Blender data and nothing lands in a .blend.

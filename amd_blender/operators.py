@@ -341,7 +341,6 @@ class _GenerationOperator:
             outcome = self._plan.apply(context, job.result)
             level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
             self.report(level, message)
-            jobs.last_output = job.result
         except UserError as error:
             jobs.last_notices[:] = job.notices
             self._say("ERROR", str(error))

@@ -73,8 +73,26 @@ def addon(installed_extension, blender):
     import importlib
 
     import addon_utils
+
+    import support
     addon_utils.enable(installed_extension, default_set=True)
+    package = importlib.import_module(installed_extension + ".amd_blender")
+    operator = package.operators._GenerationOperator
+    finish = operator._finish
+
+    def recording_finish(self, context, job):
+        # What a finished job produced (the runtime's result and its retarget), for tests
+        # that compare the rig with the generated joints (support.last_result); the add-on
+        # itself keeps no such copy.
+        outcome = finish(self, context, job)
+        if outcome == {"FINISHED"}:
+            support.finished_results.append(job.result)
+        return outcome
+    operator._finish = recording_finish
+    support.finished_results.clear()
     try:
-        yield importlib.import_module(installed_extension + ".amd_blender")
+        yield package
     finally:
+        operator._finish = finish
+        support.finished_results.clear()
         addon_utils.disable(installed_extension, default_set=True)

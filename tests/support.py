@@ -119,3 +119,13 @@ def untrained_network(config, seed: int = 0):
             if not parameter.any():
                 parameter.normal_(0.0, 0.05)
     return model.eval()
+
+
+# Results of the add-on's finished jobs, newest last (recorded by conftest's ``addon``).
+finished_results: list = []
+
+
+def last_result():
+    """What the last finished Generate, edit, Extend or Variations job produced."""
+    assert finished_results, "no add-on job has finished in this test"
+    return finished_results[-1]

@@ -8,6 +8,7 @@ from runtime.model.joint_groups import joints_of
 from runtime.motion.skeleton import HUMANML3D
 from test_generate_blender import _animated_character, _curves, _rigify, _settings, rigify  # noqa: F401
 from test_gui import _draw
+from support import last_result
 
 
 def _bone(key):
@@ -184,11 +185,11 @@ def test_no_prompt_is_an_explicit_choice(addon):
     assert target.animation_data is None or target.animation_data.action is None
     settings.no_prompt = True
     assert bpy.ops.amd.generate() == {"FINISHED"}
-    result, _ = addon.jobs.last_output
+    result, _ = last_result()
     assert result.scripts == [] and result.branch_rate == 0.0
     settings.prompt = "a person jumps"        # ignored while No Prompt is on
     assert bpy.ops.amd.generate() == {"FINISHED"}
-    again, _ = addon.jobs.last_output
+    again, _ = last_result()
     np.testing.assert_array_equal(again.features, result.features)
 
 

@@ -14,6 +14,7 @@ from runtime.motion.foot_cleanup import clean_motion
 from runtime.retarget.retarget import planted_legs, resample, retarget, to_blender
 from runtime.motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D
 from test_generate_blender import rigify  # noqa: F401  (the fixture)
+from support import last_result
 
 FEET = FOOT_JOINTS
 FRAMES = slice(60, 140)        # a walk with several contacts per foot
@@ -134,7 +135,7 @@ def _generate(bpy, addon, target, seconds=6.0, cleanup=True):
     settings.foot_cleanup = cleanup
     bpy.context.scene.frame_set(1)
     assert bpy.ops.amd.generate() == {"FINISHED"}
-    return addon.jobs.last_output
+    return last_result()
 
 
 @pytest.mark.parametrize("kind", ["built-in armature", "Rigify rig"])

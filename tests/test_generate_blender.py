@@ -15,6 +15,7 @@ import pytest
 
 from runtime.retarget.retarget import resample, solved_leg_joints, to_blender
 from runtime.motion.skeleton import HUMANML3D
+from support import last_result
 
 SINGLE_CHILD_BONES = [j for j in range(1, 22)
                       if j not in (1, 2, 3, 13, 14, 12)]  # bones leaving the pelvis or spine3
@@ -48,7 +49,7 @@ def _check_follows(bpy, addon, obj, start, *, heads_of=None):
     to frame): their angles count as 0 there; ``_check_planted_feet`` checks those frames
     by where the feet are. Every other bone, and those bones on every other frame, keeps
     the direction check."""
-    result, retargeted = addon.jobs.last_output
+    result, retargeted = last_result()
     mapping, _, _ = addon.rig.bone_map_of(obj)
     heads_of = heads_of or {}         # rigs whose deforming bones are not the mapped ones
     names = [heads_of.get(j) or mapping[j] for j in HUMANML3D.names]
@@ -89,7 +90,7 @@ def _check_planted_feet(bpy, addon, obj, rig, label):
     one offset for the clip, fitted on the planted feet: a rig whose hips sit elsewhere on
     its legs, Rigify's, keeps its feet on the feet's path)."""
     from runtime.retarget.retarget import planted_at
-    result, retargeted = addon.jobs.last_output
+    result, retargeted = last_result()
     assert result.foot_cleanup is not None and retargeted.legs_solved is not None
     frames = len(rig)
     times = np.arange(frames) * 20 / _fps(bpy)
@@ -120,7 +121,7 @@ def _check_planted_feet(bpy, addon, obj, rig, label):
 
 def _predicted(addon, obj, frames_first):
     """The retargeter's own armature-space heads for the mapped bones."""
-    _, retargeted = addon.jobs.last_output
+    _, retargeted = last_result()
     rest = addon.rig.rig_rest(obj)
     mapping, _, _ = addon.rig.bone_map_of(obj)
     return retargeted.heads[:, [rest.index(mapping[j]) for j in HUMANML3D.names]]
@@ -296,7 +297,7 @@ def test_generate_onto_a_rigify_generated_rig(addon, rigify):
     assert len(feet) and feet.mean() < 0.01 and np.median(feet) < 0.01   # (longer clips:
     # test_foot_cleanup_blender.py's Generate tests)
     # root motion on the rig's root bone: the root travels on the ground, the torso rides
-    frames = 1 + np.arange(len(addon.jobs.last_output[1].rotations))
+    frames = 1 + np.arange(len(last_result()[1].rotations))
     hips_path = _heads(bpy, target, ["DEF-spine"], frames)
     bpy.context.scene.amd.root_motion = "ROOT"
     bpy.context.scene.frame_set(1)
@@ -549,7 +550,7 @@ def test_decompose_shows_editable_scripts_and_references(addon):
     assert all(r.motion and r.similarity > 0.3 for r in settings.references)
     settings.scripts[1].text = "jump on both feet"              # the animator's edit
     assert bpy.ops.amd.generate() == {"FINISHED"}
-    result, _ = addon.jobs.last_output
+    result, _ = last_result()
     assert result.scripts == [scripts[0], "jump on both feet"]
     assert [s.text for s in settings.scripts] == result.scripts   # kept as edited
     assert {r.script for r in settings.references} <= set(result.scripts)
@@ -578,7 +579,7 @@ def test_inbetween_under_an_animated_root_does_not_double_the_travel(addon):
     scene = bpy.context.scene
     scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
-    _, retargeted = addon.jobs.last_output            # armature-space targets of the window
+    _, retargeted = last_result()            # armature-space targets of the window
     rest = addon.rig.rig_rest(target)
     window_start = max(1, 40 - round(2.0 * _fps(bpy)))    # 2 s of context, from frame 1 on
     for frame in (50, 60, 70):

@@ -6,6 +6,7 @@ import pytest
 
 from test_generate_blender import _rigify, _settings, rigify  # noqa: F401
 from test_gui import _draw
+from support import last_result
 
 KINDS = ("objects", "actions", "armatures", "collections", "meshes", "materials")
 
@@ -35,7 +36,7 @@ def test_keep_one_and_nothing_else_is_left(addon):
     assert len(set(actions)) == 3
     xs = [tuple(g.delta_location) for g in ghosts]
     assert len(set(xs)) == 3                                        # side by side
-    results, _ = addon.jobs.last_output
+    results, _ = last_result()
     assert len({r.features.tobytes() for r in results}) == 3        # three different motions
     logged = _draw(bpy, "AMD_PT_variations")["operators"]
     assert logged.count("amd.keep_variation") == 3 and "amd.discard_variations" in logged

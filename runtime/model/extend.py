@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..motion.skeleton import FPS
+
 MIN_CONTEXT = 2   # feature frames of the motion the model must see to continue it
 
 
@@ -34,7 +36,7 @@ def extension_window(features: np.ndarray, new_frames: int, window: int,
     room = window - new_frames
     if room < MIN_CONTEXT:
         raise ValueError(f"at most {window - MIN_CONTEXT} new frames "
-                         f"({(window - MIN_CONTEXT) / 20:g} s) fit in one model window beside "
+                         f"({(window - MIN_CONTEXT) / FPS:g} s) fit in one model window beside "
                          "the motion they continue")
     if len(features) < MIN_CONTEXT:
         raise ValueError(f"the motion has {len(features)} frames; at least {MIN_CONTEXT} "

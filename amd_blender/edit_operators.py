@@ -51,21 +51,6 @@ class AMD_OT_edit_joints(ops._GenerationOperator, bpy.types.Operator):
 
 
 # --------------------------------------------------------------------------- extend
-def _rigify_in_fk(solve, target) -> None:
-    if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
-        raise ops.UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: "
-                            "the edit reads and writes the FK controls")
-
-
-def at_times(values: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Linear interpolation of (K, ...) at fractional indices ``times`` (M,), clamped."""
-    times = np.clip(np.asarray(times, np.float64), 0, len(values) - 1)
-    low = np.floor(times).astype(int)
-    high = np.minimum(low + 1, len(values) - 1)
-    w = (times - low).reshape((-1,) + (1,) * (values.ndim - 1))
-    return values[low] * (1 - w) + values[high] * w
-
-
 def _extend_plan(context, before: bool) -> ops.Plan:
     from ..runtime.model.extend import MIN_CONTEXT
     label = "Prepend" if before else "Extend"
@@ -73,7 +58,7 @@ def _extend_plan(context, before: bool) -> ops.Plan:
     settings = context.scene.amd
     target = ops._target(context)
     solve = ops._solve_inputs(context, target, for_edit=True)
-    _rigify_in_fk(solve, target)
+    ops.require_rigify_fk(solve, target)
     model = ops._model_paths(context)
     action = target.animation_data.action if target.animation_data else None
     if action is None:
@@ -112,14 +97,14 @@ def _extend_plan(context, before: bool) -> ops.Plan:
             for b, g in guides.items()}
 
     def work(job):
-        from ..runtime.retarget.retarget import fit_ground_similarity, retarget
+        from ..runtime.retarget.retarget import fit_ground_similarity, interpolate_at, retarget
         decided = ops._decided(job, request, model)
         pipeline = ops._loader(job, model.checkpoint, model.database, None)()
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
         placed = fit_ground_similarity(result.joints[keep], original)(result.joints)
         # The new frames only are retargeted; their planted feet sit at the same times.
-        return result, retarget(at_times(placed, times), solve.rest, solve.joint_bones,
+        return result, retarget(interpolate_at(placed, times), solve.rest, solve.joint_bones,
                                 in_rig_space=True, guides=hold,
                                 planted=ops.planted_for(result, times))
 

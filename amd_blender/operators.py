@@ -407,8 +407,16 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
 
 def model_times(frames: int, fps: float) -> np.ndarray:
     """The model frames (fractional) that ``resample(joints, FPS, fps)`` puts on each of
-    ``frames`` scene frames: scene frame i is model time i * FPS / fps."""
-    return np.arange(frames) * FPS / fps
+    ``frames`` scene frames."""
+    from ..runtime.retarget.retarget import resample_times
+    return resample_times(frames, FPS, fps)
+
+
+def require_rigify_fk(solve: _Solve, target) -> None:
+    """Edits read and write a Rigify rig's FK controls: refuse while any limb is in IK."""
+    if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
+        raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
+                        "edit reads and writes the FK controls")
 
 
 def planted_for(result, times):
@@ -522,9 +530,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     custom = joints is not None
     target = _target(context)
     solve = _solve_inputs(context, target, for_edit=True)
-    if solve.kind == "Rigify rig" and any(v != 1.0 for v in rig.rigify_switches(target).values()):
-        raise UserError("Switch the Rigify rig's arms and legs to FK (IK_FK = 1) first: the "
-                        "edit reads and writes the FK controls")
+    require_rigify_fk(solve, target)
     model = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
     read, guides = _read_window(context, solve, first, last, low, high, model_window(model))

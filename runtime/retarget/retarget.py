@@ -703,13 +703,23 @@ def resample(values: np.ndarray, source_fps: float, target_fps: float,
     Positions interpolate linearly without artefacts, so motion is resampled as joints,
     before any rotation is fitted. ``frames`` defaults to covering the same duration."""
     values = np.asarray(values, np.float64)
-    count = len(values)
     if frames is None:
-        frames = max(int(round((count - 1) * target_fps / source_fps)) + 1, 1)
-    times = np.arange(frames) * source_fps / target_fps                       # in source frames
-    times = np.clip(times, 0, count - 1)
+        frames = max(int(round((len(values) - 1) * target_fps / source_fps)) + 1, 1)
+    return interpolate_at(values, resample_times(frames, source_fps, target_fps))
+
+
+def resample_times(frames: int, source_fps: float, target_fps: float) -> np.ndarray:
+    """(frames,) fractional source frames that ``resample`` reads for each target frame:
+    target frame i is source time i * source_fps / target_fps (not clamped)."""
+    return np.arange(frames) * source_fps / target_fps
+
+
+def interpolate_at(values: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (T, ...) at fractional frames ``times`` (M,), clamped to the
+    first and last frame."""
+    times = np.clip(np.asarray(times, np.float64), 0, len(values) - 1)
     low = np.floor(times).astype(int)
-    high = np.minimum(low + 1, count - 1)
+    high = np.minimum(low + 1, len(values) - 1)
     w = (times - low).reshape((-1,) + (1,) * (values.ndim - 1))
     return values[low] * (1 - w) + values[high] * w
 

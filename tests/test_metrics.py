@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from runtime.evaluation import metrics
+
 from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration,
                                          activation_statistics, confidence_interval, diversity,
                                          euclidean_distance_matrix, fid, floating,
@@ -352,3 +354,44 @@ def test_joints_are_validated():
         acceleration(_standing(2))
     with pytest.raises(ValueError, match="2 frames"):
         travel_speed(_standing(1))
+
+
+# --- the wave's sideways swing ------------------------------------------------------------
+
+def _standing_with_wrist(wrist_sideways, heading_deg=0.0):
+    """A still body facing +z (HumanML3D: left hip at +x) turned by ``heading_deg`` about
+    the up axis, its right wrist ``wrist_sideways`` (T,) m to its right at head height."""
+    t = len(wrist_sideways)
+    joints = np.zeros((t, 22, 3))
+    joints[:, HUMANML3D.index("pelvis")] = [0.0, 0.9, 0.0]
+    joints[:, HUMANML3D.index("l_hip")] = [0.1, 0.85, 0.0]
+    joints[:, HUMANML3D.index("r_hip")] = [-0.1, 0.85, 0.0]
+    joints[:, HUMANML3D.index("r_wrist"), 0] = -np.asarray(wrist_sideways)
+    joints[:, HUMANML3D.index("r_wrist"), 1] = 1.7
+    a = np.radians(heading_deg)
+    turn = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    return joints @ turn.T + np.array([3.0, 0.0, -2.0])
+
+
+def test_sideways_offset_follows_the_bodys_heading():
+    offsets = np.linspace(0.1, 0.4, 30)
+    for heading in (0.0, 90.0, 210.0):
+        np.testing.assert_allclose(metrics.sideways_offset(_standing_with_wrist(offsets,
+                                                                                heading)),
+                                   offsets, atol=1e-12)
+    with pytest.raises(ValueError, match="hips coincide"):
+        metrics.sideways_offset(np.zeros((30, 22, 3)))
+
+
+def test_sway_sees_a_swing_not_a_held_or_slowly_moving_hand():
+    fps = 20
+    time = np.arange(120) / fps
+    swing = 0.3 + 0.15 * np.sin(2 * np.pi * 2.0 * time)          # a 2-Hz wave, 15 cm
+    assert metrics.sway(swing, fps=fps) == pytest.approx(0.15 / np.sqrt(2), rel=0.1)
+    assert metrics.sway(np.full(120, 0.3), fps=fps) == 0.0          # held to one side
+    slow = 0.3 * time / time[-1]                                  # raised slowly sideways
+    assert metrics.sway(slow, fps=fps) < 0.002
+    assert metrics.sway(metrics.sideways_offset(_standing_with_wrist(swing, 45.0)),
+                        fps=fps) == pytest.approx(metrics.sway(swing, fps=fps))
+    with pytest.raises(ValueError, match="at least 21 frames"):
+        metrics.sway(swing[:10], fps=fps)

@@ -294,6 +294,36 @@ def travel_speed(joints, *, fps: float = FPS, net: bool = False) -> float:
     return float(np.linalg.norm(np.diff(pelvis, axis=0), axis=-1).mean() * fps)
 
 
+def sideways_offset(joints, joint: str = "r_wrist") -> np.ndarray:
+    """A joint's sideways position (m) from the pelvis along the body's own left-to-right
+    axis (left hip to right hip, in the floor plane), per frame: (T,).
+
+    A wave swings the hand from side to side, which a height-over-time plot cannot show
+    (a real wave holds the wrist at one height); this follows the body's heading, so
+    walking or turning while waving does not read as a swing."""
+    joints = _joint_positions(joints)
+    across = joints[:, HUMANML3D.index("r_hip")] - joints[:, HUMANML3D.index("l_hip")]  # (T, 3)
+    across[:, _UP_AXIS] = 0.0
+    length = np.linalg.norm(across, axis=-1, keepdims=True)                  # (T, 1)
+    if (length < 1e-6).any():
+        raise ValueError("the hips coincide in the floor plane: no left-right axis")
+    offset = joints[:, HUMANML3D.index(joint)] - joints[:, PELVIS]          # (T, 3)
+    return (offset * across / length).sum(-1)                               # (T,)
+
+
+def sway(offsets, *, fps: float = FPS, window_s: float = 1.0) -> float:
+    """How much a sideways position swings back and forth, m: the standard deviation of
+    ``offsets`` (T,) around its own moving average over ``window_s`` (edge-padded), so a
+    hand held still to one side scores 0 and a swing of amplitude A about A / √2."""
+    offsets = np.asarray(offsets, np.float64)
+    width = max(1, int(round(window_s * fps)) | 1)                          # odd, centred
+    if offsets.ndim != 1 or len(offsets) < width:
+        raise ValueError(f"sway needs at least {width} frames of one offset each")
+    padded = np.pad(offsets, width // 2, mode="edge")
+    trend = np.convolve(padded, np.ones(width) / width, mode="valid")       # (T,)
+    return float(np.std(offsets - trend))
+
+
 def jerk(joints, *, fps: float = FPS) -> float:
     """Mean magnitude of the third time derivative of joint positions, m/s^3, by third forward
     differences (``Δ³x · fps³``, exact for cubic trajectories), over frames and joints."""

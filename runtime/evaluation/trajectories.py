@@ -4,8 +4,10 @@ FID and R-Precision did not show the shipped model's flicker, and contact sheets
 spacing cannot; one joint's height over time does (issue 10). Each prompt gets one row of
 the plot: the right wrist (does "waves" raise it above the head and oscillate?), the left
 foot (steps, skating) and the pelvis (bows, jumps), for the real take whose caption is
-nearest the prompt and for each model's generation. The pelvis' horizontal speed says
-whether "runs" travels faster than "walks".
+nearest the prompt and for each model's generation; a last column follows the right
+wrist's sideways position in the body's frame, because a real wave holds the wrist at one
+height and swings it from side to side (``metrics.sway`` sums the swing up). The pelvis'
+horizontal speed says whether "runs" travels faster than "walks".
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ TRAJECTORY_PROMPTS = ("a person walks forward, waves with the right hand and the
                       "a person walks forward",
                       "a person runs forward")
 TRACKED_JOINTS = ("r_wrist", "l_foot", "pelvis")
+SWAYING_JOINT = "r_wrist"  # the sideways column: a wave's swing
 _UP_AXIS = 1  # Y-up, as everywhere in the HumanML3D representation
 
 
@@ -97,22 +100,26 @@ def travel_speeds(rows: list[TrajectoryRow], fps: float = FPS) -> list[dict]:
             out.append({"prompt": row.prompt, "motion": label,
                         "path_speed": metrics.travel_speed(joints, fps=fps),
                         "net_speed": metrics.travel_speed(joints, fps=fps, net=True),
-                        "acceleration": metrics.acceleration(joints)})
+                        "acceleration": metrics.acceleration(joints),
+                        "wrist_sway": metrics.sway(metrics.sideways_offset(joints, SWAYING_JOINT),
+                                                   fps=fps)})
     return out
 
 
 def speed_table(rows: list[TrajectoryRow], fps: float = FPS) -> str:
-    lines = ["| prompt | motion | pelvis speed m/s (path) | (net) | accel cm/frame² |",
-             "|---|---|---|---|---|"]
+    lines = ["| prompt | motion | pelvis speed m/s (path) | (net) | accel cm/frame² "
+             "| r_wrist sway cm |", "|---|---|---|---|---|---|"]
     for r in travel_speeds(rows, fps):
         lines.append(f"| {r['prompt']} | {r['motion']} | {r['path_speed']:.2f} | "
-                     f"{r['net_speed']:.2f} | {r['acceleration']:.2f} |")
+                     f"{r['net_speed']:.2f} | {r['acceleration']:.2f} | "
+                     f"{100 * r['wrist_sway']:.1f} |")
     return "\n".join(lines)
 
 
 def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = FPS) -> Path:
     """One row per prompt, one column per tracked joint: height over time of the real take
-    (black) and of each generation; the legend gives each motion's pelvis speed."""
+    (black) and of each generation, then the right wrist's sideways position; the legend
+    gives each motion's pelvis speed."""
     if not rows:
         raise ValueError("no trajectories to plot")
     import matplotlib
@@ -121,8 +128,9 @@ def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    figure, axes = plt.subplots(len(rows), len(TRACKED_JOINTS), squeeze=False,
-                                figsize=(4.2 * len(TRACKED_JOINTS), 2.4 * len(rows)))
+    columns = len(TRACKED_JOINTS) + 1
+    figure, axes = plt.subplots(len(rows), columns, squeeze=False,
+                                figsize=(4.2 * columns, 2.4 * len(rows)))
     for r, row in enumerate(rows):
         motions = [("real: " + row.real.caption, row.real_joints, "black")]
         motions += [(label, joints, colours[i % len(colours)])
@@ -134,14 +142,20 @@ def plot_trajectories(rows: list[TrajectoryRow], path: str | Path, fps: float = 
             for c in range(len(TRACKED_JOINTS)):
                 axes[r, c].plot(time, heights[:, c], color=colour, linewidth=1.0,
                                 label=f"{label[:48]} ({speed:.2f} m/s)" if c == 0 else None)
+            sideways = metrics.sideways_offset(joints, SWAYING_JOINT)         # (T,)
+            axes[r, -1].plot(time, sideways, color=colour, linewidth=1.0,
+                             label=f"sway {100 * metrics.sway(sideways, fps=fps):.1f} cm")
         # The prompt, wrapped, heads the row; each column names its joint.
         axes[r, 0].set_title(textwrap.fill(row.prompt, 58), fontsize=8, loc="left")
-        for c, name in enumerate(TRACKED_JOINTS):
+        labels = [f"{name} height, m" for name in TRACKED_JOINTS]
+        labels.append(f"{SWAYING_JOINT} sideways of pelvis, m")
+        for c, text in enumerate(labels):
             axes[r, c].set_xlabel("s", fontsize=7)
-            axes[r, c].set_ylabel(f"{name} height, m", fontsize=7)
+            axes[r, c].set_ylabel(text, fontsize=7)
             axes[r, c].tick_params(labelsize=7)
             axes[r, c].ticklabel_format(axis="y", useOffset=False)
         axes[r, 0].legend(fontsize=6, loc="upper right")
+        axes[r, -1].legend(fontsize=6, loc="upper right")
     figure.tight_layout()
     figure.savefig(path, dpi=90)
     plt.close(figure)

@@ -23,7 +23,7 @@ from .model.editing import inbetween_mask, keep_known, match_root_path, upper_bo
 from .motion.features import FeatureLayout, recover_joints
 from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
-from .model.guidance import Conditioning
+from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
@@ -98,24 +98,6 @@ class GenerationResult:
 
 
 StepCallback = Callable[[int, int, np.ndarray], bool]
-
-
-def _pad(tensors: list[torch.Tensor], length: int) -> torch.Tensor:
-    """Stack (1, L_i, ...) tensors into (B, length, ...), zero-padded."""
-    out = tensors[0].new_zeros((len(tensors), length) + tuple(tensors[0].shape[2:]))
-    for i, t in enumerate(tensors):
-        out[i, :t.shape[1]] = t[0]
-    return out
-
-
-def _stack(conds: list[Conditioning], frames: int) -> Conditioning:
-    scripts = max(c.script_emb.shape[1] for c in conds)
-    return Conditioning(torch.cat([c.text_emb for c in conds]),
-                        _pad([c.mask for c in conds], frames),
-                        _pad([c.script_emb for c in conds], scripts),
-                        _pad([c.script_mask for c in conds], scripts),
-                        _pad([c.reference for c in conds], frames),
-                        _pad([c.reference_mask for c in conds], frames))
 
 
 class AMDPipeline:
@@ -245,7 +227,7 @@ class AMDPipeline:
         scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
         parts = [self._conditioning(r.prompt, s, n, r.references, self._timing_frames(r, n))
                  for r, s, n in zip(requests, scripts, frames)]
-        cond = _stack([c for c, _ in parts], max(frames))
+        cond = stack_conditioning([c for c, _ in parts], max(frames))
         sampling = requests[0].sampling
         trace = SampleTrace()
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling,

@@ -8,7 +8,8 @@ import torch
 
 from ..data.dataset import MotionDataset
 from ..model.denoising_check import CHECK_TIMESTEPS, CleanBatch, x0_errors
-from ..pipeline import GenerationRequest, _stack
+from ..model.guidance import stack_conditioning
+from ..pipeline import GenerationRequest
 
 
 def held_out_batch(pipeline, dataset_root, split: str = "test", count: int = 32,
@@ -34,7 +35,7 @@ def held_out_batch(pipeline, dataset_root, split: str = "test", count: int = 32,
         scripts = list(s.text.scripts or pipeline.scripts_for(GenerationRequest(s.text.caption)))
         cond, _ = pipeline._conditioning(s.text.caption, scripts, s.length, use_references)
         conds.append(cond)
-    cond = _stack(conds, frames)
+    cond = stack_conditioning(conds, frames)
     motion = torch.zeros(len(samples), frames, pipeline.layout.dim)          # (B, N, F)
     for row, s in zip(motion, samples):
         normalised = pipeline.checkpoint.normalizer.normalize(s.features)

@@ -27,6 +27,31 @@ class Conditioning:
     def select(self, index: torch.Tensor) -> "Conditioning":
         return Conditioning(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
+    def repeat(self, count: int) -> "Conditioning":
+        """The batch ``count`` times over, (count * B, ...), in order (variations)."""
+        return Conditioning(*(getattr(self, f).repeat(count, *([1] * (getattr(self, f).dim() - 1)))
+                              for f in self.__dataclass_fields__))
+
+
+def _pad(tensors: list[torch.Tensor], length: int) -> torch.Tensor:
+    """Stack (1, L_i, ...) tensors into (B, length, ...), zero-padded."""
+    out = tensors[0].new_zeros((len(tensors), length) + tuple(tensors[0].shape[2:]))
+    for i, t in enumerate(tensors):
+        out[i, :t.shape[1]] = t[0]
+    return out
+
+
+def stack_conditioning(conds: list[Conditioning], frames: int) -> Conditioning:
+    """One-row conditionings as one batch: frames padded to ``frames`` and scripts to the
+    most any row has, both masked."""
+    scripts = max(c.script_emb.shape[1] for c in conds)
+    return Conditioning(torch.cat([c.text_emb for c in conds]),
+                        _pad([c.mask for c in conds], frames),
+                        _pad([c.script_emb for c in conds], scripts),
+                        _pad([c.script_mask for c in conds], scripts),
+                        _pad([c.reference for c in conds], frames),
+                        _pad([c.reference_mask for c in conds], frames))
+
 
 def _twice(x: torch.Tensor) -> torch.Tensor:
     return torch.cat([x, x], dim=0)

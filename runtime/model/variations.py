@@ -10,17 +10,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .guidance import Conditioning
 from .sampling import SampleTrace, sample
 from .unconditional import unconditional_sampling
 
 MAX_VARIATIONS = 8
-
-
-def repeat_conditioning(cond: Conditioning, count: int) -> Conditioning:
-    """A (1, ...) conditioning as a batch of ``count`` identical rows (count, ...)."""
-    return Conditioning(*(getattr(cond, f).repeat(count, *([1] * (getattr(cond, f).dim() - 1)))
-                          for f in cond.__dataclass_fields__))
 
 
 def check_variations(request, count: int, window: int) -> int:
@@ -53,7 +46,7 @@ def generate_variations(pipeline, request, count: int, on_step=None) -> list:
                                                     norm.denormalize(x0[0].numpy()))
 
     x0 = sample(pipeline.model, pipeline.checkpoint.schedule,
-                repeat_conditioning(single, count), unconditional_sampling(request),
+                single.repeat(count), unconditional_sampling(request),
                 torch.Generator().manual_seed(request.sampling.seed), on_step=step_callback,
                 trace=trace)                                                   # (N, T, F)
     branches = torch.stack(trace.branches).float()                             # (steps, N)

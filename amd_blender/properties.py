@@ -129,7 +129,8 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
                                              description="Reference motions found for the scripts")
     use_timing: bpy.props.BoolProperty(
         name="Timing per Script", description="Give each edited script its own Start and "
-        "Duration (off: equal shares of the Duration, in order)", default=False,
+        "Duration, and generate each span from its own script (off: equal shares of the "
+        "Duration, in order, every frame from the whole prompt)", default=False,
         update=lambda settings, _context: _equal_shares(settings))
     no_prompt: bpy.props.BoolProperty(
         name="No Prompt", description="Generate without any text: the model's "

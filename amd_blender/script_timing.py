@@ -1,7 +1,8 @@
 """Timing per script in the panel: each script's Start and Duration (seconds, shown in the
 scene's frames from the current frame, where Generate puts the motion), equal shares by
 default. Off, Generate gives the scripts equal shares exactly as before; on, it passes the
-spans (``runtime.text.timing``) with the edited scripts."""
+spans (``runtime.text.timing``) with the edited scripts, and each span is generated from its
+own script (``runtime.model.span_composition``)."""
 from __future__ import annotations
 
 import bpy

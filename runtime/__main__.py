@@ -561,8 +561,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="length of the motion (default: the end of --timing, else 6)")
     gen.add_argument("--timing", default=None,
                      help="when each script happens, in seconds: 'walk forward:3,wave:2' "
-                     "(consecutive) or 'script@start:duration'; its scripts are the scripts "
-                     "(the prompt stays the caption); default: equal shares")
+                     "(consecutive) or 'script@start:duration'; its scripts are the scripts, "
+                     "each span is generated from its own script (frames no span covers: "
+                     "from the prompt); default: equal shares, every frame from the prompt")
     gen.add_argument("--variations", type=int, default=1,
                      help="N candidates in one batched run, in --out/variation_1 … _N")
     no_prompt_argument(gen)

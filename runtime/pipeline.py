@@ -3,11 +3,16 @@
 ``AMDPipeline`` is what the CLI and the Blender add-on call. Everything it returns is in
 raw (de-normalised) HumanML3D features plus the recovered joints.
 
+Timing: with the request's ``timing`` (``runtime.text.timing``) each part of the motion is
+conditioned on the script active there, by per-span composition of the denoiser's
+prediction (``runtime.model.span_composition``); without one, every frame on the whole
+prompt, as the paper does.
+
 Long prompts: a motion longer than the model's window is generated window by window; the
-scripts are laid out on one timeline (equal shares, in order, or the request's ``timing``,
-``runtime.text.timing``), each window is conditioned on the scripts that fall in it (with a
-timing: whose spans reach into it, their references laid out on their spans), and every window after the first is in-betweened from the
-last ``overlap`` frames of the one before, which it keeps exactly, so there is no seam.
+scripts are laid out on one timeline (equal shares, in order, or the timing), each window is
+conditioned on the scripts that fall in it (with a timing: the whole motion's blend, cut to
+the window), and every window after the first is in-betweened from the last ``overlap``
+frames of the one before, which it keeps exactly, so there is no seam.
 """
 from __future__ import annotations
 
@@ -25,9 +30,11 @@ from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
+from .model.span_composition import compose, span_weights, stack_compositions
+from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
-from .text.timing import ScriptSpan, check_spans, span_frames, window_spans
+from .text.timing import ScriptSpan, check_spans, span_frames
 
 MAX_PROMPT_CHARS = 2000
 MAX_SECONDS = 120.0
@@ -135,6 +142,15 @@ class AMDPipeline:
         """[first, end) frames per timed script, or None (equal shares)."""
         return None if not request.timing else span_frames(request.timing, total, FPS)
 
+    def _request_conditioning(self, request: GenerationRequest, scripts: list[str],
+                              frames: int):
+        """A one-window request's conditioning: with a timing, its span composition."""
+        spans = self._timing_frames(request, frames)
+        if spans is None:
+            return self._conditioning(request.prompt, scripts, frames, request.references)
+        return self._composed_conditioning(request.prompt, scripts, frames, request.references,
+                                           spans, span_weights(spans, frames))
+
     def _conditioning(self, caption: str, scripts: list[str], frames: int,
                       use_references: bool, spans: list[tuple[int, int]] | None = None):
         """``spans``: each script's [first, end) frames for its reference (None: equal
@@ -165,13 +181,44 @@ class AMDPipeline:
         return Conditioning(text_emb, mask, script_emb, script_mask, reference,
                             reference_mask), retrieved
 
+    def _composed_conditioning(self, prompt: str, scripts: list[str], frames: int,
+                               use_references: bool, spans: list[tuple[int, int]],
+                               weights: np.ndarray):
+        """The parts of a timed window (``runtime.model.span_composition``): each script with
+        weight in the window, captioned (``script_caption``) and scripted by itself alone, its reference on its
+        ``spans`` [first, end) frames (window frames; clipped, and none if the span lies
+        outside), and, where ``weights`` (K + 1, frames) gives the last row a share, the
+        frames no span covers: the whole prompt, all the scripts, no reference."""
+        parts, rows, retrieved = [], [], []
+        for k, (script, (first, end)) in enumerate(zip(scripts, spans)):
+            if not weights[k].any():
+                continue
+            first, end = max(first, 0), min(end, frames)
+            part, hits = self._conditioning(script_caption(script), [script], frames,
+                                            use_references and end > first,
+                                            [(first, end)] if end > first else None)
+            parts.append(part)
+            rows.append(k)
+            retrieved += hits
+        if weights[len(scripts)].any():
+            parts.append(self._conditioning(prompt, scripts, frames, False)[0])
+            rows.append(len(scripts))
+        return compose(parts, weights[rows]), retrieved
+
     # ------------------------------------------------------------------ sampling
     def _sample_window(self, caption: str, scripts: list[str], frames: int,
                        request: GenerationRequest, generator: torch.Generator,
                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
-                       known: np.ndarray | None = None, progress_offset=(0, 1), spans=None):
-        cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
-                                             spans)
+                       known: np.ndarray | None = None, progress_offset=(0, 1), spans=None,
+                       weights: np.ndarray | None = None):
+        """``weights`` (K + 1, frames): the timing's blend of the K ``scripts`` on their
+        ``spans`` (``_composed_conditioning``); None conditions every frame on all of them."""
+        if weights is None:
+            cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
+                                                 spans)
+        else:
+            cond, retrieved = self._composed_conditioning(request.prompt, scripts, frames,
+                                                          request.references, spans, weights)
         norm = self.checkpoint.normalizer
         known_t = known_mask_t = None
         if known is not None:
@@ -204,9 +251,11 @@ class AMDPipeline:
         total = int(round(request.seconds * FPS))
         generator = torch.Generator().manual_seed(request.sampling.seed)
         if total <= self.window:
+            spans = self._timing_frames(request, total)
+            weights = None if spans is None else span_weights(spans, total)
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
-                                                       generator, on_step,
-                                                       spans=self._timing_frames(request, total))
+                                                       generator, on_step, spans=spans,
+                                                       weights=weights)
             return self._result(raw, scripts, retrieved, rate, request.foot_cleanup)
         return self._generate_long(request, scripts, total, generator, on_step)
 
@@ -225,9 +274,10 @@ class AMDPipeline:
         if max(frames) > self.window:
             raise ValueError(f"generate_batch takes motions of at most {self.window} frames")
         scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
-        parts = [self._conditioning(r.prompt, s, n, r.references, self._timing_frames(r, n))
-                 for r, s, n in zip(requests, scripts, frames)]
-        cond = stack_conditioning([c for c, _ in parts], max(frames))
+        parts = [self._request_conditioning(r, s, n) for r, s, n in zip(requests, scripts, frames)]
+        conds = [c for c, _ in parts]
+        cond = (stack_compositions(conds, max(frames)) if any(r.timing for r in requests) else
+                stack_conditioning(conds, max(frames)))
         sampling = requests[0].sampling
         trace = SampleTrace()
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling,
@@ -246,35 +296,33 @@ class AMDPipeline:
         edges = np.linspace(0, total, len(scripts) + 1)
         centres = (edges[:-1] + edges[1:]) / 2
         timed = self._timing_frames(request, total)
-        if timed is not None:
-            centres = np.array([(a + b) / 2 for a, b in timed])
+        # A timing's blend is laid over the whole motion, so a window cuts it without new
+        # borders; each window composes the parts that have weight in it.
+        weights = None if timed is None else span_weights(timed, total)
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
-            spans = None
-            if timed is not None:  # the scripts whose spans reach into the window
-                reach = window_spans(timed, start, self.window)
-                inside, spans = [scripts[i] for i, _ in reach], [ab for _, ab in reach]
+            spans = window_weights = None
+            if timed is not None:
+                inside = scripts
+                spans = [(a - start, b - start) for a, b in timed]
+                window_weights = weights[:, start:start + self.window]
             else:
                 inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
             if not inside and scripts:  # a window between two long scripts: the nearest one
                 inside = [scripts[int(np.argmin(np.abs(centres - (start + self.window / 2))))]]
-                spans = None
             caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
-            if pieces is None:
-                raw, retrieved, rate = self._sample_window(
-                    caption, inside, self.window, request, generator, on_step, progress_offset=(w, len(starts)),
-                    spans=spans)
-                pieces = raw
-            else:
+            known = given = None
+            if pieces is not None:
                 shared = len(pieces) - start                       # frames kept from before
                 given = np.zeros((self.window, self.layout.dim), np.float32)
                 given[:shared] = pieces[start:]
                 known = np.zeros_like(given, dtype=bool)
                 known[:shared] = True
-                raw, retrieved, rate = self._sample_window(
-                    caption, inside, self.window, request, generator, on_step,
-                    known_raw=given, known=known, progress_offset=(w, len(starts)), spans=spans)
-                pieces = np.concatenate([pieces, raw[shared:]], axis=0)
+            raw, retrieved, rate = self._sample_window(
+                caption, inside, self.window, request, generator, on_step, known_raw=given,
+                known=known, progress_offset=(w, len(starts)), spans=spans,
+                weights=window_weights)
+            pieces = raw if pieces is None else np.concatenate([pieces, raw[shared:]], axis=0)
             retrieved_all += retrieved
             rates.append(rate)
         return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)),

@@ -229,9 +229,10 @@ def test_long_motion_windows_are_stitched_on_their_overlap(pipeline, monkeypatch
     sample_window = pipeline._sample_window
 
     def spy(caption, scripts, frames, request, generator, on_step, known_raw=None,
-            known=None, progress_offset=(0, 1), spans=None):
+            known=None, progress_offset=(0, 1), spans=None, weights=None):
         raw, retrieved, rate = sample_window(caption, scripts, frames, request, generator,
-                                             on_step, known_raw, known, progress_offset, spans)
+                                             on_step, known_raw, known, progress_offset, spans,
+                                             weights)
         calls.append((known_raw, known, raw))
         return raw, retrieved, rate
     monkeypatch.setattr(pipeline, "_sample_window", spy)

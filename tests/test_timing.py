@@ -1,5 +1,6 @@
 """Timing per script: parsing and checks, the reference layout on each script's span, the
-windows of a long motion, and that no timing is exactly the old equal shares."""
+composition of each script's part (one window, variations, batches, the windows of a long
+motion), and that generation without a timing is what it was."""
 import numpy as np
 import pytest
 import torch
@@ -12,8 +13,11 @@ from runtime.motion.skeleton import FPS
 from runtime.pipeline import AMDPipeline, GenerationRequest
 from runtime.model.sampling import SamplingConfig
 from runtime.model.schedule import ScheduleConfig
+from runtime.model.guidance import Conditioning
+from runtime.model.span_composition import SpanComposition, span_weights
+from runtime.text.text_encoder import shared_encoder
 from runtime.text.timing import (ScriptSpan, check_spans, equal_spans, parse_timing, span_frames,
-                            spans_summary, window_spans)
+                            spans_summary)
 from support import untrained_network
 from test_database import TEST, TRAIN, features_of, half, write_dataset
 
@@ -65,13 +69,6 @@ def test_equal_spans_are_the_old_equal_shares_in_frames():
         edges = np.linspace(0, total, len(scripts) + 1).round().astype(int)
         assert span_frames(equal_spans(scripts, seconds), total, FPS) == \
             list(zip(edges[:-1], edges[1:]))
-
-
-def test_window_spans_clip_to_the_window():
-    frames = [(0, 60), (60, 100), (150, 200)]
-    assert window_spans(frames, 40, 48) == [(0, (0, 20)), (1, (20, 48))]
-    assert window_spans(frames, 100, 48) == []  # a gap: nothing reaches
-    assert window_spans(frames, 120, 48) == [(2, (30, 48))]
 
 
 # ---------------------------------------------------------------- the reference layout
@@ -137,44 +134,128 @@ def test_conditioning_puts_each_reference_on_its_span(pipeline, database):
             walk[(len(walk) - 24) // 2:][:24]), rtol=1e-5, atol=1e-5)
 
 
-def test_no_timing_and_equal_timing_are_bit_identical(pipeline):
+# Features of the untimed generation below, recorded before the per-span composition existed.
+UNTIMED_GOLDEN = [[-1.2474228143692017, -1.221798300743103, -0.12906505167484283, 1.0102177858352661],
+                  [-1.1224377155303955, -1.2610642910003662, -0.10914068669080734, 0.7013558149337769],
+                  [-1.1560466289520264, -1.365704894065857, -0.14581842720508575, 0.9188281297683716]]
+
+
+def test_without_a_timing_sampling_is_what_it_was(pipeline, monkeypatch):
+    import runtime.pipeline
+    seen = []
+    original = runtime.pipeline.sample
+
+    def spy(model, schedule, cond, *args, **kw):
+        seen.append(cond)
+        return original(model, schedule, cond, *args, **kw)
+
+    monkeypatch.setattr(runtime.pipeline, "sample", spy)
     plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
                                        scripts=("raise left hand", "walk forward")))
-    timed = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
-                                       timing=equal_spans(["raise left hand", "walk forward"],
-                                                          2.4)))
-    assert plain.scripts == timed.scripts
-    np.testing.assert_array_equal(plain.features, timed.features)
-    other = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
-                                       timing=parse_timing("raise left hand:0.4,walk forward:2")))
-    assert not np.array_equal(plain.features, other.features)
+    assert isinstance(seen[0], Conditioning)
+    np.testing.assert_allclose(plain.features[[0, 23, 47]][:, [0, 3, 100, 262]],
+                               UNTIMED_GOLDEN, rtol=1e-5, atol=1e-6)
 
 
-def test_long_motion_windows_see_the_scripts_active_in_them(pipeline, monkeypatch):
+def test_a_timing_composes_each_script_on_its_span(pipeline, monkeypatch):
+    """Equal shares as a timing are no longer the untimed motion: each script's part is
+    captioned and scripted by that script alone, with its reference on its own span."""
+    import runtime.pipeline
     seen = []
-    original = pipeline._sample_window
+    original = runtime.pipeline.sample
 
-    def spy(caption, scripts, frames, request, *args, spans=None, **kw):
-        seen.append((list(scripts), spans))
-        return original(caption, scripts, frames, request, *args, spans=spans, **kw)
+    def spy(model, schedule, cond, *args, **kw):
+        seen.append(cond)
+        return original(model, schedule, cond, *args, **kw)
 
-    monkeypatch.setattr(pipeline, "_sample_window", spy)
+    monkeypatch.setattr(runtime.pipeline, "sample", spy)
+    scripts = ["raise left hand", "walk forward"]
+    plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       scripts=tuple(scripts)))
+    timed = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       timing=equal_spans(scripts, 2.4)))
+    assert plain.scripts == timed.scripts and not np.array_equal(plain.features, timed.features)
+    composition = seen[1]
+    assert isinstance(composition, SpanComposition) and composition.count == 2
+    np.testing.assert_allclose(composition.weights[0].numpy(),
+                               span_weights([(0, 24), (24, 48)], 48)[:2], atol=1e-7)
+    encoder = shared_encoder()
+    np.testing.assert_allclose(composition.parts.text_emb.numpy(), encoder.encode(
+        ["a person raise left hand", "a person walk forward"]), atol=1e-6)
+    np.testing.assert_allclose(composition.parts.script_emb[:, 0].numpy(),
+                               encoder.encode(scripts), atol=1e-6)
+    assert composition.parts.script_mask.tolist() == [[True], [True]]
+    expected = np.zeros((2, 48), bool)
+    expected[0, :24] = expected[1, 24:] = True
+    np.testing.assert_array_equal(composition.parts.reference_mask.numpy(), expected)
+    # Each part's reference is the untimed layout's on its span, and nothing elsewhere.
+    layout, _ = pipeline._conditioning("x", scripts, 48, True, [(0, 24), (24, 48)])
+    reference = composition.parts.reference.numpy()
+    np.testing.assert_array_equal(reference[0, :24], layout.reference[0, :24].numpy())
+    np.testing.assert_array_equal(reference[1, 24:], layout.reference[0, 24:].numpy())
+    assert not reference[0, 24:].any() and not reference[1, :24].any()
+    assert [r.script for r in timed.references] == scripts
+
+
+def test_the_frames_no_span_covers_get_the_whole_prompt_without_references(pipeline):
+    request = _request(prompt="raise the left hand, then walk forward", seconds=2.4,
+                       timing=parse_timing("raise left hand@0.5:0.5,walk forward@1.2:1.2"))
+    scripts = pipeline.scripts_for(request)
+    spans = pipeline._timing_frames(request, 48)
+    composition, hits = pipeline._request_conditioning(request, scripts, 48)
+    assert composition.count == 3 and [h.script for h in hits] == scripts
+    gap = composition.parts.select(torch.tensor([2]))
+    np.testing.assert_allclose(gap.text_emb.numpy(),
+                               shared_encoder().encode([request.prompt]), atol=1e-6)
+    assert gap.script_mask.sum() == 2 and not gap.reference_mask.any()
+    weights = composition.weights[0].numpy()
+    np.testing.assert_allclose(weights, span_weights(spans, 48), atol=1e-7)
+    assert (weights[2, :5] == 1).all() and (weights[2, 34:] == 0).all()
+
+
+def test_variations_and_batches_of_a_timed_request_use_its_composition(pipeline):
+    request = _request(prompt="raise left hand then walk forward", seconds=2.4,
+                       timing=parse_timing("raise left hand:1,walk forward:1.4"))
+    alone = pipeline.generate(request)
+    np.testing.assert_array_equal(pipeline.generate_variations(request, 1)[0].features,
+                                  alone.features)
+    np.testing.assert_array_equal(pipeline.generate_batch([request])[0].features,
+                                  alone.features)
+    batch = pipeline.generate_batch([request, _request(prompt="jump", seconds=1.0)])
+    assert [r.features.shape for r in batch] == [(48, 263), (20, 263)]
+    assert all(np.isfinite(r.joints).all() for r in batch)
+
+
+def test_long_motion_windows_compose_the_parts_that_reach_into_them(pipeline, monkeypatch):
+    seen = []
+    original = pipeline._composed_conditioning
+
+    def spy(prompt, scripts, frames, use_references, spans, weights):
+        composition, hits = original(prompt, scripts, frames, use_references, spans, weights)
+        seen.append((list(scripts), spans, weights, composition))
+        return composition, hits
+
+    monkeypatch.setattr(pipeline, "_composed_conditioning", spy)
     # 6 s = 120 frames in windows of 48 starting 0, 8, ..., 72 (overlap 40).
     timing = parse_timing("walk forward:1,raise left hand@3:1,kick:2")
     result = pipeline.generate(_request(prompt="walk, raise, kick", seconds=6.0, timing=timing))
-    assert result.features.shape[0] == 120
+    assert result.features.shape[0] == 120 and np.isfinite(result.joints).all()
     starts = list(range(0, 120 - 48, 8)) + [72]
     assert len(seen) == len(starts)
     frames = [(0, 20), (60, 80), (80, 120)]
-    for (scripts, spans), start in zip(seen, starts):
-        reach = window_spans(frames, start, 48)
-        if reach:
-            assert scripts == [["walk forward", "raise left hand", "kick"][i] for i, _ in reach]
-            assert spans == [ab for _, ab in reach]
-        else:
-            assert len(scripts) == 1 and spans is None
-    assert seen[0] == (["walk forward"], [(0, 20)])
-    assert seen[-1] == (["raise left hand", "kick"], [(0, 8), (8, 48)])
+    whole = span_weights(frames, 120)        # the blend is the whole motion's, cut per window
+    for (scripts, spans, weights, composition), start in zip(seen, starts):
+        assert scripts == ["walk forward", "raise left hand", "kick"]
+        assert spans == [(a - start, b - start) for a, b in frames]
+        np.testing.assert_array_equal(weights, whole[:, start:start + 48])
+        present = [k for k in range(4) if whole[k, start:start + 48].any()]
+        assert composition.count == len(present)
+        np.testing.assert_allclose(composition.weights[0].numpy(),
+                                   whole[present, start:start + 48], atol=1e-7)
+    # Window 40-88 lies past the walk and its ease: the gap 20-60, the raise and the kick.
+    assert [k for k in range(4) if whole[k, 40:88].any()] == [1, 2, 3]
+    # The last window (72-120) has no uncovered frame near it: the raise and the kick only.
+    assert seen[-1][3].count == 2
 
 
 @pytest.mark.parametrize("kw, message", [

@@ -4,7 +4,9 @@ At every denoising step each sample draws b ~ Bernoulli(λ) from the sampler's s
 generator (paper, the fusion f(G_s, λ)): b = 1 runs the guided reference branch B_s, b = 0
 the guided canonical branch A_s; only the chosen branch runs for that sample. Known
 features (in-betweening, upper-body editing) overwrite the predicted x0 before the
-schedule re-noises it (MDM's inpainting), so the last step returns them unchanged.
+schedule re-noises it (MDM's inpainting), so the last step returns them unchanged. A timed
+motion's ``SpanComposition`` (``span_composition``) takes a conditioning's place: the chosen
+branch then predicts each part and blends them, with the same random draws.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import torch
 from .guidance import Conditioning, guided_canonical, guided_reference
 from .network import AMDNetwork
 from .schedule import DiffusionSchedule
+from .span_composition import SpanComposition
 
 
 class Cancelled(Exception):
@@ -44,8 +47,17 @@ class SampleTrace:
     branches: list[torch.Tensor] = field(default_factory=list)  # per step (B,) bool, True = B
 
 
+def _predict(guided, model: AMDNetwork, x_t: torch.Tensor, t: torch.Tensor, cond,
+             scale: float) -> torch.Tensor:
+    """One branch's guided x0 (B, N, F); a timed motion's composition blends one per part."""
+    if isinstance(cond, SpanComposition):
+        return cond.predict(guided, model, x_t, t, scale)
+    return guided(model, x_t, t, cond, scale)
+
+
 @torch.inference_mode()
-def sample(model: AMDNetwork, schedule: DiffusionSchedule, cond: Conditioning,
+def sample(model: AMDNetwork, schedule: DiffusionSchedule,
+           cond: Conditioning | SpanComposition,
            config: SamplingConfig, generator: torch.Generator, *, on_step=None,
            known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
            trace: SampleTrace | None = None) -> torch.Tensor:
@@ -62,8 +74,8 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule, cond: Conditioning,
         for chosen, guided in ((~use_reference, guided_canonical), (use_reference, guided_reference)):
             if chosen.any():
                 index = chosen.nonzero()[:, 0]
-                x0[index] = guided(model, x[index], t_batch[index], cond.select(index),
-                                   config.guidance)
+                x0[index] = _predict(guided, model, x[index], t_batch[index],
+                                     cond.select(index), config.guidance)
         if known is not None:
             x0 = torch.where(known_mask, known, x0)
         if trace is not None:

@@ -35,9 +35,7 @@ def generate_variations(pipeline, request, count: int, on_step=None) -> list:
     scripts = pipeline.scripts_for(request)
     if not scripts and not request.unconditional:
         raise ValueError("the prompt gave no actions to generate")
-    single, retrieved = pipeline._conditioning(request.prompt, scripts, frames,
-                                               request.references,
-                                               pipeline._timing_frames(request, frames))
+    single, retrieved = pipeline._request_conditioning(request, scripts, frames)
     norm = pipeline.checkpoint.normalizer
     trace = SampleTrace()
 

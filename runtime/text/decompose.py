@@ -33,7 +33,7 @@ from ..data.captions import SCRIPT_SEPARATOR, SIMULTANEOUS
 
 __all__ = ["SCRIPT_SEPARATOR", "SIMULTANEOUS", "Decomposer", "OfflineSplitter", "OFFLINE",
            "decompose", "decompose_many", "clear_cache", "split_actions", "clean_script",
-           "base_form"]
+           "base_form", "script_caption"]
 
 
 def _words(text: str) -> frozenset[str]:
@@ -651,6 +651,15 @@ def clean_script(script: str) -> str:
         clause = _parse(_tokenize(part))
         parts.append(_render(clause) if clause else _plain(part))
     return SIMULTANEOUS.join(p for p in parts if p)
+
+
+def script_caption(script: str) -> str:
+    """A script phrased as the model's captions are ("walk forward" -> "a person walk
+    forward"), for a timed part that is captioned by its own script. HumanML3D captions name
+    the performer, and to the text encoder a bare imperative is another motion: the shipped
+    model walks at 2.45 m/s on "walk forward", 1.19 on "a person walk forward" and 1.22 on
+    "a person walks forward" (3 s, 4 seeds). A script that names a performer is kept."""
+    return script if _subject_length(_tokenize(script)) else f"a person {script}"
 
 
 def _check_text(text: str) -> str:

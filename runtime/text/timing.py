@@ -1,9 +1,12 @@
 """Timing per script: when each anatomical script of a prompt happens, in seconds.
 
-Without a timing the scripts share the motion equally, in order (what the pipeline has
-always done). A timing gives each script its own span; the reference motion of the script
-is laid out over that span only, and in a long motion each window is conditioned on the
-scripts whose spans reach into it.
+Without a timing the scripts share the motion equally, in order, and every frame is
+conditioned on the whole prompt (what the pipeline has always done). A timing gives each
+script its own span, and each part of the motion is conditioned on the script active there:
+at every denoising step the model predicts the motion once per script (captioned by the
+script, its reference motion on its span only) and once for the frames no span covers (the
+whole prompt, no reference), and the predictions are blended per frame, easing across the
+borders (``runtime.model.span_composition``). A long motion's windows cut that one blend.
 
 Text form (``generate --timing``), comma-separated entries, each ``script:duration`` or
 ``script@start:duration`` in seconds::
@@ -12,8 +15,8 @@ Text form (``generate --timing``), comma-separated entries, each ``script:durati
     walk forward:3,wave@4:1.5        walk forward 0–3 s, nothing 3–4 s, wave 4–5.5 s
 
 An entry without ``@start`` starts where the one before it ends (the first at 0). Spans
-are in time order and may leave gaps (there the model gets no reference motion, only the
-text) but may not overlap: actions of two body parts at once are one script,
+are in time order and may leave gaps (there the model gets the whole prompt and no
+reference motion) but may not overlap: actions of two body parts at once are one script,
 ``"walk forward + wave"``.
 
 Stdlib only: the Blender panel draws spans before the dependencies are installed.
@@ -121,17 +124,6 @@ def span_frames(spans, total: int, fps: float) -> list[tuple[int, int]]:
                              f"{span.start_s:g} s) covers no frame at {fps:g} fps")
         frames.append((first, end))
     return frames
-
-
-def window_spans(frames, start: int, length: int) -> list[tuple[int, tuple[int, int]]]:
-    """(index, [first, end) relative to the window) of each span reaching into frames
-    [start, start + length)."""
-    inside = []
-    for i, (first, end) in enumerate(frames):
-        a, b = max(first, start), min(end, start + length)
-        if b > a:
-            inside.append((i, (a - start, b - start)))
-    return inside
 
 
 def spans_summary(spans, fps: float) -> list[dict]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from runtime.text.decompose import (OFFLINE, SIMULTANEOUS, base_form, clean_script, clear_cache,
-                                     decompose, decompose_many, split_actions)
+                                    decompose, decompose_many, script_caption, split_actions)
 
 
 @pytest.fixture(autouse=True)
@@ -99,6 +99,13 @@ def test_base_form(word, base):
 def test_unknown_verbs_are_inflected_by_rule_in_a_verb_slot():
     assert split_actions("a person stops and twirls around") == ["stop", "twirl around"]
     assert split_actions("a person is smiling") == ["smile"]
+
+
+def test_a_script_as_a_caption_names_the_performer_once():
+    assert script_caption("walk forward") == "a person walk forward"
+    assert script_caption("jog + wave") == "a person jog + wave"
+    for named in ("a person walks forward", "someone jumps", "the old man sits down"):
+        assert script_caption(named) == named
 
 
 def test_clean_script_normalises_foreign_scripts():

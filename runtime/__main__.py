@@ -330,7 +330,7 @@ def _generate(args) -> int:
 def _variations(args, request, pipeline, prompt: str) -> int:
     import argparse
     from .model.variations import check_variations
-    check_variations(request, args.variations, pipeline.window)
+    check_variations(request, args.variations)
     bar, on_step = _progress()
     results = pipeline.generate_variations(request, args.variations, on_step=on_step)
     bar.close()

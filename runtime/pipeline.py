@@ -142,14 +142,20 @@ class AMDPipeline:
         """[first, end) frames per timed script, or None (equal shares)."""
         return None if not request.timing else span_frames(request.timing, total, FPS)
 
+    def _timing_blend(self, request: GenerationRequest, total: int):
+        """The timed scripts' [first, end) frames and their blend weights (K + 1, total), or
+        (None, None) without a timing."""
+        spans = self._timing_frames(request, total)
+        return (None, None) if spans is None else (spans, span_weights(spans, total))
+
     def _request_conditioning(self, request: GenerationRequest, scripts: list[str],
                               frames: int):
         """A one-window request's conditioning: with a timing, its span composition."""
-        spans = self._timing_frames(request, frames)
+        spans, weights = self._timing_blend(request, frames)
         if spans is None:
             return self._conditioning(request.prompt, scripts, frames, request.references)
         return self._composed_conditioning(request.prompt, scripts, frames, request.references,
-                                           spans, span_weights(spans, frames))
+                                           spans, weights)
 
     def _conditioning(self, caption: str, scripts: list[str], frames: int,
                       use_references: bool, spans: list[tuple[int, int]] | None = None):
@@ -211,7 +217,21 @@ class AMDPipeline:
                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
                        known: np.ndarray | None = None, progress_offset=(0, 1), spans=None,
                        weights: np.ndarray | None = None):
-        """``weights`` (K + 1, frames): the timing's blend of the K ``scripts`` on their
+        """One sample of ``_sample_windows``: raw (frames, D), the references, the branch rate."""
+        raws, retrieved, rates = self._sample_windows(
+            caption, scripts, frames, request, generator, on_step,
+            None if known_raw is None else known_raw[None], None if known is None else known[None],
+            progress_offset, spans, weights)
+        return raws[0], retrieved, rates[0]
+
+    def _sample_windows(self, caption: str, scripts: list[str], frames: int,
+                        request: GenerationRequest, generator: torch.Generator,
+                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
+                        known: np.ndarray | None = None, progress_offset=(0, 1), spans=None,
+                        weights: np.ndarray | None = None, count: int = 1):
+        """``count`` samples of one window on one conditioning: raw (count, frames, D), the
+        references and each sample's branch rate. ``known_raw``/``known`` (count, frames, D).
+        ``weights`` (K + 1, frames): the timing's blend of the K ``scripts`` on their
         ``spans`` (``_composed_conditioning``); None conditions every frame on all of them."""
         if weights is None:
             cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
@@ -219,11 +239,13 @@ class AMDPipeline:
         else:
             cond, retrieved = self._composed_conditioning(request.prompt, scripts, frames,
                                                           request.references, spans, weights)
+        if count > 1:
+            cond = cond.repeat(count)
         norm = self.checkpoint.normalizer
         known_t = known_mask_t = None
         if known is not None:
-            known_t = torch.from_numpy(norm.normalize(known_raw).astype(np.float32))[None]
-            known_mask_t = torch.from_numpy(known)[None]
+            known_t = torch.from_numpy(norm.normalize(known_raw).astype(np.float32))
+            known_mask_t = torch.from_numpy(known)                             # (count, N, D)
         trace = SampleTrace()
         window_index, window_count = progress_offset
         sampling = unconditional_sampling(request)
@@ -236,11 +258,12 @@ class AMDPipeline:
 
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling, generator,
                     on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace)
-        raw = norm.denormalize(x0[0].numpy().astype(np.float64)).astype(np.float32)
+        raw = norm.denormalize(x0.numpy().astype(np.float64)).astype(np.float32)  # (count, N, D)
         if known is not None:
             raw = keep_known(raw, known_raw.astype(np.float32), known)
-        rate = float(torch.stack(trace.branches).float().mean()) if trace.branches else 0.0
-        return raw, retrieved, rate
+        rates = (torch.stack(trace.branches).float().mean(0).tolist() if trace.branches
+                 else [0.0] * count)
+        return raw, retrieved, rates
 
     def generate(self, request: GenerationRequest,
                  on_step: StepCallback | None = None) -> GenerationResult:
@@ -251,13 +274,12 @@ class AMDPipeline:
         total = int(round(request.seconds * FPS))
         generator = torch.Generator().manual_seed(request.sampling.seed)
         if total <= self.window:
-            spans = self._timing_frames(request, total)
-            weights = None if spans is None else span_weights(spans, total)
+            spans, weights = self._timing_blend(request, total)
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
                                                        generator, on_step, spans=spans,
                                                        weights=weights)
             return self._result(raw, scripts, retrieved, rate, request.foot_cleanup)
-        return self._generate_long(request, scripts, total, generator, on_step)
+        return self._generate_long(request, scripts, total, generator, on_step)[0]
 
     def generate_batch(self, requests: list[GenerationRequest]) -> list[GenerationResult]:
         """Several prompts of at most one window each in one sampling loop (evaluation).
@@ -290,15 +312,16 @@ class AMDPipeline:
                 for i, (n, s, (_, retrieved), r) in enumerate(zip(frames, scripts, parts,
                                                                    requests))]
 
-    def _generate_long(self, request, scripts, total, generator, on_step) -> GenerationResult:
+    def _generate_long(self, request, scripts, total, generator, on_step,
+                       count: int = 1) -> list[GenerationResult]:
+        """``count`` motions of ``total`` frames, window by window, in one batch per window."""
         step = self.window - WINDOW_OVERLAP
         starts = list(range(0, total - self.window, step)) + [total - self.window]
         edges = np.linspace(0, total, len(scripts) + 1)
         centres = (edges[:-1] + edges[1:]) / 2
-        timed = self._timing_frames(request, total)
         # A timing's blend is laid over the whole motion, so a window cuts it without new
         # borders; each window composes the parts that have weight in it.
-        weights = None if timed is None else span_weights(timed, total)
+        timed, weights = self._timing_blend(request, total)
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
             spans = window_weights = None
@@ -313,20 +336,21 @@ class AMDPipeline:
             caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
             known = given = None
             if pieces is not None:
-                shared = len(pieces) - start                       # frames kept from before
-                given = np.zeros((self.window, self.layout.dim), np.float32)
-                given[:shared] = pieces[start:]
+                shared = pieces.shape[1] - start                   # frames kept from before
+                given = np.zeros((count, self.window, self.layout.dim), np.float32)
+                given[:, :shared] = pieces[:, start:]
                 known = np.zeros_like(given, dtype=bool)
-                known[:shared] = True
-            raw, retrieved, rate = self._sample_window(
+                known[:, :shared] = True
+            raw, retrieved, rate = self._sample_windows(
                 caption, inside, self.window, request, generator, on_step, known_raw=given,
                 known=known, progress_offset=(w, len(starts)), spans=spans,
-                weights=window_weights)
-            pieces = raw if pieces is None else np.concatenate([pieces, raw[shared:]], axis=0)
+                weights=window_weights, count=count)                           # (count, W, D)
+            pieces = raw if pieces is None else np.concatenate([pieces, raw[:, shared:]], axis=1)
             retrieved_all += retrieved
             rates.append(rate)
-        return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)),
-                            request.foot_cleanup)
+        rates = np.mean(rates, axis=0)                                         # (count,)
+        return [self._result(pieces[i, :total], scripts, retrieved_all, float(rates[i]),
+                             request.foot_cleanup) for i in range(count)]
 
     def _result(self, raw: np.ndarray, scripts, retrieved, rate,
                 cleanup: FootCleanupConfig | None = None, editable=None) -> GenerationResult:
@@ -429,7 +453,7 @@ class AMDPipeline:
 
     def generate_variations(self, request: GenerationRequest, count: int,
                             on_step: StepCallback | None = None) -> list[GenerationResult]:
-        """``count`` candidates for one request in one batched sampling run
-        (``runtime.model.variations``)."""
+        """``count`` candidates for one request in one batched sampling run (a long motion:
+        one per window), ``runtime.model.variations``."""
         from .model.variations import generate_variations
         return generate_variations(self, request, count, on_step)

@@ -1,5 +1,6 @@
 """The newer commands end to end on a tiny random checkpoint: edit --joints, extend,
-generate --variations and --no-prompt; bad input is one line and exit 2."""
+generate --variations (one window and longer) and --no-prompt; bad input is one line and
+exit 2."""
 import json
 
 import numpy as np
@@ -75,6 +76,16 @@ def test_variations_in_one_run(checkpoint, tmp_path, capsys):
     np.testing.assert_array_equal(np.load(again / "variation_3" / "features.npy"), features[2])
 
 
+def test_variations_longer_than_the_window(checkpoint, tmp_path):
+    """5 s on a 3-s model window: the long-motion path, batched over the candidates."""
+    out = tmp_path / "long"
+    assert main(["generate", "walk then jump", "--seconds", "5", "--variations", "2",
+                 *_args(checkpoint, out)]) == 0
+    features = [np.load(out / f"variation_{i}" / "features.npy") for i in (1, 2)]
+    assert all(f.shape == (100, 263) and np.isfinite(f).all() for f in features)
+    assert not np.array_equal(features[0], features[1])
+
+
 def test_no_prompt(checkpoint, tmp_path):
     out = tmp_path / "free"
     assert main(["generate", "--no-prompt", "--seconds", "1", *_args(checkpoint, out)]) == 0
@@ -86,7 +97,6 @@ def test_no_prompt(checkpoint, tmp_path):
     (["generate", "--seconds", "1"], "the prompt is empty (--no-prompt"),
     (["generate", "walk", "--no-prompt"], "contradict"),
     (["generate", "walk", "--variations", "20"], "1 to 8 variations"),
-    (["generate", "walk", "--variations", "2", "--seconds", "10"], "at most 3 s"),
     (["edit", "MOTION", "wave", "--start", "5", "--end", "9", "--joints", "tail"],
      "neither a joint"),
     (["extend", "MOTION", "wave", "--seconds", "5"], "at most 58 new frames"),

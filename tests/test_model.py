@@ -226,16 +226,15 @@ def test_long_motion_windows_are_stitched_on_their_overlap(pipeline, monkeypatch
     window's output, bit for bit, where that window lies. On a random model frame steps are
     large everywhere, so only this exact bookkeeping shows a broken overlap or stitch."""
     calls = []
-    sample_window = pipeline._sample_window
+    sample_windows = pipeline._sample_windows
 
-    def spy(caption, scripts, frames, request, generator, on_step, known_raw=None,
-            known=None, progress_offset=(0, 1), spans=None, weights=None):
-        raw, retrieved, rate = sample_window(caption, scripts, frames, request, generator,
-                                             on_step, known_raw, known, progress_offset, spans,
-                                             weights)
-        calls.append((known_raw, known, raw))
-        return raw, retrieved, rate
-    monkeypatch.setattr(pipeline, "_sample_window", spy)
+    def spy(*args, known_raw=None, known=None, **kw):
+        raw, retrieved, rates = sample_windows(*args, known_raw=known_raw, known=known, **kw)
+        assert raw.shape[0] == 1                            # one motion: a batch of one
+        calls.append((None if known_raw is None else known_raw[0],
+                      None if known is None else known[0], raw[0]))
+        return raw, retrieved, rates
+    monkeypatch.setattr(pipeline, "_sample_windows", spy)
     prompt = " then ".join(["walk forward", "turn left", "wave", "jump", "sit down", "stand up"])
     result = pipeline.generate(_request(prompt=prompt, seconds=30.0, foot_cleanup=None))
     assert result.features.shape == (600, 263) and np.isfinite(result.joints).all()

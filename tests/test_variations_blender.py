@@ -82,12 +82,10 @@ def test_one_undo_step_and_bad_input(addon):
     bpy.ops.amd.create_armature()
     target = bpy.context.scene.amd.target
     name = target.name
-    settings = _settings(bpy, target, seconds=12.0)
+    settings = _settings(bpy, target, seconds=2.0)
     settings.variations = 2
     before = _data(bpy)
-    with pytest.raises(RuntimeError, match="at most 10 s"):
-        bpy.ops.amd.generate_variations()
-    settings.seconds, settings.prompt = 2.0, " "
+    settings.prompt = " "
     with pytest.raises(RuntimeError, match="prompt is empty"):
         bpy.ops.amd.generate_variations()
     assert _data(bpy) == before

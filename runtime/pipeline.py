@@ -191,10 +191,10 @@ class AMDPipeline:
                                use_references: bool, spans: list[tuple[int, int]],
                                weights: np.ndarray):
         """The parts of a timed window (``runtime.model.span_composition``): each script with
-        weight in the window, captioned (``script_caption``) and scripted by itself alone, its reference on its
-        ``spans`` [first, end) frames (window frames; clipped, and none if the span lies
-        outside), and, where ``weights`` (K + 1, frames) gives the last row a share, the
-        frames no span covers: the whole prompt, all the scripts, no reference."""
+        weight in the window, captioned (``script_caption``) and scripted by itself alone,
+        its reference on its ``spans`` [first, end) frames (window frames; clipped, and none
+        if the span lies outside), and, where ``weights`` (K + 1, frames) gives the last row
+        a share, the frames no span covers: the whole prompt, all the scripts, no reference."""
         parts, rows, retrieved = [], [], []
         for k, (script, (first, end)) in enumerate(zip(scripts, spans)):
             if not weights[k].any():

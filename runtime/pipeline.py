@@ -3,11 +3,16 @@
 ``AMDPipeline`` is what the CLI and the Blender add-on call. Everything it returns is in
 raw (de-normalised) HumanML3D features plus the recovered joints.
 
+Timing: with the request's ``timing`` (``runtime.text.timing``) each part of the motion is
+conditioned on the script active there, by per-span composition of the denoiser's
+prediction (``runtime.model.span_composition``); without one, every frame on the whole
+prompt, as the paper does.
+
 Long prompts: a motion longer than the model's window is generated window by window; the
-scripts are laid out on one timeline (equal shares, in order, or the request's ``timing``,
-``runtime.text.timing``), each window is conditioned on the scripts that fall in it (with a
-timing: whose spans reach into it, their references laid out on their spans), and every window after the first is in-betweened from the
-last ``overlap`` frames of the one before, which it keeps exactly, so there is no seam.
+scripts are laid out on one timeline (equal shares, in order, or the timing), each window is
+conditioned on the scripts that fall in it (with a timing: the whole motion's blend, cut to
+the window), and every window after the first is in-betweened from the last ``overlap``
+frames of the one before, which it keeps exactly, so there is no seam.
 """
 from __future__ import annotations
 
@@ -23,11 +28,13 @@ from .model.editing import inbetween_mask, keep_known, match_root_path, upper_bo
 from .motion.features import FeatureLayout, recover_joints
 from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
-from .model.guidance import Conditioning
+from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
+from .model.span_composition import compose, span_weights, stack_compositions
+from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
-from .text.timing import ScriptSpan, check_spans, span_frames, window_spans
+from .text.timing import ScriptSpan, check_spans, span_frames
 
 MAX_PROMPT_CHARS = 2000
 MAX_SECONDS = 120.0
@@ -100,24 +107,6 @@ class GenerationResult:
 StepCallback = Callable[[int, int, np.ndarray], bool]
 
 
-def _pad(tensors: list[torch.Tensor], length: int) -> torch.Tensor:
-    """Stack (1, L_i, ...) tensors into (B, length, ...), zero-padded."""
-    out = tensors[0].new_zeros((len(tensors), length) + tuple(tensors[0].shape[2:]))
-    for i, t in enumerate(tensors):
-        out[i, :t.shape[1]] = t[0]
-    return out
-
-
-def _stack(conds: list[Conditioning], frames: int) -> Conditioning:
-    scripts = max(c.script_emb.shape[1] for c in conds)
-    return Conditioning(torch.cat([c.text_emb for c in conds]),
-                        _pad([c.mask for c in conds], frames),
-                        _pad([c.script_emb for c in conds], scripts),
-                        _pad([c.script_mask for c in conds], scripts),
-                        _pad([c.reference for c in conds], frames),
-                        _pad([c.reference_mask for c in conds], frames))
-
-
 class AMDPipeline:
     def __init__(self, checkpoint: Checkpoint, database=None, decomposer=None):
         self.checkpoint = checkpoint
@@ -153,6 +142,21 @@ class AMDPipeline:
         """[first, end) frames per timed script, or None (equal shares)."""
         return None if not request.timing else span_frames(request.timing, total, FPS)
 
+    def _timing_blend(self, request: GenerationRequest, total: int):
+        """The timed scripts' [first, end) frames and their blend weights (K + 1, total), or
+        (None, None) without a timing."""
+        spans = self._timing_frames(request, total)
+        return (None, None) if spans is None else (spans, span_weights(spans, total))
+
+    def _request_conditioning(self, request: GenerationRequest, scripts: list[str],
+                              frames: int):
+        """A one-window request's conditioning: with a timing, its span composition."""
+        spans, weights = self._timing_blend(request, frames)
+        if spans is None:
+            return self._conditioning(request.prompt, scripts, frames, request.references)
+        return self._composed_conditioning(request.prompt, scripts, frames, request.references,
+                                           spans, weights)
+
     def _conditioning(self, caption: str, scripts: list[str], frames: int,
                       use_references: bool, spans: list[tuple[int, int]] | None = None):
         """``spans``: each script's [first, end) frames for its reference (None: equal
@@ -183,18 +187,65 @@ class AMDPipeline:
         return Conditioning(text_emb, mask, script_emb, script_mask, reference,
                             reference_mask), retrieved
 
+    def _composed_conditioning(self, prompt: str, scripts: list[str], frames: int,
+                               use_references: bool, spans: list[tuple[int, int]],
+                               weights: np.ndarray):
+        """The parts of a timed window (``runtime.model.span_composition``): each script with
+        weight in the window, captioned (``script_caption``) and scripted by itself alone,
+        its reference on its ``spans`` [first, end) frames (window frames; clipped, and none
+        if the span lies outside), and, where ``weights`` (K + 1, frames) gives the last row
+        a share, the frames no span covers: the whole prompt, all the scripts, no reference."""
+        parts, rows, retrieved = [], [], []
+        for k, (script, (first, end)) in enumerate(zip(scripts, spans)):
+            if not weights[k].any():
+                continue
+            first, end = max(first, 0), min(end, frames)
+            part, hits = self._conditioning(script_caption(script), [script], frames,
+                                            use_references and end > first,
+                                            [(first, end)] if end > first else None)
+            parts.append(part)
+            rows.append(k)
+            retrieved += hits
+        if weights[len(scripts)].any():
+            parts.append(self._conditioning(prompt, scripts, frames, False)[0])
+            rows.append(len(scripts))
+        return compose(parts, weights[rows]), retrieved
+
     # ------------------------------------------------------------------ sampling
     def _sample_window(self, caption: str, scripts: list[str], frames: int,
                        request: GenerationRequest, generator: torch.Generator,
                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
-                       known: np.ndarray | None = None, progress_offset=(0, 1), spans=None):
-        cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
-                                             spans)
+                       known: np.ndarray | None = None, progress_offset=(0, 1), spans=None,
+                       weights: np.ndarray | None = None):
+        """One sample of ``_sample_windows``: raw (frames, D), the references, the branch rate."""
+        raws, retrieved, rates = self._sample_windows(
+            caption, scripts, frames, request, generator, on_step,
+            None if known_raw is None else known_raw[None], None if known is None else known[None],
+            progress_offset, spans, weights)
+        return raws[0], retrieved, rates[0]
+
+    def _sample_windows(self, caption: str, scripts: list[str], frames: int,
+                        request: GenerationRequest, generator: torch.Generator,
+                        on_step: StepCallback | None, known_raw: np.ndarray | None = None,
+                        known: np.ndarray | None = None, progress_offset=(0, 1), spans=None,
+                        weights: np.ndarray | None = None, count: int = 1):
+        """``count`` samples of one window on one conditioning: raw (count, frames, D), the
+        references and each sample's branch rate. ``known_raw``/``known`` (count, frames, D).
+        ``weights`` (K + 1, frames): the timing's blend of the K ``scripts`` on their
+        ``spans`` (``_composed_conditioning``); None conditions every frame on all of them."""
+        if weights is None:
+            cond, retrieved = self._conditioning(caption, scripts, frames, request.references,
+                                                 spans)
+        else:
+            cond, retrieved = self._composed_conditioning(request.prompt, scripts, frames,
+                                                          request.references, spans, weights)
+        if count > 1:
+            cond = cond.repeat(count)
         norm = self.checkpoint.normalizer
         known_t = known_mask_t = None
         if known is not None:
-            known_t = torch.from_numpy(norm.normalize(known_raw).astype(np.float32))[None]
-            known_mask_t = torch.from_numpy(known)[None]
+            known_t = torch.from_numpy(norm.normalize(known_raw).astype(np.float32))
+            known_mask_t = torch.from_numpy(known)                             # (count, N, D)
         trace = SampleTrace()
         window_index, window_count = progress_offset
         sampling = unconditional_sampling(request)
@@ -207,11 +258,12 @@ class AMDPipeline:
 
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling, generator,
                     on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace)
-        raw = norm.denormalize(x0[0].numpy().astype(np.float64)).astype(np.float32)
+        raw = norm.denormalize(x0.numpy().astype(np.float64)).astype(np.float32)  # (count, N, D)
         if known is not None:
             raw = keep_known(raw, known_raw.astype(np.float32), known)
-        rate = float(torch.stack(trace.branches).float().mean()) if trace.branches else 0.0
-        return raw, retrieved, rate
+        rates = (torch.stack(trace.branches).float().mean(0).tolist() if trace.branches
+                 else [0.0] * count)
+        return raw, retrieved, rates
 
     def generate(self, request: GenerationRequest,
                  on_step: StepCallback | None = None) -> GenerationResult:
@@ -222,11 +274,12 @@ class AMDPipeline:
         total = int(round(request.seconds * FPS))
         generator = torch.Generator().manual_seed(request.sampling.seed)
         if total <= self.window:
+            spans, weights = self._timing_blend(request, total)
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
-                                                       generator, on_step,
-                                                       spans=self._timing_frames(request, total))
+                                                       generator, on_step, spans=spans,
+                                                       weights=weights)
             return self._result(raw, scripts, retrieved, rate, request.foot_cleanup)
-        return self._generate_long(request, scripts, total, generator, on_step)
+        return self._generate_long(request, scripts, total, generator, on_step)[0]
 
     def generate_batch(self, requests: list[GenerationRequest]) -> list[GenerationResult]:
         """Several prompts of at most one window each in one sampling loop (evaluation).
@@ -243,9 +296,10 @@ class AMDPipeline:
         if max(frames) > self.window:
             raise ValueError(f"generate_batch takes motions of at most {self.window} frames")
         scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
-        parts = [self._conditioning(r.prompt, s, n, r.references, self._timing_frames(r, n))
-                 for r, s, n in zip(requests, scripts, frames)]
-        cond = _stack([c for c, _ in parts], max(frames))
+        parts = [self._request_conditioning(r, s, n) for r, s, n in zip(requests, scripts, frames)]
+        conds = [c for c, _ in parts]
+        cond = (stack_compositions(conds, max(frames)) if any(r.timing for r in requests) else
+                stack_conditioning(conds, max(frames)))
         sampling = requests[0].sampling
         trace = SampleTrace()
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling,
@@ -258,45 +312,45 @@ class AMDPipeline:
                 for i, (n, s, (_, retrieved), r) in enumerate(zip(frames, scripts, parts,
                                                                    requests))]
 
-    def _generate_long(self, request, scripts, total, generator, on_step) -> GenerationResult:
+    def _generate_long(self, request, scripts, total, generator, on_step,
+                       count: int = 1) -> list[GenerationResult]:
+        """``count`` motions of ``total`` frames, window by window, in one batch per window."""
         step = self.window - WINDOW_OVERLAP
         starts = list(range(0, total - self.window, step)) + [total - self.window]
         edges = np.linspace(0, total, len(scripts) + 1)
         centres = (edges[:-1] + edges[1:]) / 2
-        timed = self._timing_frames(request, total)
-        if timed is not None:
-            centres = np.array([(a + b) / 2 for a, b in timed])
+        # A timing's blend is laid over the whole motion, so a window cuts it without new
+        # borders; each window composes the parts that have weight in it.
+        timed, weights = self._timing_blend(request, total)
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
-            spans = None
-            if timed is not None:  # the scripts whose spans reach into the window
-                reach = window_spans(timed, start, self.window)
-                inside, spans = [scripts[i] for i, _ in reach], [ab for _, ab in reach]
+            spans = window_weights = None
+            if timed is not None:
+                inside = scripts
+                spans = [(a - start, b - start) for a, b in timed]
+                window_weights = weights[:, start:start + self.window]
             else:
                 inside = [s for s, c in zip(scripts, centres) if start <= c < start + self.window]
             if not inside and scripts:  # a window between two long scripts: the nearest one
                 inside = [scripts[int(np.argmin(np.abs(centres - (start + self.window / 2))))]]
-                spans = None
             caption = request.prompt if len(scripts) == 1 else ", then ".join(inside)
-            if pieces is None:
-                raw, retrieved, rate = self._sample_window(
-                    caption, inside, self.window, request, generator, on_step, progress_offset=(w, len(starts)),
-                    spans=spans)
-                pieces = raw
-            else:
-                shared = len(pieces) - start                       # frames kept from before
-                given = np.zeros((self.window, self.layout.dim), np.float32)
-                given[:shared] = pieces[start:]
+            known = given = None
+            if pieces is not None:
+                shared = pieces.shape[1] - start                   # frames kept from before
+                given = np.zeros((count, self.window, self.layout.dim), np.float32)
+                given[:, :shared] = pieces[:, start:]
                 known = np.zeros_like(given, dtype=bool)
-                known[:shared] = True
-                raw, retrieved, rate = self._sample_window(
-                    caption, inside, self.window, request, generator, on_step,
-                    known_raw=given, known=known, progress_offset=(w, len(starts)), spans=spans)
-                pieces = np.concatenate([pieces, raw[shared:]], axis=0)
+                known[:, :shared] = True
+            raw, retrieved, rate = self._sample_windows(
+                caption, inside, self.window, request, generator, on_step, known_raw=given,
+                known=known, progress_offset=(w, len(starts)), spans=spans,
+                weights=window_weights, count=count)                           # (count, W, D)
+            pieces = raw if pieces is None else np.concatenate([pieces, raw[:, shared:]], axis=1)
             retrieved_all += retrieved
             rates.append(rate)
-        return self._result(pieces[:total], scripts, retrieved_all, float(np.mean(rates)),
-                            request.foot_cleanup)
+        rates = np.mean(rates, axis=0)                                         # (count,)
+        return [self._result(pieces[i, :total], scripts, retrieved_all, float(rates[i]),
+                             request.foot_cleanup) for i in range(count)]
 
     def _result(self, raw: np.ndarray, scripts, retrieved, rate,
                 cleanup: FootCleanupConfig | None = None, editable=None) -> GenerationResult:
@@ -399,7 +453,7 @@ class AMDPipeline:
 
     def generate_variations(self, request: GenerationRequest, count: int,
                             on_step: StepCallback | None = None) -> list[GenerationResult]:
-        """``count`` candidates for one request in one batched sampling run
-        (``runtime.model.variations``)."""
+        """``count`` candidates for one request in one batched sampling run (a long motion:
+        one per window), ``runtime.model.variations``."""
         from .model.variations import generate_variations
         return generate_variations(self, request, count, on_step)

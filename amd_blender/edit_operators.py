@@ -105,7 +105,7 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         placed = fit_ground_similarity(result.joints[keep], original)(result.joints)
         # The new frames only are retargeted; their planted feet sit at the same times.
         return result, retarget(interpolate_at(placed, times), solve.rest, solve.joint_bones,
-                                in_rig_space=True, guides=hold,
+                                in_rig_space=True, guides=hold, fps=fps,
                                 planted=ops.planted_for(result, times))
 
     def apply(context, output):

@@ -384,7 +384,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             joints = resample(result.joints, FPS, solve.fps)
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
-                                    floor=solve.floor,
+                                    floor=solve.floor, fps=solve.fps,
                                     planted=planted_for(result, model_times(len(joints),
                                                                             solve.fps)))
 
@@ -566,7 +566,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         if planted is not None:
             planted = planted * ((window >= first) & (window <= last))[:, None]
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
-                                guides=guides, planted=planted)
+                                guides=guides, planted=planted, fps=solve.fps)
 
     def apply(context, output):
         result, retargeted = output

@@ -123,8 +123,8 @@ def test_planted_feet_land_on_the_cleaned_joints_on_rigify(addon, reference, rig
     error, steps = _check(rig, placed, scale, report, f"{label}, legs solved")
     assert before.mean() > 0.02                     # the proportions differ: it is needed
     # Where Rigify's leg, fully stretched, cannot reach (2 of about 150 planted frames of
-    # this clip) the foot stays short of its place.
-    assert error.mean() < 0.003 and (error < 0.01).mean() > 0.97
+    # this clip) the hips come down a little (retarget.MAX_HIPS_DROP at most).
+    assert error.mean() < 0.003 and error.max() < 0.01
     assert (steps < 1e-3 * scale).mean() > 0.9
 
 
@@ -152,21 +152,23 @@ def test_generate_puts_planted_feet_on_the_cleaned_joints(addon, rigify, kind):
     else:
         bpy.ops.amd.create_armature()
         target, heads_of = bpy.context.scene.amd.target, None
-    _generate(bpy, addon, target)
+    from runtime.retarget.retarget import MAX_HIPS_DROP
+    _, retargeted = _generate(bpy, addon, target)
     angles, _, heads = _check_follows(bpy, addon, target, 1, heads_of=heads_of)
     error = _check_planted_feet(bpy, addon, target, heads, kind)
-    stretch = _check_planted_feet.stretch
-    print(f"{kind}: stretch of the legs whose planted foot is over 1 cm off: "
-          f"{np.round(stretch[error >= 0.01], 5)}")
-    assert len(error) > 40 and error.mean() < 0.01
+    drop = retargeted.hips_drop / (retargeted.scale * target.matrix_world.to_scale()[0])
+    print(f"{kind}: hips lowered up to {drop.max() * 100:.2f} cm (model scale) on "
+          f"{(drop > 0).mean():.0%} of frames, by at most {np.abs(np.diff(drop)).max() * 100:.2f} "
+          "cm from one frame to the next")
+    assert len(error) > 40
     # The model's legs are longer than Rigify's on some frames (its bone lengths vary):
-    # there a stretched leg cannot reach its place, as with the reference clip
-    # (test_planted_feet_land_on_the_cleaned_joints_on_rigify). Every reachable planted
-    # foot is on its joint.
-    reachable = stretch < 0.999
-    assert (error[reachable] < 0.01).mean() >= 0.97
-    if kind == "built-in armature":
-        assert (error < 0.01).mean() >= 0.97
+    # there a stretched leg could not reach its place (3 of 163 planted foot-frames, up to
+    # 3.6 cm off), so the hips come down, smoothly and by MAX_HIPS_DROP at most, and every
+    # planted foot is on its joint.
+    assert error.max() < 0.01
+    assert drop.max() <= MAX_HIPS_DROP + 1e-9 and np.abs(np.diff(drop)).max() < 0.01
+    if kind == "built-in armature":                 # the model's own proportions: no need
+        assert drop.max() < 1e-9
 
 
 def test_generate_without_the_clean_up_is_what_it_was(addon):

@@ -449,3 +449,70 @@ def test_planted_at_takes_the_nearest_model_frame():
     eased = np.flatnonzero((weights[:, 0] > 0) & (weights[:, 0] < 1))
     assert len(eased) == 12                                # 4 model frames = 6 scene frames a side
     assert not weights[:, 1:].any()
+
+
+def _planted_feet_error(result, mapping, joints, planted):
+    """Distances (motion metres) of the rig's foot heads from the cleaned joints, placed
+    as the retarget places them (its scale, one offset for the clip), on the frames a
+    foot joint is planted (the toe's, not its ankle, where both are)."""
+    feet = [7, 8, 10, 11]
+    rig = result.heads[:, [mapping[j] for j in range(22)]]
+    placed = to_blender(joints) * result.scale
+    mask = planted[:, [0, 2, 1, 3]].copy()
+    mask[:, :2] &= ~mask[:, 2:]
+    offset = np.median((rig[:, feet] - placed[:, feet])[mask], axis=0)
+    return np.linalg.norm(rig[:, feet] - placed[:, feet] - offset, axis=-1)[mask] / result.scale
+
+
+def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(reference, monkeypatch):
+    """A rig whose left leg is 4 % shorter than the motion's (and the right 4 % longer, so
+    the scale stays 1) cannot reach the left foot's planted places with a straight leg:
+    the hips come down, eased over HIPS_DROP_EASE and at most MAX_HIPS_DROP, until it
+    does; the free foot keeps its path (its knee bends), and frames that need no drop are
+    what they were without it, bit for bit."""
+    from runtime.motion.foot_cleanup import clean_motion
+    from runtime.retarget import retarget as module
+    from runtime.retarget.retarget import FPS, HIPS_DROP_EASE, MAX_HIPS_DROP, landing_problems, planted_legs
+    features, _ = reference
+    _, joints, report = clean_motion(features)
+    weights = planted_legs(report.planted)
+    heads = _tpose_heads()
+    for chain, factor in (((1, 4, 7, 10), 0.96), ((2, 5, 8, 11), 1.04)):
+        hip = heads[chain[0]].copy()
+        heads[list(chain[1:])] = hip + (heads[list(chain[1:])] - hip) * factor
+    rest, mapping = _rig(heads)
+    result = retarget(joints, rest, mapping, planted=weights)
+    with monkeypatch.context() as patch:            # the lowering off: as before it existed
+        patch.setattr(module, "MAX_HIPS_DROP", 0.0)
+        stretched = retarget(joints, rest, mapping, planted=weights)
+    assert not stretched.hips_drop.any()
+    short = _planted_feet_error(stretched, mapping, joints, report.planted)
+    assert (short >= 0.01).sum() >= 3 and short.max() > 0.025        # out of reach: up to 3 cm
+    error = _planted_feet_error(result, mapping, joints, report.planted)
+    assert error.max() < 1e-3                                        # every planted foot lands
+    drop = result.hips_drop
+    assert 0.02 < drop.max() <= MAX_HIPS_DROP * result.scale + 1e-12
+    assert np.abs(np.diff(drop)).max() < 0.01                        # eased: no pop
+    # the drop starts and ends with an ease of HIPS_DROP_EASE seconds, not a step
+    ease = int(round(HIPS_DROP_EASE * FPS))
+    starts = np.flatnonzero((drop[1:] > 0) & (drop[:-1] == 0)) + 1
+    for s in starts:
+        assert drop[s] < drop[min(s + ease, len(drop) - 1)] / 4
+    # the hips come down by the drop (up to one constant: the clip's lowest foot on the floor)
+    lowered = result.heads[:, mapping[0], 2] - stretched.heads[:, mapping[0], 2]
+    assert np.ptp(lowered + drop) < 1e-3
+    calm = drop == 0
+    assert calm.any()
+    np.testing.assert_array_equal(result.rotations[calm], stretched.rotations[calm])
+    # a foot that is not planted keeps its path while the hips are down
+    for side, (ankle, toe) in enumerate(((7, 10), (8, 11))):
+        free = (weights[:, 2 * side:2 * side + 2].max(1) == 0) & (drop > 0)
+        for j in (ankle, toe):
+            moved = np.linalg.norm(result.heads[free, mapping[j]]
+                                   - stretched.heads[free, mapping[j]], axis=-1)
+            assert moved.max(initial=0.0) < 1e-3
+    assert result.legs_solved[drop > 0].all()
+    # the body above the legs came down with the hips: the checks see no problem
+    landed = result.heads[:, [mapping[j] for j in range(22)]]
+    assert landing_problems(landed, result.target, rest, mapping,
+                            legs_solved=result.legs_solved) == []

@@ -121,6 +121,19 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
+def covering_ease(need: np.ndarray, radius: int) -> np.ndarray:
+    """(T,) at least ``need (T,)`` on every frame and eased in and out over ``radius``
+    frames on either side (a max filter as wide as the kernel, then a smoothstep kernel):
+    a body lowered by it reaches wherever it must and never pops. 0 wherever ``need`` is 0
+    within ``radius`` frames; ``radius`` 0 gives ``need`` itself."""
+    need = np.asarray(need, np.float64)
+    if not need.any() or radius <= 0:
+        return need
+    kernel = _smoothstep(1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0))
+    widened = maximum_filter1d(need, 2 * radius + 1, mode="nearest")
+    return np.convolve(np.pad(widened, radius, mode="edge"), kernel / kernel.sum(), "valid")
+
+
 def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
@@ -377,15 +390,8 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         need = np.maximum(need, leg_need)
         legs.append((hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin, moving))
 
-    # The drop covers every frame's need (a max filter as wide as the smoothing kernel,
-    # then the kernel), capped; kept frames of an edit never move.
-    need = np.minimum(need, config.max_pelvis_drop)
-    drop = need
-    if need.any() and config.blend > 0:
-        radius = config.blend
-        kernel = _smoothstep(1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0))
-        widened = maximum_filter1d(need, 2 * radius + 1, mode="nearest")
-        drop = np.convolve(np.pad(widened, radius, mode="edge"), kernel / kernel.sum(), "valid")
+    # The drop covers every frame's need, capped; kept frames of an edit never move.
+    drop = covering_ease(np.minimum(need, config.max_pelvis_drop), config.blend)
     drop = np.where(editable > 0, drop * editable, 0.0)
 
     out = joints.copy()

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
-from ..motion.skeleton import FOOT_JOINTS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
+from ..motion.skeleton import FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
 
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
@@ -52,6 +52,15 @@ COLOCATED = 0.02
 FLOOR_TOLERANCE = 0.02           # metres
 DIRECTION_TOLERANCE = 5.0        # degrees
 UPRIGHT_TOLERANCE = 10.0         # degrees
+# A planted foot the rig's leg cannot reach (its legs are proportionally shorter than the
+# generated skeleton's on that frame, as Rigify's are) brings the hips down, by at most
+# MAX_HIPS_DROP motion metres (scaled to the rig like the motion). 6 cm is about 7% of
+# the leg (thigh + shin 0.8 m): it reaches the places the clean-up plants on the shipped
+# model's walks on Rigify (they need up to about 4 cm) and reads as a slightly softer knee
+# on the other leg, where a larger drop would show as a crouch the text never asked for.
+MAX_HIPS_DROP = 0.06
+HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
+REACH = 0.999                    # share of thigh + shin a leg is asked to stretch to
 
 
 @dataclass(frozen=True)
@@ -114,6 +123,7 @@ class Retargeted:
     target: np.ndarray | None = None           # (T, 22, 3) the generated joints, world space
     floor: float = 0.0
     legs_solved: np.ndarray | None = None      # (T, 2) frames whose left/right leg solve_legs turned
+    hips_drop: np.ndarray | None = None        # (T,) world units the hips came down (hips_drop)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -288,31 +298,31 @@ def _partial(turn: np.ndarray, weight: np.ndarray) -> np.ndarray:
     return _axis_angle(axis, angle * weight)
 
 
-def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
-               joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
-               weights: np.ndarray | None = None) -> dict[int, np.ndarray]:
-    """Deltas whose legs reach the ankle joints of ``joints (T, 22, 3)`` (armature space,
-    scaled to the rig) from the thigh heads in ``heads (T, B, 3)``, and whose feet point
-    at the toe joints, all moved by one offset (below).
+@dataclass
+class LegGoal:
+    """Where one leg of the rig is sent (``leg_goals``), armature space."""
+    chain: tuple[int, ...]           # joints hip, knee, ankle[, toe] that have bones
+    thigh: float                     # the rig's own lengths
+    shin: float
+    weight: np.ndarray               # (T,) how much the leg is solved
+    ankle: np.ndarray                # (T, 3) where the ankle goes
+    toe: np.ndarray                  # (T, 3) what the foot points at
 
-    Positions alone give each bone its direction, so a rig whose thigh, shin and foot have
-    other proportions than the motion's puts its feet elsewhere (Rigify's: 3.5 cm on
-    average). Per leg: two-bone IK with the rig's own thigh and shin lengths, the knee in
-    the plane of the hip, the ankle target and the knee as the directions put it (the
-    generated bend plane); the thigh turns onto the new knee, the shin onto the target,
-    then the foot onto the toe. Each turn is the shortest arc, applied to the bone and
-    everything below it, so a rig with the motion's proportions is left as it was (to
-    rounding). Out of reach the leg points straight at the target. ``weights (T, 2)``: how
-    much each foot joint (l_ankle, l_toe, r_ankle, r_toe) is planted: a leg takes that
-    much of each turn (the larger of its two), a planted toe puts the ankle at the rig's
-    foot length from it (None: every turn whole, the ankle on its joint)."""
-    deltas = dict(deltas)
+
+def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
+              joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
+              weights: np.ndarray | None = None) -> list[LegGoal]:
+    """Per leg with thigh, shin and foot bones, where ``solve_legs`` sends it: the ankle
+    and toe joints of ``joints (T, 22, 3)`` (armature space, scaled to the rig), all moved
+    by one offset, and a planted toe's ankle at the rig's foot length from it.
+
+    One offset for the whole clip and both legs moves the targets to where the rig's feet
+    are on average (the rig's hips may sit higher or lower on its legs than the motion's):
+    constant, so a planted foot stays planted, and 0 for the motion's own proportions.
+    ``weights (T, 4)``: how much each foot joint (l_ankle, l_toe, r_ankle, r_toe) is
+    planted; a leg takes the larger of its two (None: 1 everywhere, no toe planted)."""
     legs = [(hip, knee, ankle, toe) for hip, knee, ankle, toe in (LEFT_LEG + (10,), RIGHT_LEG + (11,))
             if all(j in joint_bones for j in (hip, knee, ankle))]
-    # One offset for the whole clip and both legs moves the targets to where the rig's
-    # feet are on average (the rig's hips may sit higher or lower on its legs than the
-    # motion's): constant, so a planted foot stays planted, and 0 for the motion's own
-    # proportions.
     offset = np.zeros(3)
     if legs:
         misses = np.stack([_heads(rest, joint_bones, deltas, heads, leg[:3])[2] - joints[:, leg[2]]
@@ -323,18 +333,14 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
         if w.sum() > 0:
             offset = (misses * w[..., None]).sum((0, 1)) / w.sum()
     joints = joints + offset
+    ref = rest.reference_heads
+    goals = []
     for hip, knee, ankle, toe in legs:
         side = 0 if hip == LEFT_LEG[0] else 1
         weight = np.ones(len(joints)) if weights is None else np.maximum(
             weights[:, 2 * side], weights[:, 2 * side + 1])
         toe_weight = np.zeros(len(joints)) if weights is None or toe not in joint_bones \
             else weights[:, 2 * side + 1]
-
-        def turned(turn):
-            return turn if weights is None else _partial(turn, weight)
-        chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
-        h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
-        ref = rest.reference_heads
         thigh = np.linalg.norm(ref[joint_bones[knee]] - ref[joint_bones[hip]])
         shin = np.linalg.norm(ref[joint_bones[ankle]] - ref[joint_bones[knee]])
         if thigh < 1e-9 or shin < 1e-9:
@@ -346,29 +352,107 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             length = np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]])
             on_toe = joints[:, toe] + length * _unit(target - joints[:, toe])
             target = target + toe_weight[:, None] * (on_toe - target)
-        d = target - h
-        dist = np.clip(np.linalg.norm(d, axis=-1), abs(thigh - shin) + 1e-9, thigh + shin)
-        u = _unit(d)
-        side = k - h
-        v = side - (side * u).sum(-1, keepdims=True) * u
-        straight = np.linalg.norm(v, axis=-1) < 1e-9 * max(thigh, 1e-9)
-        v = _unit(v)
-        cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
-        new_knee = h + thigh * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
-        new_knee = np.where(straight[:, None], h + thigh * _unit(d), new_knee)
-        turn = turned(_shortest_arc(k - h, new_knee - h))
-        for j in chain:
+        chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
+        goals.append(LegGoal(chain, float(thigh), float(shin), weight, target, joints[:, toe]))
+    return goals
+
+
+def _reach_leg(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
+               heads: np.ndarray, goal: LegGoal, ankle: np.ndarray, toe: np.ndarray,
+               weight: np.ndarray | None) -> None:
+    """Turn ``goal``'s leg in ``deltas`` (in place) so that its ankle reaches ``ankle``
+    (T, 3) from the hip's head in ``heads`` and its foot points at ``toe``: two-bone IK
+    with the rig's lengths, the knee in the plane of the hip, the target and the knee as
+    the deltas have it (the generated bend plane); the thigh turns onto the new knee, the
+    shin onto the target, then the foot onto the toe, each by the shortest arc applied to
+    the bone and everything below it, ``weight (T,)`` of each turn's angle (None: whole).
+    Out of reach the leg points straight at the target."""
+    chain, thigh, shin = goal.chain, goal.thigh, goal.shin
+
+    def turned(turn):
+        return turn if weight is None else _partial(turn, weight)
+    h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
+    d = ankle - h
+    dist = np.clip(np.linalg.norm(d, axis=-1), abs(thigh - shin) + 1e-9, thigh + shin)
+    u = _unit(d)
+    side = k - h
+    v = side - (side * u).sum(-1, keepdims=True) * u
+    straight = np.linalg.norm(v, axis=-1) < 1e-9 * max(thigh, 1e-9)
+    v = _unit(v)
+    cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
+    new_knee = h + thigh * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
+    new_knee = np.where(straight[:, None], h + thigh * _unit(d), new_knee)
+    turn = turned(_shortest_arc(k - h, new_knee - h))
+    for j in chain:
+        deltas[j] = turn @ deltas[j]
+    h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
+    turn = turned(_shortest_arc(a - k, h + dist[:, None] * u - k))
+    for j in chain[1:]:
+        deltas[j] = turn @ deltas[j]
+    if len(chain) == 4:
+        h, k, a, t = _heads(rest, joint_bones, deltas, heads, chain)
+        turn = turned(_shortest_arc(t - a, toe - a))
+        for j in chain[2:]:
             deltas[j] = turn @ deltas[j]
-        h, k, a = _heads(rest, joint_bones, deltas, heads, chain)[:3]
-        turn = turned(_shortest_arc(a - k, h + dist[:, None] * u - k))
-        for j in chain[1:]:
-            deltas[j] = turn @ deltas[j]
-        if toe in joint_bones:
-            h, k, a, t = _heads(rest, joint_bones, deltas, heads, chain)
-            turn = turned(_shortest_arc(t - a, joints[:, toe] - a))
-            for j in chain[2:]:
-                deltas[j] = turn @ deltas[j]
+
+
+def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
+               joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
+               weights: np.ndarray | None = None, *,
+               lowered: np.ndarray | None = None) -> dict[int, np.ndarray]:
+    """Deltas whose legs reach the ankle joints of ``joints (T, 22, 3)`` (armature space,
+    scaled to the rig) from the thigh heads in ``heads (T, B, 3)``, and whose feet point
+    at the toe joints, all moved by one offset (``leg_goals``).
+
+    Positions alone give each bone its direction, so a rig whose thigh, shin and foot have
+    other proportions than the motion's puts its feet elsewhere (Rigify's: 3.5 cm on
+    average). Per leg, ``_reach_leg``: a rig with the motion's proportions is left as it
+    was (to rounding). ``weights (T, 4)``: how much each foot joint (l_ankle, l_toe,
+    r_ankle, r_toe) is planted: a leg takes that much of each turn (the larger of its
+    two), a planted toe puts the ankle at the rig's foot length from it (None: every turn
+    whole, the ankle on its joint).
+
+    ``lowered (T, 3)``: how far the hips come down on each frame (``hips_drop``, armature
+    space). There each leg first reaches back to where its ankle and toe were above the
+    hips' old place (so a free foot keeps its path, the knee bending, and never goes
+    through the floor), then takes its share of the turns from there; frames with no
+    drop come out exactly as without it."""
+    deltas = dict(deltas)
+    goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights)
+    if lowered is not None and np.any(lowered != 0):
+        down = np.any(lowered != 0, axis=-1).astype(np.float64)              # (T,)
+        own = [_heads(rest, joint_bones, deltas, heads, goal.chain) for goal in goals]
+        heads = heads + lowered[:, None]
+        for goal, (_, _, ankle, *toe) in zip(goals, own):
+            _reach_leg(rest, joint_bones, deltas, heads, goal, ankle,
+                       toe[0] if toe else goal.toe, down)
+    for goal in goals:
+        _reach_leg(rest, joint_bones, deltas, heads, goal, goal.ankle, goal.toe,
+                   None if weights is None else goal.weight)
     return deltas
+
+
+def hips_drop(goals: list[LegGoal], hips: np.ndarray, down: np.ndarray, cap: float,
+              ease: int) -> np.ndarray:
+    """How far (T,) the hips come down along ``down`` (3,) (armature space, per unit of
+    drop) for each solved leg to reach its ankle goal from the hip's head, ``hips``
+    giving each leg's hip head (T, L, 3): at most ``cap``, weighted by how much the leg is
+    solved, eased in and out over ``ease`` frames on either side (``covering_ease``), so
+    the body never pops. 0 where every leg reaches (within ``REACH`` of thigh + shin)."""
+    from ..motion.foot_cleanup import covering_ease
+    need = np.zeros(len(hips))
+    vv = float(down @ down)
+    for leg, goal in enumerate(goals):
+        # The smaller s >= 0 with |ankle - (hip + s down)| = REACH (thigh + shin).
+        delta = goal.ankle - hips[:, leg]                                    # (T, 3)
+        reach = REACH * (goal.thigh + goal.shin)
+        along = delta @ down
+        gap = (delta * delta).sum(-1) - reach ** 2
+        root = along ** 2 - vv * gap
+        s = np.where(root >= 0, (along - np.sqrt(np.maximum(root, 0.0))) / vv, cap)
+        s = np.where(gap > 0, np.clip(s, 0.0, cap), 0.0)
+        need = np.maximum(need, goal.weight * s)
+    return covering_ease(np.minimum(need, cap), ease)
 
 
 def planted_legs(planted: np.ndarray, blend: int = 4) -> np.ndarray:
@@ -508,6 +592,10 @@ def _carriers(rest: RigRest, hips: int, root_motion: str, root_bone: int | None)
     return ground, upper, note
 
 
+# What comes down with the hips: every joint but the knees, ankles and toes.
+_ABOVE_LEGS = [j for j in range(22) if j not in LEFT_LEG[1:] + RIGHT_LEG[1:] + FOOT_JOINTS]
+
+
 def _is_below(rest: RigRest, bone: int, ancestor: int) -> bool:
     while bone >= 0 and bone != ancestor:
         bone = rest.parents[bone]
@@ -518,7 +606,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
              in_rig_space: bool = False, floor: float = 0.0,
              guides: dict[int, np.ndarray] | None = None,
-             planted: np.ndarray | None = None) -> Retargeted:
+             planted: np.ndarray | None = None, fps: float = FPS) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -532,8 +620,11 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     (``joint_deltas``). ``planted (T, 4)``: how much each foot joint (l_ankle, l_toe, r_ankle, r_toe) holds
     its place on each frame, in [0, 1] (``planted_legs`` of ``FootCleanup.planted``); there
     the leg reaches the planted joint and the foot points at the generated toe (``solve_legs``), whatever
-    the rig's leg proportions, so a planted foot stays where the clean-up put it. None:
-    positions give directions only, as everywhere else.
+    the rig's leg proportions, so a planted foot stays where the clean-up put it; where
+    the rig's leg is too short to reach, the hips and everything above the legs come
+    down (``hips_drop``: at most ``MAX_HIPS_DROP`` motion metres, eased over
+    ``HIPS_DROP_EASE`` seconds at the joints' frame rate ``fps``; ``Retargeted.hips_drop``
+    says how much). None: positions give directions only, as everywhere else.
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -592,10 +683,20 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         # aim the feet at the generated toes.
         pelvis = rest.to_armature(world_joints[:, 0])
         heads = predicted + (pelvis - predicted[:, hips])[:, None]
-        deltas = solve_legs(local, heads, rest, joint_bones, deltas, planted)
-        solved = np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0
+        # World down in armature space, per world unit (the object may be scaled or turned).
+        down = np.linalg.inv(rest.matrix_world[:3, :3]) @ np.array([0.0, 0.0, -1.0])
+        goals = leg_goals(local, heads, rest, joint_bones, deltas, planted)
+        drop = hips_drop(goals, np.stack([heads[:, joint_bones[g.chain[0]]] for g in goals], 1)
+                         if goals else np.zeros((frames, 0, 3)), down, MAX_HIPS_DROP * scale,
+                         int(round(HIPS_DROP_EASE * fps)))
+        deltas = solve_legs(local, heads, rest, joint_bones, deltas, planted,
+                            lowered=drop[:, None] * down)
+        solved = (np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0) | (drop > 0)[:, None]
         world = orient(deltas)
         predicted, _ = _pose(rest, world, {})
+        # The generated body above the legs comes down with the hips (the path and trunk
+        # checks compare with it); the legs' joints stay where the feet go.
+        world_joints[:, _ABOVE_LEGS, 2] -= drop[:, None]
     linear = rest.matrix_world[:3, :3]
 
     def place(pelvis_world):
@@ -637,7 +738,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
                                                   | ~np.isfinite(locations).all(axis=(0, 2)))[0]})
         raise ValueError("retargeting gave non-finite values for " + ", ".join(bad))
     return Retargeted(rotations, locations, world, heads, moved, scale / rest.object_scale, note,
-                      offsets, world_joints, floor, solved)
+                      offsets, world_joints, floor, solved, None if solved is None else drop)
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -75,6 +75,25 @@ def test_a_long_glide_becomes_steps_that_clear_the_floor():
     assert bone_length_change(joints, result.joints) < 1e-6
 
 
+def test_a_toe_leaves_and_lands_at_rest():
+    """Between two contacts of a gliding toe (2 cm per frame) the toe steps from one place
+    to the next: it leaves the first and lands on the second with no speed (the swing's
+    correction cancels its own velocity at both ends), so the frames next to each lock do
+    not slide along the floor. Shifting the path by a blend of the two corrections kept the
+    glide's speed up to the lock: 2.3 cm on the frame next to it, low, a sliding frame."""
+    joints = _standing(46, slide=0.02)
+    channels = np.zeros((46, 4))
+    channels[:14, 1] = channels[30:, 1] = 1                           # the left toe
+    # (no growth of the contacts by touch_height: they stay two)
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, touch_height=0))
+    toe, held = result.joints[:, L_TOE], result.planted[:, 1]
+    assert result.runs == 2 and held[:14].all() and held[30:].all() and not held[14:30].any()
+    flat = np.linalg.norm(np.diff(toe[:, [0, 2]], axis=0), axis=-1)  # (45,) ground steps
+    assert flat[13] < 0.01 and flat[29] < 0.01                        # off and onto a lock
+    assert flat[14:29].max() > 0.05                                   # it does travel
+    assert metrics.foot_skating_ratio(result.joints) == 0.0           # (the right foot: 0.4 m/s)
+
+
 def test_a_foot_in_the_air_is_untouched():
     joints = _standing(30)
     joints[..., 1] += 0.30                                             # floating
@@ -107,12 +126,13 @@ def test_model_contacts_are_agreed_with_height_and_speed():
     assert detect_contacts(fast, _all_contact(30)).all()
     # ... without channels the speed decides, with HumanML3D's threshold
     assert detect_contacts(joints).all() and not detect_contacts(fast).any()
-    # a contact takes in the frames next to it on which the joint still touches the floor
+    # with touch_height (off by default) a contact takes in the frames next to it on which
+    # the joint still touches the floor
     low = _standing(30, slide=0.0)
     low[:20, :, 1] += np.linspace(0.0, 0.045, 20)[::-1, None] - 0.02  # toes 0..4.5 cm up
     channels = np.zeros((30, 4))
     channels[25:] = 1
-    grown = detect_contacts(low, channels)
+    grown = detect_contacts(low, channels, FootCleanupConfig(toe_height=0.04, touch_height=0.05))
     height = low[:, L_TOE, 1]
     np.testing.assert_array_equal(grown[:, 1], height < 0.05)
     assert not detect_contacts(low, channels, FootCleanupConfig(touch_height=0))[:25].any()

@@ -162,13 +162,14 @@ def test_generate_puts_planted_feet_on_the_cleaned_joints(addon, rigify, kind):
           "cm from one frame to the next")
     assert len(error) > 40
     # The model's legs are longer than Rigify's on some frames (its bone lengths vary):
-    # there a stretched leg could not reach its place (3 of 163 planted foot-frames, up to
-    # 3.6 cm off), so the hips come down, smoothly and by MAX_HIPS_DROP at most, and every
+    # there a stretched leg could not reach its place (4 of 120 planted foot-frames, up to
+    # 4.7 cm off), so the hips come down, smoothly and by MAX_HIPS_DROP at most, and every
     # planted foot is on its joint.
     assert error.max() < 0.01
     assert drop.max() <= MAX_HIPS_DROP + 1e-9 and np.abs(np.diff(drop)).max() < 0.01
-    if kind == "built-in armature":                 # the model's own proportions: no need
-        assert drop.max() < 1e-9
+    if kind == "built-in armature":
+        # the template's proportions: a few mm where the model's leg is longer that frame
+        assert drop.max() < 0.01
 
 
 def test_generate_without_the_clean_up_is_what_it_was(addon):

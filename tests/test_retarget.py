@@ -465,7 +465,7 @@ def _planted_feet_error(result, mapping, joints, planted):
 
 
 def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(reference, monkeypatch):
-    """A rig whose left leg is 4 % shorter than the motion's (and the right 4 % longer, so
+    """A rig whose left leg is 6 % shorter than the motion's (and the right 6 % longer, so
     the scale stays 1) cannot reach the left foot's planted places with a straight leg:
     the hips come down, eased over HIPS_DROP_EASE and at most MAX_HIPS_DROP, until it
     does; the free foot keeps its path (its knee bends), and frames that need no drop are
@@ -477,7 +477,7 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
     _, joints, report = clean_motion(features)
     weights = planted_legs(report.planted)
     heads = _tpose_heads()
-    for chain, factor in (((1, 4, 7, 10), 0.96), ((2, 5, 8, 11), 1.04)):
+    for chain, factor in (((1, 4, 7, 10), 0.94), ((2, 5, 8, 11), 1.06)):
         hip = heads[chain[0]].copy()
         heads[list(chain[1:])] = hip + (heads[list(chain[1:])] - hip) * factor
     rest, mapping = _rig(heads)
@@ -487,7 +487,7 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
         stretched = retarget(joints, rest, mapping, planted=weights)
     assert not stretched.hips_drop.any()
     short = _planted_feet_error(stretched, mapping, joints, report.planted)
-    assert (short >= 0.01).sum() >= 3 and short.max() > 0.025        # out of reach: up to 3 cm
+    assert (short >= 0.01).sum() >= 3 and short.max() > 0.02         # out of reach: up to 2.4 cm
     error = _planted_feet_error(result, mapping, joints, report.planted)
     assert error.max() < 1e-3                                        # every planted foot lands
     drop = result.hips_drop

@@ -9,18 +9,20 @@ Runs after sampling on the 22 joint positions, before retargeting, so every rig 
    Without channels the speed decides too: the step to the next frame below HumanML3D's
    ``foot_detect`` threshold (``feet_thre`` = 0.002 m² per frame, about 4.5 cm; read on a
    path smoothed over about a frame); with them it does not, because the shipped model's
-   contact feet glide faster than that. One-frame gaps are closed, runs shorter than
-   ``min_run`` frames ignored, and each run takes in the frames next to it on which the
-   joint still touches the floor (``touch_height``, the skating measure's 5 cm).
+   contact feet glide faster than that. One-frame gaps are closed and runs shorter than
+   ``min_run`` frames ignored (``touch_height`` can grow each run by the frames next to
+   it on which the joint still touches the floor; off by default, see there).
 2. **Locking**: each run is cut into pieces that one place suits (within ``max_drift`` of
    it, and within the leg's reach from every frame's hip); the joint holds the piece's
    place (its mean position, never below the floor). Between two pieces, or two runs at
    most ``swing_bridge`` frames apart, the correction eases (smoothstep) from the one the
-   first needs to the one the next needs, and a swing that would move low over the floor
-   is lifted ``step_clearance`` clear of it on a half sine: the foot steps from one place
-   to the next instead of sliding. Before the first lock and after the last it fades out
-   over at least ``blend`` frames (longer for a large correction, ``fade_step``), so there
-   is no pop. The ankle goes to its target (with the toe's correction where it has none of
+   first needs to the one the next needs (for the toe plus a cubic Hermite part whose end
+   slopes cancel its own velocity, so it leaves one place and lands on the next at rest);
+   a swing that would move low over the floor is lifted ``step_clearance`` clear of it on
+   a half sine: the foot steps from one place to the next instead of sliding. Before the
+   first lock and after the last it fades out over at least ``blend`` frames (longer for
+   a large correction, ``fade_step``; the toe leaving and reaching the lock at rest), so
+   there is no pop. The ankle goes to its target (with the toe's correction where it has none of
    its own, so the foot keeps its orientation); a planted toe holds its place and puts
    the ankle at the foot's length from it; the leg reaches the ankle by
    two-bone IK (hip, knee, ankle) in the knee's generated bend plane with the generated
@@ -58,9 +60,11 @@ class FootCleanupConfig:
     contact_probability: float = 0.5
     # Metres over the floor. MoMask's 6 cm / 3 cm, raised for HumanML3D's ankle joint: on
     # the reference clip 012314 the ankle is at 6.5 cm (median) and the toe at 1.5 cm during
-    # its contacts, so 6 cm would drop half the real heel contacts.
+    # its contacts, so 6 cm would drop half the real heel contacts. The toe's is the
+    # skating measure's CONTACT_HEIGHT (GMD's 5 cm): a toe the model calls in contact below
+    # it is on the floor for the measure too.
     ankle_height: float = 0.08
-    toe_height: float = 0.04
+    toe_height: float = 0.05
     # Metres per frame: HumanML3D's foot_detect velocity threshold, the square root of its
     # feet_thre (runtime.motion.features.FOOT_CONTACT_THRESHOLD = 0.002 m², checked by a test).
     max_step: float = float(np.sqrt(0.002))
@@ -71,10 +75,14 @@ class FootCleanupConfig:
     # measured best of 10 / 20 / 30 cm on 64 held-out captions from the shipped model.
     max_drift: float = 0.3
     bridge_gap: int = 1              # frames; gaps this short inside a contact are closed
-    # Metres: a contact takes in the frames next to it on which the joint is still this
-    # close to the floor (the skating measure's CONTACT_HEIGHT, GMD's 5 cm): a heel strike
-    # or a toe-off is on the ground, and a lock that ended before it would leave it sliding.
-    touch_height: float = 0.05
+    # Metres (0: off): a contact takes in the frames next to it on which the joint is still
+    # this close to the floor (a heel strike or a toe-off is on the ground). Off, because
+    # those are the frames on which the foot still moves, and locking them stops it dead:
+    # at 5 cm the feet's acceleration was 6-8 % above the sampled motion's (real motions'
+    # 10-13 % above their own) and FID 7 % above it, against 2 % below (2-4 % above) and
+    # 2 % with it off (shipped model, 640 held-out texts in 3 draws); the toe's 5 cm and
+    # a toe that leaves and lands at rest take off most of the skating it took off.
+    touch_height: float = 0.0
     # The speed test vetoes a contact the model's channels report too: off, because the
     # shipped model's contact feet glide (6 cm/frame at the median where the skating
     # measure sees them slide, against the test's 4.5), so it kept 4 in 5 of them unlocked.
@@ -113,12 +121,19 @@ class FootCleanup:
     planted: np.ndarray              # (T, 4) bool, frames on which the joint holds a place
     pelvis_drop: np.ndarray          # (T,) metres the body came down
     runs: int                        # contact runs locked
-    unreached: float                 # metres: largest ankle miss where a leg was too short
+    unreached: float                 # metres: largest miss of a planted foot's ankle (leg too short)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+def _hermite_slopes(t: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """(n, 3): the part of a cubic Hermite curve at ``t (n,)`` in (0, 1) that gives it
+    slope ``start`` (3,) at 0 and ``end`` at 1 (per unit of ``t``), 0 at both ends."""
+    t = t[:, None]
+    return (t ** 3 - 2 * t ** 2 + t) * start + (t ** 3 - t ** 2) * end
 
 
 def covering_ease(need: np.ndarray, radius: int) -> np.ndarray:
@@ -245,7 +260,7 @@ def _fade(frames: int, correction: np.ndarray, config: FootCleanupConfig) -> int
 
 
 def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfig,
-                  editable: np.ndarray, hip=None, reach=None):
+                  editable: np.ndarray, hip=None, reach=None, at_rest: bool = False):
     """Where one joint should be (T, 3), how much its place matters (T,) and how many
     locks.
 
@@ -255,7 +270,8 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
     next needs at its first, on an ease curve, and the foot is lifted where it would pass
     lower than ``step_clearance`` over the floor: it steps rather than slides. Before the
     first lock and after the last (or around a longer gap) the correction fades out over
-    at least ``blend`` frames, as MoMask's ``remove_fs`` interpolates.
+    at least ``blend`` frames, as MoMask's ``remove_fs`` interpolates. ``at_rest``: the
+    joint also leaves and reaches each lock with no speed (``_hermite_slopes``).
     """
     frames = len(points)
     pieces = [piece for run in contact_runs(mask, config.min_run, config.bridge_gap)
@@ -282,6 +298,14 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
             x = (np.arange(lo, hi) - (lo - 1)) / (hi - lo + 1.0)
             w = _smoothstep(x)[:, None]
             swing = (1 - w) * c_out[0] + w * c_in[0]
+            if at_rest:
+                # The correction's slope at each end cancels the joint's own velocity there:
+                # it leaves one place and lands on the next at rest, speeding up while it is
+                # lifted, instead of keeping the speed it glided with up to the lock and
+                # stopping dead (which slid along the floor on the frames next to a lock).
+                n = hi - lo + 1.0
+                swing += _hermite_slopes(x, -n * (points[lo] - points[lo - 1]),
+                                         -n * (points[hi] - points[hi - 1]))
             # Lift where the step moves fast and low, so the foot steps rather than slides.
             moved = points[lo - 1:hi + 1] + np.concatenate([[c_out[0]], swing, [c_in[0]]])
             speed = np.linalg.norm(moved[2:, [0, 2]] - moved[:-2, [0, 2]], axis=-1) / 2
@@ -298,11 +322,17 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
         if left and n_out:
             x = np.arange(1, n_out + 1) / (n_out + 1.0)
             correction[lo:lo + n_out] += _smoothstep(1.0 - x)[:, None] * c_out[0]
+            if at_rest:                  # leaving the lock at rest, as a swing does (above)
+                correction[lo:lo + n_out] += _hermite_slopes(
+                    x, -(n_out + 1.0) * (points[lo] - points[lo - 1]), np.zeros(3))
             weight[lo:lo + n_out] = np.maximum(weight[lo:lo + n_out], _smoothstep(1.0 - x))
         n_in = min(_fade(frames, c_in[0], config), hi - lo - n_out) if right else 0
         if right and n_in:
             x = np.arange(1, n_in + 1) / (n_in + 1.0)
             correction[hi - n_in:hi] += _smoothstep(x)[:, None] * c_in[0]
+            if at_rest:
+                correction[hi - n_in:hi] += _hermite_slopes(
+                    x, np.zeros(3), -(n_in + 1.0) * (points[hi] - points[hi - 1]))
             weight[hi - n_in:hi] = np.maximum(weight[hi - n_in:hi], _smoothstep(x))
     held = np.zeros(frames, bool)
     for start, end in pieces:
@@ -363,9 +393,13 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         ankle_goal, wa, ca, count_a, held_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
                                                      config, editable, lowered, leg)
         # A placed toe carries the ankle along (below): the ankle must be reachable there.
+        # The toe leaves and lands at rest (``at_rest``); the ankle does not, because at a
+        # toe-off its swing starts while the toe still holds, and an ankle left behind at
+        # rest there put it out of the leg's reach (2.9 cm on the reference clip).
         toe_goal, wt, ct, count_t, held_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1],
                                                    config, editable,
-                                                   lowered - (joints[:, ankle] - joints[:, toe]), leg)
+                                                   lowered - (joints[:, ankle] - joints[:, toe]), leg,
+                                                   at_rest=True)
         runs += count_a + count_t
         # a placed toe wins (below): the ankle holds its own place only where it does not
         planted[:, 2 * side], planted[:, 2 * side + 1] = held_a & (wt == 0), held_t
@@ -398,7 +432,8 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     body = [j for j in range(HUMANML3D.num_joints) if j not in _LEG_JOINTS]
     out[:, body, _UP] -= drop[:, None]
     unreached = 0.0
-    for hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin, moving in legs:
+    for side, (hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin,
+               moving) in enumerate(legs):
         # A leg moves where its foot is locked or the body came down; a free foot keeps its
         # own path when the hip lowers (the knee bends), so it never goes through the floor.
         m = moving | (drop > 0)
@@ -408,7 +443,12 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         hint = joints[m, toe] - joints[m, ankle]
         new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered, target[m],
                                            hint, thigh[m], shin[m])
-        unreached = max(unreached, float(np.linalg.norm(new_ankle - target[m], axis=-1).max()))
+        # (A swing may ask for more than the leg has, when it leaves a place at rest while
+        # the body travels on: the leg points straight at it, a miss nobody sees; what
+        # counts is a planted foot off its place.)
+        miss = np.linalg.norm(new_ankle - target[m], axis=-1)
+        held = planted[m, 2 * side] | planted[m, 2 * side + 1]
+        unreached = max(unreached, float(miss[held].max(initial=0.0)))
         # The toe: rigidly with the ankle's move, pulled to its place when it is planted,
         # at the generated foot length from the new ankle.
         follow = joints[m, toe] + (new_ankle - joints[m, ankle])

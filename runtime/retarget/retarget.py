@@ -55,9 +55,10 @@ UPRIGHT_TOLERANCE = 10.0         # degrees
 # A planted foot the rig's leg cannot reach (its legs are proportionally shorter than the
 # generated skeleton's on that frame, as Rigify's are) brings the hips down, by at most
 # MAX_HIPS_DROP motion metres (scaled to the rig like the motion). 6 cm is about 7% of
-# the leg (thigh + shin 0.8 m): it reaches the places the clean-up plants on the shipped
-# model's walks on Rigify (they need up to about 4 cm) and reads as a slightly softer knee
-# on the other leg, where a larger drop would show as a crouch the text never asked for.
+# the leg (thigh + shin 0.8 m) and reads as a slightly softer knee, where a larger drop
+# would show as a crouch the text never asked for; on Rigify it reaches all but 3 of the
+# 730 planted foot-frames of six of the shipped model's walks through Generate (those 3
+# walking backward, whose legs would need more).
 MAX_HIPS_DROP = 0.06
 HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
 REACH = 0.999                    # share of thigh + shin a leg is asked to stretch to

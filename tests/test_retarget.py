@@ -472,7 +472,8 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
     what they were without it, bit for bit."""
     from runtime.motion.foot_cleanup import clean_motion
     from runtime.retarget import retarget as module
-    from runtime.retarget.retarget import FPS, HIPS_DROP_EASE, MAX_HIPS_DROP, landing_problems, planted_legs
+    from runtime.retarget.retarget import (FPS, HIPS_DROP_EASE, MAX_HIPS_DROP, landing_problems,
+                                           planted_legs)
     features, _ = reference
     _, joints, report = clean_motion(features)
     weights = planted_legs(report.planted)

@@ -121,7 +121,7 @@ class FootCleanup:
     planted: np.ndarray              # (T, 4) bool, frames on which the joint holds a place
     pelvis_drop: np.ndarray          # (T,) metres the body came down
     runs: int                        # contact runs locked
-    unreached: float                 # metres: largest miss of a planted foot's ankle (leg too short)
+    unreached: float                 # metres: largest miss of a planted ankle (leg too short)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -396,10 +396,9 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         # The toe leaves and lands at rest (``at_rest``); the ankle does not, because at a
         # toe-off its swing starts while the toe still holds, and an ankle left behind at
         # rest there put it out of the leg's reach (2.9 cm on the reference clip).
-        toe_goal, wt, ct, count_t, held_t = _lock_targets(joints[:, toe], contacts[:, 2 * side + 1],
-                                                   config, editable,
-                                                   lowered - (joints[:, ankle] - joints[:, toe]), leg,
-                                                   at_rest=True)
+        toe_goal, wt, ct, count_t, held_t = _lock_targets(
+            joints[:, toe], contacts[:, 2 * side + 1], config, editable,
+            lowered - (joints[:, ankle] - joints[:, toe]), leg, at_rest=True)
         runs += count_a + count_t
         # a placed toe wins (below): the ankle holds its own place only where it does not
         planted[:, 2 * side], planted[:, 2 * side + 1] = held_a & (wt == 0), held_t

@@ -158,14 +158,14 @@ def test_no_prompt_only_by_choice(pipeline):
 
 # --------------------------------------------------------------------------- variations
 def test_variations_are_one_batched_sampling_run(pipeline, monkeypatch):
-    import runtime.model.variations as variations
+    import runtime.pipeline as pipeline_module     # variations sample through the pipeline
     calls = []
-    real = variations.sample
+    real = pipeline_module.sample
 
     def counting(model, schedule, cond, *args, **kw):
         calls.append(cond.mask.shape[0])
         return real(model, schedule, cond, *args, **kw)
-    monkeypatch.setattr(variations, "sample", counting)
+    monkeypatch.setattr(pipeline_module, "sample", counting)
     results = pipeline.generate_variations(_request(seconds=1.0), 4)
     assert calls == [4] and len(results) == 4
     assert len({r.features.tobytes() for r in results}) == 4             # all different

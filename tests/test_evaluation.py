@@ -86,9 +86,12 @@ def test_quick_report_end_to_end(tiny_world, tmp_path):
     assert real["bone_length_change"]["mean"] == 0.0
     assert 0.0 < real_feet["bone_length_change"]["mean"] < 1e-6    # the walk has contacts
     assert real_feet["foot_skating"]["mean"] <= real["foot_skating"]["mean"] + 0.02
-    # Locking a foot through its heel strike and toe-off stops it within a frame, so the
-    # feet accelerate more than before (here 8.5 -> 10.6 m/s², 100 test motions of the
-    # built dataset 1.45 -> 1.65): a known cost, bounded here, not hidden (issue 12).
+    # These walks are stick figures whose feet slide on every frame (skating 0.91): planting
+    # them stops feet that were moving, which is acceleration by definition (here 8.5 ->
+    # 10.9 m/s²), a cost bounded here, not hidden (issue 12). Real motions keep theirs (100
+    # test motions of the built dataset 1.45 -> 1.45 m/s², the benchmark's 2 x 64 real texts
+    # 6.09 -> 6.22; test_foot_cleanup.py holds the reference clip to 1.05x), so 1.05x here
+    # would test the stick figure, not the clean-up.
     assert real_feet["foot_acceleration"]["mean"] <= real["foot_acceleration"]["mean"] * 1.3
     assert real_feet["fid"]["mean"] > 0.0 and amd_feet["fid"]["mean"] > 0.0
     assert amd_feet["multimodality"]["n"] == 2

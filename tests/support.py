@@ -129,3 +129,19 @@ def last_result():
     """What the last finished Generate, edit, Extend or Variations job produced."""
     assert finished_results, "no add-on job has finished in this test"
     return finished_results[-1]
+
+
+def spy_on_sampler(monkeypatch) -> list:
+    """The conditionings the pipeline's sampling loop is called with, one per call, while
+    the real loop still runs (the pipeline is where generation, editing and variations
+    all call it)."""
+    import runtime.pipeline
+    seen = []
+    original = runtime.pipeline.sample
+
+    def spy(model, schedule, cond, *args, **kw):
+        seen.append(cond)
+        return original(model, schedule, cond, *args, **kw)
+
+    monkeypatch.setattr(runtime.pipeline, "sample", spy)
+    return seen

@@ -13,7 +13,7 @@ from runtime.pipeline import AMDPipeline, GenerationRequest
 from runtime.model.sampling import SamplingConfig
 from runtime.model.schedule import ScheduleConfig
 from runtime.motion.skeleton import HUMANML3D, LOWER_BODY_JOINTS
-from support import untrained_network
+from support import spy_on_sampler, untrained_network
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
                  dropout=0.0, max_frames=48, max_scripts=4)
@@ -158,16 +158,9 @@ def test_no_prompt_only_by_choice(pipeline):
 
 # --------------------------------------------------------------------------- variations
 def test_variations_are_one_batched_sampling_run(pipeline, monkeypatch):
-    import runtime.pipeline as pipeline_module     # variations sample through the pipeline
-    calls = []
-    real = pipeline_module.sample
-
-    def counting(model, schedule, cond, *args, **kw):
-        calls.append(cond.mask.shape[0])
-        return real(model, schedule, cond, *args, **kw)
-    monkeypatch.setattr(pipeline_module, "sample", counting)
+    seen = spy_on_sampler(monkeypatch)
     results = pipeline.generate_variations(_request(seconds=1.0), 4)
-    assert calls == [4] and len(results) == 4
+    assert [c.mask.shape[0] for c in seen] == [4] and len(results) == 4
     assert len({r.features.tobytes() for r in results}) == 4             # all different
     again = pipeline.generate_variations(_request(seconds=1.0), 4)
     assert all(np.array_equal(a.features, b.features) for a, b in zip(results, again))

@@ -18,7 +18,7 @@ from runtime.model.span_composition import SpanComposition, span_weights
 from runtime.text.text_encoder import shared_encoder
 from runtime.text.timing import (ScriptSpan, check_spans, equal_spans, parse_timing, span_frames,
                             spans_summary)
-from support import untrained_network
+from support import spy_on_sampler, untrained_network
 from test_database import TEST, TRAIN, features_of, half, write_dataset
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
@@ -142,15 +142,7 @@ UNTIMED_GOLDEN = [
 
 
 def test_without_a_timing_sampling_is_what_it_was(pipeline, monkeypatch):
-    import runtime.pipeline
-    seen = []
-    original = runtime.pipeline.sample
-
-    def spy(model, schedule, cond, *args, **kw):
-        seen.append(cond)
-        return original(model, schedule, cond, *args, **kw)
-
-    monkeypatch.setattr(runtime.pipeline, "sample", spy)
+    seen = spy_on_sampler(monkeypatch)
     plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
                                        scripts=("raise left hand", "walk forward")))
     assert isinstance(seen[0], Conditioning)
@@ -161,15 +153,7 @@ def test_without_a_timing_sampling_is_what_it_was(pipeline, monkeypatch):
 def test_a_timing_composes_each_script_on_its_span(pipeline, monkeypatch):
     """Equal shares as a timing are no longer the untimed motion: each script's part is
     captioned and scripted by that script alone, with its reference on its own span."""
-    import runtime.pipeline
-    seen = []
-    original = runtime.pipeline.sample
-
-    def spy(model, schedule, cond, *args, **kw):
-        seen.append(cond)
-        return original(model, schedule, cond, *args, **kw)
-
-    monkeypatch.setattr(runtime.pipeline, "sample", spy)
+    seen = spy_on_sampler(monkeypatch)
     scripts = ["raise left hand", "walk forward"]
     plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
                                        scripts=tuple(scripts)))

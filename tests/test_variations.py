@@ -5,6 +5,7 @@ import numpy as np
 from runtime.model.span_composition import SpanComposition
 from runtime.text.timing import parse_timing
 from test_timing import _request, database, pipeline  # noqa: F401
+from support import spy_on_sampler
 
 # 4 s = 80 frames on the tiny model's 48-frame window: windows at 0, 8, ..., 32 (overlap 40).
 SECONDS, FRAMES, STARTS = 4.0, 80, (0, 8, 16, 24, 32)
@@ -53,15 +54,7 @@ def test_one_candidate_is_the_generation_and_the_seed_repeats(pipeline):
 
 
 def test_a_timed_long_variation_composes_in_every_window(pipeline, monkeypatch):
-    import runtime.pipeline
-    seen = []
-    original = runtime.pipeline.sample
-
-    def spy(model, schedule, cond, *args, **kw):
-        seen.append(cond)
-        return original(model, schedule, cond, *args, **kw)
-
-    monkeypatch.setattr(runtime.pipeline, "sample", spy)
+    seen = spy_on_sampler(monkeypatch)
     request = _request(prompt="walk then kick", seconds=SECONDS,
                        timing=parse_timing("walk forward:2,kick:2"))
     results = pipeline.generate_variations(request, 2)

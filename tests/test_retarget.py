@@ -339,7 +339,9 @@ def _rotation_angles(r):
 def test_twist_is_continuous_when_the_rest_direction_is_opposite(reference):
     """Legs pointing up at rest (as in the Character Creator files) put the walk's legs
     about half a turn from the rest direction, where the shortest arc's twist flips. Each
-    frame may turn a bone only by its change of direction plus TWIST_PULL."""
+    frame may turn a bone only by its change of direction plus TWIST_PULL, and a thigh
+    (or a shin with it) by TWIST_RATE more where the knee's bend plane sets its twist."""
+    from runtime.retarget.hinges import TWIST_RATE
     from runtime.retarget.retarget import TWIST_PULL
     _, joints = reference
     heads = _tpose_heads()
@@ -357,7 +359,7 @@ def test_twist_is_continuous_when_the_rest_direction_is_opposite(reference):
         d = _unit_rows(target[:, k] - target[:, j])
         change = np.degrees(np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1, 1)))
         turn = _rotation_angles(result.world[:, j])
-        assert (turn - change).max() <= np.degrees(TWIST_PULL) + 1e-6, (j, (turn - change).max())
+        assert (turn - change).max() <= np.degrees(TWIST_PULL + TWIST_RATE) + 1e-6, (j, (turn - change).max())
         assert (turn > 45).sum() == 0
         bone = result.heads[:, mapping[k]] - result.heads[:, mapping[j]]
         assert np.degrees(np.arccos(np.clip((_unit_rows(bone) * d).sum(-1), -1, 1))).max() < 1e-3
@@ -517,3 +519,61 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
     landed = result.heads[:, [mapping[j] for j in range(22)]]
     assert landing_problems(landed, result.target, rest, mapping,
                             legs_solved=result.legs_solved) == []
+
+
+def _folding_arm(joints):
+    """The clip with its left wrist replaced: the elbow folds from 30 to 160 degrees and
+    back over frames 40-100 while its bend plane swings a quarter turn about the upper
+    arm near the full fold, as the model's flailing arms in a jump do (156 degrees)."""
+    j = joints.astype(np.float64).copy()
+    t = np.arange(len(j))
+    bend = np.radians(30 + 130 * np.sin(np.pi * np.clip((t - 40) / 60.0, 0, 1)))
+    plane_turn = np.radians(90) * np.exp(-((t - 70) / 5.0) ** 2)
+    upper = _unit_rows(j[:, 18] - j[:, 16])
+    forward = _unit_rows(np.cross(j[:, 1] - j[:, 2], [0, 1.0, 0]))           # left × up
+    normal = Rotation.from_rotvec(upper * plane_turn[:, None]).apply(
+        _unit_rows(np.cross(upper, forward)))                                # forearm bends forward
+    forearm = Rotation.from_rotvec(normal * bend[:, None]).apply(upper)
+    j[:, 20] = j[:, 18] + np.linalg.norm(j[0, 20] - j[0, 18]) * forearm
+    return j
+
+
+def test_a_folding_elbow_never_leaves_the_forearm_twisted(reference):
+    """The elbow is a hinge: the upper arm takes its twist from the bend plane, the forearm
+    only bends. Before this the forearm's twist came from a continuity rule that carried
+    what a near-full fold's shortest arc flipped through the rest of the clip (95 degrees
+    before the fold, 41 after it, here; an in-between's last key landed on -q of the kept
+    key). Now it is under 10 degrees outside the fold, and no frame flips a bone."""
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=3).as_matrix())
+    folded = _folding_arm(joints)
+    result = retarget(folded, rest, mapping)
+    delta = {j: result.world[:, j] @ rest.orientations[j].T for j in (16, 18)}
+    relative = delta[18] @ np.swapaxes(delta[16], -1, -2)                     # (T, 3, 3)
+    target = to_blender(folded)
+    forearm = _unit_rows(target[:, 20] - target[:, 18])
+    q = Rotation.from_matrix(relative).as_quat()                              # x, y, z, w
+    twist = np.degrees(2 * np.arctan2(np.abs((q[:, :3] * forearm).sum(-1)), np.abs(q[:, 3])))
+    outside = np.r_[0:40, 105:len(joints)]
+    assert twist[outside].max() < 10, twist[outside].max()
+    for j, k in ((16, 18), (18, 20)):
+        d = _unit_rows(target[:, k] - target[:, j])
+        change = np.degrees(np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1, 1)))
+        assert (_rotation_angles(result.world[:, j]) - change).max() < 45, j
+
+
+def test_a_rig_with_bent_reference_elbows_is_still_the_identity_at_its_reference():
+    """A reference pose with soft elbows and knees (an A-pose) names its own hinge axes,
+    so posing the rig at its reference turns no bone, whatever its bend direction."""
+    heads = _tpose_heads()
+    for elbow, wrist, sign in ((18, 20, 1), (19, 21, -1)):
+        forearm = heads[wrist] - heads[elbow]
+        heads[wrist] = heads[elbow] + Rotation.from_rotvec([0, 0, sign * 0.4]).apply(forearm)
+    for knee, ankle, toe in ((4, 7, 10), (5, 8, 11)):
+        heads[[ankle, toe]] += [0, 0.06, 0]                                    # knees bent 8°
+    rest, mapping = _rig(heads, Rotation.random(22, random_state=4).as_matrix())
+    joints = np.repeat(to_humanml3d(heads)[None], 5, axis=0)
+    result = retarget(joints, rest, mapping)
+    for j in range(22):
+        np.testing.assert_allclose(result.world[:, j], np.broadcast_to(rest.orientations[j], (5, 3, 3)),
+                                   atol=1e-9)

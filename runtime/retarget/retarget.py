@@ -17,7 +17,9 @@ The method, per frame:
   (Kabsch) taking its reference child directions onto the current ones, a bone with one
   the shortest arc from where its parent's delta puts the child, with the twist about
   the bone chosen closest to the previous frame's (and pulled back towards the parent's
-  at most ``TWIST_PULL`` per frame), a leaf its parent's delta. At the reference
+  at most ``TWIST_PULL`` per frame), a leaf its parent's delta; an upper arm or thigh
+  takes its twist from the elbow's or knee's bend plane where that is bent, and the
+  forearm or shin then bends about that hinge (``hinges``). At the reference
   directions every delta is the identity, whatever the bone axes, rolls or rest pose;
 * children at no distance from their joint (co-located bones) and any other degenerate
   case fall back to the parent's delta: every rotation is defined and finite;
@@ -40,6 +42,7 @@ import numpy as np
 from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
+from . import hinges
 
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
@@ -177,7 +180,8 @@ def _twist_angle(rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
 
 
 def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
-                      pull: float = TWIST_PULL) -> np.ndarray:
+                      pull: float = TWIST_PULL, target: np.ndarray | None = None,
+                      weight: np.ndarray | None = None) -> np.ndarray:
     """Rotations (T, 3, 3) that point the bone like ``swing`` does (along ``directions``
     (T, 3)) with the twist about the bone closest to the previous frame's.
 
@@ -185,17 +189,28 @@ def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
     bone by exactly its change of direction (parallel transport); the swing (shortest arc
     from the parent) may differ from that by a twist ``g_t``, and near a half turn it
     flips. The offset from the swing, θ, follows θ_t = u - clip(u, ±pull) with
-    u = θ_{t-1} - g_t: continuous, and back to the parent's twist when the flips stop."""
+    u = θ_{t-1} - g_t: continuous, and back to the parent's twist when the flips stop.
+
+    ``target`` (T,): the offset a hinge's bend plane asks for (``hinges.twist_to_plane``),
+    trusted ``weight`` (T,). θ then moves from u towards ``weight`` of the way from 0 to
+    it, by at most ``pull`` plus ``weight`` of ``hinges.TWIST_RATE`` per frame: a bone
+    never snaps round, and with no weight this is the rule above."""
     d = _unit(directions)
     frames = len(swing)
-    if frames < 2:
+    if frames < 2 and target is None:
         return swing
     carried = _shortest_arc(d[:-1], d[1:]) @ swing[:-1]                     # (T-1, 3, 3)
     g = _twist_angle(swing[1:] @ np.swapaxes(carried, -1, -2), d[1:])        # (T-1,)
     theta = np.zeros(frames)
-    for t in range(1, frames):
-        u = (theta[t - 1] - g[t - 1] + np.pi) % (2 * np.pi) - np.pi
-        theta[t] = u - min(max(u, -pull), pull)
+    for t in range(frames):
+        u = 0.0 if t == 0 else (theta[t - 1] - g[t - 1] + np.pi) % (2 * np.pi) - np.pi
+        if target is None:
+            theta[t] = u - min(max(u, -pull), pull)
+            continue
+        w = weight[t]
+        wanted = w * ((target[t] - u + np.pi) % (2 * np.pi) - np.pi) - (1 - w) * u
+        step = pull + w * (hinges.TWIST_RATE - pull)
+        theta[t] = u + (wanted if t == 0 else min(max(wanted, -step), step))
     return _axis_angle(d, theta) @ swing
 
 
@@ -244,12 +259,26 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
 
     ``guides``: bone -> (T, 3, 3) armature-space orientations the bone has now (an edit's
     existing animation); a single-child bone then turns from that pose, not from its
-    parent's, so it keeps the twist the animation gives it."""
+    parent's, so it keeps the twist the animation gives it. Upper arms and thighs take
+    their twist from the elbow's and knee's bend plane where those are bent, about the
+    hinge axis the rig's reference pose, or the guiding animation, has
+    (``runtime.retarget.hinges``); forearms and shins then only bend from there."""
     guides = guides or {}
     children = directing_children(rest, joint_bones)
     frames = len(joints)
     deltas: dict[int, np.ndarray] = {}
     heads = rest.reference_heads
+
+    def guide_delta(j):
+        b = joint_bones[j]
+        return guides[b] @ rest.reference_orientations[b].T if b in guides else None
+    guided_pairs = {upper: (guide_delta(upper), guide_delta(joint))
+                    for upper, joint, _, _ in hinges.CHAINS
+                    if upper in joint_bones and joint in joint_bones
+                    and guide_delta(upper) is not None and guide_delta(joint) is not None}
+    bending = {h.upper: h for h in hinges.hinges({j: heads[b] for j, b in joint_bones.items()},
+                                                 children, guided_pairs)}
+    bent = {h.joint: h for h in bending.values()}
     for j in [j for j in range(HUMANML3D.num_joints) if j in joint_bones]:  # parents first
         parent = _mapped_parent(j, joint_bones)
         inherited = deltas[parent] if parent >= 0 else np.broadcast_to(np.eye(3), (frames, 3, 3))
@@ -261,11 +290,34 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
             deltas[j] = _kabsch(rest_dirs, _unit(current))
         elif len(kids) == 1:
             base = inherited
-            if joint_bones[j] in guides:
+            if j in bent:
+                # A forearm or shin starts from its upper bone as the guiding animation
+                # has it bent (no guide: as at the reference), bends about the upper
+                # bone's hinge axis to the new bend, and takes the shortest arc for what
+                # is left off the hinge: its twist is its upper bone's, never a flip.
+                pair = guided_pairs.get(bent[j].upper)
+                if pair is not None:
+                    base = inherited @ np.swapaxes(pair[0], -1, -2) @ pair[1]
+            elif joint_bones[j] in guides:
                 base = guides[joint_bones[j]] @ rest.reference_orientations[joint_bones[j]].T
-            predicted = base @ (heads[joint_bones[kids[0]]] - head)            # (T, 3)
+            offset = heads[joint_bones[kids[0]]] - head
+            if j in bent:
+                hinge = bent[j]
+                upper = joints[:, j] - joints[:, hinge.upper]                   # (T, 3)
+                base = hinges.bend_about_hinge(base, hinges.carried(deltas[hinge.upper], hinge.axis),
+                                               upper, base @ offset, current[:, 0])
+            predicted = base @ offset                                          # (T, 3)
             swing = _shortest_arc(predicted, current[:, 0]) @ base
-            deltas[j] = _continuous_twist(swing, current[:, 0])
+            if j in bent:
+                deltas[j] = swing
+            elif j in bending:
+                end = bending[j].end
+                lower = joints[:, end] - joints[:, kids[0]]                     # (T, 3)
+                body = deltas.get(bending[j].body, inherited)
+                target, weight = hinges.twist_to_plane(swing, bending[j], current[:, 0], lower, body)
+                deltas[j] = _continuous_twist(swing, current[:, 0], target=target, weight=weight)
+            else:
+                deltas[j] = _continuous_twist(swing, current[:, 0])
         else:
             deltas[j] = np.array(inherited)
         if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's

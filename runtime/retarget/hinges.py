@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.skeleton import HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
+from .rotations import axis_angle, unit as _unit
 
 _ARMS = tuple(tuple(HUMANML3D.index(f"{side}_{n}") for n in ("shoulder", "elbow", "wrist"))
               for side in "lr")
@@ -75,10 +76,6 @@ class Hinge:
     # The joint whose delta carries the neutral: the chest for an arm, the pelvis for a
     # leg (turned by Kabsch on several children, so no bone roll of a collar moves it).
     body: int = PELVIS
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
 def bend_angles(upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
@@ -242,9 +239,4 @@ def bend_about_hinge(base: np.ndarray, axis: np.ndarray, upper: np.ndarray,
     # fades out there and the shortest arc, a quarter turn at most then, does it all.
     along = np.maximum(np.abs((_unit(lower) * axis).sum(-1)), np.abs((_unit(predicted) * axis).sum(-1)))
     turn = turn * _fade(along, *ALONG_AXIS)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
-                  np.stack([-y, x, zero], -1)], -2)                              # (T, 3, 3)
-    s, c = np.sin(turn)[..., None, None], np.cos(turn)[..., None, None]
-    return (np.eye(3) + s * k + (1 - c) * (k @ k)) @ base
+    return axis_angle(axis, turn) @ base

@@ -43,6 +43,7 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
 from . import hinges
+from .rotations import axis_angle as _axis_angle, unit as _unit
 
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
@@ -130,10 +131,6 @@ class Retargeted:
     hips_drop: np.ndarray | None = None        # (T,) world units the hips came down (hips_drop)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotations (T, 3, 3) best taking rest directions (K, 3) onto current ones (T, K, 3)."""
     import torch
@@ -141,16 +138,6 @@ def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     from ..motion.pose import kabsch
     return kabsch(torch.from_numpy(np.ascontiguousarray(rest)),
                   torch.from_numpy(np.ascontiguousarray(current))).numpy()
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (T, 3, 3) by ``angle`` (T,) about unit ``axis`` (T, 3) (Rodrigues)."""
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
-                  np.stack([-y, x, zero], -1)], -2)                           # (T, 3, 3)
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1 - c) * (k @ k)
 
 
 def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -13,8 +13,12 @@ carries a twist of 100 degrees or more through the rest of the clip (an in-betwe
 last key landed on -q of the kept one). A hinge has no such flip: the bend angle
 never reaches a half turn.
 
-Where the joint is nearly straight the plane is noise, so the hinge's pull fades out
-(``bend_weight``) and the continuity rule has the twist again.
+Where the joint is nearly straight or fully folded the plane is noise, and where it lies
+outside the body's range of axial rotation it is the model bending the joint sideways: in
+both the hinge's pull fades out (``twist_to_plane``) and the continuity rule has the twist
+again. The pull turns the bone at most ``TWIST_RATE`` a frame, so the twist never snaps; the
+lower bone bends about the upper bone's axis as it is and the shortest arc does the rest
+(``bend_about_hinge``), so a lagging twist never flips the forearm or shin either.
 """
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ CHAINS = tuple((*arm, True) for arm in _ARMS) + tuple((*leg, False) for leg in (
 # twist before the plane stops being trusted (full trust up to the first, none from the
 # second): about the range of a thigh's and an upper arm's axial rotation. The neutral
 # twist is the body's own: the anatomical hinge of a leg hanging straight down or an arm
-# held out sideways, carried by the shortest arc to where the bone points (``neutral_axes``),
+# held out sideways, carried by the shortest arc to where the bone points (``twist_to_plane``),
 # whatever the rig's rest pose. A generated knee that bends sideways (the model's error,
 # 33 degrees in a jump) or backwards would otherwise spin the thigh a quarter or half turn;
 # past these the shin bends off the hinge instead, as the positions say.

@@ -1,0 +1,114 @@
+"""Should scripts in sequence each condition their own share of the motion by default?
+
+AMD as the paper has it conditions every frame on the whole caption, all its scripts and
+their references laid out in order. With an equal-share timing, each script conditions
+its own span instead (``runtime.model.span_composition``). This measures both on the same
+texts, seeds and evaluator, mean ± 95% interval over the repeats, raw output:
+
+* per split (default: ``complex``, the test captions with the most scripts, and ``test``):
+  R-Precision, FID, MM-Dist, Diversity, skating and smoothness (``Evaluation.run_split``
+  with the ``amd`` and ``amd_sequence`` methods; captions with one script come out the same);
+* the compound prompt "a person walks forward, waves with the right hand and then bows"
+  over ``--seeds`` seeds: in how many the right wrist rises above the head (1.4 m, the
+  wave) and the pelvis's speed over the first third (the walk).
+
+    python benchmarks/sequence_timing.py [--steps 50] [--repeats 2] [--texts 64] \
+        [--seeds 8] [--splits complex,test] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
+from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
+from runtime.evaluation.report import SEQUENCE, Evaluation, EvaluationConfig  # noqa: E402
+from runtime.model.sampling import SamplingConfig  # noqa: E402
+from runtime.motion.skeleton import FPS, HUMANML3D  # noqa: E402
+from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
+from runtime.text.timing import equal_spans  # noqa: E402
+
+KEYS = ("r_precision_top1", "r_precision_top3", "fid", "mm_dist", "diversity",
+        "foot_skating", "acceleration_ratio", "jerk_ratio")
+COMPOUND = "a person walks forward, waves with the right hand and then bows"
+WAVE_HEIGHT = 1.4     # metres: the right wrist above the head
+R_WRIST, PELVIS = HUMANML3D.index("r_wrist"), HUMANML3D.index("pelvis")
+
+
+def compound(pipeline: AMDPipeline, seeds: int, steps: int, seconds: float = 9.0) -> dict:
+    """The compound prompt untimed and on equal spans, per seed: waved, walk speed."""
+    out = {}
+    for label in ("amd", SEQUENCE):
+        waved, speeds = [], []
+        for seed in range(seeds):
+            request = GenerationRequest(COMPOUND, seconds=seconds, foot_cleanup=None,
+                                        sampling=SamplingConfig(steps=steps, seed=seed))
+            if label == SEQUENCE:
+                request = replace(request, timing=equal_spans(pipeline.scripts_for(request),
+                                                              seconds))
+            joints = pipeline.generate(request).joints                          # (T, 22, 3)
+            waved.append(bool(joints[:, R_WRIST, 1].max() > WAVE_HEIGHT))
+            third = len(joints) // 3
+            path = joints[:third, PELVIS][:, [0, 2]]
+            speeds.append(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+                                / (third - 1) * FPS))
+        out[label] = {"waved": int(sum(waved)), "seeds": seeds,
+                      "walk_speed": float(np.mean(speeds))}
+    return out
+
+
+def table(results: dict) -> str:
+    lines = ["| split | method | " + " | ".join(KEYS) + " |", "|---" * (len(KEYS) + 2) + "|"]
+    for split, methods in results.items():
+        for method, result in methods.items():
+            cells = [f"{result['summary'][k]['mean']:.3f} ± {result['summary'][k]['ci95']:.3f}"
+                     for k in KEYS]
+            lines.append(f"| {split} | {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
+    parser.add_argument("--database", default=str(DEFAULT_DATABASE))
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
+    parser.add_argument("--dataset", default="build/dataset")
+    parser.add_argument("--splits", default="complex,test")
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--texts", type=int, default=64)
+    parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    pipeline = AMDPipeline.from_paths(args.checkpoint, args.database)
+    config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=args.steps)
+    run = Evaluation(pipeline, load_evaluator(args.evaluator), args.dataset, config,
+                     progress=False)
+    began = time.perf_counter()
+    results = {}
+    for split in args.splits.split(","):
+        split_results = run.run_split(split, methods=("amd", SEQUENCE))
+        results[split] = {m: {"summary": r["summary"]} for m, r in split_results.items()}
+        print(f"{split}: {time.perf_counter() - began:.0f} s", flush=True)
+    print(table(results))
+    prompt = compound(pipeline, args.seeds, args.steps) if args.seeds else {}
+    for label, figures in prompt.items():
+        print(f"{COMPOUND!r}, {label}: waves in {figures['waved']}/{figures['seeds']} seeds, "
+              f"walks at {figures['walk_speed']:.2f} m/s over the first third")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"splits": results, "compound": prompt,
+                                               "steps": args.steps, "repeats": args.repeats,
+                                               "texts": args.texts}, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -130,7 +130,7 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     use_timing: bpy.props.BoolProperty(
         name="Timing per Script", description="Give each edited script its own Start and "
         "Duration, and generate each span from its own script (off: equal shares of the "
-        "Duration, in order, every frame from the whole prompt)", default=False,
+        "Duration, in order, each share from its own script too)", default=False,
         update=lambda settings, _context: _equal_shares(settings))
     no_prompt: bpy.props.BoolProperty(
         name="No Prompt", description="Generate without any text: the model's "

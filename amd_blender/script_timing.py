@@ -1,8 +1,9 @@
 """Timing per script in the panel: each script's Start and Duration (seconds, shown in the
 scene's frames from the current frame, where Generate puts the motion), equal shares by
-default. Off, Generate gives the scripts equal shares exactly as before; on, it passes the
-spans (``runtime.text.timing``) with the edited scripts, and each span is generated from its
-own script (``runtime.model.span_composition``)."""
+default. Off, Generate gives the scripts equal shares (the pipeline generates each share
+from its own script, ``GenerationRequest.compose_scripts``); on, it passes the spans
+(``runtime.text.timing``) with the edited scripts, and each span is generated from its own
+script (``runtime.model.span_composition``)."""
 from __future__ import annotations
 
 import bpy

@@ -1,13 +1,14 @@
-"""Should scripts in sequence each condition their own share of the motion by default?
+"""Scripts in sequence on their own shares (the default) against the paper's conditioning.
 
 AMD as the paper has it conditions every frame on the whole caption, all its scripts and
-their references laid out in order. With an equal-share timing, each script conditions
-its own span instead (``runtime.model.span_composition``). This measures both on the same
-texts, seeds and evaluator, mean ± 95% interval over the repeats, raw output:
+their references laid out in order (``compose_scripts=False``, the ``amd_whole`` method).
+The pipeline's default gives each of several scripts its equal share instead, as an
+equal-share timing does (``runtime.model.span_composition``). This measures both on the
+same texts, seeds and evaluator, mean ± 95% interval over the repeats, raw output:
 
 * per split (default: ``complex``, the test captions with the most scripts, and ``test``):
   R-Precision, FID, MM-Dist, Diversity, skating and smoothness (``Evaluation.run_split``
-  with the ``amd`` and ``amd_sequence`` methods; captions with one script come out the same);
+  with the ``amd`` and ``amd_whole`` methods; captions with one script come out the same);
 * the compound prompt "a person walks forward, waves with the right hand and then bows"
   over ``--seeds`` seeds: in how many the right wrist rises above the head (1.4 m, the
   wave) and the pelvis's speed over the first third (the walk).
@@ -21,7 +22,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
 from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
-from runtime.evaluation.report import SEQUENCE, Evaluation, EvaluationConfig  # noqa: E402
+from runtime.evaluation.report import WHOLE, Evaluation, EvaluationConfig  # noqa: E402
 from runtime.model.sampling import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS, HUMANML3D  # noqa: E402
 from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
-from runtime.text.timing import equal_spans  # noqa: E402
 
 KEYS = ("r_precision_top1", "r_precision_top3", "fid", "mm_dist", "diversity",
         "foot_skating", "acceleration_ratio", "jerk_ratio")
@@ -44,16 +43,15 @@ R_WRIST, PELVIS = HUMANML3D.index("r_wrist"), HUMANML3D.index("pelvis")
 
 
 def compound(pipeline: AMDPipeline, seeds: int, steps: int, seconds: float = 9.0) -> dict:
-    """The compound prompt untimed and on equal spans, per seed: waved, walk speed."""
+    """The compound prompt on equal shares and on the whole prompt, per seed: waved, walk
+    speed."""
     out = {}
-    for label in ("amd", SEQUENCE):
+    for label in ("amd", WHOLE):
         waved, speeds = [], []
         for seed in range(seeds):
             request = GenerationRequest(COMPOUND, seconds=seconds, foot_cleanup=None,
-                                        sampling=SamplingConfig(steps=steps, seed=seed))
-            if label == SEQUENCE:
-                request = replace(request, timing=equal_spans(pipeline.scripts_for(request),
-                                                              seconds))
+                                        sampling=SamplingConfig(steps=steps, seed=seed),
+                                        compose_scripts=label != WHOLE)
             joints = pipeline.generate(request).joints                          # (T, 22, 3)
             waved.append(bool(joints[:, R_WRIST, 1].max() > WAVE_HEIGHT))
             third = len(joints) // 3
@@ -95,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     began = time.perf_counter()
     results = {}
     for split in args.splits.split(","):
-        split_results = run.run_split(split, methods=("amd", SEQUENCE))
+        split_results = run.run_split(split, methods=("amd", WHOLE))
         results[split] = {m: {"summary": r["summary"]} for m, r in split_results.items()}
         print(f"{split}: {time.perf_counter() - began:.0f} s", flush=True)
     print(table(results))

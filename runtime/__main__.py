@@ -205,7 +205,8 @@ def _request(args, prompt: str):
     args.timing_spans = timing
     request = GenerationRequest(prompt=prompt, seconds=6.0 if seconds is None else seconds,
                                 sampling=sampling, timing=timing,
-                                unconditional=getattr(args, "no_prompt", False))
+                                unconditional=getattr(args, "no_prompt", False),
+                                compose_scripts=not getattr(args, "whole_prompt", False))
     if getattr(args, "no_foot_cleanup", False):
         from dataclasses import replace
         request = replace(request, foot_cleanup=None)
@@ -233,7 +234,10 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
                "references": [dict(r.__dict__, close=r.close) for r in result.references],
                "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup),
                "no_prompt": getattr(args, "no_prompt", False),
-               "variation": getattr(args, "variation", None), "timing": _timing_summary(args)}
+               "variation": getattr(args, "variation", None), "timing": _timing_summary(args),
+               # Without a timing: each script on its equal share (True) or every frame on
+               # the whole prompt (--whole-prompt).
+               "compose_scripts": not getattr(args, "whole_prompt", False)}
     (out / "generation.json").write_text(json.dumps(summary, indent=2))
     if result.foot_cleanup is not None:
         info = summary["foot_cleanup"]
@@ -563,7 +567,10 @@ def main(argv: list[str] | None = None) -> int:
                      help="when each script happens, in seconds: 'walk forward:3,wave:2' "
                      "(consecutive) or 'script@start:duration'; its scripts are the scripts, "
                      "each span is generated from its own script (frames no span covers: "
-                     "from the prompt); default: equal shares, every frame from the prompt")
+                     "from the prompt); default: equal shares, each from its own script")
+    gen.add_argument("--whole-prompt", action="store_true",
+                     help="without --timing: every frame from the whole prompt and all its "
+                     "scripts (the paper's conditioning) instead of each script on its share")
     gen.add_argument("--variations", type=int, default=1,
                      help="N candidates in one batched run, in --out/variation_1 … _N")
     no_prompt_argument(gen)

@@ -5,8 +5,14 @@ raw (de-normalised) HumanML3D features plus the recovered joints.
 
 Timing: with the request's ``timing`` (``runtime.text.timing``) each part of the motion is
 conditioned on the script active there, by per-span composition of the denoiser's
-prediction (``runtime.model.span_composition``); without one, every frame on the whole
-prompt, as the paper does.
+prediction (``runtime.model.span_composition``). Without one, a prompt with several scripts
+(which follow one another: simultaneous actions are one script, "walk + wave") is timed in
+equal shares, in order, the same way (``compose_scripts``). Measured with the fixed evaluator
+(``benchmarks/sequence_timing.py``, 50 steps, 2 x 64 texts): on the complex split FID
+8.8 ± 2.3 -> 4.2 ± 0.05, MM-Dist 5.24 -> 4.07, R@3 0.195 -> 0.242, skating 0.41 -> 0.17; on
+the test split (mostly one script) FID 2.86 ± 0.33 -> 3.50 ± 0.81, overlapping; the
+compound walk-wave-bow prompt waves in 8 of 8 seeds instead of 1. ``compose_scripts=False``
+conditions every frame on the whole prompt and all its scripts, as the paper does.
 
 Long prompts: a motion longer than the model's window is generated window by window; the
 scripts are laid out on one timeline (equal shares, in order, or the timing), each window is
@@ -30,11 +36,11 @@ from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
-from .model.span_composition import compose, span_weights, stack_compositions
+from .model.span_composition import SpanComposition, compose, span_weights, stack_compositions
 from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
-from .text.timing import ScriptSpan, check_spans, span_frames
+from .text.timing import ScriptSpan, check_spans, equal_spans, span_frames
 
 MAX_PROMPT_CHARS = 2000
 MAX_SECONDS = 120.0
@@ -55,8 +61,13 @@ class GenerationRequest:
     # this explicit choice, an empty prompt is otherwise an error.
     unconditional: bool = False
     # When each script happens (runtime.text.timing); its scripts are the scripts. None: equal
-    # shares in order, exactly as without timing.
+    # shares in order.
     timing: tuple[ScriptSpan, ...] | None = None
+    # Without a timing, several scripts each condition their equal share of the motion (as
+    # an equal-share timing does). False: every frame sees the whole prompt and all the
+    # scripts, their references in equal shares (the paper's conditioning; evaluation's
+    # "amd_whole" row).
+    compose_scripts: bool = True
 
     def validate(self) -> None:
         if self.unconditional:
@@ -138,20 +149,26 @@ class AMDPipeline:
         from .text.decompose import decompose
         return decompose(request.prompt)
 
-    def _timing_frames(self, request: GenerationRequest, total: int):
-        """[first, end) frames per timed script, or None (equal shares)."""
-        return None if not request.timing else span_frames(request.timing, total, FPS)
+    def _timing_frames(self, request: GenerationRequest, total: int,
+                       scripts: list[str] | None = None):
+        """[first, end) frames per timed script: the request's timing, or equal shares of
+        ``scripts`` when there are several and ``compose_scripts`` (None: no composition)."""
+        if request.timing:
+            return span_frames(request.timing, total, FPS)
+        if request.compose_scripts and scripts is not None and len(scripts) > 1:
+            return span_frames(equal_spans(scripts, request.seconds), total, FPS)
+        return None
 
-    def _timing_blend(self, request: GenerationRequest, total: int):
+    def _timing_blend(self, request: GenerationRequest, total: int, scripts: list[str]):
         """The timed scripts' [first, end) frames and their blend weights (K + 1, total), or
-        (None, None) without a timing."""
-        spans = self._timing_frames(request, total)
+        (None, None) when every frame is conditioned on the whole prompt."""
+        spans = self._timing_frames(request, total, scripts)
         return (None, None) if spans is None else (spans, span_weights(spans, total))
 
     def _request_conditioning(self, request: GenerationRequest, scripts: list[str],
                               frames: int):
         """A one-window request's conditioning: with a timing, its span composition."""
-        spans, weights = self._timing_blend(request, frames)
+        spans, weights = self._timing_blend(request, frames, scripts)
         if spans is None:
             return self._conditioning(request.prompt, scripts, frames, request.references)
         return self._composed_conditioning(request.prompt, scripts, frames, request.references,
@@ -274,7 +291,7 @@ class AMDPipeline:
         total = int(round(request.seconds * FPS))
         generator = torch.Generator().manual_seed(request.sampling.seed)
         if total <= self.window:
-            spans, weights = self._timing_blend(request, total)
+            spans, weights = self._timing_blend(request, total, scripts)
             raw, retrieved, rate = self._sample_window(request.prompt, scripts, total, request,
                                                        generator, on_step, spans=spans,
                                                        weights=weights)
@@ -287,6 +304,8 @@ class AMDPipeline:
         Motions are padded to the longest and masked; all requests share the first one's
         sampling settings (λ, s, steps, seed). Each sample still draws its own branch at
         every step, so results depend on the batch's composition, not only on the seed.
+        Requests whose conditioning has different numbers of parts (scripts on their shares)
+        are sampled in one batch per part count.
         """
         if not requests:
             return []
@@ -298,7 +317,20 @@ class AMDPipeline:
         scripts = [self.scripts_for(r)[: self.model.config.max_scripts] for r in requests]
         parts = [self._request_conditioning(r, s, n) for r, s, n in zip(requests, scripts, frames)]
         conds = [c for c, _ in parts]
-        cond = (stack_compositions(conds, max(frames)) if any(r.timing for r in requests) else
+        # One batch runs every sample on as many parts as its largest composition has
+        # (stack_compositions pads the rest at weight 0), so one 4-script caption among 32
+        # single-script ones would cost 4x: samples with different part counts go in
+        # separate batches instead.
+        counts = [c.count if isinstance(c, SpanComposition) else 1 for c in conds]
+        if len(set(counts)) > 1:
+            results: list[GenerationResult | None] = [None] * len(requests)
+            for count in sorted(set(counts)):
+                group = [i for i, k in enumerate(counts) if k == count]
+                for i, result in zip(group, self.generate_batch([requests[i] for i in group])):
+                    results[i] = result
+            return results
+        cond = (stack_compositions(conds, max(frames))
+                if any(isinstance(c, SpanComposition) for c in conds) else
                 stack_conditioning(conds, max(frames)))
         sampling = requests[0].sampling
         trace = SampleTrace()
@@ -321,7 +353,7 @@ class AMDPipeline:
         centres = (edges[:-1] + edges[1:]) / 2
         # A timing's blend is laid over the whole motion, so a window cuts it without new
         # borders; each window composes the parts that have weight in it.
-        timed, weights = self._timing_blend(request, total)
+        timed, weights = self._timing_blend(request, total, scripts)
         pieces, retrieved_all, rates = None, [], []
         for w, start in enumerate(starts):
             spans = window_weights = None

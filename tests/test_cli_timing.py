@@ -30,7 +30,24 @@ def test_without_timing_the_record_says_equal_shares(tmp_path):
     out = tmp_path / "plain"
     assert main(["generate", "walk forward", "--seconds", "1", "--out", str(out),
                  *SMALL]) == 0
-    assert json.loads((out / "generation.json").read_text())["timing"] is None
+    summary = json.loads((out / "generation.json").read_text())
+    assert summary["timing"] is None and summary["compose_scripts"] is True
+
+
+def test_whole_prompt_turns_the_composition_off_and_is_recorded(tmp_path, monkeypatch):
+    from runtime.pipeline import AMDPipeline
+    seen, generate = [], AMDPipeline.generate
+
+    def spy(self, request, on_step=None):
+        seen.append(request)
+        return generate(self, request, on_step)
+    monkeypatch.setattr(AMDPipeline, "generate", spy)
+    for flag, expected in (([], True), (["--whole-prompt"], False)):
+        out = tmp_path / str(expected)
+        assert main(["generate", "a person walks forward, then waves", "--seconds", "1",
+                     "--out", str(out), *SMALL, *flag]) == 0
+        assert seen[-1].compose_scripts is expected
+        assert json.loads((out / "generation.json").read_text())["compose_scripts"] is expected
 
 
 @pytest.mark.parametrize("extra, message", [

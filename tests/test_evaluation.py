@@ -140,20 +140,17 @@ def test_report_has_the_animators_measures(tiny_world, tmp_path):
     assert (tmp_path / "trajectories.png").stat().st_size > 10_000
 
 
-def test_the_sequence_method_times_a_caption_with_scripts_in_sequence_on_equal_spans(tiny_world):
-    """``amd_sequence`` (benchmarks/sequence_timing.py) is AMD with an equal-share timing of
-    the caption's scripts: a caption with two scripts gets two equal spans, one with a
-    single script exactly AMD's request, and the method runs through ``run_split``."""
-    from runtime.evaluation.report import SEQUENCE, Evaluation, _request
+def test_the_whole_prompt_method_is_the_papers_conditioning(tiny_world):
+    """``amd_whole`` is AMD with ``compose_scripts`` off (every frame on the whole caption,
+    as the paper does); ``amd`` and the ablations keep the pipeline's default, and the
+    method runs through ``run_split``."""
+    from runtime.evaluation.report import WHOLE, Evaluation, _request
     root, checkpoint, evaluator = tiny_world
-    pipeline = AMDPipeline.from_paths(checkpoint)
     config = EvaluationConfig.quick(repeats=1, texts=32, steps=2, mm_texts=2,
                                     mm_generations=2, mm_pairs=1)
-    two = _request(SEQUENCE, "a man jumps and then sits down", 40, config, 0, pipeline=pipeline)
-    assert [(s.script, s.start_s, s.duration_s) for s in two.timing] == [
-        ("jump", 0.0, 1.0), ("sit down", 1.0, 1.0)]
-    one = _request(SEQUENCE, "a person walks forward", 40, config, 0, pipeline=pipeline)
-    assert one == _request("amd", "a person walks forward", 40, config, 0)
-    run = Evaluation(pipeline, evaluator, root, config, progress=False)
-    figures = run.run_split("complex", methods=(SEQUENCE,))[SEQUENCE]["summary"]
+    assert not _request(WHOLE, "a man jumps and then sits down", 40, config, 0).compose_scripts
+    assert all(_request(m, "a man jumps and then sits down", 40, config, 0).compose_scripts
+               for m in ("amd", "lambda_0", "lambda_1", "ntds"))
+    run = Evaluation(AMDPipeline.from_paths(checkpoint), evaluator, root, config, progress=False)
+    figures = run.run_split("complex", methods=(WHOLE,))[WHOLE]["summary"]
     assert np.isfinite(figures["fid"]["mean"])

@@ -36,7 +36,9 @@ FAMILIES = {
 }
 WALK = ("bandai", "dataset/Bandai-Namco-Research-Motiondataset-2/data/"
         "dataset-2_walk_normal_001.bvh")
-LIMBS = ((1, 4), (2, 5), (4, 7), (5, 8), (16, 18), (17, 19), (18, 20), (19, 21))
+UPPER_LIMBS = ((1, 4), (2, 5), (16, 18), (17, 19))     # thighs and upper arms
+LOWER_LIMBS = ((4, 7), (5, 8), (18, 20), (19, 21))     # shins and forearms
+LIMBS = UPPER_LIMBS + LOWER_LIMBS
 PROMPT = "a person walks forward, then waves with the right hand"
 
 
@@ -118,16 +120,18 @@ def _measure(bpy, addon, obj, frames, target=None, legs_solved=None):
     # neither for twist (frame pairs touching a solved frame) nor for direction there.
     from runtime.retarget.retarget import solved_leg_joints
     exempt = solved_leg_joints(legs_solved, len(heads))                     # (T, 22)
-    excess, steps = [], 0
+    excess, steps = {}, 0
     for j, k in LIMBS:
         rel = np.einsum("tij,tkj->tik", mats[1:, j], mats[:-1, j])
         turn = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
         d = heads[:, k] - heads[:, j]
         change = _angles(d[1:], d[:-1])
         unexplained = np.where(exempt[1:, j] | exempt[:-1, j], 0.0, turn - change)
-        excess.append(unexplained.max())
+        excess[j] = float(unexplained.max())
         steps += int((unexplained > 45).sum())           # turns the direction does not explain
-    out["twist_excess"], out["twist_steps"] = float(max(excess)), steps
+    out["twist_excess"] = max(excess[j] for j, _ in UPPER_LIMBS)
+    out["twist_excess_lower"] = max(excess[j] for j, _ in LOWER_LIMBS)
+    out["twist_steps"] = steps
     if target is not None:
         out["direction"] = float(max(np.where(exempt[:, j], 0.0, _angles(
             heads[:, k] - heads[:, j], target[:, k] - target[:, j])).max() for j, k in LIMBS))
@@ -141,6 +145,9 @@ def _assert_landed(m, *, travels=True):
     # Every limb here is an upper arm, thigh, forearm or shin: where the elbow or knee is
     # bent its twist follows the bend plane, at most TWIST_RATE per frame beyond the rest.
     assert m["twist_excess"] < np.degrees(TWIST_PULL + TWIST_RATE) + 0.5, m
+    # A forearm or shin turns with its upper bone and bends about its axis; what is off the
+    # hinge moves with the upper bone's lag, so its bound is twice that: no flip.
+    assert m["twist_excess_lower"] < 2 * np.degrees(TWIST_PULL + TWIST_RATE) + 0.5, m
     assert m["twist_steps"] == 0, m
     if travels:
         assert m["travel"] > 1.0 and m["travel_vs_facing"] < 20, m

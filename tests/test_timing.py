@@ -141,22 +141,24 @@ UNTIMED_GOLDEN = [
     [-1.1560466289520264, -1.365704894065857, -0.14581842720508575, 0.9188281297683716]]
 
 
-def test_without_a_timing_sampling_is_what_it_was(pipeline, monkeypatch):
+def test_the_papers_whole_prompt_conditioning_is_what_it_was(pipeline, monkeypatch):
+    """``compose_scripts=False``: every frame on the whole prompt and all its scripts."""
     seen = spy_on_sampler(monkeypatch)
     plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
-                                       scripts=("raise left hand", "walk forward")))
+                                       scripts=("raise left hand", "walk forward"),
+                                       compose_scripts=False))
     assert isinstance(seen[0], Conditioning)
     np.testing.assert_allclose(plain.features[[0, 23, 47]][:, [0, 3, 100, 262]],
                                UNTIMED_GOLDEN, rtol=1e-5, atol=1e-6)
 
 
 def test_a_timing_composes_each_script_on_its_span(pipeline, monkeypatch):
-    """Equal shares as a timing are no longer the untimed motion: each script's part is
+    """Equal shares as a timing are not the paper's conditioning: each script's part is
     captioned and scripted by that script alone, with its reference on its own span."""
     seen = spy_on_sampler(monkeypatch)
     scripts = ["raise left hand", "walk forward"]
     plain = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
-                                       scripts=tuple(scripts)))
+                                       scripts=tuple(scripts), compose_scripts=False))
     timed = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
                                        timing=equal_spans(scripts, 2.4)))
     assert plain.scripts == timed.scripts and not np.array_equal(plain.features, timed.features)
@@ -181,6 +183,22 @@ def test_a_timing_composes_each_script_on_its_span(pipeline, monkeypatch):
     assert not reference[0, 24:].any() and not reference[1, :24].any()
     assert [r.script for r in timed.references] == scripts
 
+
+
+def test_without_a_timing_scripts_in_sequence_take_equal_shares(pipeline, monkeypatch):
+    """The default: a prompt with several scripts and no timing is generated exactly as
+    with an equal-share timing (each script on its share); one script stays one plain
+    conditioning on the whole prompt."""
+    seen = spy_on_sampler(monkeypatch)
+    scripts = ("raise left hand", "walk forward")
+    untimed = pipeline.generate(_request(prompt="raise left hand then walk forward",
+                                         seconds=2.4, scripts=scripts))
+    timed = pipeline.generate(_request(prompt="raise left hand then walk forward", seconds=2.4,
+                                       timing=equal_spans(scripts, 2.4)))
+    np.testing.assert_array_equal(untimed.features, timed.features)
+    assert isinstance(seen[0], SpanComposition) and seen[0].count == 2
+    pipeline.generate(_request(prompt="walk forward", seconds=2.4, scripts=("walk forward",)))
+    assert isinstance(seen[2], Conditioning)
 
 def test_the_frames_no_span_covers_get_the_whole_prompt_without_references(pipeline):
     request = _request(prompt="raise the left hand, then walk forward", seconds=2.4,
@@ -253,3 +271,21 @@ def test_requests_with_bad_timings_fail_before_sampling(kw, message):
     kw.setdefault("prompt", "walk then wave")
     with pytest.raises(ValueError, match=message):
         _request(seconds=6.0, **kw).validate()
+
+
+def test_a_batch_samples_each_part_count_on_its_own(pipeline, monkeypatch):
+    """generate_batch (the evaluation's path) pads a batch to its largest composition, so
+    requests with different part counts go in separate batches, and come back in order:
+    each equals its group sampled alone."""
+    seen = spy_on_sampler(monkeypatch)
+    two = _request(prompt="raise left hand then walk forward", seconds=2.4,
+                   scripts=("raise left hand", "walk forward"))
+    one = _request(prompt="walk forward", seconds=2.0, scripts=("walk forward",))
+    mixed = pipeline.generate_batch([two, one, two])
+    assert [type(c).__name__ for c in seen] == ["Conditioning", "SpanComposition"]
+    assert seen[0].text_emb.shape[0] == 1 and seen[1].count == 2
+    alone = pipeline.generate_batch([one])[0]
+    pair = pipeline.generate_batch([two, two])
+    np.testing.assert_array_equal(mixed[1].features, alone.features)
+    np.testing.assert_array_equal(mixed[0].features, pair[0].features)
+    np.testing.assert_array_equal(mixed[2].features, pair[1].features)

@@ -82,8 +82,9 @@ def _timed_parts(pipeline, timer: _PartTimer):
     targets = [(pipeline, "scripts_for", "decomposition"),
                (shared_encoder(), "encode", "text encoding"),
                (pipeline_module, "sample", "sampling")]
-    if pipeline.database is not None:
-        targets.append((pipeline.database, "reference_motion", "retrieval"))
+    if pipeline.database is not None:   # whole-prompt layout and per-span layout
+        targets += [(pipeline.database, "reference_motion", "retrieval"),
+                    (pipeline.database, "reference_layout", "retrieval")]
     saved = [(owner, name, getattr(owner, name), name in vars(owner))
              for owner, name, _ in targets]
     for owner, name, part in targets:

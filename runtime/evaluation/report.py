@@ -37,7 +37,6 @@ from .held_out import branch_errors, held_out_batch
 from ..motion.skeleton import FPS
 from ..pipeline import AMDPipeline, GenerationRequest
 from ..model.sampling import SamplingConfig
-from ..text.timing import equal_spans
 from .trajectories import (TRAJECTORY_PROMPTS, generate_rows, nearest_real_takes,
                            plot_trajectories, speed_table, travel_speeds)
 
@@ -79,11 +78,11 @@ class EvaluationConfig:
         return replace(base, **overrides)
 
 
-METHODS = ("real", "amd", "lambda_0", "lambda_1", "ntd", "ntds", "retrieval")
-# Not in the report by default (benchmarks/sequence_timing.py runs it): AMD whose scripts,
-# when a caption has several in sequence, each condition an equal share of the motion by
-# span composition (runtime.model.span_composition), as an equal-share timing would.
-SEQUENCE = "amd_sequence"
+# AMD conditioning every frame on the whole caption and all its scripts, as the paper does
+# (GenerationRequest.compose_scripts=False); "amd" and the ablations give a caption with
+# several scripts one equal share each (span composition, the pipeline's default).
+WHOLE = "amd_whole"
+METHODS = ("real", "amd", WHOLE, "lambda_0", "lambda_1", "ntd", "ntds", "retrieval")
 # Rows that are also reported after the foot clean-up (runtime.motion.foot_cleanup), on the very
 # same motions: "<method>_feet".
 CLEANED = ("real", "amd")
@@ -93,7 +92,7 @@ LABELS = {"real_feet": "Real motions + foot clean-up",
           "lambda_0": "λ = 0 (canonical only, MDM-like)", "lambda_1": "λ = 1 (reference only)",
           "ntd": "NTD (no decomposition)", "ntds": "NTDS (no reference motions)",
           "retrieval": "Retrieval only (nearest database motion)",
-          SEQUENCE: "AMD, scripts in sequence on equal spans"}
+          WHOLE: "AMD, every frame on the whole caption (the paper's conditioning)"}
 
 
 def trajectory_sampling(config: EvaluationConfig) -> SamplingConfig:
@@ -103,18 +102,13 @@ def trajectory_sampling(config: EvaluationConfig) -> SamplingConfig:
 
 
 def _request(method: str, caption: str, frames: int, config: EvaluationConfig, seed: int,
-             lam: float | None = None, pipeline: AMDPipeline | None = None) -> GenerationRequest:
+             lam: float | None = None) -> GenerationRequest:
     lam = {"lambda_0": 0.0, "lambda_1": 1.0}.get(method, config.lam if lam is None else lam)
     sampling = SamplingConfig(lam=lam, guidance=config.guidance, steps=config.steps, seed=seed)
     # The model's own output: the clean-up is measured separately, on the same motions.
-    request = GenerationRequest(caption, seconds=frames / FPS, sampling=sampling,
-                                decompose=method != "ntd", references=method != "ntds",
-                                foot_cleanup=None)
-    if method == SEQUENCE:
-        scripts = pipeline.scripts_for(request)
-        if len(scripts) > 1:
-            request = replace(request, timing=equal_spans(scripts, request.seconds))
-    return request
+    return GenerationRequest(caption, seconds=frames / FPS, sampling=sampling,
+                             decompose=method != "ntd", references=method != "ntds",
+                             foot_cleanup=None, compose_scripts=method != WHOLE)
 
 
 class Evaluation:
@@ -131,8 +125,7 @@ class Evaluation:
             return [self._retrieve(r.caption, n) for r, n in zip(records, lengths)]
         out = []
         for start in range(0, len(records), self.config.batch):
-            chunk = [_request(method, r.caption, n, self.config, seed + start, lam,
-                              self.pipeline)
+            chunk = [_request(method, r.caption, n, self.config, seed + start, lam)
                      for r, n in zip(records[start:start + self.config.batch],
                                      lengths[start:start + self.config.batch])]
             out += [g.features for g in self.pipeline.generate_batch(chunk)]

@@ -32,7 +32,7 @@ def generate_variations(pipeline, request, count: int, on_step=None) -> list:
     generator = torch.Generator().manual_seed(request.sampling.seed)
     if frames > pipeline.window:
         return pipeline._generate_long(request, scripts, frames, generator, on_step, count)
-    spans, weights = pipeline._timing_blend(request, frames)
+    spans, weights = pipeline._timing_blend(request, frames, scripts)
     raw, retrieved, rates = pipeline._sample_windows(
         request.prompt, scripts, frames, request, generator, on_step, spans=spans,
         weights=weights, count=count)

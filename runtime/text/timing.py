@@ -1,8 +1,10 @@
 """Timing per script: when each anatomical script of a prompt happens, in seconds.
 
-Without a timing the scripts share the motion equally, in order, and every frame is
-conditioned on the whole prompt (what the pipeline has always done). A timing gives each
-script its own span, and each part of the motion is conditioned on the script active there:
+Without a timing the scripts share the motion equally, in order, and each share is
+conditioned on its own script as with an equal-share timing (the pipeline's
+``compose_scripts``; off, every frame is conditioned on the whole prompt, as the paper
+does). A timing gives each script its own span, and each part of the motion is conditioned
+on the script active there:
 at every denoising step the model predicts the motion once per script (captioned by the
 script, its reference motion on its span only) and once for the frames no span covers (the
 whole prompt, no reference), and the predictions are blended per frame, easing across the

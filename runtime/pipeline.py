@@ -322,13 +322,19 @@ class AMDPipeline:
         # single-script ones would cost 4x: samples with different part counts go in
         # separate batches instead.
         counts = [c.count if isinstance(c, SpanComposition) else 1 for c in conds]
-        if len(set(counts)) > 1:
-            results: list[GenerationResult | None] = [None] * len(requests)
-            for count in sorted(set(counts)):
-                group = [i for i, k in enumerate(counts) if k == count]
-                for i, result in zip(group, self.generate_batch([requests[i] for i in group])):
-                    results[i] = result
-            return results
+        results: list[GenerationResult | None] = [None] * len(requests)
+        for count in sorted(set(counts)):
+            group = [i for i, k in enumerate(counts) if k == count]
+            sampled = self._sample_batch([requests[i] for i in group], [frames[i] for i in group],
+                                         [scripts[i] for i in group], [parts[i] for i in group])
+            for i, result in zip(group, sampled):
+                results[i] = result
+        return results
+
+    def _sample_batch(self, requests, frames, scripts, parts) -> list[GenerationResult]:
+        """One sampling loop for requests whose conditionings (``parts``: (conditioning,
+        retrieved) each) have one part count, padded to the longest of ``frames``."""
+        conds = [c for c, _ in parts]
         cond = (stack_compositions(conds, max(frames))
                 if any(isinstance(c, SpanComposition) for c in conds) else
                 stack_conditioning(conds, max(frames)))

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.skeleton import HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
-from .rotations import axis_angle, unit as _unit
+from .rotations import axis_angle, shortest_arc, unit as _unit
 
 _ARMS = tuple(tuple(HUMANML3D.index(f"{side}_{n}") for n in ("shoulder", "elbow", "wrist"))
               for side in "lr")
@@ -112,10 +112,13 @@ def reference_axis(upper: np.ndarray, lower: np.ndarray, forward: np.ndarray | N
     ``lower`` (right-handed). None when neither is defined."""
     if bend_angles(upper, lower) >= REFERENCE_BEND:
         return _unit(np.cross(upper, lower))
-    if forward is None:
-        return None
-    towards = forward if elbow else -forward
-    axis = np.cross(upper, towards)
+    return None if forward is None else anatomical_axis(upper, forward, elbow)
+
+
+def anatomical_axis(upper: np.ndarray, forward: np.ndarray, elbow: bool) -> np.ndarray | None:
+    """The hinge axis (3,) of a bone pointing ``upper`` (3,) about which an elbow's forearm
+    bends towards the body's ``forward`` and a knee's shin away from it; None along it."""
+    axis = np.cross(upper, forward if elbow else -forward)
     return _unit(axis) if np.linalg.norm(axis) > 1e-6 * np.linalg.norm(upper) else None
 
 
@@ -165,7 +168,7 @@ def hinges(reference_joints: dict[int, np.ndarray], children: dict[int, list[int
         if frame is not None:
             left, _ = frame
             neutral = (left if upper == _ARMS[0][0] else -left) if elbow else np.cross(left, forward)
-            neutral_axis = reference_axis(neutral, neutral, forward, elbow)
+            neutral_axis = anatomical_axis(neutral, forward, elbow)
         out.append(Hinge(upper, joint, end, axis, elbow, neutral, neutral_axis,
                          CHEST if elbow else PELVIS))
     return out
@@ -184,17 +187,6 @@ def bend_weight(bend: np.ndarray) -> np.ndarray:
     return (1.0 - _fade(bend, BEND_LOW, BEND_HIGH)) * _fade(bend, FOLD_LOW, FOLD_HIGH)
 
 
-def _carry(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``v`` (T, 3) turned by the shortest arc from unit ``a`` to unit ``b`` (T, 3)."""
-    k, c = np.cross(a, b), (a * b).sum(-1, keepdims=True)
-    return v * c + np.cross(k, v) + k * (k * v).sum(-1, keepdims=True) / np.maximum(1 + c, 1e-9)
-
-
-def _about(a: np.ndarray, b: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Angles (T,) turning a onto b (T, 3, both across unit d) about d."""
-    return np.arctan2((np.cross(a, b) * d).sum(-1), (a * b).sum(-1))
-
-
 def carried(deltas: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """A hinge ``axis`` ((3,) or (T, 3)) turned by ``deltas`` (T, 3, 3): (T, 3)."""
     return np.einsum("tij,tj->ti", deltas, np.broadcast_to(axis, deltas.shape[:-1]))
@@ -209,15 +201,13 @@ def twist_to_plane(swing: np.ndarray, hinge: Hinge, upper: np.ndarray, lower: np
     from the body's neutral, which ``body``, the delta (T, 3, 3) of ``hinge.body``,
     carries."""
     d = _unit(upper)
-
-    def across(v):
-        return _unit(v - (v * d).sum(-1, keepdims=True) * d)
     normal = _unit(np.cross(upper, lower))                                     # (T, 3)
-    angle = _about(across(carried(swing, hinge.axis)), normal, d)              # (T,)
+    angle = _signed_angles(carried(swing, hinge.axis), normal, d)             # (T,)
     weight = bend_weight(bend_angles(upper, lower))
     if hinge.neutral_direction is not None:
-        neutral = _carry(body @ hinge.neutral_axis, body @ hinge.neutral_direction, d)
-        off = np.degrees(np.abs(_about(across(neutral), normal, d)))
+        arc = shortest_arc(body @ hinge.neutral_direction, d)                  # (T, 3, 3)
+        neutral = carried(arc @ body, hinge.neutral_axis)
+        off = np.degrees(np.abs(_signed_angles(neutral, normal, d)))
         weight = weight * _fade(off, *TWIST_RANGE[hinge.elbow])
     return angle, weight
 

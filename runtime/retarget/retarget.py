@@ -43,7 +43,7 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
 from . import hinges
-from .rotations import axis_angle as _axis_angle, unit as _unit
+from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
 
 ROOT_MOTION_CHOICES = ("HIPS", "ROOT")
 OBJECT = -1                      # Retargeted.moved entry: the armature object carries the path
@@ -138,24 +138,6 @@ def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
     from ..motion.pose import kabsch
     return kabsch(torch.from_numpy(np.ascontiguousarray(rest)),
                   torch.from_numpy(np.ascontiguousarray(current))).numpy()
-
-
-def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (T, 3, 3) turning directions a (T, 3) onto b (T, 3) the shortest way.
-    Opposite directions turn half a turn about an axis across ``a``; a zero vector gives
-    the identity: always a rotation, never NaN."""
-    a, b = np.broadcast_arrays(np.asarray(a, np.float64), np.asarray(b, np.float64))
-    na, nb = np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)
-    ua, ub = _unit(a), _unit(b)
-    axis = np.cross(ua, ub)
-    sin, cos = np.linalg.norm(axis, axis=-1), np.clip((ua * ub).sum(-1), -1.0, 1.0)
-    angle = np.arctan2(sin, cos)
-    # Across a: the component of the least-aligned world axis perpendicular to a.
-    helper = np.eye(3)[np.argmin(np.abs(ua), axis=-1)]
-    across = _unit(helper - (helper * ua).sum(-1, keepdims=True) * ua)
-    axis = np.where((sin > 1e-9)[..., None], _unit(axis), across)
-    angle = np.where((na > 1e-12) & (nb > 1e-12), angle, 0.0)
-    return _axis_angle(axis, angle)
 
 
 def _twist_angle(rotation: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -256,13 +238,10 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     deltas: dict[int, np.ndarray] = {}
     heads = rest.reference_heads
 
-    def guide_delta(j):
-        b = joint_bones[j]
-        return guides[b] @ rest.reference_orientations[b].T if b in guides else None
-    guided_pairs = {upper: (guide_delta(upper), guide_delta(joint))
-                    for upper, joint, _, _ in hinges.CHAINS
-                    if upper in joint_bones and joint in joint_bones
-                    and guide_delta(upper) is not None and guide_delta(joint) is not None}
+    guide = {j: guides[b] @ rest.reference_orientations[b].T
+             for j, b in joint_bones.items() if b in guides}                      # deltas
+    guided_pairs = {upper: (guide[upper], guide[joint]) for upper, joint, _, _ in hinges.CHAINS
+                    if upper in guide and joint in guide}
     bending = {h.upper: h for h in hinges.hinges({j: heads[b] for j, b in joint_bones.items()},
                                                  children, guided_pairs)}
     bent = {h.joint: h for h in bending.values()}
@@ -275,36 +254,30 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         if len(kids) > 1:
             rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
             deltas[j] = _kabsch(rest_dirs, _unit(current))
-        elif len(kids) == 1:
-            base = inherited
-            if j in bent:
-                # A forearm or shin starts from its upper bone as the guiding animation
-                # has it bent (no guide: as at the reference), bends about the upper
-                # bone's hinge axis to the new bend, and takes the shortest arc for what
-                # is left off the hinge: its twist is its upper bone's, never a flip.
-                pair = guided_pairs.get(bent[j].upper)
-                if pair is not None:
-                    base = inherited @ np.swapaxes(pair[0], -1, -2) @ pair[1]
-            elif joint_bones[j] in guides:
-                base = guides[joint_bones[j]] @ rest.reference_orientations[joint_bones[j]].T
+        elif len(kids) == 1 and j in bent:
+            # A forearm or shin starts from its upper bone as the guiding animation has it
+            # bent (no guide: as at the reference), bends about the upper bone's hinge axis
+            # to the new bend, and takes the shortest arc for what is left off the hinge:
+            # its twist is its upper bone's, never a flip.
+            hinge = bent[j]
+            pair = guided_pairs.get(hinge.upper)
+            base = inherited if pair is None else inherited @ np.swapaxes(pair[0], -1, -2) @ pair[1]
             offset = heads[joint_bones[kids[0]]] - head
-            if j in bent:
-                hinge = bent[j]
-                upper = joints[:, j] - joints[:, hinge.upper]                   # (T, 3)
-                base = hinges.bend_about_hinge(base, hinges.carried(deltas[hinge.upper], hinge.axis),
-                                               upper, base @ offset, current[:, 0])
-            predicted = base @ offset                                          # (T, 3)
+            base = hinges.bend_about_hinge(base, hinges.carried(deltas[hinge.upper], hinge.axis),
+                                           joints[:, j] - joints[:, hinge.upper], base @ offset,
+                                           current[:, 0])
+            deltas[j] = _shortest_arc(base @ offset, current[:, 0]) @ base
+        elif len(kids) == 1:
+            base = guide.get(j, inherited)
+            predicted = base @ (heads[joint_bones[kids[0]]] - head)            # (T, 3)
             swing = _shortest_arc(predicted, current[:, 0]) @ base
-            if j in bent:
-                deltas[j] = swing
-            elif j in bending:
-                end = bending[j].end
-                lower = joints[:, end] - joints[:, kids[0]]                     # (T, 3)
-                body = deltas.get(bending[j].body, inherited)
-                target, weight = hinges.twist_to_plane(swing, bending[j], current[:, 0], lower, body)
-                deltas[j] = _continuous_twist(swing, current[:, 0], target=target, weight=weight)
-            else:
-                deltas[j] = _continuous_twist(swing, current[:, 0])
+            target = weight = None
+            if j in bending:             # an upper arm or thigh: its twist from the bend plane
+                hinge = bending[j]
+                lower = joints[:, hinge.end] - joints[:, kids[0]]               # (T, 3)
+                target, weight = hinges.twist_to_plane(swing, hinge, current[:, 0], lower,
+                                                       deltas.get(hinge.body, inherited))
+            deltas[j] = _continuous_twist(swing, current[:, 0], target=target, weight=weight)
         else:
             deltas[j] = np.array(inherited)
         if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's

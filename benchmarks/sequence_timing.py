@@ -32,6 +32,7 @@ from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALU
 from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
 from runtime.evaluation.report import WHOLE, Evaluation, EvaluationConfig  # noqa: E402
 from runtime.model.sampling import SamplingConfig  # noqa: E402
+from runtime.model.span_composition import EASE_FRAMES  # noqa: E402
 from runtime.motion.skeleton import FPS, HUMANML3D  # noqa: E402
 from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
 
@@ -42,25 +43,41 @@ WAVE_HEIGHT = 1.4     # metres: the right wrist above the head
 R_WRIST, PELVIS = HUMANML3D.index("r_wrist"), HUMANML3D.index("pelvis")
 
 
-def compound(pipeline: AMDPipeline, seeds: int, steps: int, seconds: float = 9.0) -> dict:
-    """The compound prompt on equal shares and on the whole prompt, per seed: waved, walk
-    speed."""
-    out = {}
-    for label in ("amd", WHOLE):
-        waved, speeds = [], []
-        for seed in range(seeds):
-            request = GenerationRequest(COMPOUND, seconds=seconds, foot_cleanup=None,
-                                        sampling=SamplingConfig(steps=steps, seed=seed),
-                                        compose_scripts=label != WHOLE)
-            joints = pipeline.generate(request).joints                          # (T, 22, 3)
-            waved.append(bool(joints[:, R_WRIST, 1].max() > WAVE_HEIGHT))
-            third = len(joints) // 3
-            path = joints[:third, PELVIS][:, [0, 2]]
-            speeds.append(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
-                                / (third - 1) * FPS))
-        out[label] = {"waved": int(sum(waved)), "seeds": seeds,
-                      "walk_speed": float(np.mean(speeds))}
-    return out
+def compound_figures(pipeline: AMDPipeline, seeds: int, steps: int, compose_scripts: bool,
+                     seconds: float = 9.0) -> dict:
+    """The compound prompt over ``seeds`` seeds: in how many the wrist rose above the head,
+    the walk's speed over the first third, and the mean joint acceleration (m/frame²) within
+    half an ease of the two borders against everywhere else (a seam shows as a ratio > 1)."""
+    waved, speeds, seam = [], [], []
+    for seed in range(seeds):
+        request = GenerationRequest(COMPOUND, seconds=seconds, foot_cleanup=None,
+                                    sampling=SamplingConfig(steps=steps, seed=seed),
+                                    compose_scripts=compose_scripts)
+        joints = pipeline.generate(request).joints                              # (T, 22, 3)
+        waved.append(bool(joints[:, R_WRIST, 1].max() > WAVE_HEIGHT))
+        third = len(joints) // 3
+        path = joints[:third, PELVIS][:, [0, 2]]
+        speeds.append(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+                            / (third - 1) * FPS))
+        accel = np.linalg.norm(joints[2:] - 2 * joints[1:-1] + joints[:-2], axis=-1).mean(1)
+        near = np.zeros(len(accel), bool)                                       # (T - 2,)
+        for border in (third, 2 * third):
+            near[max(0, border - 1 - EASE_FRAMES // 2):border - 1 + EASE_FRAMES // 2] = True
+        seam.append(float(accel[near].mean() / accel[~near].mean()))
+    return {"waved": int(sum(waved)), "seeds": seeds, "walk_speed": float(np.mean(speeds)),
+            "seam_acceleration": float(np.mean(seam))}
+
+
+def compound(pipeline: AMDPipeline, seeds: int, steps: int) -> dict:
+    """The compound prompt on equal shares and on the whole prompt."""
+    return {label: compound_figures(pipeline, seeds, steps, label != WHOLE)
+            for label in ("amd", WHOLE)}
+
+
+def describe(figures: dict) -> str:
+    return (f"waves in {figures['waved']}/{figures['seeds']} seeds, walks at "
+            f"{figures['walk_speed']:.2f} m/s over the first third, acceleration at the "
+            f"borders {figures['seam_acceleration']:.2f}x elsewhere")
 
 
 def table(results: dict) -> str:
@@ -73,18 +90,24 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def evaluation_arguments(description: str) -> argparse.ArgumentParser:
+    """The model, data and evaluation-size flags these composition benchmarks share."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--database", default=str(DEFAULT_DATABASE))
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
     parser.add_argument("--dataset", default="build/dataset")
-    parser.add_argument("--splits", default="complex,test")
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--texts", type=int, default=64)
     parser.add_argument("--seeds", type=int, default=8)
     parser.add_argument("--json", default=None)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = evaluation_arguments(__doc__.split("\n\n")[0])
+    parser.add_argument("--splits", default="complex,test")
     args = parser.parse_args(argv)
     pipeline = AMDPipeline.from_paths(args.checkpoint, args.database)
     config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=args.steps)
@@ -99,8 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results))
     prompt = compound(pipeline, args.seeds, args.steps) if args.seeds else {}
     for label, figures in prompt.items():
-        print(f"{COMPOUND!r}, {label}: waves in {figures['waved']}/{figures['seeds']} seeds, "
-              f"walks at {figures['walk_speed']:.2f} m/s over the first third")
+        print(f"{COMPOUND!r}, {label}: {describe(figures)}")
     if args.json:
         Path(args.json).write_text(json.dumps({"splits": results, "compound": prompt,
                                                "steps": args.steps, "repeats": args.repeats,

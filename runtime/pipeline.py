@@ -36,7 +36,8 @@ from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
-from .model.span_composition import SpanComposition, compose, span_weights, stack_compositions
+from .model.span_composition import (CONTEXT_FRAMES, SpanComposition, compose, span_weights,
+                                     stack_compositions)
 from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
@@ -126,6 +127,9 @@ class AMDPipeline:
         self.decomposer = decomposer
         self.layout = FeatureLayout.for_dim(self.model.config.feature_dim)
         self.window = self.model.config.max_frames
+        # Frames a composed part sees past its own (span_composition's crop); None: every
+        # part is denoised over the whole window (benchmarks/part_context.py compares).
+        self.part_context: int | None = CONTEXT_FRAMES
 
     @classmethod
     def from_paths(cls, checkpoint: str | Path, database: str | Path | None = None,
@@ -226,7 +230,7 @@ class AMDPipeline:
         if weights[len(scripts)].any():
             parts.append(self._conditioning(prompt, scripts, frames, False)[0])
             rows.append(len(scripts))
-        return compose(parts, weights[rows]), retrieved
+        return compose(parts, weights[rows], self.part_context), retrieved
 
     # ------------------------------------------------------------------ sampling
     def _sample_window(self, caption: str, scripts: list[str], frames: int,
@@ -335,7 +339,7 @@ class AMDPipeline:
         """One sampling loop for requests whose conditionings (``parts``: (conditioning,
         retrieved) each) have one part count, padded to the longest of ``frames``."""
         conds = [c for c, _ in parts]
-        cond = (stack_compositions(conds, max(frames))
+        cond = (stack_compositions(conds, max(frames), self.part_context)
                 if any(isinstance(c, SpanComposition) for c in conds) else
                 stack_conditioning(conds, max(frames)))
         sampling = requests[0].sampling

@@ -1,5 +1,7 @@
 """Per-span composition: the blend weights, the blended prediction, and sampling with it
 (one part is the plain conditioning bit for bit; known frames come back exactly)."""
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -8,8 +10,9 @@ from runtime.model.guidance import Conditioning, guided_canonical, guided_refere
 from runtime.model.network import AMDConfig
 from runtime.model.sampling import SamplingConfig, sample
 from runtime.model.schedule import DiffusionSchedule
-from runtime.model.span_composition import (EASE_FRAMES, SpanComposition, compose,
-                                            span_weights, stack_compositions)
+from runtime.model.span_composition import (CONTEXT_FRAMES, EASE_FRAMES, SpanComposition,
+                                            compose, part_crops, span_weights,
+                                            stack_compositions)
 from support import untrained_network
 
 TINY = AMDConfig(latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1, encoder_layers=1,
@@ -69,7 +72,8 @@ def test_each_part_predicts_the_whole_window_and_the_blend_is_per_frame():
         return cond.text_emb[:, :1, None].expand(-1, x_t.shape[1], x_t.shape[2]) + 0 * x_t
 
     x_t = torch.zeros(2, 24, 263)
-    out = composition.predict(fake, None, x_t, torch.zeros(2, dtype=torch.long), 2.5)
+    out = composition.predict(fake, SimpleNamespace(config=TINY), x_t,
+                              torch.zeros(2, dtype=torch.long), 2.5)
     assert calls == [4]                                  # all parts of all samples, one call
     own = torch.stack([p.text_emb[0, 0] for p in parts[:2]])                 # (2,)
     expected = (torch.from_numpy(weights).float() * own[:, None]).sum(0)     # (24,)
@@ -138,3 +142,64 @@ def test_compose_wants_one_row_of_weights_per_part():
     assert isinstance(compose([_cond()], np.ones((1, 24))), SpanComposition)
     with pytest.raises(ValueError, match="2 parts for 1 rows"):
         compose([_cond(), _cond()], np.ones((1, 24)))
+
+
+# ---------------------------------------------------------------- the crops
+
+def test_each_part_is_cropped_to_its_weight_and_the_context_either_side():
+    weights = torch.from_numpy(span_weights([(0, 60), (60, 130), (130, 200)], 200,
+                                            ease=10)).float()[None, :3]      # (1, 3, 200)
+    mask = torch.ones(1, 200, dtype=torch.bool)
+    first, end = part_crops(weights, mask, 20, 8)
+    # Weight reaches half the ease past each border; 20 frames more; starts on 8s.
+    assert first.tolist() == [[0, 32, 104]] and end.tolist() == [[85, 155, 200]]
+    assert (first % 8 == 0).all()
+    whole = part_crops(weights, mask, None, 8)
+    assert whole[0].tolist() == [[0, 0, 0]] and whole[1].tolist() == [[200, 200, 200]]
+    # A padded sample's crops end at its own last frame; a part without weight gets a token.
+    short = torch.zeros(1, 2, 200)
+    short[0, 0, :150] = 1.0
+    first, end = part_crops(short, torch.arange(200)[None] < 120, 20, 8)
+    assert first.tolist() == [[0, 0]] and end.tolist() == [[120, 8]]
+    assert CONTEXT_FRAMES == 10   # half a second at 20 fps, what the docstring measured
+
+
+@pytest.mark.parametrize("guided", [guided_canonical, guided_reference])
+def test_a_cropped_part_is_its_own_prediction_on_its_crop(model, guided):
+    n = 48
+    a, b = _cond(n=n, seed=1), _cond(n=n, seed=2)
+    weights = span_weights([(0, 24), (24, n)], n, ease=4)[:2]                # (2, 48)
+    x_t, t = torch.randn(1, n, 263), torch.tensor([500])
+    cropped = compose([a, b], weights, context=4).predict(guided, model, x_t, t, 2.5)
+    # Part a's weight ends at frame 26, so it sees frames [0, 30); b's starts at 22: [16, 48).
+    alone_a = guided(model, x_t[:, :30], t, _window(a, 0, 30), 2.5)
+    alone_b = guided(model, x_t[:, 16:], t, _window(b, 16, n), 2.5)
+    torch.testing.assert_close(cropped[:, :22], alone_a[:, :22])
+    torch.testing.assert_close(cropped[:, 27:], alone_b[:, 27 - 16:])
+    w = torch.from_numpy(weights).float()
+    torch.testing.assert_close(cropped[0, 24], w[0, 24] * alone_a[0, 24]
+                               + w[1, 24] * alone_b[0, 24 - 16])
+    # Over the whole window (context None) part a's frames are not what its crop gives.
+    whole = compose([a, b], weights, context=None).predict(guided, model, x_t, t, 2.5)
+    torch.testing.assert_close(whole[:, :22], guided(model, x_t, t, a, 2.5)[:, :22])
+    assert not torch.allclose(whole[:, :22], cropped[:, :22])
+
+
+def _window(cond: Conditioning, first: int, end: int) -> Conditioning:
+    """A conditioning's frames [first, end), by slicing (what the crop should equal)."""
+    return Conditioning(cond.text_emb, cond.mask[:, first:end], cond.script_emb,
+                        cond.script_mask, cond.reference[:, first:end],
+                        cond.reference_mask[:, first:end])
+
+
+def test_a_padded_batch_of_crops_gives_each_sample_what_it_gives_alone(model):
+    long = compose([_cond(n=48, seed=1), _cond(n=48, seed=2)],
+                   span_weights([(0, 24), (24, 48)], 48)[:2], context=8)
+    short = compose([_cond(n=32, seed=3), _cond(n=32, seed=4)],
+                    span_weights([(0, 10), (10, 32)], 32)[:2], context=8)
+    batch = stack_compositions([long, short], 48, context=8)
+    x_t, t = torch.randn(2, 48, 263), torch.tensor([300, 300])
+    both = batch.predict(guided_reference, model, x_t, t, 2.5)
+    torch.testing.assert_close(both[:1], long.predict(guided_reference, model, x_t[:1], t[:1], 2.5))
+    torch.testing.assert_close(both[1:, :32], short.predict(guided_reference, model,
+                                                            x_t[1:, :32], t[1:], 2.5))

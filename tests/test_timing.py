@@ -14,7 +14,8 @@ from runtime.pipeline import AMDPipeline, GenerationRequest
 from runtime.model.sampling import SamplingConfig
 from runtime.model.schedule import ScheduleConfig
 from runtime.model.guidance import Conditioning
-from runtime.model.span_composition import SpanComposition, span_weights
+from runtime.model.span_composition import (CONTEXT_FRAMES, SpanComposition, part_crops,
+                                            span_weights)
 from runtime.text.text_encoder import shared_encoder
 from runtime.text.timing import (ScriptSpan, check_spans, equal_spans, parse_timing, span_frames,
                             spans_summary)
@@ -199,6 +200,22 @@ def test_without_a_timing_scripts_in_sequence_take_equal_shares(pipeline, monkey
     assert isinstance(seen[0], SpanComposition) and seen[0].count == 2
     pipeline.generate(_request(prompt="walk forward", seconds=2.4, scripts=("walk forward",)))
     assert isinstance(seen[2], Conditioning)
+
+def test_composed_parts_are_cropped_by_default_and_whole_on_request(pipeline, monkeypatch):
+    """The pipeline's compositions crop each part to its span and CONTEXT_FRAMES
+    (``span_composition.part_crops``); ``part_context = None`` denoises every part over the
+    whole window, which gives other motion."""
+    seen = spy_on_sampler(monkeypatch)
+    request = _request(prompt="raise left hand then walk forward", seconds=2.4,
+                       timing=parse_timing("raise left hand:1.2,walk forward:1.2"))
+    cropped = pipeline.generate(request)
+    assert seen[0].context == CONTEXT_FRAMES
+    first, end = part_crops(seen[0].weights, seen[0].mask, CONTEXT_FRAMES, 8)
+    assert end[0, 0] == 39 and first[0, 1] == 8       # neither part sees the whole window
+    monkeypatch.setattr(pipeline, "part_context", None)
+    whole = pipeline.generate(request)
+    assert seen[1].context is None and not np.array_equal(cropped.features, whole.features)
+
 
 def test_the_frames_no_span_covers_get_the_whole_prompt_without_references(pipeline):
     request = _request(prompt="raise the left hand, then walk forward", seconds=2.4,

@@ -17,9 +17,25 @@ action is spread over ten frames (2.5 of the model's 4-frame tokens) instead of 
 the blended x0, short against the spans an animator types (seconds), so a script still owns
 all but a quarter second at each end of its span. A span shorter than the ease eases over
 its own length, so it still owns its middle frame.
+
+The crop: a part's prediction only matters where its weight is above 0, so each part is
+denoised on those frames and ``CONTEXT_SECONDS`` either side (MultiDiffusion's crops, Sec.
+3.2, on the time axis), not on the whole window. The crop starts on a multiple of the
+reference token's frames, so its tokens cover the same frames as the whole window's. The
+model was trained on crops starting at position 0 of every length up to the window, so a
+part's crop is as in-distribution as the whole window; the context on either side is the
+shared x_t of the neighbouring part, which is what keeps the border continuous. Measured
+(``benchmarks/part_context.py``, shipped model, 50 steps, complex split 2 × 64 texts):
+half a second of context makes a 10-s three-script motion 0.89 s instead of 1.44 s, and is
+no worse than the whole window — R@3 0.266 against 0.180, FID 2.34 ± 1.22 against
+3.39 ± 0.43, skating 0.156 against 0.175, Diversity 5.4 against 6.5 — with the
+acceleration at the borders 1.13× that elsewhere against 1.06× (a second of context: 1.02 s,
+the same figures within their intervals). A part that sees less of its neighbours' actions
+is conditioned more cleanly on its own.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +46,8 @@ from .guidance import Conditioning, stack_conditioning
 
 EASE_SECONDS = 0.5
 EASE_FRAMES = int(round(EASE_SECONDS * FPS))
+CONTEXT_SECONDS = 0.5
+CONTEXT_FRAMES = int(round(CONTEXT_SECONDS * FPS))
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -69,12 +87,40 @@ def span_weights(spans, total: int, ease: int = EASE_FRAMES) -> np.ndarray:
     return weights / weights.sum(0)
 
 
+def part_crops(weights: torch.Tensor, mask: torch.Tensor, context: int | None,
+               align: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each part's [first, end) frames (B, P) each: where its weight is above 0 on the
+    sample's valid frames, ``context`` more either side, ``first`` rounded down to a multiple
+    of ``align``. ``context`` None: the whole window. A part with no weight gets one token."""
+    b, p, n = weights.shape
+    if context is None:
+        return torch.zeros(b, p, dtype=torch.long), torch.full((b, p), n, dtype=torch.long)
+    frames = torch.arange(n)                                                   # (N,)
+    support = (weights > 0) & mask[:, None, :]                                 # (B, P, N)
+    first = torch.where(support, frames, n).amin(-1)                           # (B, P)
+    end = torch.where(support, frames + 1, 0).amax(-1)                         # (B, P)
+    valid = mask.sum(-1, keepdim=True)                                         # (B, 1)
+    first = (first - context).clamp(min=0) // align * align
+    end = torch.minimum(end + context, valid)
+    empty = ~support.any(-1)
+    first = torch.where(empty, 0, first)
+    end = torch.where(empty, torch.minimum(valid, torch.tensor(align)), end)
+    return first, end
+
+
+def _crop(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """x (R, N, ...) at ``index`` (R, L) frames -> (R, L, ...)."""
+    index = index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:])
+    return x.gather(1, index)
+
+
 @dataclass(frozen=True)
 class SpanComposition:
     """The conditionings of P parts per sample and their per-frame blend weights; stands in
     for a ``Conditioning`` in ``sampling.sample`` (``mask``, ``select``, ``repeat``)."""
     parts: Conditioning     # (B * P, ...) row b * P + p is part p of sample b
     weights: torch.Tensor   # (B, P, N), summing to 1 over P at every frame
+    context: int | None = CONTEXT_FRAMES   # frames each part sees past its weight; None: all
 
     @property
     def count(self) -> int:
@@ -86,33 +132,57 @@ class SpanComposition:
 
     def select(self, index: torch.Tensor) -> "SpanComposition":
         rows = (index[:, None] * self.count + torch.arange(self.count)).reshape(-1)  # (b * P,)
-        return SpanComposition(self.parts.select(rows), self.weights[index])
+        return SpanComposition(self.parts.select(rows), self.weights[index], self.context)
 
     def repeat(self, count: int) -> "SpanComposition":
         """``count`` identical samples (variations)."""
-        return SpanComposition(self.parts.repeat(count), self.weights.repeat(count, 1, 1))
+        return SpanComposition(self.parts.repeat(count), self.weights.repeat(count, 1, 1),
+                               self.context)
 
     def predict(self, guided, model, x_t: torch.Tensor, t: torch.Tensor,
                 scale: float) -> torch.Tensor:
         """The blended guided x0 (B, N, F) of one branch (``guidance.guided_*``), all parts of
-        all samples in one network call."""
-        b, p = x_t.shape[0], self.count
-        x0 = guided(model, x_t.repeat_interleave(p, 0), t.repeat_interleave(p, 0),
-                    self.parts, scale)                                       # (B * P, N, F)
+        all samples in one network call, each on its crop (``part_crops``)."""
+        b, p, n = x_t.shape[0], self.count, x_t.shape[1]
+        align = math.lcm(model.config.frames_per_token, model.config.reference_frames_per_token)
+        first, end = part_crops(self.weights, self.mask, self.context, align)  # (B, P) each
+        first, end = first.reshape(-1), end.reshape(-1)                        # (B * P,)
+        x_t, t = x_t.repeat_interleave(p, 0), t.repeat_interleave(p, 0)       # (B * P, N, F)
+        length = int((end - first).max())
+        if bool((first == 0).all()) and bool((end == n).all()):
+            x0 = guided(model, x_t, t, self.parts, scale)                     # (B * P, N, F)
+        else:
+            index = first[:, None] + torch.arange(length)                     # (B * P, L)
+            inside = index < end[:, None]                                     # (B * P, L)
+            index = index.clamp(max=n - 1)
+            parts = self.parts
+            cropped = Conditioning(parts.text_emb, _crop(parts.mask, index) & inside,
+                                   parts.script_emb, parts.script_mask,
+                                   _crop(parts.reference, index),
+                                   _crop(parts.reference_mask, index) & inside)
+            own = guided(model, _crop(x_t, index), t, cropped, scale)         # (B * P, L, F)
+            # Back onto the window; frames outside a crop have weight 0. Column n takes what
+            # lies past a crop's end, so no two writes meet.
+            x0 = own.new_zeros(b * p, n + 1, own.shape[2])                    # (B * P, N+1, F)
+            x0.scatter_(1, torch.where(inside, index, n)[..., None].expand_as(own), own)
+            x0 = x0[:, :n]                                                    # (B * P, N, F)
         x0 = x0.view(b, p, *x0.shape[1:])                                    # (B, P, N, F)
         return (self.weights[..., None].to(x0.dtype) * x0).sum(1)            # (B, N, F)
 
 
-def compose(parts: list[Conditioning], weights: np.ndarray) -> SpanComposition:
+def compose(parts: list[Conditioning], weights: np.ndarray,
+            context: int | None = CONTEXT_FRAMES) -> SpanComposition:
     """One sample of P one-row parts over the same N frames and their weights (P, N)."""
     if len(parts) != len(weights):
         raise ValueError(f"{len(parts)} parts for {len(weights)} rows of weights")
     frames = weights.shape[1]
     return SpanComposition(stack_conditioning(parts, frames),
-                           torch.from_numpy(np.asarray(weights, np.float32))[None])  # (1, P, N)
+                           torch.from_numpy(np.asarray(weights, np.float32))[None],  # (1, P, N)
+                           context)
 
 
-def stack_compositions(items: list, frames: int) -> SpanComposition:
+def stack_compositions(items: list, frames: int,
+                       context: int | None = CONTEXT_FRAMES) -> SpanComposition:
     """Samples of different lengths and part counts as one batch (``generate_batch``); a
     plain ``Conditioning`` is one part weighted 1. Missing parts repeat a sample's last one
     at weight 0; padded frames take the first part, so every column still sums to 1."""
@@ -125,4 +195,4 @@ def stack_compositions(items: list, frames: int) -> SpanComposition:
         rows += [c.parts.select(torch.tensor([min(p, c.count - 1)])) for p in range(count)]
         weights[i, :c.count, :n] = c.weights[0]
         weights[i, 0, n:] = 1.0
-    return SpanComposition(stack_conditioning(rows, frames), weights)
+    return SpanComposition(stack_conditioning(rows, frames), weights, context)

@@ -200,12 +200,13 @@ def run_bench(config: BenchConfig, progress=print) -> dict:
     load_seconds = time.perf_counter() - began
     default = SamplingConfig(steps=steps, seed=config.seed)
     ddpm = replace(default, mode="ddpm")
-    # Warm-up (another prompt, 1 s, 2 steps): MiniLM and torch's kernels are loaded, as
-    # they are for an animator's second generation.
+    # Warm-up (the same request once): MiniLM and torch's kernels are loaded for the shapes
+    # both branches run (each composed part's crop is its own shape; a 2-step warm-up may
+    # not draw both branches, and then measured 1.06 s against 0.84-0.94 s warm), as they
+    # are for an animator's second generation; the text cache is emptied before timing.
     shared_encoder().encode(["warm up"])
-    pipeline.generate(GenerationRequest("a person stands still", seconds=1.0,
-                                        sampling=replace(default, steps=2)))
     request = GenerationRequest(config.prompt, seconds=config.seconds, sampling=default)
+    pipeline.generate(request)
     progress(f"[bench] {config.seconds:g}-s motion, {steps} DDIM steps")
     runs = {"default": timed_generation(pipeline, request)}
     rss_after_default = _peak_rss_mb()

@@ -125,7 +125,7 @@ def _train(args) -> int:
                          device=args.device, max_frames=args.max_frames or model.max_frames,
                          checkpoint_every=args.checkpoint_every, subset=args.subset,
                          bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
-                         init_from=args.init)
+                         cooldown_steps=args.cooldown, init_from=args.init)
     references = None
     if args.database:
         from .retrieval.database import MotionDatabase
@@ -533,6 +533,8 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--batch-size", type=int, default=32)
     tr.add_argument("--lr", type=float, default=1e-4)
     tr.add_argument("--warmup", type=int, default=500, help="learning-rate warm-up steps")
+    tr.add_argument("--cooldown", type=int, default=0,
+                    help="the last N of --steps decay the learning rate linearly to 0")
     tr.add_argument("--latent", type=int, default=256)
     tr.add_argument("--layers", type=int, default=4, help="Fusion Block layers")
     tr.add_argument("--encoder-layers", type=int, default=1, help="E_s and E_l layers each")

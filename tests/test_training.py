@@ -14,7 +14,7 @@ from runtime.data.dataset import MotionDataset
 from runtime.data.build import BuildConfig, build_dataset
 from runtime.model.losses import LossWeights
 from runtime.model.network import AMDConfig, AMDNetwork
-from runtime.model.training import TrainConfig, train
+from runtime.model.training import TrainConfig, _learning_rate, train
 from support import ROOT, SHARED
 
 TAKES = ("bn2_raise-up-left-hand_normal_001", "bn2_run_normal_001",
@@ -79,6 +79,21 @@ def test_tiny_model_overfits_and_reproduces_its_motion(tiny_dataset, tmp_path):
     assert wins / trials > 0.5
 
 
+def test_the_rate_warms_up_holds_and_cools_down_to_zero_at_the_last_step():
+    config = TrainConfig(dataset="d", out_dir="o", steps=12_000, lr=4e-4, warmup_steps=500,
+                         cooldown_steps=1_000)
+    assert _learning_rate(config, 0) == pytest.approx(4e-4 / 500)
+    assert _learning_rate(config, 5_000) == 4e-4
+    assert _learning_rate(config, 11_000) == 4e-4                 # the decay starts here
+    assert _learning_rate(config, 11_500) == pytest.approx(2e-4)
+    assert _learning_rate(config, 11_999) == pytest.approx(4e-7)
+    # A run continued from shipped weights warms up from where it loaded them; a branch
+    # cooled down from a long run's state needs no warm-up, its optimizer state is restored.
+    assert _learning_rate(config, 11_500, since_start=0) == pytest.approx(2e-4 / 500)
+    constant = TrainConfig(dataset="d", out_dir="o", steps=12_000, lr=4e-4, warmup_steps=0)
+    assert _learning_rate(constant, 11_999) == 4e-4
+
+
 @requires_shared
 def test_resume_continues_exactly(tiny_dataset, tmp_path):
     straight = train(_config(tiny_dataset, tmp_path / "a", steps=6, checkpoint_every=3),
@@ -106,7 +121,7 @@ def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
                "--nproc_per_node", "2", "-m", "runtime", "train", "--dataset", str(tiny_dataset),
                "--out", str(out), "--steps", "3", "--batch-size", "2", "--latent", "32",
                "--layers", "1", "--max-frames", "40", "--device", "cpu", "--quiet", "--fresh",
-               "--database", ""]
+               "--database", "", "--cooldown", "2"]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(ROOT))
     result = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True,
                             timeout=600)
@@ -114,6 +129,7 @@ def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
     import json
     info = json.loads((out / "model" / "config.json").read_text())["info"]
     assert info["world_size"] == 2 and info["steps"] == 3
+    assert info["train"]["cooldown_steps"] == 2
 
 
 def test_captions_without_scripts_are_decomposed_once_and_cached(tmp_path):

@@ -51,6 +51,7 @@ class TrainConfig:
     weight_decay: float = 0.01
     grad_clip: float = 1.0
     warmup_steps: int = 500          # linear learning-rate warm-up, then constant
+    cooldown_steps: int = 0          # the last N steps decay it linearly to 0 (WSD)
     ema_decay: float = 0.999         # reached after the EMA's own warm-up (see ema_decay_at)
     reference_share: float = 0.5     # share of samples routed to branch B
     cond_drop: float = 0.1           # c_l = ∅
@@ -281,10 +282,19 @@ class EMA(nn.Module):
         self.n_averaged += 1
 
 
-def _learning_rate(config: "TrainConfig", step: int) -> float:
-    if config.warmup_steps <= 0:
-        return config.lr
-    return config.lr * min(1.0, (step + 1) / config.warmup_steps)
+def _learning_rate(config: "TrainConfig", step: int, since_start: int | None = None) -> float:
+    """Warm-up over ``warmup_steps`` (counted from ``since_start``, the steps since this
+    run's weights were loaded, default ``step``), constant, then a linear decay to 0 over
+    the run's last ``cooldown_steps``: the warmup-stable-decay schedule (Hägele et al. 2024,
+    "Scaling Laws and Compute-Optimal Training Beyond Fixed Training Durations"), so a long
+    constant-rate run can be branched and cooled down at any step without restarting it."""
+    rate = config.lr
+    if config.warmup_steps > 0:
+        warmed = step if since_start is None else since_start
+        rate *= min(1.0, (warmed + 1) / config.warmup_steps)
+    if config.cooldown_steps > 0:
+        rate *= min(1.0, max(0, config.steps - step) / config.cooldown_steps)
+    return rate
 
 
 def _distributed() -> tuple[int, int]:
@@ -444,7 +454,8 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         script_mask = batch["script_mask"] & ~drop_refs[:, None]
         ref_mask = batch["reference_mask"] & ~drop_refs[:, None]
         for group in optimizer.param_groups:
-            group["lr"] = _learning_rate(config, step - (start if initial is not None else 0))
+            group["lr"] = _learning_rate(config, step,
+                                         step - (start if initial is not None else 0))
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.bf16):
             pred = trainable(x_t, t, text, batch["mask"], use_reference, batch["script_emb"],
                              script_mask, batch["reference"] * ref_mask[..., None], ref_mask)

@@ -664,6 +664,8 @@ def main(argv: list[str] | None = None) -> int:
     be.add_argument("--texts", type=int, default=None, help="FID texts, default 32; 0: no FID")
     be.add_argument("--seed", type=int, default=None)
     be.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    be.add_argument("--repeats", type=int, default=None,
+                    help="default generations timed, the median counts (default 3)")
     be.add_argument("--no-cold-start", dest="cold_start", action="store_false", default=None)
     be.add_argument("--json", default=None, help="also write the figures to this file")
     be.set_defaults(run=_bench)

@@ -50,6 +50,8 @@ def test_bench_measures_both_step_counts_fid_cold_start_and_memory(bench_world):
                                                  "text encoding", "sampling"))
     assert ddpm["parts"]["sampling"] > default["parts"]["sampling"]   # 100 vs 5 steps
     assert result["ratio"] == pytest.approx(ddpm["total"] / default["total"])
+    # The default row is the median of the timed repeats (3 by default).
+    assert len(default["repeats"]) == 3 and default["total"] == sorted(default["repeats"])[1]
     fid = result["fid"]
     assert fid["texts"] == 12 and fid["split"] == "test"
     assert np.isfinite(fid["default"]["fid"]) and np.isfinite(fid["ddpm"]["fid"])

@@ -51,6 +51,7 @@ class BenchConfig:
     split: str = "test"
     seed: int = 0
     cold_start: bool = True
+    repeats: int = 3                # default generations timed; the median's row is printed
     threads: int | None = None      # torch CPU threads; None: torch's default (one per core)
 
 
@@ -208,7 +209,11 @@ def run_bench(config: BenchConfig, progress=print) -> dict:
     request = GenerationRequest(config.prompt, seconds=config.seconds, sampling=default)
     pipeline.generate(request)
     progress(f"[bench] {config.seconds:g}-s motion, {steps} DDIM steps")
-    runs = {"default": timed_generation(pipeline, request)}
+    # The median of a few: this shared machine's speed drifts by half between minutes
+    # (1.38 s and 0.91 s for the same generation in two runs of session 7).
+    repeats = [timed_generation(pipeline, request) for _ in range(max(1, config.repeats))]
+    runs = {"default": sorted(repeats, key=lambda run: run["total"])[len(repeats) // 2]}
+    runs["default"]["repeats"] = [run["total"] for run in repeats]
     rss_after_default = _peak_rss_mb()
     progress(f"[bench] the same with full DDPM "
              f"({pipeline.checkpoint.schedule.num_train_timesteps} steps)")
@@ -244,6 +249,9 @@ def format_bench(result: dict) -> str:
     for part in PARTS:
         lines.append(row.format(part, f"{d['parts'][part]:.3f} s", f"{p['parts'][part]:.3f} s"))
     lines.append(row.format("total", f"{d['total']:.3f} s", f"{p['total']:.3f} s"))
+    if len(d.get("repeats", [])) > 1:
+        lines.append(f"  (default: the median of {len(d['repeats'])} runs, "
+                     + ", ".join(f"{t:.3f}" for t in d["repeats"]) + " s)")
     lines.append(f"ratio (full DDPM / default): {result['ratio']:.1f}×")
     if "fid" in result:
         f = result["fid"]

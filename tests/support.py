@@ -145,3 +145,12 @@ def spy_on_sampler(monkeypatch) -> list:
 
     monkeypatch.setattr(runtime.pipeline, "sample", spy)
     return seen
+
+
+def load_benchmark(name: str):
+    """``benchmarks/<name>.py`` as a module (the folder is scripts, not a package)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

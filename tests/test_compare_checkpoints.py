@@ -1,6 +1,5 @@
 """benchmarks/compare_checkpoints.py on the tiny world: two different tiny models, the same
 texts, seeds and evaluator; every table row, the x0 check and the shared trajectory plot."""
-import importlib.util
 import json
 
 import pytest
@@ -9,16 +8,12 @@ import torch
 from runtime.model.checkpoint import load_checkpoint, save_checkpoint
 from runtime.model.network import AMDConfig, AMDNetwork
 from runtime.model.schedule import ScheduleConfig
-from support import ROOT, untrained_network
+from support import load_benchmark, untrained_network
 from test_evaluation import tiny_world  # noqa: F401  (the shared module fixture)
 
 
 def _benchmark():
-    spec = importlib.util.spec_from_file_location(
-        "compare_checkpoints", ROOT / "benchmarks" / "compare_checkpoints.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("compare_checkpoints")
 
 
 def test_two_checkpoints_side_by_side(tiny_world, tmp_path, capsys):

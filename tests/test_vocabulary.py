@@ -1,17 +1,12 @@
 """The out-of-vocabulary threshold against the shipped database: the figures recorded beside
 ``runtime.retrieval.database.CLOSE_MATCH`` (benchmarks/vocabulary.py) still hold."""
-import importlib.util
-
 from runtime.retrieval.database import CLOSE_MATCH, MotionDatabase, Retrieved, vocabulary_notice
 from runtime.defaults import DEFAULT_DATABASE
-from support import ROOT
+from support import load_benchmark
 
 
 def _benchmark():
-    spec = importlib.util.spec_from_file_location("vocabulary", ROOT / "benchmarks" / "vocabulary.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("vocabulary")
 
 
 def test_threshold_separates_known_from_unknown_actions():

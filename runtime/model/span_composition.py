@@ -161,8 +161,9 @@ class SpanComposition:
                                    _crop(parts.reference, index),
                                    _crop(parts.reference_mask, index) & inside)
             own = guided(model, _crop(x_t, index), t, cropped, scale)         # (B * P, L, F)
-            # Back onto the window; frames outside a crop have weight 0. Column n takes what
-            # lies past a crop's end, so no two writes meet.
+            # Back onto the window; frames outside a crop have weight 0. Whatever lies past
+            # a crop's end goes to column n, which is dropped, so no window frame is written
+            # twice.
             x0 = own.new_zeros(b * p, n + 1, own.shape[2])                    # (B * P, N+1, F)
             x0.scatter_(1, torch.where(inside, index, n)[..., None].expand_as(own), own)
             x0 = x0[:, :n]                                                    # (B * P, N, F)

@@ -2,8 +2,9 @@
 
 A prompt with several scripts in sequence is denoised once per script at every step
 (``runtime.model.span_composition``). Each part's prediction only counts on its own span
-and the ease around it, so the pipeline denoises it on that crop and ``CONTEXT_FRAMES``
-either side (``AMDPipeline.part_context``). This measures what the crop costs and saves,
+and the ease around it, so it can be denoised on that crop and ``CONTEXT_FRAMES`` either
+side (``AMDPipeline.part_context``; the whole window by default). This measures what the
+crop costs and saves,
 side by side on the same texts, seeds and fixed evaluator, raw output:
 
 * seconds per 10-s motion of the compound prompt (three parts), model loaded, median of

@@ -36,8 +36,7 @@ from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
-from .model.span_composition import (CONTEXT_FRAMES, SpanComposition, compose, span_weights,
-                                     stack_compositions)
+from .model.span_composition import SpanComposition, compose, span_weights, stack_compositions
 from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
@@ -127,9 +126,12 @@ class AMDPipeline:
         self.decomposer = decomposer
         self.layout = FeatureLayout.for_dim(self.model.config.feature_dim)
         self.window = self.model.config.max_frames
-        # Frames a composed part sees past its own (span_composition's crop); None: every
-        # part is denoised over the whole window (benchmarks/part_context.py compares).
-        self.part_context: int | None = CONTEXT_FRAMES
+        # Frames a composed part sees past its own (span_composition's crop, e.g.
+        # CONTEXT_FRAMES); None: every part is denoised over the whole window, the default
+        # until the retarget handles the cropped motions' edits (session 7: on cc-101 an
+        # upper-body edit of one turned the right shin 46° in a frame; see MODEL_CARD's
+        # Speed). benchmarks/part_context.py compares the two.
+        self.part_context: int | None = None
 
     @classmethod
     def from_paths(cls, checkpoint: str | Path, database: str | Path | None = None,

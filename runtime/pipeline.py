@@ -128,9 +128,9 @@ class AMDPipeline:
         self.window = self.model.config.max_frames
         # Frames a composed part sees past its own (span_composition's crop, e.g.
         # CONTEXT_FRAMES); None: every part is denoised over the whole window, the default
-        # until the retarget handles the cropped motions' edits (session 7: on cc-101 an
-        # upper-body edit of one turned the right shin 46° in a frame; see MODEL_CARD's
-        # Speed). benchmarks/part_context.py compares the two.
+        # until the retarget turns a leg's one-frame jump into no twist (session 7: on
+        # cc-101 an upper-body edit of a cropped 4-step motion turned the right shin 46° in
+        # a frame; see the README's timing section). benchmarks/part_context.py compares.
         self.part_context: int | None = None
 
     @classmethod

@@ -32,8 +32,9 @@ no worse than the whole window — R@3 0.266 against 0.180, FID 2.34 ± 1.22 aga
 acceleration at the borders 1.13× that elsewhere against 1.06× (a second of context: 1.02 s,
 the same figures within their intervals). A part that sees less of its neighbours' actions
 is conditioned more cleanly on its own. The pipeline still denoises whole windows by
-default (``AMDPipeline.part_context``): a cropped motion's upper-body edit on an imported
-rig turned a shin 46° in one frame, which the retarget must handle first.
+default (``AMDPipeline.part_context``): a cropped 4-step motion's upper-body edit on an
+imported rig turned a shin 46° in one frame, where the leg jumps (as it does uncropped at 4
+steps, elsewhere), which the retarget must handle first.
 """
 from __future__ import annotations
 

@@ -123,7 +123,7 @@ class SpanComposition:
     for a ``Conditioning`` in ``sampling.sample`` (``mask``, ``select``, ``repeat``)."""
     parts: Conditioning     # (B * P, ...) row b * P + p is part p of sample b
     weights: torch.Tensor   # (B, P, N), summing to 1 over P at every frame
-    context: int | None = CONTEXT_FRAMES   # frames each part sees past its weight; None: all
+    context: int | None = None   # frames each part sees past its weight (CONTEXT_FRAMES); None: all
 
     @property
     def count(self) -> int:
@@ -175,7 +175,7 @@ class SpanComposition:
 
 
 def compose(parts: list[Conditioning], weights: np.ndarray,
-            context: int | None = CONTEXT_FRAMES) -> SpanComposition:
+            context: int | None = None) -> SpanComposition:
     """One sample of P one-row parts over the same N frames and their weights (P, N)."""
     if len(parts) != len(weights):
         raise ValueError(f"{len(parts)} parts for {len(weights)} rows of weights")
@@ -186,7 +186,7 @@ def compose(parts: list[Conditioning], weights: np.ndarray,
 
 
 def stack_compositions(items: list, frames: int,
-                       context: int | None = CONTEXT_FRAMES) -> SpanComposition:
+                       context: int | None = None) -> SpanComposition:
     """Samples of different lengths and part counts as one batch (``generate_batch``); a
     plain ``Conditioning`` is one part weighted 1. Missing parts repeat a sample's last one
     at weight 0; padded frames take the first part, so every column still sums to 1."""

@@ -29,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
+from runtime.evaluation.bench import BENCH_PROMPT  # noqa: E402
 from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
 from runtime.evaluation.report import WHOLE, Evaluation, EvaluationConfig  # noqa: E402
 from runtime.model.sampling import SamplingConfig  # noqa: E402
@@ -38,7 +39,7 @@ from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
 
 KEYS = ("r_precision_top1", "r_precision_top3", "fid", "mm_dist", "diversity",
         "foot_skating", "acceleration_ratio", "jerk_ratio")
-COMPOUND = "a person walks forward, waves with the right hand and then bows"
+COMPOUND = BENCH_PROMPT     # the bench's three-script prompt: walk, wave, bow
 WAVE_HEIGHT = 1.4     # metres: the right wrist above the head
 R_WRIST, PELVIS = HUMANML3D.index("r_wrist"), HUMANML3D.index("pelvis")
 

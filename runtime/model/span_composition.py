@@ -151,11 +151,10 @@ class SpanComposition:
         first, end = part_crops(self.weights, self.mask, self.context, align)  # (B, P) each
         first, end = first.reshape(-1), end.reshape(-1)                        # (B * P,)
         x_t, t = x_t.repeat_interleave(p, 0), t.repeat_interleave(p, 0)       # (B * P, N, F)
-        length = int((end - first).max())
         if bool((first == 0).all()) and bool((end == n).all()):
             x0 = guided(model, x_t, t, self.parts, scale)                     # (B * P, N, F)
         else:
-            index = first[:, None] + torch.arange(length)                     # (B * P, L)
+            index = first[:, None] + torch.arange(int((end - first).max()))   # (B * P, L)
             inside = index < end[:, None]                                     # (B * P, L)
             index = index.clamp(max=n - 1)
             parts = self.parts

@@ -407,6 +407,29 @@ def test_edits_keep_the_twist_the_animation_has(reference):
     np.testing.assert_allclose(guided.heads, plain.heads, atol=1e-7)     # same positions
 
 
+def test_a_guide_that_jumps_never_turns_a_shin_about_itself_in_a_frame(reference):
+    """A guiding animation whose shin turns about itself on one frame only (what a leg
+    solved onto a planted foot gives where the 4-step model's knee jumps): the edit's
+    shins and forearms turn at most LOWER_TWIST_STEP a frame beyond their change of
+    direction, and where the guide does not jump they still keep its twist exactly."""
+    from runtime.retarget.retarget import LOWER_TWIST_STEP, directing_children
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), Rotation.random(22, random_state=7).as_matrix())
+    plain = retarget(joints, rest, mapping)
+    children = directing_children(rest, mapping)
+    guides = {j: plain.world[:, j].copy() for j, kids in children.items() if len(kids) == 1}
+    shin, ankle, jump = 5, 8, 60
+    axis = _unit_rows(plain.heads[jump, ankle] - plain.heads[jump, shin])
+    guides[shin][jump] = Rotation.from_rotvec(axis * np.radians(70)).as_matrix() @ guides[shin][jump]
+    guided = retarget(joints, rest, mapping, guides=guides)
+    d = _unit_rows(guided.heads[:, ankle] - guided.heads[:, shin])
+    change = np.degrees(np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1, 1)))
+    turn = _rotation_angles(guided.world[:, shin])
+    assert (turn - change).max() <= np.degrees(LOWER_TWIST_STEP) + 1e-6
+    assert (turn - change)[jump - 1:jump + 1].max() > 10        # it did turn towards the guide
+    np.testing.assert_allclose(guided.world[:jump - 1, shin], guides[shin][:jump - 1], atol=1e-7)
+
+
 def test_solved_legs_are_exempt_from_the_direction_check_on_solved_frames_only(reference):
     """A leg solved onto a planted foot leaves the generated direction on purpose: the
     check skips its thigh, shin and foot on those frames, and keeps every other bone and

@@ -50,6 +50,11 @@ OBJECT = -1                      # Retargeted.moved entry: the armature object c
 # Most a bone's twist is pulled back towards its parent's per frame: continuity first, so
 # a frame never turns a bone more than its change of direction plus this.
 TWIST_PULL = np.radians(3.0)
+# Most a forearm or shin turns about itself per frame beyond its change of direction: it
+# turns with its upper bone (TWIST_PULL plus the hinge's TWIST_RATE) and bends about the
+# upper bone's hinge axis, so what is off the hinge moves with the upper bone's lag, as
+# much again.
+LOWER_TWIST_STEP = 2 * (TWIST_PULL + hinges.TWIST_RATE)
 # A child closer than this fraction of the leg length marks no direction (co-located bones).
 COLOCATED = 0.02
 # What landing_problems accepts.
@@ -266,7 +271,13 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
             base = hinges.bend_about_hinge(base, hinges.carried(deltas[hinge.upper], hinge.axis),
                                            joints[:, j] - joints[:, hinge.upper], base @ offset,
                                            current[:, 0])
-            deltas[j] = _shortest_arc(base @ offset, current[:, 0]) @ base
+            # Its twist may turn by as much as its upper bone's plus as much again for
+            # what is off the hinge (``LOWER_TWIST_STEP``), no more: starting from a guiding
+            # animation whose own leg jumped (a leg solved onto a planted foot while the
+            # 4-step model's knee jumped) the bend would otherwise turn the shin about
+            # itself by 45 degrees in a frame (cc-101's in-between).
+            deltas[j] = _continuous_twist(_shortest_arc(base @ offset, current[:, 0]) @ base,
+                                          current[:, 0], pull=LOWER_TWIST_STEP)
         elif len(kids) == 1:
             base = guide.get(j, inherited)
             predicted = base @ (heads[joint_bones[kids[0]]] - head)            # (T, 3)

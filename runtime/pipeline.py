@@ -36,7 +36,8 @@ from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.sampling import SampleTrace, SamplingConfig, sample
-from .model.span_composition import SpanComposition, compose, span_weights, stack_compositions
+from .model.span_composition import (CONTEXT_FRAMES, SpanComposition, compose, span_weights,
+                                     stack_compositions)
 from .text.decompose import script_caption
 from .text.text_encoder import shared_encoder
 from .model.unconditional import unconditional_conditioning, unconditional_sampling
@@ -126,12 +127,11 @@ class AMDPipeline:
         self.decomposer = decomposer
         self.layout = FeatureLayout.for_dim(self.model.config.feature_dim)
         self.window = self.model.config.max_frames
-        # Frames a composed part sees past its own (span_composition's crop, e.g.
-        # CONTEXT_FRAMES); None: every part is denoised over the whole window, the default
-        # until the retarget turns a leg's one-frame jump into no twist (session 7: on
-        # cc-101 an upper-body edit of a cropped 4-step motion turned the right shin 46° in
-        # a frame; see the README's timing section). benchmarks/part_context.py compares.
-        self.part_context: int | None = None
+        # Frames a composed part sees past its own span (span_composition's crop); None:
+        # every part is denoised over the whole window. Crops since session 8, measured
+        # side by side by benchmarks/part_context.py (complex split: R@3 0.266 against
+        # 0.180, FID 2.34 against 3.39, 0.89 s against 1.44 s per 10-s motion).
+        self.part_context: int | None = CONTEXT_FRAMES
 
     @classmethod
     def from_paths(cls, checkpoint: str | Path, database: str | Path | None = None,

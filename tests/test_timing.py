@@ -201,20 +201,20 @@ def test_without_a_timing_scripts_in_sequence_take_equal_shares(pipeline, monkey
     pipeline.generate(_request(prompt="walk forward", seconds=2.4, scripts=("walk forward",)))
     assert isinstance(seen[2], Conditioning)
 
-def test_composed_parts_are_whole_by_default_and_cropped_on_request(pipeline, monkeypatch):
-    """By default every part is denoised over the whole window (``part_context`` None);
-    ``part_context = CONTEXT_FRAMES`` crops each part to its span and that context
-    (``span_composition.part_crops``), which gives other motion."""
+def test_composed_parts_are_cropped_by_default_and_whole_on_request(pipeline, monkeypatch):
+    """By default each part is denoised on its span and CONTEXT_FRAMES either side
+    (``span_composition.part_crops``); ``part_context = None`` denoises every part over
+    the whole window, which gives other motion."""
     seen = spy_on_sampler(monkeypatch)
     request = _request(prompt="raise left hand then walk forward", seconds=2.4,
                        timing=parse_timing("raise left hand:1.2,walk forward:1.2"))
-    whole = pipeline.generate(request)
-    assert seen[0].context is None
-    monkeypatch.setattr(pipeline, "part_context", CONTEXT_FRAMES)
     cropped = pipeline.generate(request)
-    assert seen[1].context == CONTEXT_FRAMES
-    first, end = part_crops(seen[1].weights, seen[1].mask, CONTEXT_FRAMES, 8)
+    assert seen[0].context == CONTEXT_FRAMES
+    first, end = part_crops(seen[0].weights, seen[0].mask, CONTEXT_FRAMES, 8)
     assert end[0, 0] == 39 and first[0, 1] == 8       # neither part sees the whole window
+    monkeypatch.setattr(pipeline, "part_context", None)
+    whole = pipeline.generate(request)
+    assert seen[1].context is None
     assert not np.array_equal(cropped.features, whole.features)
 
 

@@ -31,10 +31,9 @@ no worse than the whole window — R@3 0.266 against 0.180, FID 2.34 ± 1.22 aga
 3.39 ± 0.43, skating 0.156 against 0.175, Diversity 5.4 against 6.5 — with the
 acceleration at the borders 1.13× that elsewhere against 1.06× (a second of context: 1.02 s,
 the same figures within their intervals). A part that sees less of its neighbours' actions
-is conditioned more cleanly on its own. The pipeline still denoises whole windows by
-default (``AMDPipeline.part_context``): a cropped 4-step motion's upper-body edit on an
-imported rig turned a shin 46° in one frame, where the leg jumps (as it does uncropped at 4
-steps, elsewhere), which the retarget must handle first.
+is conditioned more cleanly on its own. The pipeline crops by default
+(``AMDPipeline.part_context``); here ``context`` None, the whole window, stays the plain
+form a caller asks a crop of.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ checkpoint alone gives its baseline figures.
 
     python benchmarks/compare_checkpoints.py A [B] [--evaluator assets/evaluator] \
         [--dataset build/dataset] [--database assets/default_database] [--repeats 2] \
-        [--texts 64] [--out build/compare]
+        [--texts 64] [--guidance 2.5] [--out build/compare]
 
 Prints R-Precision, FID, MM-Dist, Diversity, Multimodality, the physical figures and
 acceleration and jerk as ratios to the real motions of the same texts (mean ± 95% interval
@@ -101,11 +101,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--texts", type=int, default=64)
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--x0-motions", type=int, default=32)
+    parser.add_argument("--guidance", type=float, default=EvaluationConfig.guidance,
+                        help="classifier-free guidance scale s (default: the default setting)")
     parser.add_argument("--out", default="build/compare",
                         help="folder for trajectories.png and comparison.json")
     args = parser.parse_args(argv)
     config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=args.steps,
-                                    x0_motions=args.x0_motions)
+                                    x0_motions=args.x0_motions, guidance=args.guidance)
     document = compare(args.checkpoints, args.evaluator, args.dataset, args.database, config,
                        Path(args.out), args.split)
     tables = document["tables"]

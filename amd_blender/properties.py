@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import bpy
 
+# torch-free: the defaults the command line and the evaluation use too
+from ..runtime.model.sampling_config import SamplingConfig
+
+_DEFAULT = SamplingConfig()
 
 def _armature_only(_self, obj) -> bool:
     return obj.type == "ARMATURE"
@@ -83,10 +87,11 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     lam: bpy.props.FloatProperty(
         name="λ", description="Probability of the reference branch at each denoising step: "
         "0 follows the prompt alone, 1 follows the retrieved reference motions",
-        default=0.5, min=0.0, max=1.0)
+        default=_DEFAULT.lam, min=0.0, max=1.0)
     guidance: bpy.props.FloatProperty(
         name="Guidance s", description="Classifier-free guidance scale: higher follows the "
-        "text more closely, lower is more varied", default=2.5, min=0.0, soft_max=10.0)
+        "text more closely, lower is more varied", default=_DEFAULT.guidance, min=0.0,
+        soft_max=10.0)
     seconds: bpy.props.FloatProperty(
         name="Duration", description="Length of the generated motion", default=6.0,
         min=0.1, max=120.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
@@ -95,7 +100,7 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
         min=0)
     steps: bpy.props.IntProperty(
         name="Steps", description="Denoising steps (more is slower and smoother)",
-        default=50, min=1, max=1000)
+        default=_DEFAULT.steps, min=1, max=1000)
     target: bpy.props.PointerProperty(
         name="Armature", description="The armature that receives the animation",
         type=bpy.types.Object, poll=_armature_only)
@@ -159,7 +164,6 @@ def generation_request(context):
     """The scene's settings as a ``runtime.pipeline.GenerationRequest``."""
     from ..runtime.motion.foot_cleanup import FootCleanupConfig
     from ..runtime.pipeline import GenerationRequest
-    from ..runtime.model.sampling import SamplingConfig
     settings = context.scene.amd
     sampling = SamplingConfig(lam=settings.lam, guidance=settings.guidance,
                               steps=settings.steps, seed=settings.seed)

@@ -34,6 +34,7 @@ from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
 from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS  # noqa: E402
 
 PROMPTS = ("a person walks forward", "a person walks in a circle", "a person jogs forward",
@@ -88,7 +89,6 @@ def generated(prompts: list[tuple[str, float]], steps: int) -> list[np.ndarray]:
     """(prompt, seconds) pairs through the shipped model, 32 at a time, clean-up off."""
     from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE
     from runtime.pipeline import AMDPipeline, GenerationRequest
-    from runtime.model.sampling import SamplingConfig
     pipeline = AMDPipeline.from_paths(DEFAULT_CHECKPOINT, DEFAULT_DATABASE)
     requests = [GenerationRequest(prompt, seconds=seconds, foot_cleanup=None,
                                   sampling=SamplingConfig(steps=steps, seed=0))
@@ -116,7 +116,7 @@ COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--prompts", type=int, default=20)
-    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=SamplingConfig.steps)
     parser.add_argument("--seconds", type=float, default=6.0)
     parser.add_argument("--real", type=int, default=100, help="dataset test motions (0: none)")
     parser.add_argument("--test-prompts", type=int, default=64,

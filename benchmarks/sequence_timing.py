@@ -98,7 +98,7 @@ def evaluation_arguments(description: str) -> argparse.ArgumentParser:
     parser.add_argument("--database", default=str(DEFAULT_DATABASE))
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
     parser.add_argument("--dataset", default="build/dataset")
-    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=SamplingConfig.steps)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--texts", type=int, default=64)
     parser.add_argument("--seeds", type=int, default=8)

@@ -59,7 +59,7 @@ def measure(joints: np.ndarray, timing, total: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=6)
-    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=SamplingConfig.steps)
     parser.add_argument("--json", default=None)
     parser.add_argument("--plot", default=None, help="PNG of seed 0's heights over time")
     args = parser.parse_args()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from . import defaults
 from .defaults import DEFAULT_EVALUATOR
+from .model.sampling_config import SamplingConfig   # torch-free: a cheap import
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -193,7 +194,6 @@ def _pipeline(args):
 
 def _request(args, prompt: str):
     from .pipeline import GenerationRequest
-    from .model.sampling import SamplingConfig
     sampling = SamplingConfig(lam=args.lam, guidance=args.guidance, steps=args.steps,
                               mode=args.mode, seed=args.seed)
     timing, seconds = None, args.seconds
@@ -463,12 +463,14 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
                         "assets/default_database)")
     parser.add_argument("--no-references", action="store_true",
                         help="no retrieval database: the reference branch gets no motion")
-    parser.add_argument("--lambda", dest="lam", type=float, default=0.5,
+    default = SamplingConfig()
+    parser.add_argument("--lambda", dest="lam", type=float, default=default.lam,
                         help="probability of the reference branch per step (λ)")
-    parser.add_argument("--guidance", type=float, default=2.5, help="guidance scale s")
-    parser.add_argument("--steps", type=int, default=50, help="DDIM steps")
-    parser.add_argument("--mode", default="ddim", choices=["ddim", "ddpm"])
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--guidance", type=float, default=default.guidance,
+                        help="guidance scale s")
+    parser.add_argument("--steps", type=int, default=default.steps, help="DDIM steps")
+    parser.add_argument("--mode", default=default.mode, choices=["ddim", "ddpm"])
+    parser.add_argument("--seed", type=int, default=default.seed)
     parser.add_argument("--out", default=str(ROOT / "build" / "generated"))
     parser.add_argument("--no-preview", action="store_true")
     parser.add_argument("--no-foot-cleanup", action="store_true",

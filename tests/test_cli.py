@@ -230,3 +230,16 @@ def test_evaluate_takes_the_steps_it_is_given(checkpoint, tmp_path, monkeypatch,
                  "--out", str(tmp_path), *extra]) == 0
     assert seen["config"].steps == steps
     assert seen["config"].mode == ("full" if "--full" in extra else "quick")
+
+
+def test_the_sampling_flags_default_to_the_runtime_defaults():
+    """--lambda, --guidance, --steps and --seed start where SamplingConfig does (the panel
+    too: tests/test_extension.py), so every front end gives the same default motion."""
+    import argparse
+    from runtime.__main__ import _sampling_arguments
+    from runtime.model.sampling_config import SamplingConfig
+    parser = argparse.ArgumentParser()
+    _sampling_arguments(parser)
+    args, default = parser.parse_args([]), SamplingConfig()
+    assert (args.lam, args.guidance, args.steps, args.mode, args.seed) == (
+        default.lam, default.guidance, default.steps, default.mode, default.seed)

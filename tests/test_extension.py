@@ -89,6 +89,10 @@ def test_panel_settings_become_one_request(built_zip, blender):
                                                  enable_on_install=True)
     try:
         settings = blender.context.scene.amd
+        from runtime.model.sampling_config import SamplingConfig
+        default = SamplingConfig()        # the panel starts from the runtime's defaults
+        assert (settings.lam, settings.guidance, settings.steps, settings.seed) == (
+            default.lam, default.guidance, default.steps, default.seed)
         settings.prompt, settings.lam, settings.guidance = "a man jumps twice", 0.3, 4.0
         settings.seconds, settings.seed, settings.steps = 3.0, 7, 20
         properties = importlib.import_module(MODULE + ".amd_blender.properties")

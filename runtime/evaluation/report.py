@@ -54,8 +54,8 @@ class EvaluationConfig:
     mm_pairs: int = 3               # ... and pairs per text
     diversity_pairs: int = 16
     steps: int = 10
-    lam: float = 0.5
-    guidance: float = 2.5
+    lam: float = SamplingConfig.lam
+    guidance: float = SamplingConfig.guidance
     sweep: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
     sweep_repeats: int = 1
     splits: tuple[str, ...] = ("test", "complex")

@@ -13,7 +13,14 @@ from dataclasses import dataclass
 class SamplingConfig:
     lam: float = 0.5            # probability of the reference branch at each step
     guidance: float = 2.5       # classifier-free guidance scale s
-    steps: int = 50             # DDIM steps (ignored by mode="ddpm", which takes all)
+    # DDIM steps (ignored by mode="ddpm", which takes all). 40 since session 8: against 50,
+    # on the same texts and seeds (benchmarks/compare_checkpoints.py, fixed evaluator),
+    # test R@3 0.410 ± 0.042 vs 0.430 ± 0.054 and FID 2.07 ± 1.02 vs 1.94 ± 0.92 (4 × 64),
+    # complex R@3 0.289 vs 0.266 and FID 2.34 vs 2.34 (2 × 64); FID over 4 draws 2.52 vs
+    # 2.49 (benchmarks/step_count.py): no measurable loss, for a fifth less time, which
+    # brings a 10-s motion under a second and the ratio to full DDPM (at most 1000 / steps)
+    # over 20x.
+    steps: int = 40
     mode: str = "ddim"
     eta: float = 0.0
     seed: int = 0

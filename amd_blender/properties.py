@@ -14,6 +14,7 @@ from ..runtime.model.sampling_config import SamplingConfig
 
 _DEFAULT = SamplingConfig()
 
+
 def _armature_only(_self, obj) -> bool:
     return obj.type == "ARMATURE"
 

@@ -35,7 +35,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=6.0)
     parser.add_argument("--steps", type=int, default=SamplingConfig.steps)
-    parser.add_argument("--lam", type=float, default=0.5)
+    parser.add_argument("--lam", type=float, default=SamplingConfig.lam)
     parser.add_argument("--database", default=None, help="retrieval database (optional)")
     args = parser.parse_args()
     database = None

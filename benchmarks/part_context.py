@@ -2,10 +2,10 @@
 
 A prompt with several scripts in sequence is denoised once per script at every step
 (``runtime.model.span_composition``). Each part's prediction only counts on its own span
-and the ease around it, so it can be denoised on that crop and ``CONTEXT_FRAMES`` either
-side (``AMDPipeline.part_context``; the whole window by default). This measures what the
-crop costs and saves,
-side by side on the same texts, seeds and fixed evaluator, raw output:
+and the ease around it, so it is denoised on that crop and ``CONTEXT_FRAMES`` either side
+(``AMDPipeline.part_context``, the default since session 8; None: the whole window). This
+measures what the crop costs and saves, side by side on the same texts, seeds and fixed
+evaluator, raw output:
 
 * seconds per 10-s motion of the compound prompt (three parts), model loaded, median of
   ``--timings`` runs per setting, interleaved so the machine's load falls on all alike;

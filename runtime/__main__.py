@@ -118,6 +118,7 @@ def _benchmark(args) -> int:
 
 def _train(args) -> int:
     from .model.network import AMDConfig
+    from .model.losses import LossWeights
     from .model.training import TrainConfig, database_references, train
     model = AMDConfig(latent_dim=args.latent, ff_dim=4 * args.latent, fusion_layers=args.layers,
                       encoder_layers=args.encoder_layers, frames_per_token=args.frames_per_token)
@@ -126,7 +127,10 @@ def _train(args) -> int:
                          device=args.device, max_frames=args.max_frames or model.max_frames,
                          checkpoint_every=args.checkpoint_every, subset=args.subset,
                          bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
-                         cooldown_steps=args.cooldown, init_from=args.init)
+                         cooldown_steps=args.cooldown, init_from=args.init,
+                         losses=LossWeights(**{name: value for name, value in (
+                             ("velocity", args.velocity_weight),
+                             ("foot_contact", args.foot_contact_weight)) if value is not None}))
     references = None
     if args.database:
         from .retrieval.database import MotionDatabase
@@ -541,6 +545,11 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--layers", type=int, default=4, help="Fusion Block layers")
     tr.add_argument("--encoder-layers", type=int, default=1, help="E_s and E_l layers each")
     tr.add_argument("--frames-per-token", type=int, default=4)
+    tr.add_argument("--velocity-weight", type=float, default=None,
+                    help="weight of the joint-velocity loss (default: LossWeights')")
+    tr.add_argument("--foot-contact-weight", type=float, default=None,
+                    help="weight of the loss on feet that slide while in contact "
+                         "(default: LossWeights')")
     tr.add_argument("--subset", type=int, default=0,
                     help="train on the first N motions only (the sanity check)")
     tr.add_argument("--bf16", action="store_true", help="bfloat16 autocast")

@@ -243,3 +243,25 @@ def test_the_sampling_flags_default_to_the_runtime_defaults():
     args, default = parser.parse_args([]), SamplingConfig()
     assert (args.lam, args.guidance, args.steps, args.mode, args.seed) == (
         default.lam, default.guidance, default.steps, default.mode, default.seed)
+
+
+@pytest.mark.parametrize("extra,velocity,foot", [
+    ([], None, None), (["--velocity-weight", "30", "--foot-contact-weight", "200"], 30.0, 200.0)])
+def test_train_takes_the_loss_weights_it_is_given(tmp_path, monkeypatch, extra, velocity, foot):
+    """``train --velocity-weight W --foot-contact-weight W`` reach the run's LossWeights;
+    without them LossWeights' own defaults hold (so a resumed run keeps the shipped run's
+    weights). Training itself is replaced by a recorder: only the configuration the command
+    builds is under test here (training has its own tests)."""
+    import runtime.model.training as training
+    from runtime.model.losses import LossWeights
+    seen = {}
+
+    def record(config, references=None, **kwargs):
+        seen["losses"] = config.losses
+        return training.TrainResult(steps=0)
+    monkeypatch.setattr(training, "train", record)
+    assert main(["train", "--out", str(tmp_path), "--database", "", *extra]) == 0
+    default = LossWeights()
+    assert seen["losses"].velocity == (default.velocity if velocity is None else velocity)
+    assert seen["losses"].foot_contact == (default.foot_contact if foot is None else foot)
+    assert seen["losses"].x0 == default.x0 and seen["losses"].joints == default.joints

@@ -219,3 +219,32 @@ def test_the_x0_check_batch_is_each_motions_first_window(tiny_dataset):
         assert batch.mask[row].sum() == sample.length
     again = first_windows_batch(data, 3)
     assert torch.equal(again.motion, batch.motion) and torch.equal(again.text_emb, batch.text_emb)
+
+
+@requires_shared
+def test_the_default_loss_weights_let_velocity_and_sliding_feet_count(tiny_dataset):
+    """The geometric terms are in metres, so at weight 1 they were about a thousandth of
+    the loss (x0 0.12, velocity 0.00018, foot contact 0.00013 in the shipped run's log) and
+    shaped nothing. At the default weights each must be a real share of the x0 term for
+    the errors the shipped network actually makes: its reconstruction of real motions."""
+    from runtime.defaults import DEFAULT_CHECKPOINT
+    from runtime.model.checkpoint import load_checkpoint
+    from runtime.model.denoising_check import first_windows_batch
+    from runtime.model.losses import LossWeights, diffusion_losses
+    shipped = load_checkpoint(DEFAULT_CHECKPOINT)
+    data = MotionDataset(tiny_dataset, "train", max_length=66)
+    batch = first_windows_batch(data, 6)
+    with torch.inference_mode():
+        t = torch.full((len(batch.motion),), 10)
+        noise = torch.randn(batch.motion.shape, generator=torch.Generator().manual_seed(0))
+        x_t = shipped.schedule.add_noise(batch.motion, noise, t)
+        pred = shipped.model.forward_canonical(x_t, t, batch.text_emb, batch.mask)
+    weights = LossWeights()
+    terms = diffusion_losses(pred, batch.motion, batch.mask, torch.as_tensor(data.normalizer.mean),
+                             torch.as_tensor(data.normalizer.std), weights, data.layout)
+    x0 = float(terms["x0"]) * weights.x0
+    for name in ("velocity", "foot_contact"):
+        share = float(terms[name]) * getattr(weights, name) / x0
+        print(f"{name}: {share:.3f} of the x0 term")
+        assert 0.02 < share < 1.0
+

@@ -18,8 +18,13 @@ from ..motion.skeleton import HUMANML3D
 class LossWeights:
     x0: float = 1.0
     joints: float = 1.0
-    velocity: float = 1.0
-    foot_contact: float = 1.0
+    # The geometric terms are in metres (squared, per frame), so at weight 1 a joint
+    # velocity or a sliding contact foot counted for nothing: over steps 13,000-13,750 of
+    # the shipped run the terms were x0 0.12, joints 0.035, velocity 0.00018 and foot
+    # contact 0.00013 of the loss. At 100 each is about a tenth of the x0 term, as the
+    # joints term already was (session 9: from 13,750 steps on).
+    velocity: float = 100.0
+    foot_contact: float = 100.0
     # Per-timestep weight clamp(SNR(t), 1, snr_cap) on every term (0: uniform, as MDM).
     # Truncated-SNR weighting (Salimans & Ho 2022, Sec. 4: max(SNR, 1) in x0 space) capped
     # as in Min-SNR-γ (Hang et al. 2023, γ = 5): with uniform weights the large errors of

@@ -248,3 +248,27 @@ def test_the_default_loss_weights_let_velocity_and_sliding_feet_count(tiny_datas
         print(f"{name}: {share:.3f} of the x0 term")
         assert 0.02 < share < 1.0
 
+
+@requires_shared
+def test_the_reconstruction_benchmark_scores_real_motions_and_the_networks_copy(tiny_dataset):
+    """``benchmarks/reconstruction.py``: the real figure is the evaluation's skating measure
+    on the motions themselves, and each t's x0 error is the x0 check's for the same noise."""
+    from runtime.defaults import DEFAULT_CHECKPOINT
+    from runtime.evaluation.metrics import foot_skating_ratio
+    from runtime.model.checkpoint import load_checkpoint
+    from runtime.model.denoising_check import first_windows_batch, x0_errors
+    from runtime.motion.features import recover_joints
+    from support import load_benchmark
+    figures = load_benchmark("reconstruction").measure(DEFAULT_CHECKPOINT, tiny_dataset,
+                                                       "train", count=3, timesteps=(0, 300))
+    raw = MotionDataset(tiny_dataset, "train", normalize=False, max_length=200)
+    real = [foot_skating_ratio(recover_joints(raw[i].features[:raw[i].length]))
+            for i in range(3)]
+    assert figures["real"] == pytest.approx(float(np.mean(real)), abs=1e-4)
+    shipped = load_checkpoint(DEFAULT_CHECKPOINT)
+    batch = first_windows_batch(MotionDataset(tiny_dataset, "train", max_length=200), 3)
+    expected = x0_errors(shipped.model, shipped.schedule, batch, timesteps=(0, 300))
+    for t in (0, 300):
+        assert figures[t]["x0"] == pytest.approx(expected[t], rel=1e-4)
+        assert 0.0 <= figures[t]["skating"] <= 1.0
+    assert figures[300]["x0"] > figures[0]["x0"]

@@ -30,9 +30,10 @@ from runtime.motion.features import recover_joints  # noqa: E402
 
 def skating(features: torch.Tensor, mask: torch.Tensor, normalizer) -> float:
     """Mean sliding-contact share of normalised motions (B, N, F) over their valid frames."""
-    motions = normalizer.denormalize(features)
-    return float(np.mean([foot_skating_ratio(recover_joints(motions[i, :int(mask[i].sum())].numpy()))
-                          for i in range(len(motions))]))
+    motions = normalizer.denormalize(features)                              # (B, N, F)
+    lengths = mask.sum(1).tolist()
+    return float(np.mean([foot_skating_ratio(recover_joints(motion[:int(n)].numpy()))
+                          for motion, n in zip(motions, lengths)]))
 
 
 @torch.inference_mode()

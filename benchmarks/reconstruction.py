@@ -24,7 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from runtime.data.dataset import MotionDataset  # noqa: E402
 from runtime.evaluation.metrics import foot_skating_ratio  # noqa: E402
 from runtime.model.checkpoint import load_checkpoint  # noqa: E402
-from runtime.model.denoising_check import first_windows_batch  # noqa: E402
+from runtime.model.denoising_check import (first_windows_batch, reconstruct,  # noqa: E402
+                                            reconstruction_error)
 from runtime.motion.features import recover_joints  # noqa: E402
 
 
@@ -45,14 +46,11 @@ def measure(checkpoint: str | Path, dataset: str | Path, split: str = "test", co
     batch = first_windows_batch(MotionDataset(dataset, split, max_length=model.config.max_frames),
                                 count)
     noise = torch.randn(batch.motion.shape, generator=torch.Generator().manual_seed(seed))
-    valid = batch.mask[..., None].float()                                    # (B, N, 1)
     figures = {"real": skating(batch.motion, batch.mask, loaded.normalizer)}
     for t in timesteps:
-        t_batch = torch.full((len(noise),), int(t), dtype=torch.long)
-        x_t = loaded.schedule.add_noise(batch.motion, noise, t_batch)       # (B, N, F)
-        x0 = model.forward_canonical(x_t, t_batch, batch.text_emb, batch.mask)
-        error = float(((x0 - batch.motion) ** 2 * valid).sum() / (valid.sum() * x0.shape[-1]))
-        figures[int(t)] = {"x0": error, "skating": skating(x0, batch.mask, loaded.normalizer)}
+        x0 = reconstruct(model, loaded.schedule, batch, t, noise)               # (B, N, F)
+        figures[int(t)] = {"x0": reconstruction_error(x0, batch),
+                           "skating": skating(x0, batch.mask, loaded.normalizer)}
     return figures
 
 

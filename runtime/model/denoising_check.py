@@ -31,6 +31,28 @@ class CleanBatch:
 
 
 @torch.inference_mode()
+def reconstruct(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch, t: int,
+                noise: torch.Tensor, branch: str = "canonical") -> torch.Tensor:
+    """The batch noised to step ``t`` with ``noise`` (B, N, F), denoised in one call -> x0."""
+    t_batch = torch.full((batch.motion.shape[0],), int(t), dtype=torch.long)
+    x_t = schedule.add_noise(batch.motion, noise, t_batch)                   # (B, N, F)
+    if branch == "canonical":
+        return model.forward_canonical(x_t, t_batch, batch.text_emb, batch.mask)
+    if branch == "reference":
+        return model.forward_reference(x_t, t_batch, batch.text_emb, batch.mask,
+                                       batch.script_emb, batch.script_mask,
+                                       batch.reference, batch.reference_mask)
+    raise ValueError(f"branch must be canonical or reference, got {branch!r}")
+
+
+def reconstruction_error(x0: torch.Tensor, batch: CleanBatch) -> float:
+    """Mean squared error of x0 (B, N, F) over the batch's valid frames and features."""
+    valid = batch.mask[..., None].float()                                    # (B, N, 1)
+    squared = (x0 - batch.motion) ** 2 * valid                               # (B, N, F)
+    return float(squared.sum() / (valid.sum() * batch.motion.shape[-1]))
+
+
+@torch.inference_mode()
 def x0_errors(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch,
               timesteps=CHECK_TIMESTEPS, seed: int = 0,
               branch: str = "canonical") -> dict[int, float]:
@@ -39,21 +61,9 @@ def x0_errors(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch,
     model.eval()
     generator = torch.Generator().manual_seed(seed)
     noise = torch.randn(batch.motion.shape, generator=generator)             # (B, N, F)
-    valid = batch.mask[..., None].float()                                    # (B, N, 1)
-    errors = {}
-    for t in timesteps:
-        t_batch = torch.full((batch.motion.shape[0],), int(t), dtype=torch.long)
-        x_t = schedule.add_noise(batch.motion, noise, t_batch)               # (B, N, F)
-        if branch == "canonical":
-            x0 = model.forward_canonical(x_t, t_batch, batch.text_emb, batch.mask)
-        elif branch == "reference":
-            x0 = model.forward_reference(x_t, t_batch, batch.text_emb, batch.mask,
-                                         batch.script_emb, batch.script_mask,
-                                         batch.reference, batch.reference_mask)
-        else:
-            raise ValueError(f"branch must be canonical or reference, got {branch!r}")
-        squared = (x0 - batch.motion) ** 2 * valid                           # (B, N, F)
-        errors[int(t)] = float(squared.sum() / (valid.sum() * batch.motion.shape[-1]))
+    errors = {int(t): reconstruction_error(reconstruct(model, schedule, batch, t, noise, branch),
+                                           batch)
+              for t in timesteps}
     model.train(was_training)
     return errors
 

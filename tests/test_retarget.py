@@ -386,6 +386,44 @@ def test_landing_problems_name_what_went_wrong(reference):
     assert landing_problems(nan, result.target, rest, mapping)[0].startswith("some bones")
 
 
+def test_the_trunk_check_reads_a_bent_spine_with_the_rigs_own_proportions(reference):
+    """A crouch bends the lower spine forward; a rig whose lower spine is short and upper
+    spine long (CMU's BVH: 0.08 + 0.05 m under 0.15 + 0.27 m, HumanML3D's the other way
+    round) draws it more upright with every spine bone on its generated direction. Not a
+    lean; a head off the trunk still is."""
+    from runtime.retarget.retarget import _angles, _unit, landing_problems
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads())
+    result = retarget(joints, rest, mapping)
+    target, landed = result.target.copy(), result.heads[:, [mapping[j] for j in range(22)]]
+    spine = (0, 3, 6, 9, 12, 15)
+    forward_down, up = _unit(np.array([0.0, -0.95, -0.3])), np.array([0.0, 0.0, 1.0])
+    for chain, lengths in ((target, (0.17, 0.21, 0.06, 0.24, 0.12)),      # generated
+                           (landed, (0.08, 0.05, 0.15, 0.27, 0.08))):     # the rig's
+        for (a, b), length, direction in zip(zip(spine, spine[1:]), lengths,
+                                             (forward_down, forward_down, up, up, up)):
+            chain[:, b] = chain[:, a] + length * direction
+    plain = _angles(landed[:, 15] - landed[:, 0], target[:, 15] - target[:, 0])
+    assert plain.max() > 15                    # what the check read before it drew the rig's
+    assert not any("upright" in p for p in landing_problems(landed, target, rest, mapping))
+    nodding = landed.copy()
+    nodding[:, 15] = nodding[:, 12] + 0.08 * forward_down
+    assert any("upright" in p for p in landing_problems(nodding, target, rest, mapping))
+    # Edit Upper Body keeps the pelvis bone, which sets the pelvis-to-spine segment; the
+    # model may tilt that segment (the kept hips fix the pelvis's yaw and roll, not its
+    # pitch). The check is of the bones the edit wrote.
+    tilted = target.copy()                     # the generated pelvis segment straight up
+    tilted[:, spine[1:]] += (0.17 * up - (target[:, 3] - target[:, 0]))[:, None]
+    kept = landed.copy()                       # the kept pelvis bone's long, tilted segment
+    for (a, b), length, direction in zip(zip(spine, spine[1:]), (0.2, 0.05, 0.15, 0.27, 0.08),
+                                         (forward_down, forward_down, up, up, up)):
+        kept[:, b] = kept[:, a] + length * direction
+    upper = [j for j in range(22) if j not in (0, 1, 2, 4, 5, 7, 8, 10, 11)]
+    assert any("upright" in p for p in landing_problems(kept, tilted, rest, mapping))
+    assert not any("upright" in p for p in landing_problems(kept, tilted, rest, mapping,
+                                                            joints=upper))
+
+
 def test_edits_keep_the_twist_the_animation_has(reference):
     """Guided by the orientations bones have now (an edit's kept animation), a bone
     pointing where it already points keeps its twist exactly instead of taking the

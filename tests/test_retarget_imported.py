@@ -16,7 +16,6 @@ The motion fed to the apply path is real mocap (a Bandai walk, rigid bones,
 deterministic); Generate, In-between and Edit Upper Body also run end to end with the
 shipped model at a few denoising steps.
 """
-import re
 
 import numpy as np
 import pytest
@@ -264,17 +263,10 @@ def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sou
         assert op() == {"FINISHED"}
         out = capfd.readouterr().out
         assert "regenerated" in out, out
-        # The after-write check may say the trunk lands a little off the generated direction
-        # (its limit is 10°: a rig's spine proportions bend the pelvis-to-head line
-        # differently, while each spine bone points where the motion's does, which the
-        # direction figure checks). The "jumps" in-between crouches: on cc-101 the
-        # session-4 model's reaches 10°, the 9,250-step model's deeper crouch 18°. Any
-        # other warning, or a trunk further off, fails.
-        for line in (line for line in out.splitlines() if "Warning" in line):
-            problems = line.partition("; but ")[2]
-            lean = re.fullmatch(r"the body is up to (\d+)° off the generated trunk direction "
-                                r"\(not upright\)", problems)
-            assert lean and int(lean.group(1)) <= 20, out
+        # No warning: the after-write trunk check draws the generated trunk with the rig's
+        # own spine proportions, so the "jumps" in-between's crouch (whose raw pelvis-to-head
+        # lines were 18-22° apart on cc-101's short lower spine) lands within its 10°.
+        assert "Warning" not in out, out
         assert _nan_curves(addon, obj) == 0
         m = _measure(bpy, addon, obj, frames)
         assert m["finite"] and m["twist_steps"] == 0 and m["lean"] < 45, m

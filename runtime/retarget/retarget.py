@@ -771,6 +771,35 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def _trunk_drawn_by_rig(landed: np.ndarray, target: np.ndarray, joint_bones: dict[int, int],
+                       written=None) -> np.ndarray:
+    """The generated pelvis-to-head line (T, 3) as the rig's own spine would draw it: each
+    mapped spine segment along its generated direction with the length it has on the rig.
+    A rig whose lower spine is short and upper spine long (CMU's BVH against HumanML3D's)
+    draws a bent-forward crouch more upright with every bone exactly on its direction; the
+    raw pelvis-to-head lines differ by 20° there and mean nothing about the pose.
+
+    A segment whose upper joint's bone was not ``written`` (when given) keeps its landed
+    direction: Edit Upper Body keeps the pelvis bone, which sets the pelvis-to-spine
+    segment, while the model is free to tilt that segment (HumanML3D's kept hip joints fix
+    the pelvis's yaw and roll, not its pitch); the check is of the bones the edit wrote."""
+    chain = [j for j in _path_to(HEAD) if j in joint_bones]
+    trunk = np.zeros((len(landed), 3))
+    for a, b in zip(chain, chain[1:]):
+        landed_segment = landed[:, b] - landed[:, a]
+        drawn = target[:, b] - target[:, a] if written is None or a in written else landed_segment
+        trunk += np.linalg.norm(landed_segment, axis=-1, keepdims=True) * _unit(drawn)
+    return trunk
+
+
+def _path_to(joint: int) -> list[int]:
+    """HumanML3D joints from the pelvis down the tree to ``joint``, both included."""
+    path = [joint]
+    while HUMANML3D.parents[path[-1]] >= 0:
+        path.append(HUMANML3D.parents[path[-1]])
+    return path[::-1]
+
+
 def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                      joint_bones: dict[int, int], *, floor: float | None = 0.0,
                      path: bool = True, joints=None,
@@ -781,11 +810,12 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     them after writing (unmapped joints are ignored); ``target`` (T, 22, 3): the generated
     joints in world space (``Retargeted.target``). Checks: every head finite; the lowest
     foot on ``floor`` (None: no floor check); the hips on the generated path (``path``);
-    the trunk (pelvis to head) along the generated one; and every bone whose joint has one
-    directing child pointing along the generated bone (of ``joints`` only, when given:
-    the ones that were written). ``legs_solved (T, 2)`` (``Retargeted.legs_solved``): on
-    those frames the solved leg's thigh, shin and foot are not checked for direction:
-    ``solve_legs`` turned them off it to put the planted foot on its place."""
+    the trunk (pelvis to head) along the generated one as the rig's spine draws it
+    (``_trunk_drawn_by_rig``); and every bone whose joint has one directing child pointing
+    along the generated bone (of ``joints`` only, when given: the ones that were written).
+    ``legs_solved (T, 2)`` (``Retargeted.legs_solved``): on those frames the solved leg's
+    thigh, shin and foot are not checked for direction: ``solve_legs`` turned them off it
+    to put the planted foot on its place."""
     mapped = sorted(joint_bones)
     landed = np.asarray(landed, np.float64)
     if not np.isfinite(landed[:, mapped]).all():
@@ -801,7 +831,8 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
         off = np.linalg.norm(landed[:, PELVIS] - target[:, PELVIS], axis=-1).max()
         if off > FLOOR_TOLERANCE:
             problems.append(f"the hips are up to {off * 100:.1f} cm off the generated path")
-    lean = _angles(landed[:, HEAD] - landed[:, PELVIS], target[:, HEAD] - target[:, PELVIS]).max()
+    drawn = _trunk_drawn_by_rig(landed, target, joint_bones, joints)
+    lean = _angles(landed[:, HEAD] - landed[:, PELVIS], drawn).max()
     if lean > UPRIGHT_TOLERANCE:
         problems.append(f"the body is up to {lean:.0f}° off the generated trunk direction "
                         "(not upright)")

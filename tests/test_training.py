@@ -272,3 +272,21 @@ def test_the_reconstruction_benchmark_scores_real_motions_and_the_networks_copy(
         assert figures[t]["x0"] == pytest.approx(expected[t], rel=1e-4)
         assert 0.0 <= figures[t]["skating"] <= 1.0
     assert figures[300]["x0"] > figures[0]["x0"]
+
+
+@requires_shared
+def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset):
+    """``benchmarks/inbetween_seams.py`` on real takes with the shipped model: the real
+    figure is the motions' own, and the sampler's border pull (same seeds) brings the
+    acceleration at the borders of an in-between down from replacement alone's."""
+    from runtime.defaults import DEFAULT_CHECKPOINT
+    from runtime.motion.features import recover_joints
+    from support import load_benchmark
+    seams = load_benchmark("inbetween_seams")
+    figures = seams.measure(DEFAULT_CHECKPOINT, tiny_dataset, "train", count=2, blends=(0, 12),
+                            steps=10, prompts=("a person jumps",), start=12, end=28)
+    motions = seams.real_motions(tiny_dataset, "train", 2, 28 + 2 * 16)
+    real = [seams.seam_figures(recover_joints(m.astype(np.float64)), 12, 28)[:2] for m in motions]
+    assert figures["real"] == pytest.approx(tuple(np.median(real, axis=0)))
+    print(figures)
+    assert figures[12][0] < figures[0][0] and figures[12][1] < figures[0][1]

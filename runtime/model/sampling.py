@@ -3,8 +3,10 @@
 At every denoising step each sample draws b ~ Bernoulli(λ) from the sampler's seeded
 generator (paper, the fusion f(G_s, λ)): b = 1 runs the guided reference branch B_s, b = 0
 the guided canonical branch A_s; only the chosen branch runs for that sample. Known
-features (in-betweening, upper-body editing) overwrite the predicted x0 before the
-schedule re-noises it (MDM's inpainting), so the last step returns them unchanged. A timed
+features (in-betweening, upper-body editing, a long motion's later windows) overwrite the
+predicted x0 before the schedule re-noises it (MDM's inpainting), so the last step returns
+them unchanged, and the free features beside them are pulled towards the kept frames
+(``inpainting``: the network alone does not continue them). A timed
 motion's ``SpanComposition`` (``span_composition``) takes a conditioning's place: the chosen
 branch then predicts each part and blends them, with the same random draws.
 """
@@ -15,6 +17,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .guidance import Conditioning, guided_canonical, guided_reference
+from .inpainting import Inpainting
 from .network import AMDNetwork
 from .schedule import DiffusionSchedule
 from .sampling_config import SamplingConfig
@@ -50,6 +53,8 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule,
     shape = (b, n, model.config.feature_dim)
     timesteps = schedule.set_timesteps(config.steps, config.mode, config.eta)
     x = torch.randn(shape, generator=generator)                                # x_T
+    inpainting = (None if known is None
+                  else Inpainting.build(known, known_mask, config.border_blend))
     for i, t in enumerate(timesteps.tolist()):
         use_reference = torch.rand(b, generator=generator) < config.lam        # (B,)
         t_batch = torch.full((b,), t, dtype=torch.long)
@@ -59,8 +64,8 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule,
                 index = chosen.nonzero()[:, 0]
                 x0[index] = _predict(guided, model, x[index], t_batch[index],
                                      cond.select(index), config.guidance)
-        if known is not None:
-            x0 = torch.where(known_mask, known, x0)
+        if inpainting is not None:
+            x0 = inpainting.apply(x0)
         if trace is not None:
             trace.branches.append(use_reference.clone())
         if on_step is not None and on_step(i, len(timesteps), x0) is False:

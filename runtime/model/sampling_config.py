@@ -24,11 +24,20 @@ class SamplingConfig:
     mode: str = "ddim"
     eta: float = 0.0
     seed: int = 0
+    # Frames beside known ones (an edited range's borders, a long motion's window joins)
+    # whose free features the sampler pulls towards the kept frame (runtime.model.inpainting).
+    # 12 (0.6 s), measured by benchmarks/inbetween_seams.py (30 in-betweens of real test
+    # motions, 17,500-step network): the worst joint's acceleration at the borders 0.49 and
+    # 0.46 m/frame² without, 0.092 / 0.088 at 8, 0.072 / 0.077 at 12 against 0.064 away from
+    # the borders (the seam no longer stands out); 24 damps the edit itself (0.047 away).
+    border_blend: int = 12
 
     def validate(self) -> None:
         if not 0.0 <= self.lam <= 1.0:
             raise ValueError(f"λ must be within [0, 1], got {self.lam}")
         if self.guidance < 0:
             raise ValueError(f"the guidance scale s must be >= 0, got {self.guidance}")
+        if self.border_blend < 0:
+            raise ValueError(f"the border blend must be >= 0 frames, got {self.border_blend}")
         if self.mode not in ("ddim", "ddpm"):
             raise ValueError(f"sampling mode must be ddim or ddpm, got {self.mode!r}")

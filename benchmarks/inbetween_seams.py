@@ -5,7 +5,10 @@ Real held-out motions (each distinct motion's first caption, 8 s or longer) get 
 (``SamplingConfig.border_blend``), on the same seeds. Printed per blend: the worst joint's
 acceleration (m/frame², joints recovered from the features) within 4 frames of each border,
 median over the in-betweens, beside the real motions' own there and the in-betweens' away
-from the borders. A seam that pops reads several times the interior figure.
+from the borders. A seam that pops reads several times the interior figure. Then the
+worst limb turn (degrees a frame, upper arms, forearms, thighs, shins) from 2 frames before
+each border to 16 inside, where the pull works: a bone flipping through a short blend
+reads there (the real motions' own figure beside it).
 
     python benchmarks/inbetween_seams.py [CHECKPOINT] [--dataset build/dataset]
         [--count 6] [--blends 0,8] [--steps 40]
@@ -30,6 +33,8 @@ from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
 PROMPTS = ("a person jumps", "a person waves with both hands", "a person turns around")
 START, END = 40, 80     # the regenerated frames; 2 s of kept motion before, 4 s after
 NEAR = 4                # frames either side of a border that count as the seam
+ZONE = 16               # frames inside a border where the pull works (border_blend 12) and more
+LIMBS = ((16, 18), (18, 20), (17, 19), (19, 21), (1, 4), (4, 7), (2, 5), (5, 8))
 
 
 def worst_acceleration(joints: np.ndarray) -> np.ndarray:
@@ -43,6 +48,22 @@ def seam_figures(joints: np.ndarray, start: int = START,
     acc = worst_acceleration(joints)             # acc[k] is at frame k + 1
     near = lambda border: acc[border - 1 - NEAR:border - 1 + NEAR].max()  # noqa: E731
     return near(start), near(end), float(np.median(acc[start + NEAR + 1:end - NEAR - 1]))
+
+
+def limb_turns(joints: np.ndarray) -> np.ndarray:
+    """(T - 1,) the largest change of direction of any of ``LIMBS`` from frame to frame."""
+    turns = []
+    for parent, child in LIMBS:
+        bone = joints[:, child] - joints[:, parent]
+        bone = bone / np.linalg.norm(bone, axis=-1, keepdims=True)
+        turns.append(np.degrees(np.arccos(np.clip((bone[1:] * bone[:-1]).sum(-1), -1, 1))))
+    return np.max(turns, axis=0)
+
+
+def zone_turn(joints: np.ndarray, start: int = START, end: int = END) -> float:
+    """The worst limb turn from 2 frames before each border to ``ZONE`` frames inside."""
+    turns = limb_turns(joints)                   # turns[k]: frame k to k + 1
+    return float(max(turns[start - 2:start + ZONE].max(), turns[end - ZONE:end + 2].max()))
 
 
 def real_motions(dataset, split: str, count: int, frames: int, seed: int = 0) -> list:
@@ -59,15 +80,16 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
             count: int = 6, blends=(0, SamplingConfig().border_blend), steps: int = 40,
             prompts=PROMPTS, database=DEFAULT_DATABASE, start: int = START,
             end: int = END) -> dict:
-    """{"real": (start, end), blend: (start, end, interior)}: median figures of
-    ``seam_figures`` over ``count`` motions times ``prompts``, frames [start, end) edited
-    with as many kept frames before and twice as many after."""
+    """{"real": (start, end, turn), blend: (start, end, interior, turn)}: median figures of
+    ``seam_figures`` and ``zone_turn`` over ``count`` motions times ``prompts``, frames
+    [start, end) edited with as many kept frames before and twice as many after."""
     pipeline = AMDPipeline.from_paths(checkpoint, database)
     motions = real_motions(dataset, split, count, end + 2 * (end - start))
     if not motions:
         raise ValueError(f"no {split} motion of {dataset} is long enough")
-    figures = {"real": tuple(np.median([seam_figures(recover_joints(m.astype(np.float64)),
-                                                     start, end)[:2] for m in motions], axis=0))}
+    reals = [recover_joints(m.astype(np.float64)) for m in motions]
+    figures = {"real": tuple(np.median([seam_figures(j, start, end)[:2] + (zone_turn(j, start, end),)
+                                        for j in reals], axis=0))}
     for blend in blends:
         rows = []
         for motion in motions:
@@ -75,7 +97,8 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
                 sampling = SamplingConfig(steps=steps, seed=1, border_blend=int(blend))
                 result = pipeline.inbetween(motion, start, end,
                                             replace(GenerationRequest(prompt), sampling=sampling))
-                rows.append(seam_figures(result.joints.astype(np.float64), start, end))
+                joints = result.joints.astype(np.float64)
+                rows.append(seam_figures(joints, start, end) + (zone_turn(joints, start, end),))
         figures[int(blend)] = tuple(np.median(rows, axis=0))
     return figures
 
@@ -93,12 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends, args.steps)
     real = figures["real"]
     print(f"{args.checkpoint}: worst joint acceleration near the borders (m/frame², median)")
-    print("| border blend | start border | end border | away from the borders |")
-    print("|---|---|---|---|")
+    print("| border blend | start border | end border | away from the borders | worst limb turn "
+          "near the borders (°/frame) |")
+    print("|---|---|---|---|---|")
     for blend in blends:
-        start, end, away = figures[blend]
-        print(f"| {blend} frames | {start:.3f} | {end:.3f} | {away:.3f} |")
-    print(f"| real motions | {real[0]:.3f} | {real[1]:.3f} | |")
+        start, end, away, turn = figures[blend]
+        print(f"| {blend} frames | {start:.3f} | {end:.3f} | {away:.3f} | {turn:.0f} |")
+    print(f"| real motions | {real[0]:.3f} | {real[1]:.3f} | | {real[2]:.0f} |")
     return 0
 
 

@@ -57,3 +57,59 @@ def test_a_negative_border_blend_is_refused():
     from runtime.model.sampling_config import SamplingConfig
     with pytest.raises(ValueError, match="border blend"):
         SamplingConfig(border_blend=-1).validate()
+
+
+def _skeleton_of_identity_normaliser():
+    import numpy as np
+    from runtime.model.inpainting import Skeleton
+    from runtime.motion.features import FeatureLayout, Normalizer
+    layout = FeatureLayout.for_dim(263)
+    return layout, Skeleton.of(layout, Normalizer(np.zeros(263, np.float32),
+                                                  np.ones(263, np.float32)))
+
+
+def test_the_pull_turns_bones_instead_of_shrinking_them_through_nothing():
+    """Two poses whose left forearm points opposite ways: a straight blend of the points
+    shrinks the forearm to nothing halfway and flips it there; the skeleton's blend keeps
+    its length and turns it by the same angle for the same change of weight."""
+    layout, skeleton = _skeleton_of_identity_normaliser()
+    a = torch.randn(1, 263, generator=torch.Generator().manual_seed(0)) * 0.3
+    b = a.clone()
+    ja, jb = skeleton.positions(a), skeleton.positions(b)
+    forearm = ja[0, 20] - ja[0, 18]
+    jb[0, 20] = jb[0, 18] - forearm + torch.tensor([0.0, 0.0, 0.01])  # nearly opposite
+    jb[0, 21] = jb[0, 20] + (ja[0, 21] - ja[0, 20])
+    b[:, layout.ric] = skeleton.ric_columns(jb)
+    w = torch.linspace(0, 1, 21)
+    blended = skeleton.blend(ja.expand(21, -1, -1), jb.expand(21, -1, -1), w)    # (21, 22, 3)
+    bone = blended[:, 20] - blended[:, 18]
+    straight = torch.lerp(ja[0, 20] - ja[0, 18], jb[0, 20] - jb[0, 18], w[:, None])
+    assert straight.norm(dim=-1).min() < 0.1 * forearm.norm()            # what lerp does
+    lengths = torch.lerp(forearm.norm(), (jb[0, 20] - jb[0, 18]).norm(), w)
+    assert torch.allclose(bone.norm(dim=-1), lengths, atol=1e-5)
+    unit = bone / bone.norm(dim=-1, keepdim=True)
+    steps = torch.rad2deg(torch.arccos((unit[1:] * unit[:-1]).sum(-1).clamp(-1, 1)))
+    assert steps.max() - steps.min() < 0.5 and steps.max() < 10          # 180° / 20 steps
+    assert torch.allclose(blended[0], ja[0], atol=1e-5) and torch.allclose(blended[-1], jb[0], atol=1e-5)
+
+
+def test_whole_free_frames_pull_bones_and_partly_known_frames_pull_features():
+    layout, skeleton = _skeleton_of_identity_normaliser()
+    known = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(2)) * 0.3
+    x0 = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(3)) * 0.3
+    mask = torch.ones(1, 30, 263, dtype=torch.bool)
+    mask[:, 10:20] = False                               # an in-between's range
+    mask[:, 20:25, layout.ric] = False                   # partly known frames
+    inpainting = Inpainting.build(known, mask, blend=4, skeleton=skeleton)
+    out = inpainting.apply(x0)
+    plain = Inpainting.build(known, mask, blend=4).apply(x0)
+    assert torch.equal(out[mask], known[mask])
+    w = inpainting.pull[0, 11, 0]
+    expected = skeleton.blend(skeleton.positions(x0[0, 11]), skeleton.positions(known[0, 9]), w)
+    assert torch.allclose(skeleton.positions(out[0, 11]), expected, atol=1e-5)
+    assert not torch.allclose(out[0, 11, layout.ric], plain[0, 11, layout.ric])
+    others = torch.ones(263, dtype=torch.bool)
+    others[layout.ric] = False
+    assert torch.equal(out[0, 11, others], plain[0, 11, others])          # the rest: features
+    assert torch.equal(out[0, 20:25], plain[0, 20:25])                    # partly known
+    assert torch.equal(out[0, 14:16], x0[0, 14:16])                       # no pull there

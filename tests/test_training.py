@@ -286,7 +286,8 @@ def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset):
     figures = seams.measure(DEFAULT_CHECKPOINT, tiny_dataset, "train", count=2, blends=(0, 12),
                             steps=10, prompts=("a person jumps",), start=12, end=28)
     motions = seams.real_motions(tiny_dataset, "train", 2, 28 + 2 * 16)
-    real = [seams.seam_figures(recover_joints(m.astype(np.float64)), 12, 28)[:2] for m in motions]
+    joints = [recover_joints(m.astype(np.float64)) for m in motions]
+    real = [seams.seam_figures(j, 12, 28)[:2] + (seams.zone_turn(j, 12, 28),) for j in joints]
     assert figures["real"] == pytest.approx(tuple(np.median(real, axis=0)))
     print(figures)
     assert figures[12][0] < figures[0][0] and figures[12][1] < figures[0][1]

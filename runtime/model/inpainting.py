@@ -15,15 +15,86 @@ nothing.
 What works is cheaper: each free feature is also pulled towards its value on the nearest
 known frame, fully beside the border and easing off (smoothstep) over ``blend`` frames, at
 every step. The network then denoises a motion that starts where the kept one stands and
-makes the move away from it its own: 0.072 and 0.077 at 12 frames, about the in-between's
+makes the move away from it its own: 0.071 and 0.071 at 12 frames, about the in-between's
 own 0.064 away from the borders. A pull on the predicted x0, not on the output: past the
 blend the frames are the network's alone.
+
+Joint positions are pulled as a skeleton (``Skeleton``), not point by point: a straight
+blend of two poses whose forearm points opposite ways shrinks the forearm through nothing,
+and the direction flips in a frame (109° on the add-on's 4-step in-between test, the
+forearm 4 cm long there). Each bone turns from the network's direction to the kept one
+along the great circle and changes length linearly, from the blended pelvis outwards: the
+worst limb turn within 16 frames of a border, median of the same 30 in-betweens, 52° a
+frame blending features, 49° blending bones (without a pull 86°, the real motions 16°).
+What is left is the network's own: its 8-s generations turn a limb by 49° in their worst
+frame (real motions over 8 s: 32°).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+
+from ..motion.features import FeatureLayout, Normalizer
+from ..motion.skeleton import HUMANML3D
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """Where normalised features keep the joint positions, for a pull that turns bones:
+    joints 1.. relative to the root in the facing frame (``ric``), the pelvis at height
+    ``root_y`` above the root."""
+    ric: slice
+    root_y: int
+    parents: tuple[int, ...]     # every parent before its child (HumanML3D's order)
+    mean: torch.Tensor           # (F,) the normaliser's
+    std: torch.Tensor            # (F,)
+
+    @classmethod
+    def of(cls, layout: FeatureLayout, normalizer: Normalizer) -> "Skeleton":
+        return cls(layout.ric, layout.root_y.start, HUMANML3D.parents,
+                   torch.from_numpy(np.asarray(normalizer.mean, np.float32)),
+                   torch.from_numpy(np.asarray(normalizer.std, np.float32)))
+
+    def positions(self, x: torch.Tensor) -> torch.Tensor:
+        """Joints (..., J, 3) in the root's facing frame from normalised features (..., F)."""
+        raw = x * self.std + self.mean
+        ric = raw[..., self.ric].unflatten(-1, (-1, 3))                         # (..., J-1, 3)
+        pelvis = torch.zeros_like(ric[..., :1, :])
+        pelvis[..., 0, 1] = raw[..., self.root_y]
+        return torch.cat([pelvis, ric], dim=-2)
+
+    def ric_columns(self, joints: torch.Tensor) -> torch.Tensor:
+        """Normalised ``ric`` columns (..., 3(J-1)) of joints (..., J, 3)."""
+        return (joints[..., 1:, :].flatten(-2) - self.mean[self.ric]) / self.std[self.ric]
+
+    def blend(self, a: torch.Tensor, b: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """Joints (..., J, 3) from ``a`` towards ``b`` by ``w`` (...,): the pelvis height
+        linearly, each bone along the great circle between its two directions with its
+        length blended linearly, placed on its blended parent."""
+        w = w[..., None]
+        out = [torch.lerp(a[..., 0, :], b[..., 0, :], w)]
+        for j in range(1, a.shape[-2]):
+            p = self.parents[j]
+            bone_a, bone_b = a[..., j, :] - a[..., p, :], b[..., j, :] - b[..., p, :]
+            length = torch.lerp(bone_a.norm(dim=-1, keepdim=True),
+                                bone_b.norm(dim=-1, keepdim=True), w)
+            out.append(out[p] + length * _slerp(bone_a, bone_b, w))
+        return torch.stack(out, dim=-2)
+
+
+def _slerp(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Unit directions (..., 3) from ``a``'s to ``b``'s by ``w`` (..., 1) along the great
+    circle; a straight blend renormalised where they (nearly) coincide."""
+    ua = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    ub = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    angle = torch.arccos((ua * ub).sum(-1, keepdim=True).clamp(-1.0, 1.0))
+    sin = torch.sin(angle)
+    curved = (torch.sin((1 - w) * angle) * ua + torch.sin(w * angle) * ub) / sin.clamp_min(1e-6)
+    straight = torch.lerp(ua, ub, w)
+    out = torch.where(sin > 1e-3, curved, straight)
+    return out / out.norm(dim=-1, keepdim=True).clamp_min(1e-9)
 
 
 @dataclass(frozen=True)
@@ -32,10 +103,15 @@ class Inpainting:
     mask: torch.Tensor      # (B, N, F) bool, True = known
     hold: torch.Tensor      # (B, N, F) each feature's value on its nearest known frame
     pull: torch.Tensor      # (B, N, F) in [0, 1]: how far a free feature is pulled to ``hold``
+    skeleton: Skeleton | None = None
 
     @classmethod
-    def build(cls, known: torch.Tensor, mask: torch.Tensor, blend: int) -> "Inpainting":
-        """``blend`` frames of pull beside each border (0: replacement only)."""
+    def build(cls, known: torch.Tensor, mask: torch.Tensor, blend: int,
+              skeleton: Skeleton | None = None) -> "Inpainting":
+        """``blend`` frames of pull beside each border (0: replacement only). With a
+        ``skeleton``, frames free in every feature (an in-between's, a later window's) pull
+        their joints bone by bone; partly known frames (Edit Upper Body) feature by
+        feature, since their kept joints are the known ones."""
         n = mask.shape[1]
         frame = torch.arange(n).view(1, n, 1).expand_as(mask)                   # (B, N, F)
         far = 4 * n                         # no known frame on that side within the window
@@ -46,8 +122,17 @@ class Inpainting:
         distance = torch.minimum(from_before, from_after).to(known.dtype)       # 0 on known
         x = (1.0 - distance / (blend + 1.0)).clamp(0.0, 1.0)
         pull = torch.where(mask, torch.zeros_like(x), x * x * (3.0 - 2.0 * x))
-        return cls(known, mask, known.gather(1, nearest), pull)
+        return cls(known, mask, known.gather(1, nearest), pull, skeleton)
 
     def apply(self, x0: torch.Tensor) -> torch.Tensor:
         """The predicted x0 (B, N, F) with the known features in and the free ones pulled."""
-        return torch.where(self.mask, self.known, torch.lerp(x0, self.hold, self.pull))
+        pulled = torch.lerp(x0, self.hold, self.pull)
+        if self.skeleton is not None:
+            whole = (~self.mask).all(-1) & (self.pull[..., 0] > 0)                # (B, N)
+            if whole.any():
+                s = self.skeleton
+                joints = s.blend(s.positions(x0[whole]), s.positions(self.hold[whole]),
+                                 self.pull[whole][:, 0])                          # (K, J, 3)
+                pulled[whole] = torch.cat([pulled[whole][:, :s.ric.start], s.ric_columns(joints),
+                                           pulled[whole][:, s.ric.stop:]], dim=-1)
+        return torch.where(self.mask, self.known, pulled)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .guidance import Conditioning, guided_canonical, guided_reference
-from .inpainting import Inpainting
+from .inpainting import Inpainting, Skeleton
 from .network import AMDNetwork
 from .schedule import DiffusionSchedule
 from .sampling_config import SamplingConfig
@@ -46,15 +46,17 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule,
            cond: Conditioning | SpanComposition,
            config: SamplingConfig, generator: torch.Generator, *, on_step=None,
            known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
-           trace: SampleTrace | None = None) -> torch.Tensor:
-    """Denoise from noise to x0 (B, N, F), normalised. ``known``/``known_mask`` (B, N, F)."""
+           trace: SampleTrace | None = None, skeleton: Skeleton | None = None) -> torch.Tensor:
+    """Denoise from noise to x0 (B, N, F), normalised. ``known``/``known_mask`` (B, N, F);
+    ``skeleton``: where the features keep joint positions, so the border pull turns bones
+    (``inpainting``); None pulls every feature on its own."""
     config.validate()
     b, n = cond.mask.shape
     shape = (b, n, model.config.feature_dim)
     timesteps = schedule.set_timesteps(config.steps, config.mode, config.eta)
     x = torch.randn(shape, generator=generator)                                # x_T
     inpainting = (None if known is None
-                  else Inpainting.build(known, known_mask, config.border_blend))
+                  else Inpainting.build(known, known_mask, config.border_blend, skeleton))
     for i, t in enumerate(timesteps.tolist()):
         use_reference = torch.rand(b, generator=generator) < config.lam        # (B,)
         t_batch = torch.full((b,), t, dtype=torch.long)

@@ -35,7 +35,7 @@ from .motion.features import FeatureLayout, recover_joints
 from .motion.skeleton import FPS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
-from .model.inpainting import Skeleton
+from .model.inpainting import SkeletonColumns
 from .model.sampling import SampleTrace, SamplingConfig, sample
 from .model.span_composition import (CONTEXT_FRAMES, SpanComposition, compose, span_weights,
                                      stack_compositions)
@@ -282,7 +282,7 @@ class AMDPipeline:
 
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling, generator,
                     on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace,
-                    skeleton=Skeleton.of(self.layout, norm))
+                    skeleton=SkeletonColumns.of(self.layout, norm))
         raw = norm.denormalize(x0.numpy().astype(np.float64)).astype(np.float32)  # (count, N, D)
         if known is not None:
             raw = keep_known(raw, known_raw.astype(np.float32), known)

@@ -51,6 +51,8 @@ def test_each_feature_leans_to_its_own_kept_frames():
     assert torch.equal(inpainting.hold[0, 8:30, 1], torch.full((22,), 7.0))
     assert (inpainting.pull[0, 8:12, 1] > 0).all() and (inpainting.pull[0, 12:, 1] == 0).all()
     assert (inpainting.pull[0, :, 2] == 0).all()
+    longer = Inpainting.build(known, mask, blend=200)     # longer than the window
+    assert (longer.pull[0, :, 2] == 0).all() and (longer.pull[0, 12:, 1] > 0).all()
 
 
 def test_a_negative_border_blend_is_refused():
@@ -61,10 +63,10 @@ def test_a_negative_border_blend_is_refused():
 
 def _skeleton_of_identity_normaliser():
     import numpy as np
-    from runtime.model.inpainting import Skeleton
+    from runtime.model.inpainting import SkeletonColumns
     from runtime.motion.features import FeatureLayout, Normalizer
     layout = FeatureLayout.for_dim(263)
-    return layout, Skeleton.of(layout, Normalizer(np.zeros(263, np.float32),
+    return layout, SkeletonColumns.of(layout, Normalizer(np.zeros(263, np.float32),
                                                   np.ones(263, np.float32)))
 
 

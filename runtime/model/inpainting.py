@@ -19,8 +19,8 @@ makes the move away from it its own: 0.071 and 0.071 at 12 frames, about the in-
 own 0.064 away from the borders. A pull on the predicted x0, not on the output: past the
 blend the frames are the network's alone.
 
-Joint positions are pulled as a skeleton (``Skeleton``), not point by point: a straight
-blend of two poses whose forearm points opposite ways shrinks the forearm through nothing,
+Joint positions are pulled as a skeleton (``SkeletonColumns``), not point by point: a
+straight blend of two poses whose forearm points opposite ways shrinks the forearm through nothing,
 and the direction flips in a frame (109° on the add-on's 4-step in-between test, the
 forearm 4 cm long there). Each bone turns from the network's direction to the kept one
 along the great circle and changes length linearly, from the blended pelvis outwards: the
@@ -41,7 +41,7 @@ from ..motion.skeleton import HUMANML3D
 
 
 @dataclass(frozen=True)
-class Skeleton:
+class SkeletonColumns:
     """Where normalised features keep the joint positions, for a pull that turns bones:
     joints 1.. relative to the root in the facing frame (``ric``), the pelvis at height
     ``root_y`` above the root."""
@@ -52,7 +52,7 @@ class Skeleton:
     std: torch.Tensor            # (F,)
 
     @classmethod
-    def of(cls, layout: FeatureLayout, normalizer: Normalizer) -> "Skeleton":
+    def of(cls, layout: FeatureLayout, normalizer: Normalizer) -> "SkeletonColumns":
         return cls(layout.ric, layout.root_y.start, HUMANML3D.parents,
                    torch.from_numpy(np.asarray(normalizer.mean, np.float32)),
                    torch.from_numpy(np.asarray(normalizer.std, np.float32)))
@@ -103,11 +103,11 @@ class Inpainting:
     mask: torch.Tensor      # (B, N, F) bool, True = known
     hold: torch.Tensor      # (B, N, F) each feature's value on its nearest known frame
     pull: torch.Tensor      # (B, N, F) in [0, 1]: how far a free feature is pulled to ``hold``
-    skeleton: Skeleton | None = None
+    skeleton: SkeletonColumns | None = None
 
     @classmethod
     def build(cls, known: torch.Tensor, mask: torch.Tensor, blend: int,
-              skeleton: Skeleton | None = None) -> "Inpainting":
+              skeleton: SkeletonColumns | None = None) -> "Inpainting":
         """``blend`` frames of pull beside each border (0: replacement only). With a
         ``skeleton``, frames free in every feature (an in-between's, a later window's) pull
         their joints bone by bone; partly known frames (Edit Upper Body) feature by
@@ -121,7 +121,10 @@ class Inpainting:
         nearest = torch.where(from_before <= from_after, before, after).clamp(0, n - 1)
         distance = torch.minimum(from_before, from_after).to(known.dtype)       # 0 on known
         x = (1.0 - distance / (blend + 1.0)).clamp(0.0, 1.0)
-        pull = torch.where(mask, torch.zeros_like(x), x * x * (3.0 - 2.0 * x))
+        # A feature known on no frame (an edit whose range is the whole window) has
+        # nothing to lean on, however long the blend.
+        unanchored = mask | ~mask.any(dim=1, keepdim=True)
+        pull = torch.where(unanchored, torch.zeros_like(x), x * x * (3.0 - 2.0 * x))
         return cls(known, mask, known.gather(1, nearest), pull, skeleton)
 
     def apply(self, x0: torch.Tensor) -> torch.Tensor:

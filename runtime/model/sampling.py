@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import torch
 
 from .guidance import Conditioning, guided_canonical, guided_reference
-from .inpainting import Inpainting, Skeleton
+from .inpainting import Inpainting, SkeletonColumns
 from .network import AMDNetwork
 from .schedule import DiffusionSchedule
 from .sampling_config import SamplingConfig
@@ -46,7 +46,8 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule,
            cond: Conditioning | SpanComposition,
            config: SamplingConfig, generator: torch.Generator, *, on_step=None,
            known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
-           trace: SampleTrace | None = None, skeleton: Skeleton | None = None) -> torch.Tensor:
+           trace: SampleTrace | None = None,
+           skeleton: SkeletonColumns | None = None) -> torch.Tensor:
     """Denoise from noise to x0 (B, N, F), normalised. ``known``/``known_mask`` (B, N, F);
     ``skeleton``: where the features keep joint positions, so the border pull turns bones
     (``inpainting``); None pulls every feature on its own."""

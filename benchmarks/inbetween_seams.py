@@ -6,7 +6,7 @@ Real held-out motions (each distinct motion's first caption, 8 s or longer) get 
 acceleration (m/frame², joints recovered from the features) within 4 frames of each border,
 median over the in-betweens, beside the real motions' own there and the in-betweens' away
 from the borders. A seam that pops reads several times the interior figure. Then the
-worst limb turn (degrees a frame, upper arms, forearms, thighs, shins) from 2 frames before
+worst limb turn (degrees a frame, ``metrics.limb_turns``) from 2 frames before
 each border to 16 inside, where the pull works: a bone flipping through a short blend
 reads there (the real motions' own figure beside it).
 
@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.data.dataset import MotionDataset  # noqa: E402
 from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE  # noqa: E402
+from runtime.evaluation.metrics import limb_turns  # noqa: E402
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
@@ -34,7 +35,6 @@ PROMPTS = ("a person jumps", "a person waves with both hands", "a person turns a
 START, END = 40, 80     # the regenerated frames; 2 s of kept motion before, 4 s after
 NEAR = 4                # frames either side of a border that count as the seam
 ZONE = 16               # frames inside a border where the pull works (border_blend 12) and more
-LIMBS = ((16, 18), (18, 20), (17, 19), (19, 21), (1, 4), (4, 7), (2, 5), (5, 8))
 
 
 def worst_acceleration(joints: np.ndarray) -> np.ndarray:
@@ -48,16 +48,6 @@ def seam_figures(joints: np.ndarray, start: int = START,
     acc = worst_acceleration(joints)             # acc[k] is at frame k + 1
     near = lambda border: acc[border - 1 - NEAR:border - 1 + NEAR].max()  # noqa: E731
     return near(start), near(end), float(np.median(acc[start + NEAR + 1:end - NEAR - 1]))
-
-
-def limb_turns(joints: np.ndarray) -> np.ndarray:
-    """(T - 1,) the largest change of direction of any of ``LIMBS`` from frame to frame."""
-    turns = []
-    for parent, child in LIMBS:
-        bone = joints[:, child] - joints[:, parent]
-        bone = bone / np.linalg.norm(bone, axis=-1, keepdims=True)
-        turns.append(np.degrees(np.arccos(np.clip((bone[1:] * bone[:-1]).sum(-1), -1, 1))))
-    return np.max(turns, axis=0)
 
 
 def zone_turn(joints: np.ndarray, start: int = START, end: int = END) -> float:

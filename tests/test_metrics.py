@@ -228,7 +228,7 @@ def test_thresholds_are_the_documented_ones():
 def test_a_standing_figure_is_physically_perfect():
     assert physical_metrics(_standing(), fps=FPS) == {
         "foot_skating": 0.0, "floor_penetration": 0.0, "floating": 0.0, "acceleration": 0.0,
-        "jerk": 0.0}
+        "jerk": 0.0, "limb_pops": 0.0}
 
 
 def test_feet_dragging_at_one_metre_per_second_skate_all_the_time():
@@ -395,3 +395,24 @@ def test_sway_sees_a_swing_not_a_held_or_slowly_moving_hand():
                         fps=fps) == pytest.approx(metrics.sway(swing, fps=fps))
     with pytest.raises(ValueError, match="at least 21 frames"):
         metrics.sway(swing[:10], fps=fps)
+
+
+def test_a_forearm_that_flips_in_one_frame_is_a_pop_and_a_swinging_one_is_not():
+    """A forearm swinging through 90° over 10 frames turns 9° a frame: no pop; the same
+    forearm jumping 60° between two frames is one pop in the clip."""
+    from runtime.evaluation.metrics import limb_pops, limb_turns
+    joints = _standing(30)
+    elbow, wrist = HUMANML3D.index("r_elbow"), HUMANML3D.index("r_wrist")
+    length = np.linalg.norm(joints[0, wrist] - joints[0, elbow])
+    angles = np.radians(np.concatenate([np.zeros(5), np.linspace(0, 90, 11),
+                                        np.full(len(joints) - 16, 90.0)]))
+    swung = joints.copy()
+    swung[:, wrist] = swung[:, elbow] + length * np.stack(
+        [np.sin(angles), -np.cos(angles), np.zeros_like(angles)], -1)
+    assert limb_turns(swung).max() == pytest.approx(9.0, abs=1e-6)
+    assert limb_pops(swung, fps=FPS) == 0.0
+    popped = swung.copy()
+    popped[20:, wrist] = popped[20:, elbow] + length * np.array(
+        [np.sin(np.radians(30)), -np.cos(np.radians(30)), 0.0])
+    assert limb_turns(popped)[19] == pytest.approx(60.0, abs=1e-6)
+    assert limb_pops(popped, fps=FPS) == pytest.approx(FPS / (len(joints) - 1))

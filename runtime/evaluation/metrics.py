@@ -31,6 +31,17 @@ CONTACT_HEIGHT = 0.05  # m: a foot joint below this is on the ground (GMD's thre
 # at other frame rates.
 SKATING_SPEED = 0.5
 
+# Bones whose direction an animator reads frame by frame: upper arms, forearms, thighs, shins.
+LIMBS = tuple((HUMANML3D.index(a), HUMANML3D.index(b)) for a, b in (
+    ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"),
+    ("r_elbow", "r_wrist"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"), ("r_hip", "r_knee"),
+    ("r_knee", "r_ankle")))
+# degrees/s: a limb turning faster than this (45° between two frames at 20 fps) pops; the
+# mean acceleration, an average over joints and frames, does not see one limb doing it once.
+# Real takes: 0.058 pops a second over the 1,394 test motions, 0.139 over complex (mostly
+# none, a few fast ones many); the shipped model on 2 x 64 test texts 0.055 (session 10).
+POP_SPEED = 900.0
+
 _UP_AXIS = 1              # Y-up
 _GROUND_AXES = (0, 2)     # the horizontal (xz) plane
 _FIELD_Z_95 = 1.96        # T2M's get_metric_statistics hard-codes this two-decimal quantile
@@ -334,13 +345,34 @@ def jerk(joints, *, fps: float = FPS) -> float:
     return float(np.linalg.norm(third, axis=-1).mean())
 
 
+def limb_turns(joints) -> np.ndarray:
+    """(T - 1,) degrees: the largest change of direction of any of ``LIMBS`` from each
+    frame to the next."""
+    joints = _joint_positions(joints)
+    if joints.shape[0] < 2:
+        raise ValueError("limb turns need at least 2 frames")
+    bones = np.stack([joints[:, b] - joints[:, a] for a, b in LIMBS], axis=1)    # (T, L, 3)
+    bones = bones / np.maximum(np.linalg.norm(bones, axis=-1, keepdims=True), 1e-9)
+    cos = np.clip((bones[1:] * bones[:-1]).sum(-1), -1.0, 1.0)                  # (T-1, L)
+    return np.degrees(np.arccos(cos)).max(axis=1)
+
+
+def limb_pops(joints, *, fps: float = FPS, speed: float = POP_SPEED) -> float:
+    """Pops per second: frame steps in which some limb turns faster than ``speed``
+    degrees a second (``POP_SPEED``)."""
+    turns = limb_turns(joints)
+    return float((turns * fps > speed).sum() * fps / len(turns))
+
+
 def physical_metrics(joints, *, fps: float = FPS) -> dict[str, float]:
-    """The physical metrics with their default thresholds (acceleration in cm/frame²)."""
+    """The physical metrics with their default thresholds (acceleration in cm/frame²,
+    limb pops per second)."""
     return {"foot_skating": foot_skating_ratio(joints, fps=fps),
             "floor_penetration": floor_penetration(joints),
             "floating": floating(joints),
             "acceleration": acceleration(joints),
-            "jerk": jerk(joints, fps=fps)}
+            "jerk": jerk(joints, fps=fps),
+            "limb_pops": limb_pops(joints, fps=fps)}
 
 
 def smoothness_ratios(generated: list[dict[str, float]], real: list[dict[str, float]]

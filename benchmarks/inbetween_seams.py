@@ -11,7 +11,9 @@ each border to 16 inside, where the pull works: a bone flipping through a short 
 reads there (the real motions' own figure beside it).
 
     python benchmarks/inbetween_seams.py [CHECKPOINT] [--dataset build/dataset]
-        [--count 6] [--blends 0,8] [--steps 40]
+        [--count 10] [--blends 0,12] [--steps 40]
+
+The figures quoted in ``runtime/model/inpainting.py`` are ``--count 10`` (30 in-betweens).
 """
 from __future__ import annotations
 
@@ -46,8 +48,8 @@ def seam_figures(joints: np.ndarray, start: int = START,
                  end: int = END) -> tuple[float, float, float]:
     """Worst acceleration near the start border, near the end border, and the median away."""
     acc = worst_acceleration(joints)             # acc[k] is at frame k + 1
-    near = lambda border: acc[border - 1 - NEAR:border - 1 + NEAR].max()  # noqa: E731
-    return near(start), near(end), float(np.median(acc[start + NEAR + 1:end - NEAR - 1]))
+    near = [float(acc[border - 1 - NEAR:border - 1 + NEAR].max()) for border in (start, end)]
+    return near[0], near[1], float(np.median(acc[start + NEAR + 1:end - NEAR - 1]))
 
 
 def zone_turn(joints: np.ndarray, start: int = START, end: int = END) -> float:
@@ -67,12 +69,12 @@ def real_motions(dataset, split: str, count: int, frames: int, seed: int = 0) ->
 
 
 def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str = "test",
-            count: int = 6, blends=(0, SamplingConfig().border_blend), steps: int = 40,
+            count: int = 10, blends=(0, SamplingConfig().border_blend), steps: int = 40,
             prompts=PROMPTS, database=DEFAULT_DATABASE, start: int = START,
             end: int = END) -> dict:
     """{"real": (start, end, turn), blend: (start, end, interior, turn)}: median figures of
     ``seam_figures`` and ``zone_turn`` over ``count`` motions times ``prompts``, frames
-    [start, end) edited with as many kept frames before and twice as many after."""
+    [start, end) edited, each motion cut to ``end + 2 (end - start)`` frames."""
     pipeline = AMDPipeline.from_paths(checkpoint, database)
     motions = real_motions(dataset, split, count, end + 2 * (end - start))
     if not motions:
@@ -98,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("checkpoint", nargs="?", default=str(DEFAULT_CHECKPOINT))
     parser.add_argument("--dataset", default="build/dataset")   # as compare_checkpoints
     parser.add_argument("--split", default="test")
-    parser.add_argument("--count", type=int, default=6)
+    parser.add_argument("--count", type=int, default=10)
     parser.add_argument("--blends", default=f"0,{SamplingConfig().border_blend}")
     parser.add_argument("--steps", type=int, default=SamplingConfig().steps)
     args = parser.parse_args(argv)

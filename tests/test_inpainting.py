@@ -35,6 +35,11 @@ def test_no_blend_is_plain_replacement():
     mask = _range_mask()
     out = Inpainting.build(known, mask, blend=0).apply(x0)
     assert torch.equal(out, torch.where(mask, known, x0))
+    _, skeleton = _skeleton_of_identity_normaliser()
+    known, x0 = torch.zeros(1, 30, 263), torch.ones(1, 30, 263)
+    mask = _range_mask(features=263)
+    out = Inpainting.build(known, mask, blend=0, skeleton=skeleton).apply(x0)
+    assert torch.equal(out, torch.where(mask, known, x0))
 
 
 def test_each_feature_leans_to_its_own_kept_frames():
@@ -76,12 +81,11 @@ def test_the_pull_turns_bones_instead_of_shrinking_them_through_nothing():
     its length and turns it by the same angle for the same change of weight."""
     layout, skeleton = _skeleton_of_identity_normaliser()
     a = torch.randn(1, 263, generator=torch.Generator().manual_seed(0)) * 0.3
-    b = a.clone()
-    ja, jb = skeleton.positions(a), skeleton.positions(b)
+    ja = skeleton.positions(a)
+    jb = ja.clone()
     forearm = ja[0, 20] - ja[0, 18]
     jb[0, 20] = jb[0, 18] - forearm + torch.tensor([0.0, 0.0, 0.01])  # nearly opposite
     jb[0, 21] = jb[0, 20] + (ja[0, 21] - ja[0, 20])
-    b[:, layout.ric] = skeleton.ric_columns(jb)
     w = torch.linspace(0, 1, 21)
     blended = skeleton.blend(ja.expand(21, -1, -1), jb.expand(21, -1, -1), w)    # (21, 22, 3)
     bone = blended[:, 20] - blended[:, 18]
@@ -93,6 +97,12 @@ def test_the_pull_turns_bones_instead_of_shrinking_them_through_nothing():
     steps = torch.rad2deg(torch.arccos((unit[1:] * unit[:-1]).sum(-1).clamp(-1, 1)))
     assert steps.max() - steps.min() < 0.5 and steps.max() < 10          # 180° / 20 steps
     assert torch.allclose(blended[0], ja[0], atol=1e-5) and torch.allclose(blended[-1], jb[0], atol=1e-5)
+    exactly = ja.clone()
+    exactly[0, 20] = exactly[0, 18] - forearm                              # exactly opposite
+    turned = skeleton.blend(ja.expand(21, -1, -1), exactly.expand(21, -1, -1), w)
+    assert torch.allclose((turned[:, 20] - turned[:, 18]).norm(dim=-1), forearm.norm().expand(21),
+                          atol=1e-5)
+    assert torch.allclose(turned[-1, 20], exactly[0, 20], atol=1e-5)
 
 
 def test_whole_free_frames_pull_bones_and_partly_known_frames_pull_features():
@@ -114,4 +124,7 @@ def test_whole_free_frames_pull_bones_and_partly_known_frames_pull_features():
     others[layout.ric] = False
     assert torch.equal(out[0, 11, others], plain[0, 11, others])          # the rest: features
     assert torch.equal(out[0, 20:25], plain[0, 20:25])                    # partly known
+    # Frames 16-19 are free in every feature, but the joints' nearest kept frame is 6 away
+    # (frames 20-24 keep all but the joints): no bone pull, the joints are the network's.
+    assert torch.equal(out[0, 16:20, layout.ric], x0[0, 16:20, layout.ric])
     assert torch.equal(out[0, 14:16], x0[0, 14:16])                       # no pull there

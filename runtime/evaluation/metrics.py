@@ -37,9 +37,8 @@ LIMBS = tuple((HUMANML3D.index(a), HUMANML3D.index(b)) for a, b in (
     ("r_elbow", "r_wrist"), ("l_hip", "l_knee"), ("l_knee", "l_ankle"), ("r_hip", "r_knee"),
     ("r_knee", "r_ankle")))
 # degrees/s: a limb turning faster than this (45° between two frames at 20 fps) pops; the
-# mean acceleration, an average over joints and frames, does not see one limb doing it once.
-# Real takes: 0.058 pops a second over the 1,394 test motions, 0.139 over complex (mostly
-# none, a few fast ones many); the shipped model on 2 x 64 test texts 0.055 (session 10).
+# mean acceleration, an average over joints and frames, does not see one limb doing it once
+# (the shipped model's and the real takes' rates: its model card).
 POP_SPEED = 900.0
 
 _UP_AXIS = 1              # Y-up

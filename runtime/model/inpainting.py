@@ -16,8 +16,12 @@ What works is cheaper: each free feature is also pulled towards its value on the
 known frame, fully beside the border and easing off (smoothstep) over ``blend`` frames, at
 every step. The network then denoises a motion that starts where the kept one stands and
 makes the move away from it its own: 0.071 and 0.071 at 12 frames, about the in-between's
-own 0.064 away from the borders. A pull on the predicted x0, not on the output: past the
-blend the frames are the network's alone.
+own 0.064 away from the borders. The pull acts on every step's predicted x0, the last
+one's too (which is the output), so a first generated frame starts at 96% of the kept pose
+and the network's own takes over within the blend; past it the frames are the network's
+alone. The pose is held, not carried on at the kept frames' speed: carrying it brought the
+start border to 0.055 but the acceleration inside the range from 0.064 to 0.079 and the
+worst limb turn from 49° to 52°.
 
 Joint positions are pulled as a skeleton (``SkeletonColumns``), not point by point: a
 straight blend of two poses whose forearm points opposite ways shrinks the forearm through nothing,
@@ -37,7 +41,7 @@ import numpy as np
 import torch
 
 from ..motion.features import FeatureLayout, Normalizer
-from ..motion.skeleton import HUMANML3D
+from ..motion.skeleton import skeleton_for
 
 
 @dataclass(frozen=True)
@@ -47,13 +51,18 @@ class SkeletonColumns:
     ``root_y`` above the root."""
     ric: slice
     root_y: int
-    parents: tuple[int, ...]     # every parent before its child (HumanML3D's order)
+    parents: tuple[int, ...]     # every parent before its child
     mean: torch.Tensor           # (F,) the normaliser's
     std: torch.Tensor            # (F,)
 
     @classmethod
     def of(cls, layout: FeatureLayout, normalizer: Normalizer) -> "SkeletonColumns":
-        return cls(layout.ric, layout.root_y.start, HUMANML3D.parents,
+        """The columns of ``layout``'s skeleton (HumanML3D's 22 joints or KIT-ML's 21) and
+        the normaliser's statistics, which turn them into metres."""
+        parents = skeleton_for(layout.num_joints).parents
+        if any(p >= j for j, p in enumerate(parents)):
+            raise ValueError("the bone-by-bone pull needs every parent before its child")
+        return cls(layout.ric, layout.root_y.start, parents,
                    torch.from_numpy(np.asarray(normalizer.mean, np.float32)),
                    torch.from_numpy(np.asarray(normalizer.std, np.float32)))
 
@@ -86,19 +95,28 @@ class SkeletonColumns:
 
 def _slerp(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """Unit directions (..., 3) from ``a``'s to ``b``'s by ``w`` (..., 1) along the great
-    circle; a straight blend renormalised where they (nearly) coincide."""
-    ua = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    circle: a straight blend renormalised where they (nearly) coincide, and about an axis
+    square to ``a`` where they (nearly) oppose, so no blend passes through nothing."""
+    ua = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-9)                      # (..., 3)
     ub = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    angle = torch.arccos((ua * ub).sum(-1, keepdim=True).clamp(-1.0, 1.0))
+    cos = (ua * ub).sum(-1, keepdim=True).clamp(-1.0, 1.0)                      # (..., 1)
+    angle = torch.arccos(cos)
     sin = torch.sin(angle)
     curved = (torch.sin((1 - w) * angle) * ua + torch.sin(w * angle) * ub) / sin.clamp_min(1e-6)
-    straight = torch.lerp(ua, ub, w)
-    out = torch.where(sin > 1e-3, curved, straight)
+    # Opposed: turn through a direction square to ``a`` (any one is as good as another).
+    helper = torch.where(ua[..., :1].abs() < 0.9, torch.tensor([1.0, 0.0, 0.0]),
+                         torch.tensor([0.0, 1.0, 0.0]))                         # (..., 3)
+    square = torch.linalg.cross(ua, helper.expand_as(ua))
+    square = square / square.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    turned = torch.cos(w * torch.pi) * ua + torch.sin(w * torch.pi) * square
+    out = torch.where(sin > 1e-3, curved, torch.where(cos > 0, torch.lerp(ua, ub, w), turned))
     return out / out.norm(dim=-1, keepdim=True).clamp_min(1e-9)
 
 
 @dataclass(frozen=True)
 class Inpainting:
+    """Known features and the pull towards them, built once per sampling run
+    (``build``) and applied to every step's predicted x0 (``apply``)."""
     known: torch.Tensor     # (B, N, F) normalised values, used where ``mask``
     mask: torch.Tensor      # (B, N, F) bool, True = known
     hold: torch.Tensor      # (B, N, F) each feature's value on its nearest known frame
@@ -108,10 +126,11 @@ class Inpainting:
     @classmethod
     def build(cls, known: torch.Tensor, mask: torch.Tensor, blend: int,
               skeleton: SkeletonColumns | None = None) -> "Inpainting":
-        """``blend`` frames of pull beside each border (0: replacement only). With a
-        ``skeleton``, frames free in every feature (an in-between's, a later window's) pull
-        their joints bone by bone; partly known frames (Edit Upper Body) feature by
-        feature, since their kept joints are the known ones."""
+        """``blend`` frames of pull beside each border (0: replacement only); ``known`` and
+        ``mask`` (B, N, F), the batch's own. With a ``skeleton``, frames free in every
+        feature (an in-between's, a later window's) pull their joints bone by bone; partly
+        known frames (Edit Upper Body) feature by feature, since their kept joints are the
+        known ones."""
         n = mask.shape[1]
         frame = torch.arange(n).view(1, n, 1).expand_as(mask)                   # (B, N, F)
         far = 4 * n                         # no known frame on that side within the window
@@ -129,13 +148,16 @@ class Inpainting:
 
     def apply(self, x0: torch.Tensor) -> torch.Tensor:
         """The predicted x0 (B, N, F) with the known features in and the free ones pulled."""
-        pulled = torch.lerp(x0, self.hold, self.pull)
+        pulled = torch.lerp(x0, self.hold, self.pull)                           # (B, N, F)
         if self.skeleton is not None:
-            whole = (~self.mask).all(-1) & (self.pull[..., 0] > 0)                # (B, N)
+            s = self.skeleton
+            weight = self.pull[..., s.ric.start]                                # (B, N)
+            # Bone by bone where every feature is free and the joints share one pull.
+            whole = ((~self.mask).all(-1) & (weight > 0)
+                     & (self.pull[..., s.ric] == weight[..., None]).all(-1))
             if whole.any():
-                s = self.skeleton
                 joints = s.blend(s.positions(x0[whole]), s.positions(self.hold[whole]),
-                                 self.pull[whole][:, 0])                          # (K, J, 3)
+                                 weight[whole])                                 # (K, J, 3)
                 pulled[whole] = torch.cat([pulled[whole][:, :s.ric.start], s.ric_columns(joints),
                                            pulled[whole][:, s.ric.stop:]], dim=-1)
         return torch.where(self.mask, self.known, pulled)

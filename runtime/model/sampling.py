@@ -57,7 +57,8 @@ def sample(model: AMDNetwork, schedule: DiffusionSchedule,
     timesteps = schedule.set_timesteps(config.steps, config.mode, config.eta)
     x = torch.randn(shape, generator=generator)                                # x_T
     inpainting = (None if known is None
-                  else Inpainting.build(known, known_mask, config.border_blend, skeleton))
+                  else Inpainting.build(known.expand(shape), known_mask.expand(shape),
+                                        config.border_blend, skeleton))
     for i, t in enumerate(timesteps.tolist()):
         use_reference = torch.rand(b, generator=generator) < config.lam        # (B,)
         t_batch = torch.full((b,), t, dtype=torch.long)

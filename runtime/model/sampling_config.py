@@ -27,10 +27,10 @@ class SamplingConfig:
     # Frames beside known ones (an edited range's borders, a long motion's window joins)
     # whose free features the sampler pulls towards the kept frame (runtime.model.inpainting).
     # 12 (0.6 s), measured by benchmarks/inbetween_seams.py (30 in-betweens of real test
-    # motions, 17,500-step network): the worst joint's acceleration at the borders 0.49 and
-    # 0.46 m/frame² without, 0.092 / 0.088 at 8, 0.071 / 0.071 at 12 against 0.064 away from
-    # the borders (the seam no longer stands out); 16 measured 0.070 / 0.067, and 24 damps
-    # the edit itself (0.052 away).
+    # motions, 17,500-step network, joints pulled bone by bone): the worst joint's
+    # acceleration at the borders 0.49 and 0.46 m/frame² without, 0.092 / 0.088 at 8,
+    # 0.071 / 0.071 at 12 against 0.064 away from the borders (the seam no longer stands
+    # out), 0.070 / 0.067 at 16 (0.059 away); 24 damps the edit itself (0.052 away).
     border_blend: int = 12
 
     def validate(self) -> None:

@@ -772,15 +772,15 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _trunk_drawn_by_rig(landed: np.ndarray, target: np.ndarray, joint_bones: dict[int, int],
-                       written=None) -> np.ndarray:
+                       written: list[int] | None = None) -> np.ndarray:
     """The generated pelvis-to-head line (T, 3) as the rig's own spine would draw it: each
     mapped spine segment along its generated direction with the length it has on the rig.
     A rig whose lower spine is short and upper spine long (CMU's BVH against HumanML3D's)
     draws a bent-forward crouch more upright with every bone exactly on its direction; the
     raw pelvis-to-head lines differ by 20° there and mean nothing about the pose.
 
-    A segment whose upper joint's bone was not ``written`` (when given) keeps its landed
-    direction: Edit Upper Body keeps the pelvis bone, which sets the pelvis-to-spine
+    A segment whose parent joint's bone was not ``written`` (joints, when given) keeps its
+    landed direction: Edit Upper Body keeps the pelvis bone, which sets the pelvis-to-spine
     segment, while the model is free to tilt that segment (HumanML3D's kept hip joints fix
     the pelvis's yaw and roll, not its pitch); the check is of the bones the edit wrote."""
     chain = [j for j in _path_to(HEAD) if j in joint_bones]

@@ -11,7 +11,12 @@ each border to 16 inside, where the pull works: a bone flipping through a short 
 reads there (the real motions' own figure beside it).
 
     python benchmarks/inbetween_seams.py [CHECKPOINT] [--dataset build/dataset]
-        [--count 10] [--blends 0,12] [--steps 40]
+        [--count 10] [--blends 0,12] [--steps 40] [--long]
+
+``--long`` measures a long motion's window joins instead (the same pull: each window after
+the first is in-betweened from the last ``WINDOW_OVERLAP`` frames of the one before):
+16-s generations of four prompts, two seeds each, the worst joint's acceleration from 5
+frames before to 3 after each join's first free frame, beside the motions' own median.
 
 The figures quoted in ``runtime/model/inpainting.py`` are ``--count 10`` (30 in-betweens).
 """
@@ -31,10 +36,13 @@ from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE  # noqa: E402
 from runtime.evaluation.metrics import limb_turns  # noqa: E402
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
-from runtime.pipeline import AMDPipeline, GenerationRequest  # noqa: E402
+from runtime.pipeline import WINDOW_OVERLAP, AMDPipeline, GenerationRequest  # noqa: E402
 
 PROMPTS = ("a person jumps", "a person waves with both hands", "a person turns around")
 START, END = 40, 80     # the regenerated frames; 2 s of kept motion before, 4 s after
+LONG_PROMPTS = ("a person walks forward",
+                "a person walks forward, waves with the right hand and then bows",
+                "a person runs forward", "a person dances")
 NEAR = 4                # frames either side of a border that count as the seam
 ZONE = 16               # frames inside a border where the pull works (border_blend 12) and more
 
@@ -95,6 +103,31 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
     return figures
 
 
+def window_joins(checkpoint=DEFAULT_CHECKPOINT, blends=(0, SamplingConfig().border_blend),
+                 steps: int = 40, prompts=LONG_PROMPTS, seeds: int = 2, seconds: float = 16.0,
+                 database=DEFAULT_DATABASE) -> dict:
+    """{blend: (near the joins, the motions' median)}: medians over prompts x seeds of the
+    worst joint's acceleration around each window join of a ``seconds``-long generation."""
+    pipeline = AMDPipeline.from_paths(checkpoint, database)
+    figures = {}
+    for blend in blends:
+        rows = []
+        for prompt in prompts:
+            for seed in range(seeds):
+                sampling = SamplingConfig(steps=steps, seed=seed, border_blend=int(blend))
+                result = pipeline.generate(replace(GenerationRequest(prompt, seconds=seconds),
+                                                   sampling=sampling))
+                acc = worst_acceleration(result.joints.astype(np.float64))  # acc[k]: frame k+1
+                step = pipeline.window - WINDOW_OVERLAP
+                joins = [w * step + WINDOW_OVERLAP for w in range(1, len(acc) // step + 1)
+                         if w * step + WINDOW_OVERLAP + 3 < len(acc)]
+                if not joins:
+                    raise ValueError(f"{seconds} s is one window: no join to measure")
+                rows.append((max(acc[b - 5:b + 3].max() for b in joins), np.median(acc)))
+        figures[int(blend)] = tuple(np.median(rows, axis=0))
+    return figures
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", nargs="?", default=str(DEFAULT_CHECKPOINT))
@@ -103,8 +136,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=10)
     parser.add_argument("--blends", default=f"0,{SamplingConfig().border_blend}")
     parser.add_argument("--steps", type=int, default=SamplingConfig().steps)
+    parser.add_argument("--long", action="store_true", help="a long motion's window joins")
     args = parser.parse_args(argv)
     blends = [int(b) for b in args.blends.split(",")]
+    if args.long:
+        joins = window_joins(args.checkpoint, blends, args.steps)
+        print(f"{args.checkpoint}: worst joint acceleration near window joins (m/frame², median)")
+        print("| border blend | near the joins | the motions' median frame |")
+        print("|---|---|---|")
+        for blend in blends:
+            print(f"| {blend} frames | {joins[blend][0]:.3f} | {joins[blend][1]:.3f} |")
+        return 0
     figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends, args.steps)
     real = figures["real"]
     print(f"{args.checkpoint}: worst joint acceleration near the borders (m/frame², median)")

@@ -291,3 +291,19 @@ def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset):
     assert figures["real"] == pytest.approx(tuple(np.median(real, axis=0)))
     print(figures)
     assert figures[12][0] < figures[0][0] and figures[12][1] < figures[0][1]
+
+
+def test_the_seams_benchmark_measures_a_long_motions_window_joins():
+    """``inbetween_seams.window_joins``: a motion longer than a window has a join, measured
+    with and without the pull on the same seeds; the pull makes it smoother (the shipped
+    model); a motion of one window has none, and says so."""
+    from runtime.defaults import DEFAULT_CHECKPOINT
+    from support import load_benchmark
+    seams = load_benchmark("inbetween_seams")
+    figures = seams.window_joins(DEFAULT_CHECKPOINT, blends=(0, 12), steps=40,
+                                 prompts=("a person walks forward",), seeds=2, seconds=12.0)
+    print(figures)
+    assert figures[12][0] < figures[0][0]
+    with pytest.raises(ValueError, match="one window"):
+        seams.window_joins(DEFAULT_CHECKPOINT, blends=(0,), steps=2,
+                           prompts=("a person walks forward",), seeds=1, seconds=5.0)

@@ -31,7 +31,8 @@ along the great circle and changes length linearly, from the blended pelvis outw
 worst limb turn within 16 frames of a border, median of the same 30 in-betweens, 52° a
 frame blending features, 49° blending bones (without a pull 86°, the real motions 16°).
 What is left is the network's own: its 8-s generations turn a limb by 49° in their worst
-frame (real motions over 8 s: 32°).
+frame (median of 18, six prompts, ``metrics.limb_turns``, a one-off run; 30 real test
+motions over 8 s: 32°).
 """
 from __future__ import annotations
 

@@ -68,11 +68,9 @@ def zone_turn(joints: np.ndarray, start: int = START, end: int = END) -> float:
 
 def real_motions(dataset, split: str, count: int, frames: int, seed: int = 0) -> list:
     data = MotionDataset(dataset, split, normalize=False, max_length=frames)
-    first: dict[str, int] = {}
-    for index, (motion_id, _, _) in enumerate(data.entries):
-        first.setdefault(motion_id, index)
     rng = np.random.default_rng(seed)
-    long_enough = [i for i in rng.permutation(sorted(first.values())) if data[i].length >= frames]
+    long_enough = [i for i in rng.permutation(data.first_caption_indices())
+                   if data[i].length >= frames]
     return [np.asarray(data[i].features[:frames], np.float32) for i in long_enough[:count]]
 
 

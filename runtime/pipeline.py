@@ -282,7 +282,7 @@ class AMDPipeline:
 
         x0 = sample(self.model, self.checkpoint.schedule, cond, sampling, generator,
                     on_step=step_callback, known=known_t, known_mask=known_mask_t, trace=trace,
-                    skeleton=SkeletonColumns.of(self.layout, norm))
+                    skeleton=None if known is None else SkeletonColumns.of(self.layout, norm))
         raw = norm.denormalize(x0.numpy().astype(np.float64)).astype(np.float32)  # (count, N, D)
         if known is not None:
             raw = keep_known(raw, known_raw.astype(np.float32), known)

@@ -97,6 +97,13 @@ class MotionDataset:
     def __len__(self) -> int:
         return len(self.entries)
 
+    def first_caption_indices(self) -> list[int]:
+        """Each distinct motion's first entry (its first caption), in entry order."""
+        first: dict[str, int] = {}
+        for index, (motion_id, _, _) in enumerate(self.entries):
+            first.setdefault(motion_id, index)
+        return sorted(first.values())
+
     def __getitem__(self, index: int) -> MotionSample:
         return self._sample(index, None)
 

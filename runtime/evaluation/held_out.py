@@ -19,12 +19,9 @@ def held_out_batch(pipeline, dataset_root, split: str = "test", count: int = 32,
     pipeline conditions a generation: caption, the caption's ground-truth scripts (or its
     decomposition) and, with ``references`` and a database, the retrieved reference motion."""
     data = MotionDataset(dataset_root, split, normalize=False, max_length=pipeline.window)
-    first: dict[str, int] = {}
-    for index, (motion_id, _, _) in enumerate(data.entries):
-        first.setdefault(motion_id, index)
-    if not first:
+    picked = data.first_caption_indices()
+    if not picked:
         raise ValueError(f"the {split} split of {dataset_root} has no motions")
-    picked = sorted(first.values())
     rng = np.random.default_rng(seed)
     picked = sorted(rng.choice(picked, size=min(count, len(picked)), replace=False).tolist())
     samples = [data[i] for i in picked]

@@ -159,6 +159,5 @@ class Inpainting:
             if whole.any():
                 joints = s.blend(s.positions(x0[whole]), s.positions(self.hold[whole]),
                                  weight[whole])                                 # (K, J, 3)
-                pulled[whole] = torch.cat([pulled[whole][:, :s.ric.start], s.ric_columns(joints),
-                                           pulled[whole][:, s.ric.stop:]], dim=-1)
+                pulled[whole, s.ric] = s.ric_columns(joints)
         return torch.where(self.mask, self.known, pulled)

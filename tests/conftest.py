@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -10,8 +11,19 @@ import pytest
 
 from support import ADDON_MODULE, REFERENCE, SHARED, build_extension
 
-# bpy reads and writes its user resources here instead of the real home directory.
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="amd-blender-user-"))
+# bpy reads and writes its user resources here instead of the real home directory. The
+# folder holds installed extensions (~40 MB a run), so the session that made it removes it:
+# left behind, a few hundred runs filled the disk that CI shares.
+if "BLENDER_USER_RESOURCES" not in os.environ:
+    _USER_RESOURCES = os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp(
+        prefix="amd-blender-user-")
+else:
+    _USER_RESOURCES = None
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _USER_RESOURCES is not None:
+        shutil.rmtree(_USER_RESOURCES, ignore_errors=True)
 
 requires_shared = pytest.mark.skipif(
     not (SHARED / "data").is_dir(),

@@ -228,8 +228,12 @@ def build_wheel(folder: Path, version: str = "1.0") -> Path:
 
 
 @pytest.fixture
-def probe_cleanup(addon):
+def probe_cleanup(addon, tmp_path_factory, monkeypatch):
+    """Removes the probe package afterwards; pip's logs (kept on failure, for the user to
+    read) go to pytest's own temporary folder instead of the system's."""
     import shutil
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path_factory.mktemp("pip-logs")))
     yield
     sys.modules.pop(PROBE, None)
     target = addon.dependencies.target_dir(create=False)

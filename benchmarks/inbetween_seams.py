@@ -11,7 +11,11 @@ each border to 16 inside, where the pull works: a bone flipping through a short 
 reads there (the real motions' own figure beside it).
 
     python benchmarks/inbetween_seams.py [CHECKPOINT] [--dataset build/dataset]
-        [--count 10] [--blends 0,12] [--steps 40] [--long]
+        [--count 10] [--blends 0,12] [--steps 40] [--long] [--edit inbetween|upper]
+
+``--edit upper`` regenerates the same frames' upper body (Edit Upper Body) instead: the
+lower body is then the real motion's, so what the figures show above the real ones is the
+arms' and spine's.
 
 ``--long`` measures a long motion's window joins instead (the same pull: each window after
 the first is in-betweened from the last ``WINDOW_OVERLAP`` frames of the one before):
@@ -77,11 +81,13 @@ def real_motions(dataset, split: str, count: int, frames: int, seed: int = 0) ->
 def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str = "test",
             count: int = 10, blends=(0, SamplingConfig().border_blend), steps: int = 40,
             prompts=PROMPTS, database=DEFAULT_DATABASE, start: int = START,
-            end: int = END) -> dict:
+            end: int = END, edit: str = "inbetween") -> dict:
     """{"real": (start, end, turn), blend: (start, end, interior, turn)}: median figures of
     ``seam_figures`` and ``zone_turn`` over ``count`` motions times ``prompts``, frames
-    [start, end) edited, each motion cut to ``end + 2 (end - start)`` frames."""
+    [start, end) edited (``edit``: "inbetween" or "upper", Edit Upper Body), each motion
+    cut to ``end + 2 (end - start)`` frames."""
     pipeline = AMDPipeline.from_paths(checkpoint, database)
+    run = {"inbetween": pipeline.inbetween, "upper": pipeline.edit_upper_body}[edit]
     motions = real_motions(dataset, split, count, end + 2 * (end - start))
     if not motions:
         raise ValueError(f"no {split} motion of {dataset} is long enough")
@@ -93,8 +99,8 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
         for motion in motions:
             for prompt in prompts:
                 sampling = SamplingConfig(steps=steps, seed=1, border_blend=int(blend))
-                result = pipeline.inbetween(motion, start, end,
-                                            replace(GenerationRequest(prompt), sampling=sampling))
+                result = run(motion, start, end,
+                             replace(GenerationRequest(prompt), sampling=sampling))
                 joints = result.joints.astype(np.float64)
                 rows.append(seam_figures(joints, start, end) + (zone_turn(joints, start, end),))
         figures[int(blend)] = tuple(np.median(rows, axis=0))
@@ -135,6 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--blends", default=f"0,{SamplingConfig().border_blend}")
     parser.add_argument("--steps", type=int, default=SamplingConfig().steps)
     parser.add_argument("--long", action="store_true", help="a long motion's window joins")
+    parser.add_argument("--edit", choices=("inbetween", "upper"), default="inbetween",
+                        help="the edit whose borders are measured (upper: Edit Upper Body)")
     args = parser.parse_args(argv)
     blends = [int(b) for b in args.blends.split(",")]
     if args.long:
@@ -145,9 +153,11 @@ def main(argv: list[str] | None = None) -> int:
         for blend in blends:
             print(f"| {blend} frames | {joins[blend][0]:.3f} | {joins[blend][1]:.3f} |")
         return 0
-    figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends, args.steps)
+    figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends, args.steps,
+                      edit=args.edit)
     real = figures["real"]
-    print(f"{args.checkpoint}: worst joint acceleration near the borders (m/frame², median)")
+    print(f"{args.checkpoint}, {args.edit}: worst joint acceleration near the borders "
+          "(m/frame², median)")
     print("| border blend | start border | end border | away from the borders | worst limb turn "
           "near the borders (°/frame) |")
     print("|---|---|---|---|---|")

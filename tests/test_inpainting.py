@@ -105,13 +105,12 @@ def test_the_pull_turns_bones_instead_of_shrinking_them_through_nothing():
     assert torch.allclose(turned[-1, 20], exactly[0, 20], atol=1e-5)
 
 
-def test_whole_free_frames_pull_bones_and_partly_known_frames_pull_features():
+def test_whole_free_frames_pull_bones_and_the_other_features_lean_one_by_one():
     layout, skeleton = _skeleton_of_identity_normaliser()
     known = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(2)) * 0.3
     x0 = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(3)) * 0.3
     mask = torch.ones(1, 30, 263, dtype=torch.bool)
     mask[:, 10:20] = False                               # an in-between's range
-    mask[:, 20:25, layout.ric] = False                   # partly known frames
     inpainting = Inpainting.build(known, mask, blend=4, skeleton=skeleton)
     out = inpainting.apply(x0)
     plain = Inpainting.build(known, mask, blend=4).apply(x0)
@@ -123,8 +122,49 @@ def test_whole_free_frames_pull_bones_and_partly_known_frames_pull_features():
     others = torch.ones(263, dtype=torch.bool)
     others[layout.ric] = False
     assert torch.equal(out[0, 11, others], plain[0, 11, others])          # the rest: features
-    assert torch.equal(out[0, 20:25], plain[0, 20:25])                    # partly known
-    # Frames 16-19 are free in every feature, but the joints' nearest kept frame is 6 away
-    # (frames 20-24 keep all but the joints): no bone pull, the joints are the network's.
-    assert torch.equal(out[0, 16:20, layout.ric], x0[0, 16:20, layout.ric])
     assert torch.equal(out[0, 14:16], x0[0, 14:16])                       # no pull there
+
+
+def test_partly_known_frames_grow_the_free_bones_from_the_kept_joints():
+    """Edit Upper Body's frames keep the legs and pelvis: the free joints' bones turn from
+    the network's direction to the kept frame's and start from the kept parent, so the
+    forearm keeps its length where a point-by-point blend shrinks it through nothing."""
+    import numpy as np
+    from runtime.model.editing import upper_body_mask
+    from runtime.motion.skeleton import HUMANML3D, LOWER_BODY_JOINTS
+    layout, skeleton = _skeleton_of_identity_normaliser()
+    known = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(2)) * 0.3
+    x0 = torch.randn(1, 30, 263, generator=torch.Generator().manual_seed(3)) * 0.3
+    mask = torch.from_numpy(upper_body_mask(30, 10, 20, layout))[None]
+    # Frame 11's left forearm points the other way from frame 9's (kept) one; the pull is
+    # halfway there, where a straight blend of the points shrinks it the most.
+    joints = skeleton.positions(x0[0, 11])
+    kept = skeleton.positions(known[0, 9])
+    elbow, wrist = HUMANML3D.index("l_elbow"), HUMANML3D.index("l_wrist")
+    joints[wrist] = joints[elbow] - (kept[wrist] - kept[elbow]) + torch.tensor([0.0, 0.0, 0.01])
+    x0[0, 11, layout.ric] = skeleton.ric_columns(joints)
+    inpainting = Inpainting.build(known, mask, blend=3, skeleton=skeleton)
+    out = inpainting.apply(x0)
+    plain = Inpainting.build(known, mask, blend=3).apply(x0)
+    assert torch.equal(out[mask], known[mask])                            # legs exact
+    got, straight = skeleton.positions(out[0, 11]), skeleton.positions(plain[0, 11])
+    length = lambda j: (j[wrist] - j[elbow]).norm()                       # noqa: E731
+    w = float(inpainting.pull[0, 11, layout.ric][3 * (wrist - 1)])
+    assert 0.4 < w < 0.6
+    between = torch.lerp(length(joints), length(kept), w)
+    assert abs(length(got) - between) < 1e-5                              # the bone's length
+    assert length(straight) < 0.2 * between                               # what points do
+    # A joint whose parent is kept (the spine on the pelvis) grows from between the
+    # network's pelvis and the kept one, towards the kept frame's own bone.
+    spine = HUMANML3D.index("spine1")
+    free = torch.ones(22, dtype=torch.bool)
+    free[list(LOWER_BODY_JOINTS)] = False
+    assert free[spine] and not free[0] and skeleton.parents[spine] == 0
+    anchor = torch.lerp(joints[0], skeleton.positions(known[0, 11])[0], w)
+    assert torch.allclose(got[0], skeleton.positions(known[0, 11])[0])    # the kept pelvis
+    assert torch.allclose((got[spine] - anchor).norm(), torch.lerp(
+        (joints[spine] - joints[0]).norm(), (kept[spine] - kept[0]).norm(), w), atol=1e-5)
+    # Past the blend (frames 13-16) the free joints are exactly the network's.
+    assert torch.allclose(skeleton.positions(out[0, 13:17])[:, free],
+                          skeleton.positions(x0[0, 13:17])[:, free], atol=1e-5)
+    assert np.isfinite(out.numpy()).all()

@@ -275,16 +275,19 @@ def test_the_reconstruction_benchmark_scores_real_motions_and_the_networks_copy(
 
 
 @requires_shared
-def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset):
+@pytest.mark.parametrize("edit", ["inbetween", "upper"])
+def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset, edit):
     """``benchmarks/inbetween_seams.py`` on real takes with the shipped model: the real
     figure is the motions' own, and the sampler's border pull (same seeds) brings the
-    acceleration at the borders of an in-between down from replacement alone's."""
+    acceleration at the borders of an in-between, and of an upper-body edit, down from
+    replacement alone's."""
     from runtime.defaults import DEFAULT_CHECKPOINT
     from runtime.motion.features import recover_joints
     from support import load_benchmark
     seams = load_benchmark("inbetween_seams")
     figures = seams.measure(DEFAULT_CHECKPOINT, tiny_dataset, "train", count=2, blends=(0, 12),
-                            steps=10, prompts=("a person jumps",), start=12, end=28)
+                            steps=10, prompts=("a person jumps",), start=12, end=28,
+                            edit=edit)
     motions = seams.real_motions(tiny_dataset, "train", 2, 28 + 2 * 16)
     joints = [recover_joints(m.astype(np.float64)) for m in motions]
     real = [seams.seam_figures(j, 12, 28)[:2] + (seams.zone_turn(j, 12, 28),) for j in joints]

@@ -33,6 +33,13 @@ frame blending features, 49° blending bones (without a pull 86°, the real moti
 What is left is the network's own: its 8-s generations turn a limb by 49° in their worst
 frame (median of 18, six prompts, ``metrics.limb_turns``, a one-off run; 30 real test
 motions over 8 s: 32°).
+
+Partly known frames (Edit Upper Body keeps the pelvis and legs, a joint group's edit what
+it leaves out) pull the same way, each free bone growing from between the network's
+parent and the kept one: the worst limb turn near the borders of 60 upper-body edits
+(``inbetween_seams.py --count 20 --edit upper``) 48° a frame blending features, 39°
+blending bones (the real motions there 29°), the border accelerations unchanged (0.063 /
+0.062 and 0.063 / 0.060 m/frame², real 0.059 / 0.060).
 """
 from __future__ import annotations
 
@@ -79,18 +86,40 @@ class SkeletonColumns:
         """Normalised ``ric`` columns (..., 3(J-1)) of joints (..., J, 3)."""
         return (joints[..., 1:, :].flatten(-2) - self.mean[self.ric]) / self.std[self.ric]
 
-    def blend(self, a: torch.Tensor, b: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """Joints (..., J, 3) from ``a`` towards ``b`` by ``w`` (...,): the pelvis height
-        linearly, each bone along the great circle between its two directions with its
-        length blended linearly, placed on its blended parent."""
-        w = w[..., None]
-        out = [torch.lerp(a[..., 0, :], b[..., 0, :], w)]
+    def blend(self, a: torch.Tensor, b: torch.Tensor, w: torch.Tensor,
+              kept: torch.Tensor | None = None, is_kept: torch.Tensor | None = None,
+              b_parents: torch.Tensor | None = None) -> torch.Tensor:
+        """Joints (..., J, 3) from ``a`` towards ``b`` by ``w`` (..., J), each joint's own
+        weight: the pelvis height linearly, each bone along the great circle between its two
+        directions with its length blended linearly, placed on its blended parent. A ``w``
+        of shape (...,) is every joint's.
+
+        Where ``is_kept`` (..., J) a joint is ``kept``'s (..., J, 3) instead (a partly known
+        frame's known joints), and a free joint's bone grows from between ``a``'s parent
+        and the kept one, by its weight: at 0 the joint is exactly ``a``'s, at 1 its bone
+        sits on the kept parent. ``b_parents`` (..., J, 3) is each joint's parent on the
+        frame its ``b`` comes from (a partly known frame's joints lean to other frames
+        than its kept ones), by default ``b``'s own."""
+        if w.dim() == a.dim() - 2:
+            w = w[..., None].expand(a.shape[:-1])
+        w = w[..., None]                                                        # (..., J, 1)
+        out = [torch.lerp(a[..., 0, :], b[..., 0, :], w[..., 0, :])]
+        if is_kept is not None:
+            out[0] = torch.where(is_kept[..., :1], kept[..., 0, :], out[0])
         for j in range(1, a.shape[-2]):
-            p = self.parents[j]
-            bone_a, bone_b = a[..., j, :] - a[..., p, :], b[..., j, :] - b[..., p, :]
+            p, wj = self.parents[j], w[..., j, :]
+            bone_a = a[..., j, :] - a[..., p, :]
+            bone_b = b[..., j, :] - (b[..., p, :] if b_parents is None else b_parents[..., j, :])
             length = torch.lerp(bone_a.norm(dim=-1, keepdim=True),
-                                bone_b.norm(dim=-1, keepdim=True), w)
-            out.append(out[p] + length * _slerp(bone_a, bone_b, w))
+                                bone_b.norm(dim=-1, keepdim=True), wj)
+            anchor = out[p]
+            if is_kept is not None:
+                anchor = torch.where(is_kept[..., p:p + 1], torch.lerp(a[..., p, :], out[p], wj),
+                                     anchor)
+            joint = anchor + length * _slerp(bone_a, bone_b, wj)
+            if is_kept is not None:
+                joint = torch.where(is_kept[..., j:j + 1], kept[..., j, :], joint)
+            out.append(joint)
         return torch.stack(out, dim=-2)
 
 
@@ -122,16 +151,16 @@ class Inpainting:
     mask: torch.Tensor      # (B, N, F) bool, True = known
     hold: torch.Tensor      # (B, N, F) each feature's value on its nearest known frame
     pull: torch.Tensor      # (B, N, F) in [0, 1]: how far a free feature is pulled to ``hold``
+    nearest: torch.Tensor   # (B, N, F) long: the frame ``hold`` comes from
     skeleton: SkeletonColumns | None = None
 
     @classmethod
     def build(cls, known: torch.Tensor, mask: torch.Tensor, blend: int,
               skeleton: SkeletonColumns | None = None) -> "Inpainting":
         """``blend`` frames of pull beside each border (0: replacement only); ``known`` and
-        ``mask`` (B, N, F), the batch's own. With a ``skeleton``, frames free in every
-        feature (an in-between's, a later window's) pull their joints bone by bone; partly
-        known frames (Edit Upper Body) feature by feature, since their kept joints are the
-        known ones."""
+        ``mask`` (B, N, F), the batch's own. With a ``skeleton`` the joints are pulled bone
+        by bone (``apply``), on frames free in every feature (an in-between's, a later
+        window's) and on partly known ones (Edit Upper Body, a joint group's edit) alike."""
         n = mask.shape[1]
         frame = torch.arange(n).view(1, n, 1).expand_as(mask)                   # (B, N, F)
         far = 4 * n                         # no known frame on that side within the window
@@ -145,19 +174,34 @@ class Inpainting:
         # nothing to lean on, however long the blend.
         unanchored = mask | ~mask.any(dim=1, keepdim=True)
         pull = torch.where(unanchored, torch.zeros_like(x), x * x * (3.0 - 2.0 * x))
-        return cls(known, mask, known.gather(1, nearest), pull, skeleton)
+        return cls(known, mask, known.gather(1, nearest), pull, nearest, skeleton)
 
     def apply(self, x0: torch.Tensor) -> torch.Tensor:
         """The predicted x0 (B, N, F) with the known features in and the free ones pulled."""
         pulled = torch.lerp(x0, self.hold, self.pull)                           # (B, N, F)
         if self.skeleton is not None:
             s = self.skeleton
-            weight = self.pull[..., s.ric.start]                                # (B, N)
-            # Bone by bone where every feature is free and the joints share one pull.
-            whole = ((~self.mask).all(-1) & (weight > 0)
-                     & (self.pull[..., s.ric] == weight[..., None]).all(-1))
-            if whole.any():
-                joints = s.blend(s.positions(x0[whole]), s.positions(self.hold[whole]),
-                                 weight[whole])                                 # (K, J, 3)
-                pulled[whole, s.ric] = s.ric_columns(joints)
+            joint_mask = torch.cat([self.mask[..., s.root_y:s.root_y + 1],
+                                    self.mask[..., s.ric][..., 0::3]], dim=-1)   # (B, N, J)
+            weight = torch.cat([self.pull[..., s.root_y:s.root_y + 1],
+                                self.pull[..., s.ric][..., 0::3]], dim=-1)       # (B, N, J)
+            ric_mask = self.mask[..., s.ric].unflatten(-1, (-1, 3))             # (B, N, J-1, 3)
+            ric_pull = self.pull[..., s.ric].unflatten(-1, (-1, 3))
+            # Bone by bone on frames where some joint is pulled and each joint's three
+            # columns agree (known or free, one weight); elsewhere feature by feature.
+            agree = ((ric_mask == ric_mask[..., :1]).all(-1).all(-1)
+                     & (ric_pull == ric_pull[..., :1]).all(-1).all(-1))          # (B, N)
+            frames = agree & ((weight > 0) & ~joint_mask).any(-1)
+            if frames.any():
+                kept = s.positions(self.known)                                  # (B, N, J, 3)
+                source = torch.cat([self.nearest[..., s.root_y:s.root_y + 1],
+                                    self.nearest[..., s.ric][..., 0::3]], dim=-1)  # (B, N, J)
+                # Each joint's parent on the frame that joint leans to: its target bone
+                # (the root's "parent" -1 picks some joint; the root has no bone).
+                parents = kept[:, :, list(s.parents)].gather(
+                    1, source[..., None].expand(*source.shape, 3))              # (B, N, J, 3)
+                joints = s.blend(s.positions(x0[frames]), s.positions(self.hold[frames]),
+                                 weight[frames], kept[frames], joint_mask[frames],
+                                 parents[frames])                               # (K, J, 3)
+                pulled[frames, s.ric] = s.ric_columns(joints)
         return torch.where(self.mask, self.known, pulled)

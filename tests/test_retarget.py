@@ -445,6 +445,41 @@ def test_edits_keep_the_twist_the_animation_has(reference):
     np.testing.assert_allclose(guided.heads, plain.heads, atol=1e-7)     # same positions
 
 
+def test_a_twist_step_keeps_the_whole_frames_turn_within_the_swing_plus_the_extra():
+    """A frame's shortest arc by ``change`` then a twist by ``twist_step`` about the bone
+    turns it by exactly ``change + extra``; a still bone twists by ``extra`` alone, and a
+    bone that turns half round may twist freely."""
+    from runtime.retarget.retarget import twist_step
+    extra = np.radians(26)
+    assert twist_step(0.0, extra) == pytest.approx(extra)
+    assert twist_step(np.pi - extra / 2, extra) == np.pi
+    for change in np.radians([1, 10, 45, 90, 140]):
+        twist = twist_step(change, extra)
+        arc = Rotation.from_rotvec([change, 0, 0])                   # square to the bone (z)
+        whole = Rotation.from_rotvec([0, 0, twist]) * arc
+        assert twist > extra
+        assert np.degrees(whole.magnitude()) == pytest.approx(np.degrees(change + extra))
+
+
+def test_a_forearm_the_motion_flips_takes_its_twist_on_the_flip(reference):
+    """A generated forearm that points the other way from one frame on: the twist it
+    needs there lands on the flip frame, whose half turn hides it, instead of unwinding
+    at LOWER_TWIST_STEP over the frames after (it spun 24° a frame for 5 frames)."""
+    from runtime.retarget.retarget import LOWER_TWIST_STEP
+    _, joints = reference
+    joints = joints.astype(np.float64).copy()
+    elbow, wrist, flip = HUMANML3D.index("l_elbow"), HUMANML3D.index("l_wrist"), 60
+    joints[flip:, wrist] = 2 * joints[flip:, elbow] - joints[flip:, wrist]
+    rest, mapping = _rig(_tpose_heads())
+    result = retarget(joints, rest, mapping)
+    d = _unit_rows(result.heads[:, mapping[wrist]] - result.heads[:, mapping[elbow]])
+    change = np.degrees(np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1, 1)))
+    excess = _rotation_angles(result.world[:, elbow]) - change      # excess[k]: k to k + 1
+    assert change[flip - 1] > 150                                    # the flip itself
+    assert excess.max() <= np.degrees(LOWER_TWIST_STEP) + 1e-6
+    assert excess[flip:flip + 6].max() < 3, excess[flip - 1:flip + 6]
+
+
 def test_a_guide_that_jumps_never_turns_a_shin_about_itself_in_a_frame(reference):
     """A guiding animation whose shin turns about itself on one frame only (what a leg
     solved onto a planted foot gives where the 4-step model's knee jumps): the edit's

@@ -162,8 +162,10 @@ def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
     Carrying the previous frame along the shortest arc to the new direction changes the
     bone by exactly its change of direction (parallel transport); the swing (shortest arc
     from the parent) may differ from that by a twist ``g_t``, and near a half turn it
-    flips. The offset from the swing, θ, follows θ_t = u - clip(u, ±pull) with
-    u = θ_{t-1} - g_t: continuous, and back to the parent's twist when the flips stop.
+    flips. The offset from the swing, θ, follows θ_t = u - clip(u, ±step) with
+    u = θ_{t-1} - g_t and step = ``twist_step(change of direction, pull)``: the whole
+    frame turns by at most its change of direction plus ``pull``, and the twist is back to
+    the parent's when the flips stop.
 
     ``target`` (T,): the offset a hinge's bend plane asks for (``hinges.twist_to_plane``),
     trusted ``weight`` (T,). θ then moves from u towards ``weight`` of the way from 0 to
@@ -175,17 +177,37 @@ def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
         return swing
     carried = _shortest_arc(d[:-1], d[1:]) @ swing[:-1]                     # (T-1, 3, 3)
     g = _twist_angle(swing[1:] @ np.swapaxes(carried, -1, -2), d[1:])        # (T-1,)
+    change = np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1.0, 1.0))        # (T-1,)
     theta = np.zeros(frames)
     for t in range(frames):
         u = 0.0 if t == 0 else (theta[t - 1] - g[t - 1] + np.pi) % (2 * np.pi) - np.pi
         if target is None:
-            theta[t] = u - min(max(u, -pull), pull)
+            step = 0.0 if t == 0 else twist_step(change[t - 1], pull)
+            theta[t] = u - min(max(u, -step), step)
             continue
         w = weight[t]
         wanted = w * ((target[t] - u + np.pi) % (2 * np.pi) - np.pi) - (1 - w) * u
+        # A bend plane's twist keeps its own rate: with twist_step here the opposed-rest
+        # test's thighs twisted more than their swing on 15 frames instead of 10.
         step = pull + w * (hinges.TWIST_RATE - pull)
         theta[t] = u + (wanted if t == 0 else min(max(wanted, -step), step))
     return _axis_angle(d, theta) @ swing
+
+
+def twist_step(change: float, extra: float) -> float:
+    """The most a bone may twist about itself on a frame whose direction turns by
+    ``change`` (radians) for the whole frame's rotation to stay within ``change + extra``.
+
+    The frame's rotation is the shortest arc (by ``change``, about an axis square to the
+    bone) then a twist δ about the bone; their axes are square, so the whole turns by α
+    with cos(α/2) = cos(change/2) cos(δ/2). A still bone may twist by ``extra``; one that
+    swings fast may twist more for the same bound, and one that flips (a half turn) is
+    turned through half a turn whatever its twist, so it may take any: its twist lands at
+    once instead of unwinding over the next frames (a forearm flipped by the network spun
+    24° a frame for 5 frames after it)."""
+    if change + extra >= np.pi:
+        return np.pi
+    return float(2 * np.arccos(min(1.0, np.cos((change + extra) / 2) / np.cos(change / 2))))
 
 
 def _mapped_children(joint_bones: dict[int, int]) -> dict[int, list[int]]:

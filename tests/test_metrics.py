@@ -383,6 +383,22 @@ def test_sideways_offset_follows_the_bodys_heading():
         metrics.sideways_offset(np.zeros((30, 22, 3)))
 
 
+def test_forward_offset_is_ahead_of_the_pelvis_along_the_bodys_facing():
+    """A body facing +z (HumanML3D) whose wrist is 0.2 m in front of it and then behind
+    it, turned to several headings: ahead reads positive, whatever the heading, and a
+    sideways offset reads nothing forward."""
+    wrist = np.r_[np.full(10, 0.2), np.full(10, -0.2)]
+    for heading in (0.0, 90.0, 210.0):
+        joints = _standing_with_wrist(np.zeros(20), heading)
+        a = np.radians(heading)
+        facing = np.array([np.sin(a), 0.0, np.cos(a)])           # +z turned by the heading
+        joints[:, HUMANML3D.index("r_wrist")] += wrist[:, None] * facing
+        np.testing.assert_allclose(metrics.forward_offset(joints), wrist, atol=1e-12)
+        np.testing.assert_allclose(metrics.sideways_offset(joints), 0.0, atol=1e-12)
+        aside = _standing_with_wrist(np.full(20, 0.3), heading)
+        np.testing.assert_allclose(metrics.forward_offset(aside), 0.0, atol=1e-12)
+
+
 def test_sway_sees_a_swing_not_a_held_or_slowly_moving_hand():
     fps = 20
     time = np.arange(120) / fps

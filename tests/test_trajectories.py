@@ -55,6 +55,7 @@ def test_rows_generate_each_prompt_with_every_pipeline_and_plot(tiny_world, tmp_
     speeds = travel_speeds(rows)
     assert [s["motion"] for s in speeds] == ["real", "A", "B"] * 2
     assert all(s["path_speed"] >= s["net_speed"] - 1e-9 for s in speeds)
+    assert all(s["wrist_swing"] >= 0 and s["wrist_sway"] >= 0 for s in speeds)
     assert speed_table(rows).count("\n") == 2 + 6 - 1
     png = plot_trajectories(rows, tmp_path / "plots" / "trajectories.png")
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

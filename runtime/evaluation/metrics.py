@@ -304,6 +304,20 @@ def travel_speed(joints, *, fps: float = FPS, net: bool = False) -> float:
     return float(np.linalg.norm(np.diff(pelvis, axis=0), axis=-1).mean() * fps)
 
 
+def _body_offset(joints, joint: str, forward: bool) -> np.ndarray:
+    joints = _joint_positions(joints)
+    across = joints[:, HUMANML3D.index("r_hip")] - joints[:, HUMANML3D.index("l_hip")]  # (T, 3)
+    across[:, _UP_AXIS] = 0.0
+    length = np.linalg.norm(across, axis=-1, keepdims=True)                  # (T, 1)
+    if (length < 1e-6).any():
+        raise ValueError("the hips coincide in the floor plane: no left-right axis")
+    axis = across / length                                                   # (T, 3)
+    if forward:                                  # up x left-to-right: the way the body faces
+        axis = np.cross(np.eye(3)[_UP_AXIS], axis)
+    offset = joints[:, HUMANML3D.index(joint)] - joints[:, PELVIS]          # (T, 3)
+    return (offset * axis).sum(-1)                                           # (T,)
+
+
 def sideways_offset(joints, joint: str = "r_wrist") -> np.ndarray:
     """A joint's sideways position (m) from the pelvis along the body's own left-to-right
     axis (left hip to right hip, in the floor plane), per frame: (T,).
@@ -311,14 +325,15 @@ def sideways_offset(joints, joint: str = "r_wrist") -> np.ndarray:
     A wave swings the hand from side to side, which a height-over-time plot cannot show
     (a real wave holds the wrist at one height); this follows the body's heading, so
     walking or turning while waving does not read as a swing."""
-    joints = _joint_positions(joints)
-    across = joints[:, HUMANML3D.index("r_hip")] - joints[:, HUMANML3D.index("l_hip")]  # (T, 3)
-    across[:, _UP_AXIS] = 0.0
-    length = np.linalg.norm(across, axis=-1, keepdims=True)                  # (T, 1)
-    if (length < 1e-6).any():
-        raise ValueError("the hips coincide in the floor plane: no left-right axis")
-    offset = joints[:, HUMANML3D.index(joint)] - joints[:, PELVIS]          # (T, 3)
-    return (offset * across / length).sum(-1)                               # (T,)
+    return _body_offset(joints, joint, forward=False)
+
+
+def forward_offset(joints, joint: str = "r_wrist") -> np.ndarray:
+    """A joint's position (m) ahead of the pelvis along the way the body faces (square to
+    the hips' left-to-right axis, in the floor plane), per frame: (T,). A walk swings its
+    arms fore and aft, which the sideways offset hardly sees (real test walks: 16.7 cm of
+    ``sway`` fore and aft, 5.4 cm sideways)."""
+    return _body_offset(joints, joint, forward=True)
 
 
 def sway(offsets, *, fps: float = FPS, window_s: float = 1.0) -> float:

@@ -6,8 +6,9 @@ the plot: the right wrist (does "waves" raise it above the head and oscillate?),
 foot (steps, skating) and the pelvis (bows, jumps), for the real take whose caption is
 nearest the prompt and for each model's generation; a last column follows the right
 wrist's sideways position in the body's frame, because a real wave holds the wrist at one
-height and swings it from side to side (``metrics.sway`` sums the swing up). The pelvis'
-horizontal speed says whether "runs" travels faster than "walks".
+height and swings it from side to side (``metrics.sway`` sums the swing up; the speed
+table has its fore-and-aft swing too, a walk's arm swing). The pelvis' horizontal speed
+says whether "runs" travels faster than "walks".
 """
 from __future__ import annotations
 
@@ -102,17 +103,19 @@ def travel_speeds(rows: list[TrajectoryRow], fps: float = FPS) -> list[dict]:
                         "net_speed": metrics.travel_speed(joints, fps=fps, net=True),
                         "acceleration": metrics.acceleration(joints),
                         "wrist_sway": metrics.sway(metrics.sideways_offset(joints, SWAYING_JOINT),
-                                                   fps=fps)})
+                                                   fps=fps),
+                        "wrist_swing": metrics.sway(metrics.forward_offset(joints, SWAYING_JOINT),
+                                                    fps=fps)})
     return out
 
 
 def speed_table(rows: list[TrajectoryRow], fps: float = FPS) -> str:
     lines = ["| prompt | motion | pelvis speed m/s (path) | (net) | accel cm/frame² "
-             "| r_wrist sway cm |", "|---|---|---|---|---|---|"]
+             "| r_wrist sway cm (sideways) | (fore and aft) |", "|---|---|---|---|---|---|---|"]
     for r in travel_speeds(rows, fps):
         lines.append(f"| {r['prompt']} | {r['motion']} | {r['path_speed']:.2f} | "
                      f"{r['net_speed']:.2f} | {r['acceleration']:.2f} | "
-                     f"{100 * r['wrist_sway']:.1f} |")
+                     f"{100 * r['wrist_sway']:.1f} | {100 * r['wrist_swing']:.1f} |")
     return "\n".join(lines)
 
 

@@ -11,7 +11,8 @@ channels driving the clean-up. Generated: ``--prompts`` prompts from the shipped
 the clean-up off, then cleaned, so both columns are the same motions; and as many
 held-out captions of the test split (``--test-prompts``) at their motions' lengths. Prints one markdown
 table: means over motions of the skating ratio, floor penetration, floating (``runtime.
-metrics``), the largest bone-length change, the feet's mean acceleration and the jerk.
+metrics``), the largest bone-length change, the feet's mean acceleration, the jerk and the limb pops
+(a leg bent the wrong way on one frame reads there).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -110,7 +111,8 @@ def test_captions(count: int) -> list[tuple[str, float]]:
 
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
            ("floating", "floating"), ("bone_length_change", "bone Δ m (max)"),
-           ("foot_acceleration", "foot acc. m/s²"), ("jerk", "jerk m/s³"))
+           ("foot_acceleration", "foot acc. m/s²"), ("jerk", "jerk m/s³"),
+           ("limb_pops", "limb pops /s"))
 
 
 def main() -> None:

@@ -347,3 +347,31 @@ def test_the_maths_imports_without_torch_and_shares_humanml3ds_threshold():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_the_leg_bends_the_way_the_generated_knee_does_wherever_the_target_moves():
+    """A leg bent slightly forward (+z) whose ankle target moves well ahead of it: the
+    knee's bend plane is read from the generated leg, so the knee stays in front of the
+    new hip-to-ankle line. Read from the new line, the generated knee lies behind it and
+    the leg bent backwards (a thigh turning 48° in a frame after the clean-up)."""
+    from runtime.motion.foot_cleanup import _two_bone_ik
+    hip = np.array([[0.0, 0.9, 0.0]] * 3)
+    knee = np.array([[0.0, 0.5, 0.05]] * 3)
+    ankle = np.array([[0.0, 0.1, 0.0]] * 3)
+    toes = np.array([[0.0, 0.0, 0.15]] * 3)                  # the foot points forward
+    targets = np.array([[0.0, 0.3, 0.35], [0.0, 0.15, 0.0], [0.0, 0.3, -0.3]])
+    thigh = np.linalg.norm(knee - hip, axis=-1)
+    shin = np.linalg.norm(ankle - knee, axis=-1)
+    new_knee, new_ankle = _two_bone_ik(hip, knee, ankle, targets, toes, thigh, shin)
+    np.testing.assert_allclose(new_ankle, targets, atol=1e-9)   # all within reach
+    np.testing.assert_allclose(np.linalg.norm(new_knee - hip, axis=-1), thigh, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(new_ankle - new_knee, axis=-1), shin, atol=1e-9)
+    line = (targets - hip) / np.linalg.norm(targets - hip, axis=-1, keepdims=True)
+    off = (new_knee - hip) - ((new_knee - hip) * line).sum(-1, keepdims=True) * line
+    forward = np.array([0.0, 0.0, 1.0])
+    square = forward - (line @ forward)[:, None] * line           # forward, square to the line
+    assert ((off * square).sum(-1) > 0).all(), off                # the knee in front
+    straight = np.array([[0.0, 0.5, 0.0]] * 3)                    # a straight generated leg
+    bent, _ = _two_bone_ik(hip, straight, ankle, targets[1:2].repeat(3, 0), toes,
+                           np.full(3, 0.4), np.full(3, 0.4))
+    assert (bent[:, 2] > 0.05).all()                              # bends towards the toes

@@ -342,20 +342,34 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
             held)
 
 
-def _two_bone_ik(hip, knee, ankle_target, pole_hint, thigh, shin):
-    """Knee and ankle (T, 3) for a leg from ``hip`` reaching ``ankle_target``, the knee in
-    the plane of hip, target and ``knee`` (the generated knee), bone lengths ``thigh``,
-    ``shin`` (T,). Out of reach, the leg points straight at the target."""
+# Metres: the knee is also pushed this far towards the toes before its bend plane is
+# read, so a generated leg that is (nearly) straight bends forward, the same way on
+# every frame, instead of along whatever its last millimetres of bend say.
+KNEE_FORWARD_BIAS = 0.02
+
+
+def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin):
+    """Knee and ankle (T, 3) for a leg from ``hip`` reaching ``ankle_target``, bone lengths
+    ``thigh``, ``shin`` (T,). The knee bends the way the generated leg (``knee``,
+    ``ankle``) bends: its offset from the generated hip-to-ankle line, square to the new
+    one. Read from the new line instead, a target moved behind the generated knee put
+    the knee on the line's other side, and the leg bent backwards on that frame (a 48°
+    thigh pop where a backward walk's gliding foot stepped between two locks). Out of
+    reach, the leg points straight at the target."""
     d = ankle_target - hip
     dist = np.linalg.norm(d, axis=-1)
     u = _unit(d)
     dist = np.clip(dist, np.abs(thigh - shin) + 1e-9, thigh + shin)
+    along = _unit(ankle - hip)
     side = knee - hip
-    v = side - (side * u).sum(-1, keepdims=True) * u                         # (T, 3)
+    bend = side - (side * along).sum(-1, keepdims=True) * along             # (T, 3)
+    hint = pole_hint - (pole_hint * along).sum(-1, keepdims=True) * along
+    bend = bend + KNEE_FORWARD_BIAS * _unit(hint)
+    v = bend - (bend * u).sum(-1, keepdims=True) * u                         # (T, 3)
     weak = np.linalg.norm(v, axis=-1) < 1e-6
-    if weak.any():  # a straight generated leg: bend toward the toes
-        hint = pole_hint - (pole_hint * u).sum(-1, keepdims=True) * u
-        v[weak] = hint[weak]
+    if weak.any():  # the bend lies along the new line: bend toward the toes
+        toes = pole_hint - (pole_hint * u).sum(-1, keepdims=True) * u
+        v[weak] = toes[weak]
     v = _unit(v)
     cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
     new_knee = hip + thigh[:, None] * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
@@ -440,8 +454,9 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
             continue
         lowered = drop[m, None] * up
         hint = joints[m, toe] - joints[m, ankle]
-        new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered, target[m],
-                                           hint, thigh[m], shin[m])
+        new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered,
+                                           joints[m, ankle] - lowered, target[m], hint,
+                                           thigh[m], shin[m])
         # (A swing may ask for more than the leg has, when it leaves a place at rest while
         # the body travels on: the leg points straight at it, a miss nobody sees; what
         # counts is a planted foot off its place.)

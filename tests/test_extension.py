@@ -27,9 +27,9 @@ def test_zip_holds_the_extension_and_nothing_else(built_zip):
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "amd_blender/__init__.py" in names and "runtime/motion/features.py" in names
     for excluded in ("tests/", "scripts/", ".ci/", ".venv/", "build/", "requirements.lock",
-                     "benchmarks/", "assets/evaluator/"):
+                     "benchmarks/", "assets/evaluator/", "assets/candidate_model/"):
         assert not any(n.startswith(excluded) for n in names), excluded
-    # the shipped model and database stay in (the evaluator beside them does not)
+    # the shipped model and database stay in (the evaluator and a candidate model do not)
     for shipped in ("assets/default_model/model.safetensors",
                     "assets/default_database/database.safetensors", "assets/README.md"):
         assert shipped in names, shipped

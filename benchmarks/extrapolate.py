@@ -43,14 +43,15 @@ def main() -> None:
     for start in (float(x) for x in args.from_hours.split(",")):
         kept = hours >= start
         for floor in (True, False):
+            name = "floor + power law" if floor else "power law"
             try:
                 fit = fit_power_law(hours[kept], errors[kept], floor=floor)
             except (ValueError, RuntimeError) as error:  # too few points, no convergence
-                print(f"| {start:g} h | {'floor' if floor else 'power law'} | {error} |")
+                print(f"| {start:g} h | {name} | {error} |")
                 continue
             to = fit.hours_to(args.target)
             print(f"| {start:g} h ({int(kept.sum())} points) | "
-                  f"{'floor + power law' if floor else 'power law'} | {fit.scale:.4f} | "
+                  f"{name} | {fit.scale:.4f} | "
                   f"{fit.exponent:.3f} | {fit.floor:.4f} | {fit.at(2 * end):.4f} | "
                   f"{fit.at(10 * end):.4f} | {'never' if to == float('inf') else f'{to:,.0f}'} |")
 

@@ -9,7 +9,8 @@ python="${PYTHON:-python3.11}"
 command -v "$python" >/dev/null 2>&1 || python=python3
 want=$(sha256sum "$root/requirements.lock" | cut -d' ' -f1)
 stamp="$venv/.amd-requirements.sha256"
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
+stale=0; [ "$(cat "$stamp" 2>/dev/null || true)" = "$want" ] || stale=1
+if [ "$stale" = 1 ]; then
   # The venv takes about 2.4 GB (torch, bpy, sentence-transformers): say so before pip
   # stops half-way with "No space left on device" (a CI run once did).
   need_mb="${AMD_BOOTSTRAP_NEED_MB:-2500}"
@@ -26,7 +27,7 @@ if [ ! -x "$venv/bin/python" ]; then
   echo "[bootstrap] creating virtual environment in $venv"
   "$python" -m venv "$venv"
 fi
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
+if [ "$stale" = 1 ]; then
   echo "[bootstrap] installing pinned dependencies (first run takes a few minutes)"
   "$venv/bin/python" -m pip install --quiet --upgrade pip
   "$venv/bin/python" -m pip install --quiet -r "$root/requirements.lock"

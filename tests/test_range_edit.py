@@ -87,3 +87,35 @@ def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():
     flipped, _ = join_borders(window, 4, 15, -new, np.zeros((20, 1, 3)), border, span=4)
     np.testing.assert_allclose(flipped, same, atol=1e-12)
     np.testing.assert_allclose(same, new, atol=1e-12)              # nothing to join
+
+
+def _about_x(degrees: float) -> np.ndarray:
+    half = np.radians(degrees) / 2
+    return np.array([np.cos(half), np.sin(half), 0.0, 0.0])
+
+
+def _step_degrees(quats: np.ndarray) -> np.ndarray:
+    """Rotation between neighbouring keys (F-1,) of one bone's quaternions (F, 4)."""
+    dots = np.abs((quats[1:] * quats[:-1]).sum(-1)).clip(0, 1)
+    return np.degrees(2 * np.arccos(dots))
+
+
+def test_a_large_offset_at_a_join_turns_evenly_not_in_one_flip():
+    """A kept upper arm rolled 150° from the new keys (bandai's Edit Upper Body, session 13):
+    the join turns it over the fade, at most the smoothstep's steepest slope of the offset a
+    frame (1.5 / span · 150° = 32° at span 7), where a renormalised quaternion difference spun
+    67° and 55° in two frames; it lands on the kept key's side of the sphere."""
+    window = np.arange(0, 40)
+    new = np.tile(_about_x(0.0), (40, 1, 1))
+    kept = np.array([_about_x(150.0)])
+    border = _border(np.array([_about_x(0.0)]), kept)
+    quats, _ = join_borders(window, 5, 30, new, np.zeros((40, 1, 3)), border, span=7)
+    steps = _step_degrees(quats[5:31, 0])
+    assert steps.max() <= 150.0 * 1.5 / 7 + 0.5, steps.round(1)
+    assert _step_degrees(np.stack([quats[30, 0], kept[0]]))[0] < 1e-6   # continues the kept key
+    assert (quats[30, 0] * kept[0]).sum() > 0                           # same hemisphere
+    from runtime.retarget.range_edit import join_one_side
+    ends, _ = join_one_side(new[:10], np.zeros((10, 1, 3)), (kept, np.zeros((1, 3))),
+                            (kept, np.zeros((1, 3))), span=7, at_end=True)
+    assert _step_degrees(ends[:, 0]).max() <= 150.0 * 1.5 / 7 + 0.5
+    assert (ends[-1, 0] * kept[0]).sum() > 0.9999

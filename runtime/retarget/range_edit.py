@@ -76,21 +76,22 @@ def join_borders(window, first, last, quats, locs, border, span: int):
     quats[:, flip] *= -1
     q_a, q_c, q_d = (_same_hemisphere(q, r) for q, r in ((q_a, q_b), (q_c, quats[i1]),
                                                          (q_d, quats[i1])))
-    start_q, start_l = 2 * q_b - q_a - quats[i0], 2 * l_b - l_a - locs[i0]
-    end_q, end_l = 2 * q_c - q_d - quats[i1], 2 * l_c - l_d - locs[i1]
+    start_q = _offset(_unit(2 * q_b - q_a), quats[i0])                        # (K, 3)
+    end_q = _offset(_unit(2 * q_c - q_d), quats[i1])
+    start_l, end_l = 2 * l_b - l_a - locs[i0], 2 * l_c - l_d - locs[i1]
     length = i1 - i0 + 1
     if length == 1:  # one frame between kept keys: halfway between both continuations
-        quats[i0] += 0.5 * (start_q + end_q)
+        quats[i0] = _turned(0.5 * (start_q + end_q), quats[i0])
         locs[i0] += 0.5 * (start_l + end_l)
     else:
         span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
         fade = 1.0 - _smoothstep(np.arange(span) / span)                   # (span,) 1 -> 0
-        quats[i0:i0 + span] += fade[:, None, None] * start_q
+        quats[i0:i0 + span] = _turned(fade[:, None, None] * start_q, quats[i0:i0 + span])
         locs[i0:i0 + span] += fade[:, None, None] * start_l
-        quats[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_q
+        quats[i1 - span + 1:i1 + 1] = _turned(fade[::-1, None, None] * end_q,
+                                             quats[i1 - span + 1:i1 + 1])
         locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
-    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
-    return quats, locs
+    return _continuous(quats, q_b, range(i0, len(quats))), locs
 
 
 def join_one_side(quats, locs, near, far, span: int, at_end: bool):
@@ -104,21 +105,71 @@ def join_one_side(quats, locs, near, far, span: int, at_end: bool):
     flip = (quats[i] * q1).sum(-1) < 0                                        # (K,)
     quats[:, flip] *= -1
     q2 = _same_hemisphere(q2, q1)
-    dq, dl = 2 * q1 - q2 - quats[i], 2 * l1 - l2 - locs[i]
+    dq, dl = _offset(_unit(2 * q1 - q2), quats[i]), 2 * l1 - l2 - locs[i]
     span = max(1, min(span, len(quats)))
     fade = 1.0 - _smoothstep(np.arange(span) / span)                     # 1 -> 0
     if at_end:
-        quats[-span:] += fade[::-1, None, None] * dq
+        quats[-span:] = _turned(fade[::-1, None, None] * dq, quats[-span:])
         locs[-span:] += fade[::-1, None, None] * dl
     else:
-        quats[:span] += fade[:, None, None] * dq
+        quats[:span] = _turned(fade[:, None, None] * dq, quats[:span])
         locs[:span] += fade[:, None, None] * dl
-    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
-    return quats, locs
+    order = range(len(quats) - 1, -1, -1) if at_end else range(len(quats))
+    return _continuous(quats, q1, order), locs
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
+
+
+# The joins fade a rotation offset, not a quaternion difference: a difference added to the
+# new keys and renormalised turns through most of a large offset (a kept upper arm rolled
+# 120° from the new one) in the one or two frames where the sum is shortest, a roll flip;
+# the offset's rotation vector, scaled down by the fade, turns it evenly (at most the
+# smoothstep's steepest slope, 1.5 / span, of the offset a frame).
+def _offset(target: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Rotation vectors (K, 3) of the turns that take quaternions ``new`` to ``target``
+    (both (K, 4), w first), the short way round."""
+    turn = _qmul(target, _qconj(new))                                        # (K, 4)
+    turn = np.where(turn[:, :1] < 0, -turn, turn)
+    sine = np.linalg.norm(turn[:, 1:], axis=-1, keepdims=True)               # (K, 1)
+    angle = 2 * np.arctan2(sine, turn[:, :1])
+    return np.where(sine > 1e-12, turn[:, 1:] * angle / np.maximum(sine, 1e-12), 2 * turn[:, 1:])
+
+
+def _turned(vectors: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """``quats`` (..., K, 4) turned by rotation vectors (..., K, 3), unit length."""
+    angle = np.linalg.norm(vectors, axis=-1, keepdims=True)                  # (..., K, 1)
+    axis = vectors / np.maximum(angle, 1e-12)
+    turn = np.concatenate([np.cos(angle / 2), axis * np.sin(angle / 2)], axis=-1)
+    return _unit(_qmul(turn, quats))
+
+
+def _continuous(quats: np.ndarray, reference: np.ndarray, order) -> np.ndarray:
+    """``quats`` (F, K, 4) with each frame in ``order`` on the hemisphere of the one before
+    it, the first on ``reference``'s (K, 4): a turned key may come out as -q, and key pairs
+    that straddle q and -q interpolate through zero."""
+    previous = reference
+    for f in order:
+        quats[f] = _same_hemisphere(quats[f], previous)
+        previous = quats[f]
+    return quats
+
+
+def _qmul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = np.moveaxis(q, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(r, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2],
+                    axis=-1)
+
+
+def _qconj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _unit(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _same_hemisphere(q: np.ndarray, reference: np.ndarray) -> np.ndarray:

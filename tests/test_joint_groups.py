@@ -145,11 +145,13 @@ def test_no_prompt_only_by_choice(pipeline):
         pipeline.generate(_request(prompt="", seconds=1.0))
     a = pipeline.generate(_request(prompt="", seconds=1.0, unconditional=True))
     assert a.scripts == [] and a.features.shape == (20, LAYOUT.dim) and a.branch_rate == 0.0
-    # The text never reaches the model: any prompt, any guidance scale, the same motion.
+    # The text never reaches the model: any prompt, any guidance scale, the same motion
+    # (to float rounding: with two torch threads the two runs' kernels may add in another
+    # order, 1e-7 apart; a prompt that reached the model would move it by far more).
     b = pipeline.generate(_request(prompt="jump", seconds=1.0, unconditional=True,
                                    sampling=SamplingConfig(steps=4, seed=1, guidance=7.0,
                                                            lam=1.0)))
-    assert np.array_equal(a.features, b.features)
+    np.testing.assert_allclose(a.features, b.features, rtol=0, atol=1e-5)
     with pytest.raises(ValueError, match="takes no scripts"):
         pipeline.generate(_request(unconditional=True, scripts=("wave",)))
     long = pipeline.generate(_request(prompt="", seconds=4.0, unconditional=True))

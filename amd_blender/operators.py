@@ -375,6 +375,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         model = _model_paths(context)
         root_motion = context.scene.amd.root_motion
         start = context.scene.frame_current
+        hint = _reference_hint(context, target)   # before the new action replaces the take
 
         def work(job):
             from ..runtime.retarget.retarget import resample, retarget
@@ -401,7 +402,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             return _checked(context, solve, retargeted, start + np.arange(frames),
                             f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
                             f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
-                            f"action {action.name!r}; {retargeted.carrier}")
+                            f"action {action.name!r}; {retargeted.carrier}{hint}")
         return Plan("Generate", work, apply)
 
 
@@ -734,6 +735,20 @@ class AMD_OT_known_actions(bpy.types.Operator):
             columns.label(text=action)
 
 
+def _reference_hint(context, target) -> str:
+    """Advice when the rest pose is the reference but the take stands otherwise."""
+    if target.amd.reference_pose != "REST":
+        return ""
+    frame = target.amd.reference_frame
+    tilted = rig.tilted_from_rest(target, frame, context.scene)
+    if tilted is None:
+        return ""
+    bone, degrees = tilted
+    return (f"; {bone!r} at frame {frame} is tilted {degrees:.0f}° from the rest pose, which "
+            "the bones outside the map would keep: Reference Pose 'Pose at Frame' keeps the "
+            "take's stance")
+
+
 class AMD_OT_detect_bones(bpy.types.Operator):
     """Fill the target's bone map from its bone names (editable afterwards)"""
     bl_idname = "amd.detect_bones"
@@ -756,7 +771,7 @@ class AMD_OT_detect_bones(bpy.types.Operator):
                     "joints mapped" + ("; " + "; ".join(missing) if missing else "")
                     + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
                        "their parent joint)"
-                       if unmapped and not missing else ""))
+                       if unmapped and not missing else "") + _reference_hint(context, target))
         return {"FINISHED"}
 
 

@@ -69,6 +69,35 @@ def reference_frame_of(obj: bpy.types.Object) -> int | None:
     return obj.amd.reference_frame if obj.amd.reference_pose == "FRAME" else None
 
 
+def tilted_from_rest(obj: bpy.types.Object, frame: int, scene=None,
+                     limit: float = 45.0) -> tuple[str, float] | None:
+    """(bone, degrees) of the top-level bone whose pose at ``frame`` is tilted furthest from
+    its rest pose, when more than ``limit`` degrees; None otherwise or without an action.
+
+    Imported takes often have a rest pose unlike any frame (Character Creator's BVH files
+    lie with the hips at floor level and their root bone along the floor): with the rest
+    pose as the reference, the bones outside the map keep that lying orientation, so the
+    root bone lies at hip height instead of standing under the hips as in the take. Only
+    the tilt counts (how far the rotation from rest to pose moves the world's up axis): a
+    take that starts facing another way is turned about the vertical, not lying."""
+    if obj.animation_data is None or obj.animation_data.action is None:
+        return None
+    world = _orientation(obj.matrix_world)
+    up = world.T @ np.array([0.0, 0.0, 1.0])               # the world's up, armature axes
+    tops = [b for b in obj.data.bones if b.parent is None]
+    with frame_kept(scene or bpy.context.scene) as scene:
+        scene.frame_set(int(frame))
+        tilts = []
+        for bone in tops:
+            rest, posed = _orientation(bone.matrix_local), _orientation(obj.pose.bones[bone.name].matrix)
+            moved_up = posed @ rest.T @ up
+            tilts.append((float(np.degrees(np.arccos(np.clip(moved_up @ up, -1.0, 1.0)))), bone.name))
+    if not tilts:
+        return None
+    degrees, name = max(tilts)
+    return (name, degrees) if degrees > limit else None
+
+
 def sole_clearance(obj, rest, joint_bones: dict[int, int], reference_frame=None, scene=None) -> float:
     """How far the lowest foot joint sits above the soles of the meshes the armature
     deforms, in its reference pose (0 without such a mesh). HumanML3D's floor is at its

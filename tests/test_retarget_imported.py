@@ -171,6 +171,29 @@ def test_detect_bones_maps_no_two_joints_to_one_point(addon, extracted_sources, 
         assert "(spine2, l_collar, r_collar follow their parent joint)" in out
 
 
+def test_detect_bones_says_when_the_take_stands_unlike_its_rest_pose(addon, extracted_sources,
+                                                                     capfd):
+    """Character Creator's BVH rest pose lies (root bone along the floor, hips at floor
+    level); with the rest pose as the reference its root bone, outside the map, would lie at
+    hip height after Generate. Detect Bones says so and names the setting that keeps the
+    take's stance; once that is chosen, or on a rig whose frames stand like its rest pose
+    (CMU's, whose first frame faces another way: a turn about the vertical is not a tilt),
+    it says nothing."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cc-101")
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "'RL_BoneRoot' at frame 1 is tilted 90° from the rest pose" in out, out
+    assert "'Pose at Frame'" in out
+    obj.amd.reference_pose = "FRAME"
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert "tilted" not in capfd.readouterr().out
+    cmu = _import(bpy, extracted_sources, "cmu-31")
+    assert addon.rig.tilted_from_rest(cmu, 1) is None
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert "tilted" not in capfd.readouterr().out
+
+
 @pytest.mark.parametrize("family,reference,root_motion,moved", [
     *[(f, "REST", "HIPS", False) for f in FAMILIES],
     ("cc-101", "FRAME", "HIPS", False), ("bandai", "FRAME", "HIPS", False),
@@ -247,9 +270,13 @@ def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sou
     obj = _import(bpy, extracted_sources, family)
     _settings(bpy, obj)
     assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    capfd.readouterr()
     assert bpy.ops.amd.generate() == {"FINISHED"}
     out = capfd.readouterr().out
     assert "Warning" not in out and "Generated" in out, out
+    # cc-101's rest pose lies: Generate's report names the reference setting that keeps
+    # the take's stance (its root bone standing under the hips), the others' does not
+    assert ("Reference Pose 'Pose at Frame'" in out) == (family == "cc-101"), out
     _, retargeted = last_result()
     frames = 1 + np.arange(len(retargeted.rotations))
     m = _measure(bpy, addon, obj, frames, retargeted.target, retargeted.legs_solved)

@@ -91,7 +91,7 @@ def join_borders(window, first, last, quats, locs, border, span: int):
         quats[i1 - span + 1:i1 + 1] = _turned(fade[::-1, None, None] * end_q,
                                              quats[i1 - span + 1:i1 + 1])
         locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
-    return _continuous(quats, q_b, range(i0, len(quats))), locs
+    return _continuous(quats, q_b, np.arange(i0, len(quats))), locs
 
 
 def join_one_side(quats, locs, near, far, span: int, at_end: bool):
@@ -114,8 +114,8 @@ def join_one_side(quats, locs, near, far, span: int, at_end: bool):
     else:
         quats[:span] = _turned(fade[:, None, None] * dq, quats[:span])
         locs[:span] += fade[:, None, None] * dl
-    order = range(len(quats) - 1, -1, -1) if at_end else range(len(quats))
-    return _continuous(quats, q1, order), locs
+    frames = np.arange(len(quats))
+    return _continuous(quats, q1, frames[::-1] if at_end else frames), locs
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -130,7 +130,10 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 def _offset(target: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Rotation vectors (K, 3) of the turns that take quaternions ``new`` to ``target``
     (both (K, 4), w first), the short way round."""
-    turn = _qmul(target, _qconj(new))                                        # (K, 4)
+    import torch
+
+    from ..motion.quaternion import qinv, qmul
+    turn = qmul(torch.from_numpy(target), qinv(torch.from_numpy(new))).numpy()  # (K, 4)
     turn = np.where(turn[:, :1] < 0, -turn, turn)
     sine = np.linalg.norm(turn[:, 1:], axis=-1, keepdims=True)               # (K, 1)
     angle = 2 * np.arctan2(sine, turn[:, :1])
@@ -139,33 +142,25 @@ def _offset(target: np.ndarray, new: np.ndarray) -> np.ndarray:
 
 def _turned(vectors: np.ndarray, quats: np.ndarray) -> np.ndarray:
     """``quats`` (..., K, 4) turned by rotation vectors (..., K, 3), unit length."""
+    import torch
+
+    from ..motion.quaternion import qmul
     angle = np.linalg.norm(vectors, axis=-1, keepdims=True)                  # (..., K, 1)
     axis = vectors / np.maximum(angle, 1e-12)
     turn = np.concatenate([np.cos(angle / 2), axis * np.sin(angle / 2)], axis=-1)
-    return _unit(_qmul(turn, quats))
+    return _unit(qmul(torch.from_numpy(turn), torch.from_numpy(quats)).numpy())
 
 
-def _continuous(quats: np.ndarray, reference: np.ndarray, order) -> np.ndarray:
-    """``quats`` (F, K, 4) with each frame in ``order`` on the hemisphere of the one before
-    it, the first on ``reference``'s (K, 4): a turned key may come out as -q, and key pairs
-    that straddle q and -q interpolate through zero."""
-    previous = reference
-    for f in order:
-        quats[f] = _same_hemisphere(quats[f], previous)
-        previous = quats[f]
+def _continuous(quats: np.ndarray, reference: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``quats`` (F, K, 4) with each of ``frames`` (in that order) on the hemisphere of the
+    one before it, the first on ``reference``'s (K, 4): a turned key may come out as -q,
+    and key pairs that straddle q and -q interpolate through zero."""
+    import torch
+
+    from ..motion.quaternion import qfix
+    chain = np.concatenate([reference[None], quats[frames]])                  # (1 + n, K, 4)
+    quats[frames] = qfix(torch.from_numpy(chain))[1:].numpy()
     return quats
-
-
-def _qmul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = np.moveaxis(q, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(r, -1, 0)
-    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2],
-                    axis=-1)
-
-
-def _qconj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def _unit(q: np.ndarray) -> np.ndarray:

@@ -130,7 +130,8 @@ def _train(args) -> int:
                          cooldown_steps=args.cooldown, init_from=args.init,
                          losses=LossWeights(**{name: value for name, value in (
                              ("velocity", args.velocity_weight),
-                             ("foot_contact", args.foot_contact_weight)) if value is not None}))
+                             ("foot_contact", args.foot_contact_weight),
+                             ("bone_length", args.bone_length_weight)) if value is not None}))
     references = None
     if args.database:
         from .retrieval.database import MotionDatabase
@@ -553,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--foot-contact-weight", type=float, default=None,
                     help="weight of the loss on feet that slide while in contact "
                          "(default: LossWeights')")
+    tr.add_argument("--bone-length-weight", type=float, default=None,
+                    help="weight of the relative bone-length loss (default: LossWeights', 0)")
     tr.add_argument("--subset", type=int, default=0,
                     help="train on the first N motions only (the sanity check)")
     tr.add_argument("--bf16", action="store_true", help="bfloat16 autocast")

@@ -247,10 +247,14 @@ def test_the_sampling_flags_default_to_the_runtime_defaults():
         default.lam, default.guidance, default.steps, default.mode, default.seed)
 
 
-@pytest.mark.parametrize("extra,velocity,foot", [
-    ([], None, None), (["--velocity-weight", "30", "--foot-contact-weight", "200"], 30.0, 200.0)])
-def test_train_takes_the_loss_weights_it_is_given(tmp_path, monkeypatch, extra, velocity, foot):
-    """``train --velocity-weight W --foot-contact-weight W`` reach the run's LossWeights;
+@pytest.mark.parametrize("extra,velocity,foot,bone", [
+    ([], None, None, None),
+    (["--velocity-weight", "30", "--foot-contact-weight", "200", "--bone-length-weight", "10"],
+     30.0, 200.0, 10.0)])
+def test_train_takes_the_loss_weights_it_is_given(tmp_path, monkeypatch, extra, velocity, foot,
+                                                  bone):
+    """``train --velocity-weight W --foot-contact-weight W --bone-length-weight W`` reach the
+    run's LossWeights;
     without them LossWeights' own defaults hold (so a resumed run keeps the shipped run's
     weights). Training itself is replaced by a recorder: only the configuration the command
     builds is under test here (training has its own tests)."""
@@ -266,4 +270,5 @@ def test_train_takes_the_loss_weights_it_is_given(tmp_path, monkeypatch, extra, 
     default = LossWeights()
     assert seen["losses"].velocity == (default.velocity if velocity is None else velocity)
     assert seen["losses"].foot_contact == (default.foot_contact if foot is None else foot)
+    assert seen["losses"].bone_length == (default.bone_length if bone is None else bone)
     assert seen["losses"].x0 == default.x0 and seen["losses"].joints == default.joints

@@ -188,6 +188,32 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
 
 
 @requires_shared
+def test_a_run_that_adds_the_bone_length_term_logs_it_after_the_shipped_runs_columns(
+        tiny_dataset, tmp_path):
+    """The shipped run has no bone-length term; a run from its weights that weights one
+    goes on appending to the shipped log, with the term in a new last column (earlier rows
+    keep their fields and read as empty there), and the loss plot draws what each row has."""
+    import csv
+    from runtime.model.checkpoint import export_checkpoint
+    train(_config(tiny_dataset, tmp_path / "a", steps=4, checkpoint_every=4, log_every=2),
+          progress=False, resume=False)
+    export_checkpoint(tmp_path / "a" / "model", tmp_path / "shipped")
+    shipped_log = (tmp_path / "shipped" / "loss.csv").read_text().splitlines()
+    assert not shipped_log[0].endswith("bone_length")
+    train(_config(tiny_dataset, tmp_path / "c", steps=8, checkpoint_every=8, log_every=2,
+                  init_from=str(tmp_path / "shipped"), model=AMDConfig(),
+                  losses=LossWeights(bone_length=10.0)), progress=False, resume=True)
+    log = (tmp_path / "c" / "loss.csv").read_text().splitlines()
+    assert log[0] == shipped_log[0] + ",bone_length"
+    assert log[1:len(shipped_log)] == shipped_log[1:]
+    with open(tmp_path / "c" / "loss.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["step"]) for r in rows] == [2, 4, 6, 8]
+    assert rows[1]["bone_length"] is None and float(rows[-1]["bone_length"]) > 0
+    assert (tmp_path / "c" / "loss.png").stat().st_size > 0
+
+
+@requires_shared
 def test_a_run_from_shipped_weights_resumes_exactly_with_the_same_command(tiny_dataset, tmp_path):
     """The README's resume line carries --init; stopped and run again with it, the run
     goes on as if never stopped. It used to build the network from the command's shape

@@ -2,7 +2,8 @@
 
 Geometric terms work on joints recovered (differentiably) from the de-normalised
 prediction: joint positions, joint velocities, and foot contact (feet that the ground
-truth marks as in contact should not move; Tevet et al. 2023, Eq. 4-6).
+truth marks as in contact should not move; Tevet et al. 2023, Eq. 4-6), plus bone length
+(each bone's length relative to the ground truth's: the generated skeleton is not rigid).
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from ..motion.features import FeatureLayout, recover_joints
-from ..motion.skeleton import HUMANML3D
+from ..motion.skeleton import HUMANML3D, skeleton_for
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,12 @@ class LossWeights:
     # the noisiest steps drown the small-t steps, and the network learns to read x_t
     # (the copy that makes samples sharp and smooth at the end of sampling) very slowly.
     snr_cap: float = 5.0
+    # Relative bone-length error, (|pred bone| / |true bone| - 1)^2 over the 21 bones: the
+    # joints term is in metres, so a 10-cm collar shrunk to half costs it a 0.0025 m^2,
+    # nothing next to the x0 term, while the retarget follows that bone's direction,
+    # which a shrunk bone no longer defines (session 15: raw output's bone stretch median
+    # 0.18, the chest spun where the collars met). 0 is the shipped run (no term).
+    bone_length: float = 0.0
 
 
 def snr_weights(alphas_cumprod: torch.Tensor, t: torch.Tensor, cap: float) -> torch.Tensor:
@@ -51,6 +58,16 @@ def masked_mean(values: torch.Tensor, mask: torch.Tensor,
     return (per_frame * mask).sum() / mask.sum().clamp(min=1)
 
 
+def bone_length_error(joints_pred: torch.Tensor, joints_true: torch.Tensor,
+                      num_joints: int) -> torch.Tensor:
+    """Each bone's predicted length over its true length, minus 1: (B, N, J-1) from joints
+    (B, N, J, 3). True bones shorter than 1 cm count as 1 cm (no division by nothing)."""
+    parents = list(skeleton_for(num_joints).parents[1:])
+    pred = (joints_pred[:, :, 1:] - joints_pred[:, :, parents]).norm(dim=-1)  # (B, N, J-1)
+    true = (joints_true[:, :, 1:] - joints_true[:, :, parents]).norm(dim=-1)
+    return pred / true.clamp(min=0.01) - 1
+
+
 def diffusion_losses(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
                      mean: torch.Tensor, std: torch.Tensor, weights: LossWeights,
                      layout: FeatureLayout,
@@ -59,7 +76,7 @@ def diffusion_losses(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tenso
     ``snr_weights``. Returns named terms and 'total'."""
     w = sample_weight
     terms = {"x0": masked_mean((pred - target) ** 2, mask, w)}
-    if weights.joints or weights.velocity or weights.foot_contact:
+    if weights.joints or weights.velocity or weights.foot_contact or weights.bone_length:
         joints_pred = recover_joints(pred * std + mean, layout)               # (B, N, J, 3)
         joints_true = recover_joints(target * std + mean, layout)
         terms["joints"] = masked_mean((joints_pred - joints_true) ** 2, mask, w)
@@ -73,6 +90,9 @@ def diffusion_losses(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tenso
             contact = (target * std + mean)[:, :-1, layout.foot_contact] > 0.5  # (B, N-1, 4)
             foot_vel = vel_pred[:, :, feet]                                     # (B, N-1, 4, 3)
             terms["foot_contact"] = masked_mean((foot_vel * contact[..., None]) ** 2, pair, w)
+        if weights.bone_length:
+            terms["bone_length"] = masked_mean(
+                bone_length_error(joints_pred, joints_true, layout.num_joints) ** 2, mask, w)
     total = sum(getattr(weights, name) * value for name, value in terms.items())
     terms["total"] = total
     return terms

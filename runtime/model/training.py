@@ -435,10 +435,10 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                 if (Path(config.init_from) / name).is_file() and not (out / name).is_file():
                     shutil.copyfile(Path(config.init_from) / name, out / name)
         if start == 0 or not log_path.is_file():
-            log_path.write_text("step,total,x0,joints,velocity,foot_contact,seconds,"
-                                "cpu_seconds\n")
+            log_path.write_text(",".join(_log_columns(config.losses)) + "\n")
         else:
             _truncate_logs(out, start)
+            _widen_log_header(log_path, _log_columns(config.losses))
         check = _x0_check(config, dataset, reference_fn)
     result = TrainResult(start)
     if config.eval_samples and rank == 0:
@@ -487,11 +487,12 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
             if (step + 1) % config.log_every == 0 or step + 1 == config.steps:
                 with open(log_path, "a") as handle:
                     row = [step + 1] + [f"{float(terms[k].detach()) if k in terms else 0.0:.6f}"
-                                        for k in ("total", "x0", "joints", "velocity",
-                                                  "foot_contact")]
-                    handle.write(",".join(map(str, row))
-                                 + f",{earlier_seconds + time.time() - began:.1f}"
-                                 + f",{earlier_cpu + time.process_time() - began_cpu:.1f}\n")
+                                        for k in LOGGED_TERMS]
+                    row += [f"{earlier_seconds + time.time() - began:.1f}",
+                            f"{earlier_cpu + time.process_time() - began_cpu:.1f}"]
+                    row += [f"{float(terms[k].detach()):.6f}"
+                            for k in _log_columns(config.losses)[len(row):]]
+                    handle.write(",".join(map(str, row)) + "\n")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
                 seconds = earlier_seconds + time.time() - began
                 cpu = earlier_cpu + time.process_time() - began_cpu
@@ -508,6 +509,25 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         import torch.distributed as dist
         dist.barrier()
     return result
+
+
+# loss.csv's columns: the terms every run has, the clocks, then optional terms (after the
+# clocks, so a run that adds one goes on appending to the shipped run's log).
+LOGGED_TERMS = ("total", "x0", "joints", "velocity", "foot_contact")
+OPTIONAL_TERMS = ("bone_length",)
+
+
+def _log_columns(weights: LossWeights) -> tuple[str, ...]:
+    return (("step",) + LOGGED_TERMS + ("seconds", "cpu_seconds")
+            + tuple(name for name in OPTIONAL_TERMS if getattr(weights, name)))
+
+
+def _widen_log_header(path: Path, columns: tuple[str, ...]) -> None:
+    """A run that logs a term its log's earlier rows lack names it in the header (those
+    rows read as empty there)."""
+    header, rest = path.read_text().split("\n", 1)
+    if len(columns) > len(header.split(",")):
+        path.write_text(",".join(columns) + "\n" + rest)
 
 
 def _truncate_logs(out: Path, step: int) -> None:
@@ -577,8 +597,9 @@ def plot_losses(csv_path: Path, png_path: Path) -> None:
         return
     steps = [int(r["step"]) for r in rows]
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    for key in ("total", "x0", "joints", "velocity", "foot_contact"):
-        axis.plot(steps, [max(float(r[key]), 1e-8) for r in rows], label=key)
+    for key in LOGGED_TERMS + tuple(k for k in OPTIONAL_TERMS if k in rows[-1]):
+        logged = [(s, float(r[key])) for s, r in zip(steps, rows) if r.get(key)]
+        axis.plot([s for s, _ in logged], [max(v, 1e-8) for _, v in logged], label=key)
     axis.set_yscale("log")
     axis.set_xlabel("step")
     axis.set_ylabel("loss")

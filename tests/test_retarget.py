@@ -437,6 +437,66 @@ def test_landing_problems_name_a_bone_that_pops_and_the_frame(reference):
         turning[6 + k, 13] = chest + swung(min(15.0 * (k + 1), 150.0))(collar - chest)
     assert not any("pops" in p for p in landing_problems(turning, result.target, rest, mapping))
 
+def _collapsing_collars(joints: np.ndarray, start: int, frames: int, swing: float) -> np.ndarray:
+    """The clip with its collars drawn together about their midpoint over ``frames``
+    frames from ``start`` (to 15% of their distance at the middle) while their line swings
+    ``swing`` degrees about the neck and back, mostly while they are closest, as the
+    model's collapsed collars did in a jump in-between (session 15)."""
+    out = np.array(joints)
+    neck, left, right = HUMANML3D.index("neck"), HUMANML3D.index("l_collar"), HUMANML3D.index("r_collar")
+    for k in range(frames):
+        bump = np.sin(np.pi * (k + 0.5) / frames)             # 0 -> 1 -> 0
+        t = start + k
+        mid = (out[t, left] + out[t, right]) / 2
+        axis = _unit_rows(out[t, neck] - out[t, HUMANML3D.index("spine3")])
+        turn = Rotation.from_rotvec(axis * np.radians(swing) * bump ** 10).as_matrix()
+        half = (out[t, left] - out[t, right]) / 2 * (1 - 0.85 * bump)
+        out[t, left], out[t, right] = mid + turn @ half, mid - turn @ half
+    return out
+
+
+def test_a_chest_whose_collars_collapse_keeps_its_roll_instead_of_spinning(reference):
+    """The chest's three children (neck, collars) give its roll only while the collars are
+    apart: the model's collars meeting and swinging about the neck spun the chest 94-111°
+    in a frame on imported rigs (session 15). Here they swing 175° and back over 10
+    frames; the chest keeps the roll of the frames around (a few degrees a frame, no pop
+    warning), and where the collars are apart as usual it is exactly the three-child fit,
+    as before."""
+    from runtime.retarget.retarget import _kabsch, _unit, joint_deltas, landing_problems
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads())
+    chest = HUMANML3D.index("spine3")
+    kids = [HUMANML3D.index(n) for n in ("neck", "l_collar", "r_collar")]
+    heads = rest.reference_heads
+    rest_dirs = _unit(np.stack([heads[k] - heads[chest] for k in kids]))
+
+    def chest_turns(motion):
+        local = to_blender(motion)                       # this rig's armature space
+        delta = joint_deltas(local, rest, mapping)[chest]
+        fit = _kabsch(rest_dirs, _unit(local[:, kids] - local[:, chest:chest + 1]))
+        steps = Rotation.from_matrix(np.swapaxes(delta[:-1], -1, -2) @ delta[1:]).magnitude()
+        return delta, fit, np.degrees(steps)
+
+    delta, fit, steps = chest_turns(joints)
+    np.testing.assert_allclose(delta, fit, atol=1e-12)  # real, rigid collars: the fit itself
+    collapsed = _collapsing_collars(joints, 60, 10, 175.0)
+    delta, fit, steps = chest_turns(collapsed)
+    fit_steps = np.degrees(Rotation.from_matrix(np.swapaxes(fit[:-1], -1, -2) @ fit[1:]).magnitude())
+    # (the clip's own chest turns up to 37° a frame elsewhere, at frame 25)
+    window = slice(55, 75)
+    print(f"chest turn per frame, frames 55-75: fit {fit_steps[window].max():.0f}°, "
+          f"retarget {steps[window].max():.0f}°")
+    assert fit_steps[window].max() > 80                # the fit alone spins the chest
+    assert steps[window].max() < 12
+    # Collars apart as usual: the fit, to within the ease into the frames between.
+    far = np.r_[0:55, 75:len(joints)]
+    off = Rotation.from_matrix(np.swapaxes(fit[far], -1, -2) @ delta[far]).magnitude()
+    assert np.degrees(off).max() < 0.5
+    result = retarget(collapsed, rest, mapping)
+    landed = result.heads[:, [mapping[j] for j in range(22)]]
+    assert not any("pops" in p for p in landing_problems(landed, result.target, rest, mapping))
+
+
 def test_the_trunk_check_reads_a_bent_spine_with_the_rigs_own_proportions(reference):
     """A crouch bends the lower spine forward; a rig whose lower spine is short and upper
     spine long (CMU's BVH: 0.08 + 0.05 m under 0.15 + 0.27 m, HumanML3D's the other way

@@ -255,16 +255,6 @@ def test_a_bad_landing_is_a_warning_not_success(addon, extracted_sources, walk):
     assert level == {"WARNING"} and "l_elbow" in message and "floor" not in message
 
 
-def _warnings_besides_pops(out: str) -> list[str]:
-    """The problems a report's warning lines name, less the pops of the written animation."""
-    problems = []
-    for line in out.splitlines():
-        if line.startswith("Warning:"):
-            named = line.split("; but ", 1)[1].split("; ") if "; but " in line else [line]
-            problems += [p for p in named if not p.startswith("bones that turn more than")]
-    return problems
-
-
 def _settings(bpy, obj, seconds=4.0):
     s = bpy.context.scene.amd
     s.prompt, s.seconds, s.steps, s.seed, s.target = PROMPT, seconds, 4, 3, obj
@@ -302,13 +292,11 @@ def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sou
         assert "regenerated" in out, out
         # No warning: the after-write trunk check draws the generated trunk with the rig's
         # own spine proportions, so the "jumps" in-between's crouch (whose raw pelvis-to-head
-        # lines were 18-22° apart on cc-101's short lower spine) lands within its 10°. The
-        # one warning allowed is a pop of the written animation (since session 15): at
-        # these 4 steps the "jumps" in-between's chest snaps the collars' line 94° (cc-101)
-        # and 111° (bandai) in a frame — the model's collars collapse and the chest's
-        # three-child fit turns that into a spin (issue 10's session-15 note), which the
-        # user is told about.
-        assert not _warnings_besides_pops(out), out
+        # lines were 18-22° apart on cc-101's short lower spine) lands within its 10°; and
+        # no pop: at these 4 steps the "jumps" in-between's collars collapse, and the
+        # chest's three-child fit snapped their line 94° (cc-101) and 111° (bandai) in a
+        # frame until the chest kept its roll where its children come together (session 16).
+        assert "Warning" not in out, out
         assert _nan_curves(addon, obj) == 0
         m = _measure(bpy, addon, obj, frames)
         assert m["finite"] and m["twist_steps"] == 0 and m["lean"] < 45, m

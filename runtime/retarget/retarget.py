@@ -58,6 +58,15 @@ TWIST_PULL = np.radians(3.0)
 LOWER_TWIST_STEP = 2 * (TWIST_PULL + hinges.TWIST_RATE)
 # A child closer than this fraction of the leg length marks no direction (co-located bones).
 COLOCATED = 0.02
+# A bone with several children (the chest: neck and collars; the pelvis: hips and spine)
+# takes its roll about its children's mean direction from their spread (the Kabsch fit)
+# only as far as they are spread as they usually are in the motion: fully from
+# SPREAD_TRUSTED of the motion's median spread, not at all below SPREAD_IGNORED. In real
+# motion those children ride rigidly on their parent (the spread never changes); the
+# model's collars came within 2.4 cm of each other (10 cm usually, spread 15-43% of the
+# median for eight frames) in a jump in-between, where the fit spun the chest 94-111°.
+SPREAD_IGNORED, SPREAD_TRUSTED = 0.7, 0.9
+FIT_WEIGHT = 100.0               # a trusted frame's pull to the fit's roll against the roll's turn
 # What landing_problems accepts.
 FLOOR_TOLERANCE = 0.02           # metres
 DIRECTION_TOLERANCE = 5.0        # degrees
@@ -185,9 +194,7 @@ def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
     frames = len(swing)
     if frames < 2 and target is None:
         return swing
-    carried = _shortest_arc(d[:-1], d[1:]) @ swing[:-1]                     # (T-1, 3, 3)
-    g = _twist_angle(swing[1:] @ np.swapaxes(carried, -1, -2), d[1:])        # (T-1,)
-    change = np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1.0, 1.0))        # (T-1,)
+    g, change = _transported_twists(swing, d)
     theta = np.zeros(frames)
     for t in range(frames):
         u = 0.0 if t == 0 else (theta[t - 1] - g[t - 1] + np.pi) % (2 * np.pi) - np.pi
@@ -202,6 +209,71 @@ def _continuous_twist(swing: np.ndarray, directions: np.ndarray,
         step = pull + w * (hinges.TWIST_RATE - pull)
         theta[t] = u + (wanted if t == 0 else min(max(wanted, -step), step))
     return _axis_angle(d, theta) @ swing
+
+
+def _spread(directions: np.ndarray) -> np.ndarray:
+    """How far apart unit directions (..., K, 3) are: the largest singular value of their
+    spread about their mean (0 when they all point the same way)."""
+    centred = directions - directions.mean(-2, keepdims=True)
+    return np.linalg.svd(centred, compute_uv=False)[..., 0]
+
+
+def _spread_fit(rest_dirs: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Rotations (T, 3, 3) of a bone with several children: taking its rest child
+    directions (K, 3) onto the current ones (T, K, 3) (Kabsch), with the roll about the
+    children's mean direction trusted by how spread the children are against the motion's
+    median (``SPREAD_IGNORED``, ``SPREAD_TRUSTED``). Where they come together the fit's roll is ill-defined and swings
+    (by 85-111° a frame where the model's collars met, and back): there the roll follows
+    the trusted frames on either side, spread evenly over the frames between them
+    (``_smooth_offsets``), so the chest turns at a steady rate instead of spinning."""
+    fit = _kabsch(rest_dirs, current)                                         # (T, 3, 3)
+    if len(fit) < 2 or not np.isfinite(fit).all():
+        return fit
+    axis = fit @ _unit(rest_dirs.mean(0))                                     # (T, 3)
+    spread = _spread(current)                                                 # (T,)
+    ratio = spread / max(float(np.median(spread)), 1e-9)
+    trust = np.clip((ratio - SPREAD_IGNORED) / (SPREAD_TRUSTED - SPREAD_IGNORED), 0.0, 1.0)
+    if trust.min() >= 1.0:
+        return fit
+    g, _ = _transported_twists(fit, axis)
+    return _axis_angle(axis, _smooth_offsets(g, FIT_WEIGHT * trust)) @ fit
+
+
+def _smooth_offsets(g: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Offsets θ (T,) about the axis from a fit whose roll turns by ``g`` (T-1,) beyond
+    the axis's own turn from frame to frame: those minimising Σ weight·θ² (stay on the
+    fit where it is trusted) + Σ (θ_t − θ_{t−1} + g_{t−1})² (the roll's own turn per
+    frame). A tridiagonal system (numpy alone: Blender ships no scipy), solved by the
+    Thomas algorithm; a small floor on the weight keeps it defined where no frame is
+    trusted."""
+    frames = len(weight)
+    w = np.maximum(weight, 1e-6)
+    c = np.concatenate([[0.0], g, [0.0]])           # c[t]: the turn from frame t-1 to t
+    diag = w + np.r_[1.0, np.full(frames - 2, 2.0), 1.0]
+    rhs = c[1:] - c[:-1]                            # -c_t + c_{t+1}
+    rhs[0], rhs[-1] = c[1], -c[frames - 1]
+    # Thomas algorithm on -θ_{t-1} + diag_t θ_t - θ_{t+1} = rhs_t.
+    scaled, solved = np.zeros(frames), np.zeros(frames)
+    scaled[0], solved[0] = -1.0 / diag[0], rhs[0] / diag[0]
+    for t in range(1, frames):
+        denominator = diag[t] + scaled[t - 1]
+        scaled[t] = -1.0 / denominator
+        solved[t] = (rhs[t] + solved[t - 1]) / denominator
+    theta = np.zeros(frames)
+    theta[-1] = solved[-1]
+    for t in range(frames - 2, -1, -1):
+        theta[t] = solved[t] - scaled[t] * theta[t + 1]
+    return theta
+
+
+def _transported_twists(swing: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame step, the twist (T-1,) about unit ``d`` (T, 3) of ``swing`` (T, 3, 3) from
+    the previous frame's carried along the shortest arc to the new direction, and the
+    direction's change (T-1,) in radians."""
+    carried = _shortest_arc(d[:-1], d[1:]) @ swing[:-1]                     # (T-1, 3, 3)
+    g = _twist_angle(swing[1:] @ np.swapaxes(carried, -1, -2), d[1:])        # (T-1,)
+    change = np.arccos(np.clip((d[1:] * d[:-1]).sum(-1), -1.0, 1.0))        # (T-1,)
+    return g, change
 
 
 def twist_step(change: float, extra: float) -> float:
@@ -295,7 +367,7 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         current = joints[:, kids] - joints[:, j:j + 1]                          # (T, K, 3)
         if len(kids) > 1:
             rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
-            deltas[j] = _kabsch(rest_dirs, _unit(current))
+            deltas[j] = _spread_fit(rest_dirs, _unit(current))
         elif len(kids) == 1 and j in bent:
             # A forearm or shin starts from its upper bone as the guiding animation has it
             # bent (no guide: as at the reference), bends about the upper bone's hinge axis

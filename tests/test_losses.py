@@ -1,5 +1,5 @@
 """The training losses' bone-length term: zero on a rigid skeleton, the relative error of a
-stretched bone, and absent from runs that do not weight it (the shipped run)."""
+stretched bone, and absent from runs that do not weight it."""
 import numpy as np
 import pytest
 import torch
@@ -70,8 +70,9 @@ def test_a_rigid_skeleton_has_no_bone_length_error_and_a_stretched_bone_its_rati
 def test_the_bone_length_term_counts_only_when_weighted_and_pulls_toward_the_true_length():
     features = _features()
     stretched = _stretch_forearm(features, 1.3).requires_grad_(True)
-    assert "bone_length" not in _losses(stretched, features, LossWeights())
-    plain = float(_losses(stretched, features, LossWeights())["total"].detach())
+    unweighted = LossWeights(bone_length=0.0)
+    assert "bone_length" not in _losses(stretched, features, unweighted)
+    plain = float(_losses(stretched, features, unweighted)["total"].detach())
     terms = _losses(stretched, features, LossWeights(bone_length=10.0))
     assert float(terms["total"].detach()) == pytest.approx(
         plain + 10 * float(terms["bone_length"].detach()))

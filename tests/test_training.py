@@ -35,7 +35,8 @@ def tiny_dataset(tmp_path_factory, extracted_sources):
 def _config(dataset, out, **kw):
     base = dict(dataset=str(dataset), out_dir=str(out), model=TINY, batch_size=8, lr=2e-3,
                 max_frames=66, ema_decay=0.95, warmup_steps=50, log_every=10,
-                losses=LossWeights(joints=0.0, velocity=0.0, foot_contact=0.0))
+                losses=LossWeights(joints=0.0, velocity=0.0, foot_contact=0.0,
+                                   bone_length=0.0))
     base.update(kw)
     return TrainConfig(**base)
 
@@ -190,8 +191,8 @@ def test_a_fresh_clone_continues_from_the_shipped_half_precision_weights(tiny_da
 @requires_shared
 def test_a_run_that_adds_the_bone_length_term_logs_it_after_the_shipped_runs_columns(
         tiny_dataset, tmp_path):
-    """The shipped run has no bone-length term; a run from its weights that weights one
-    goes on appending to the shipped log, with the term in a new last column (earlier rows
+    """A run without the bone-length term (the shipped run to 26,250 steps); a run from
+    its weights that weights one goes on appending to that log, with the term in a new last column (earlier rows
     keep their fields and read as empty there), and the loss plot draws what each row has."""
     import csv
     from runtime.model.checkpoint import export_checkpoint
@@ -270,11 +271,12 @@ def test_the_x0_check_batch_is_each_motions_first_window(tiny_dataset):
 
 
 @requires_shared
-def test_the_default_loss_weights_let_velocity_and_sliding_feet_count(tiny_dataset):
+def test_the_default_loss_weights_let_velocity_sliding_feet_and_bone_length_count(tiny_dataset):
     """The geometric terms are in metres, so at weight 1 they were about a thousandth of
     the loss (x0 0.12, velocity 0.00018, foot contact 0.00013 in the shipped run's log) and
-    shaped nothing. At the default weights each must be a real share of the x0 term for
-    the errors the shipped network actually makes: its reconstruction of real motions."""
+    shaped nothing; the bone-length term is relative (unitless). At the default weights
+    each must be a real share of the x0 term for the errors the shipped network actually
+    makes: its reconstruction of real motions."""
     from runtime.defaults import DEFAULT_CHECKPOINT
     from runtime.model.checkpoint import load_checkpoint
     from runtime.model.denoising_check import first_windows_batch
@@ -291,7 +293,7 @@ def test_the_default_loss_weights_let_velocity_and_sliding_feet_count(tiny_datas
     terms = diffusion_losses(pred, batch.motion, batch.mask, torch.as_tensor(data.normalizer.mean),
                              torch.as_tensor(data.normalizer.std), weights, data.layout)
     x0 = float(terms["x0"]) * weights.x0
-    for name in ("velocity", "foot_contact"):
+    for name in ("velocity", "foot_contact", "bone_length"):
         share = float(terms[name]) * getattr(weights, name) / x0
         print(f"{name}: {share:.3f} of the x0 term")
         assert 0.02 < share < 1.0

@@ -35,9 +35,11 @@ class LossWeights:
     # Relative bone-length error, (|pred bone| / |true bone| - 1)^2 over the 21 bones: the
     # joints term is in metres, so a 10-cm collar shrunk to half costs it a 0.0025 m^2,
     # nothing next to the x0 term, while the retarget follows that bone's direction,
-    # which a shrunk bone no longer defines (session 15: raw output's bone stretch median
-    # 0.18, the chest spun where the collars met). 0 is the shipped run (no term).
-    bone_length: float = 0.0
+    # which a shrunk bone no longer defines (session 15: the chest spun where the
+    # collars met). The shipped run has it from 26,250 steps on (session 16): at 10 it
+    # started at about a third of the x0 term at small t (0.0011 unweighted) and took
+    # bone stretch 0.243 -> 0.182 (test) and 0.383 -> 0.319 (complex) in 2,000 steps.
+    bone_length: float = 10.0
 
 
 def snr_weights(alphas_cumprod: torch.Tensor, t: torch.Tensor, cap: float) -> torch.Tensor:

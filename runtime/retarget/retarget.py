@@ -221,11 +221,12 @@ def _spread(directions: np.ndarray) -> np.ndarray:
 def _spread_fit(rest_dirs: np.ndarray, current: np.ndarray) -> np.ndarray:
     """Rotations (T, 3, 3) of a bone with several children: taking its rest child
     directions (K, 3) onto the current ones (T, K, 3) (Kabsch), with the roll about the
-    children's mean direction trusted by how spread the children are against the motion's
-    median (``SPREAD_IGNORED``, ``SPREAD_TRUSTED``). Where they come together the fit's roll is ill-defined and swings
-    (by 85-111° a frame where the model's collars met, and back): there the roll follows
-    the trusted frames on either side, spread evenly over the frames between them
-    (``_smooth_offsets``), so the chest turns at a steady rate instead of spinning."""
+    children's mean direction trusted by how spread the children are against the
+    motion's median (``SPREAD_IGNORED``, ``SPREAD_TRUSTED``). Where they come together
+    the fit's roll is ill-defined and swings (by 85-111° a frame where the model's
+    collars met, and back): there the roll follows the trusted frames on either side,
+    spread evenly over the frames between them (``_smooth_offsets``), so the chest turns
+    at a steady rate instead of spinning."""
     fit = _kabsch(rest_dirs, current)                                         # (T, 3, 3)
     if len(fit) < 2 or not np.isfinite(fit).all():
         return fit
@@ -250,8 +251,7 @@ def _smooth_offsets(g: np.ndarray, weight: np.ndarray) -> np.ndarray:
     w = np.maximum(weight, 1e-6)
     c = np.concatenate([[0.0], g, [0.0]])           # c[t]: the turn from frame t-1 to t
     diag = w + np.r_[1.0, np.full(frames - 2, 2.0), 1.0]
-    rhs = c[1:] - c[:-1]                            # -c_t + c_{t+1}
-    rhs[0], rhs[-1] = c[1], -c[frames - 1]
+    rhs = c[1:] - c[:-1]                            # -c_t + c_{t+1} (c is 0 past the ends)
     # Thomas algorithm on -θ_{t-1} + diag_t θ_t - θ_{t+1} = rhs_t.
     scaled, solved = np.zeros(frames), np.zeros(frames)
     scaled[0], solved[0] = -1.0 / diag[0], rhs[0] / diag[0]

@@ -555,7 +555,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="weight of the loss on feet that slide while in contact "
                          "(default: LossWeights')")
     tr.add_argument("--bone-length-weight", type=float, default=None,
-                    help="weight of the relative bone-length loss (default: LossWeights', 0)")
+                    help="weight of the relative bone-length loss (default: LossWeights')")
     tr.add_argument("--subset", type=int, default=0,
                     help="train on the first N motions only (the sanity check)")
     tr.add_argument("--bf16", action="store_true", help="bfloat16 autocast")

@@ -388,7 +388,7 @@ def bone_stretch(joints) -> float:
     joints = _joint_positions(joints)
     parents = list(HUMANML3D.parents[1:])
     lengths = np.linalg.norm(joints[:, 1:] - joints[:, parents], axis=-1)     # (T, 21)
-    usual = np.median(lengths, axis=0)                                        # (B,)
+    usual = np.median(lengths, axis=0)                                        # (21,)
     return float(np.abs(lengths / np.maximum(usual, 1e-9) - 1).max())
 
 

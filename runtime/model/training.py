@@ -425,6 +425,7 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
             find_unused_parameters=True)
 
     log_path = out / "loss.csv"
+    log_columns = _log_columns(config.losses)
     check = None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -435,10 +436,10 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                 if (Path(config.init_from) / name).is_file() and not (out / name).is_file():
                     shutil.copyfile(Path(config.init_from) / name, out / name)
         if start == 0 or not log_path.is_file():
-            log_path.write_text(",".join(_log_columns(config.losses)) + "\n")
+            log_path.write_text(",".join(log_columns) + "\n")
         else:
             _truncate_logs(out, start)
-            _widen_log_header(log_path, _log_columns(config.losses))
+            _widen_log_header(log_path, log_columns)
         check = _x0_check(config, dataset, reference_fn)
     result = TrainResult(start)
     if config.eval_samples and rank == 0:
@@ -491,7 +492,7 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                     row += [f"{earlier_seconds + time.time() - began:.1f}",
                             f"{earlier_cpu + time.process_time() - began_cpu:.1f}"]
                     row += [f"{float(terms[k].detach()):.6f}"
-                            for k in _log_columns(config.losses)[len(row):]]
+                            for k in log_columns[len(row):]]
                     handle.write(",".join(map(str, row)) + "\n")
             if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
                 seconds = earlier_seconds + time.time() - began

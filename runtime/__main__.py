@@ -679,6 +679,9 @@ def main(argv: list[str] | None = None) -> int:
     be.add_argument("--seconds", type=float, default=None, help="default 10")
     be.add_argument("--steps", type=int, default=None, help="default: the sampler's default")
     be.add_argument("--texts", type=int, default=None, help="FID texts, default 32; 0: no FID")
+    be.add_argument("--fid-draws", type=int, default=None,
+                    help="FID text sets, each its own texts and seeds: mean ± 95%% interval "
+                    "(default 1)")
     be.add_argument("--seed", type=int, default=None)
     be.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     be.add_argument("--repeats", type=int, default=None,

@@ -69,6 +69,44 @@ def test_bench_measures_both_step_counts_fid_cold_start_and_memory(bench_world):
     json.dumps(result)   # --json can write it
 
 
+def test_fid_over_several_draws_pairs_each_draws_change_on_its_own_texts(bench_world):
+    from runtime.evaluation.bench import fid_by_steps
+    from runtime.evaluation.evaluator import load_evaluator
+    from runtime.model.sampling import SamplingConfig
+    pipeline = AMDPipeline.from_paths(bench_world.checkpoint, bench_world.database)
+    evaluator = load_evaluator(bench_world.evaluator)
+    samplings = {"ddpm": SamplingConfig(steps=3, mode="ddim", seed=0),
+                 "default": SamplingConfig(steps=2, seed=0)}
+    three = fid_by_steps(pipeline, evaluator, bench_world.dataset, samplings, texts=6, draws=3)
+    one = fid_by_steps(pipeline, evaluator, bench_world.dataset, samplings, texts=6)
+    assert three["draws"] == 3 and one["draws"] == 1
+    for label in samplings:
+        fids = three[label]["fids"]
+        assert len(fids) == 3 and len(set(fids)) == 3            # each draw its own texts
+        assert three[label]["fid"] == pytest.approx(np.mean(fids))
+        assert three[label]["interval"] == pytest.approx(1.96 * np.std(fids) / np.sqrt(3))
+        assert fids[0] == pytest.approx(one[label]["fid"])       # draw 0 is the single draw
+        assert one[label]["interval"] == 0.0
+    change = np.asarray(three["default"]["fids"]) / np.asarray(three["ddpm"]["fids"]) - 1
+    assert three["default"]["change"] == pytest.approx(change.mean())     # paired per draw
+    assert three["ddpm"]["change"] == 0.0
+    printed = format_bench({**run_bench_stub(), "fid": three})
+    assert "FID (3 × 6 test texts)" in printed and "the change is paired" in printed
+    with pytest.raises(ValueError, match="draws"):
+        fid_by_steps(pipeline, evaluator, bench_world.dataset, samplings, texts=6, draws=0)
+
+
+def run_bench_stub() -> dict:
+    """The non-FID part of a bench result, as format_bench reads it (the FID test above
+    formats its own figures; the whole bench runs in the first test)."""
+    run = {"parts": dict.fromkeys(PARTS, 0.1), "total": 0.1 * len(PARTS), "frames": 40,
+           "steps": 5, "mode": "dpm++"}
+    return {"runs": {"default": run, "ddpm": {**run, "steps": 100, "mode": "ddpm"}},
+            "config": {"checkpoint": "m", "database": "d", "seconds": 2.0,
+                       "prompt": "p"}, "threads": 1, "torch": "t", "load_seconds": 0.1,
+            "ratio": 1.0, "peak_rss_mb": {"after_default": 100.0, "end": 100.0}}
+
+
 def test_the_timed_parts_are_put_back_and_exclusive(bench_world):
     pipeline = AMDPipeline.from_paths(bench_world.checkpoint, bench_world.database)
     encoder = shared_encoder()
@@ -92,7 +130,8 @@ def test_the_timed_parts_are_put_back_and_exclusive(bench_world):
 def test_the_command_line_prints_and_writes_json(bench_world, tmp_path, capsys):
     args = ["bench", "--checkpoint", bench_world.checkpoint, "--no-database",
             "--evaluator", bench_world.evaluator, "--dataset", bench_world.dataset,
-            "--seconds", "1", "--steps", "3", "--texts", "0", "--no-cold-start", "--threads", "1",
+            "--seconds", "1", "--steps", "3", "--texts", "0", "--fid-draws", "2",
+            "--no-cold-start", "--threads", "1",
             "--json", str(tmp_path / "bench.json")]
     assert main(args) == 0
     printed = capsys.readouterr().out
@@ -100,7 +139,7 @@ def test_the_command_line_prints_and_writes_json(bench_world, tmp_path, capsys):
     assert "FID" not in printed and "cold start" not in printed
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert saved["config"]["database"] is None and saved["runs"]["default"]["frames"] == 20
-    assert saved["threads"] == 1
+    assert saved["threads"] == 1 and saved["config"]["fid_draws"] == 2
     assert saved["runs"]["default"]["parts"]["retrieval"] == 0.0     # no database
     assert main(["bench", "--checkpoint", str(tmp_path / "missing")]) == 2
     assert "error:" in capsys.readouterr().err

@@ -6,7 +6,8 @@
 * the same request with full DDPM (every training step: 1000), and the ratio of the two;
 * FID at the default step count and at full DDPM on a small fixed text set of the test
   split, with the fixed evaluator (``assets/evaluator``), against the real motions of the
-  same texts;
+  same texts; with ``fid_draws`` > 1, on that many text sets (mean ± 95% interval, and the
+  default's change against DDPM paired draw by draw: one set of 32 texts is mostly noise);
 * cold start: a fresh Python process importing the runtime and loading the pipeline and
   the text encoder (what has to happen before a first generation can start);
 * peak memory: resident set size of this process after the default generation and at
@@ -48,6 +49,7 @@ class BenchConfig:
     seconds: float = 10.0
     steps: int | None = None        # default step count; None: SamplingConfig's default
     texts: int = 32                 # FID text set (test split); 0 skips FID
+    fid_draws: int = 1              # FID text sets, each its own texts and seeds
     split: str = "test"
     seed: int = 0
     cold_start: bool = True
@@ -130,29 +132,47 @@ def timed_generation(pipeline, request) -> dict:
 
 
 def fid_by_steps(pipeline, evaluator, dataset: str, samplings: dict, *, texts: int,
-                 split: str = "test", seed: int = 0) -> dict:
+                 split: str = "test", seed: int = 0, draws: int = 1) -> dict:
     """FID of generations against the real motions of the same ``texts`` captions of
-    ``split`` (a fixed draw), one figure per labelled SamplingConfig."""
+    ``split``, one figure per labelled SamplingConfig, over ``draws`` draws (draw d: texts
+    and sampling seed from ``seed + d``), every label on each draw's texts and seeds.
+
+    Each label's ``fid`` is the mean over the draws, ``interval`` its 95% half-width and
+    ``fids`` the draws'; ``change`` is each label's FID relative to the first label's, per
+    draw (paired: both figures of a draw share its texts), mean and half-width."""
     from . import metrics
     from ..data.dataset import MotionDataset
     from ..motion.skeleton import FPS
     from ..pipeline import GenerationRequest
+    if draws < 1:
+        raise ValueError(f"draws must be at least 1, got {draws}")
     data = MotionDataset(dataset, split, normalize=False, max_length=pipeline.window)
     if len(data) < 2:
         raise ValueError(f"the {split} split of {dataset} has fewer than 2 captions")
-    index = np.random.default_rng(seed).choice(len(data), size=min(texts, len(data)),
-                                               replace=False)
-    records = [data.entries[i][2] for i in index]
-    real = [data.entries[i][1][:pipeline.window] for i in index]
-    real_emb = evaluator.embed_motions(real)
-    out = {"texts": len(records), "split": split}
-    for label, sampling in samplings.items():
-        began = time.perf_counter()
-        requests = [GenerationRequest(r.caption, seconds=len(m) / FPS, sampling=sampling)
-                    for r, m in zip(records, real)]
-        generated = [g.features for g in pipeline.generate_batch(requests)]
-        out[label] = {"fid": metrics.fid(real_emb, evaluator.embed_motions(generated)),
-                      "seconds": time.perf_counter() - began}
+    fids = {label: [] for label in samplings}
+    seconds = dict.fromkeys(samplings, 0.0)
+    for draw in range(draws):
+        index = np.random.default_rng(seed + draw).choice(len(data), size=min(texts, len(data)),
+                                                          replace=False)
+        records = [data.entries[i][2] for i in index]
+        real = [data.entries[i][1][:pipeline.window] for i in index]
+        real_emb = evaluator.embed_motions(real)
+        for label, sampling in samplings.items():
+            began = time.perf_counter()
+            drawn = replace(sampling, seed=sampling.seed + draw)
+            requests = [GenerationRequest(r.caption, seconds=len(m) / FPS, sampling=drawn)
+                        for r, m in zip(records, real)]
+            generated = [g.features for g in pipeline.generate_batch(requests)]
+            fids[label].append(metrics.fid(real_emb, evaluator.embed_motions(generated)))
+            seconds[label] += time.perf_counter() - began
+    out = {"texts": len(records), "split": split, "draws": draws}
+    first = np.asarray(fids[next(iter(samplings))])                    # (draws,)
+    for label, values in fids.items():
+        mean, half = metrics.confidence_interval(values)
+        change = np.asarray(values) / first - 1.0                        # (draws,)
+        change_mean, change_half = metrics.confidence_interval(change)
+        out[label] = {"fid": mean, "interval": half, "fids": values, "seconds": seconds[label],
+                      "change": change_mean, "change_interval": change_half}
     return out
 
 
@@ -224,11 +244,13 @@ def run_bench(config: BenchConfig, progress=print) -> dict:
               "peak_rss_mb": {"after_default": rss_after_default}}
     if config.texts:
         from .evaluator import load_evaluator
-        progress(f"[bench] FID on {config.texts} {config.split} texts at {steps} "
-                 f"{default.sampler_name} steps and full DDPM")
+        progress(f"[bench] FID on {config.fid_draws} × {config.texts} {config.split} texts "
+                 f"at {steps} {default.sampler_name} steps and full DDPM")
+        # DDPM first: each draw's change is the default's FID relative to full DDPM's.
         result["fid"] = fid_by_steps(pipeline, load_evaluator(config.evaluator), config.dataset,
-                                     {"default": default, "ddpm": ddpm}, texts=config.texts,
-                                     split=config.split, seed=config.seed)
+                                     {"ddpm": ddpm, "default": default}, texts=config.texts,
+                                     split=config.split, seed=config.seed,
+                                     draws=config.fid_draws)
     if config.cold_start:
         progress("[bench] cold start in a fresh process")
         result["cold_start"] = cold_start(config.checkpoint, config.database or None)
@@ -255,10 +277,19 @@ def format_bench(result: dict) -> str:
     lines.append(f"ratio (full DDPM / default): {result['ratio']:.1f}×")
     if "fid" in result:
         f = result["fid"]
-        change = f["default"]["fid"] / f["ddpm"]["fid"] - 1 if f["ddpm"]["fid"] else float("nan")
-        lines.append(row.format(f"FID ({f['texts']} {f['split']} texts)",
-                                f"{f['default']['fid']:.3f}", f"{f['ddpm']['fid']:.3f}")
-                     + f"   default vs DDPM: {change:+.1%}")
+        if f["draws"] == 1:
+            cells = [f"{f[k]['fid']:.3f}" for k in ("default", "ddpm")]
+            change = f"{f['default']['change']:+.1%}"
+            title = f"FID ({f['texts']} {f['split']} texts)"
+        else:
+            cells = [f"{f[k]['fid']:.3f} ± {f[k]['interval']:.3f}" for k in ("default", "ddpm")]
+            change = f"{f['default']['change']:+.1%} ± {f['default']['change_interval']:.1%}"
+            title = f"FID ({f['draws']} × {f['texts']} {f['split']} texts)"
+        lines.append(row.format(title, *cells) + f"   default vs DDPM: {change}")
+        if f["draws"] > 1:
+            lines.append("  (per draw: default " + ", ".join(f"{v:.3f}" for v in f["default"]["fids"])
+                         + "; DDPM " + ", ".join(f"{v:.3f}" for v in f["ddpm"]["fids"])
+                         + "; the change is paired, draw by draw)")
         lines.append(row.format("  (generating them)", f"{f['default']['seconds']:.1f} s",
                                 f"{f['ddpm']['seconds']:.1f} s"))
     if "cold_start" in result:

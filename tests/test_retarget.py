@@ -815,3 +815,75 @@ def test_a_rig_with_bent_reference_elbows_is_still_the_identity_at_its_reference
     for j in range(22):
         np.testing.assert_allclose(result.world[:, j], np.broadcast_to(rest.orientations[j], (5, 3, 3)),
                                    atol=1e-9)
+
+
+def test_a_frame_whose_generated_shin_shrinks_no_longer_lifts_the_whole_clip(reference):
+    """The generated bones change length from frame to frame; the rig's do not. Where the
+    generated left shin is 6 cm short on a few frames with that foot on the ground, the
+    rig's leg, pointed along the generated directions, puts its foot 6 cm below the
+    generated floor there. With planted feet given (none planted), those foot joints are
+    solved onto their generated places first, so the clip's floor offset is not set by
+    them: the other frames' feet stay on the generated height instead of hovering 6 cm."""
+    _, joints = reference
+    joints = np.array(joints, np.float64)
+    feet = [7, 8, 10, 11]
+    swing = joints[:, [8, 11], 1].min(1) - joints[:, [7, 10], 1].min(1)   # right foot up
+    frame = int(np.argmax(swing))
+    assert swing[frame] > 0.1
+    short = slice(max(frame - 2, 0), frame + 3)
+    shin = joints[short, 7] - joints[short, 4]
+    offset = 0.06 * (shin / np.linalg.norm(shin, axis=-1, keepdims=True))[:, None]  # (n, 1, 3)
+    joints[short] += offset                          # the body 6 cm down its shin ...
+    joints[short, 7:8] -= offset                     # ... but the left foot where it was:
+    joints[short, 10:11] -= offset                   # the shin 6 cm short
+    rest, mapping = _rig(_tpose_heads())
+    planted = np.zeros((len(joints), 4))
+
+    def hover(result):
+        """Median over frames of how much higher the rig's lowest foot head is above the
+        floor (z = 0) than the generated lowest foot joint above the generated clip's."""
+        rig = result.heads[:, [mapping[j] for j in feet], 2].min(1)
+        generated = result.target[:, feet, 2].min(1)
+        return float(np.median(rig - (generated - generated.min())))
+
+    directions_only = retarget(joints, rest, mapping)
+    solved = retarget(joints, rest, mapping, planted=planted)
+    assert hover(directions_only) > 0.04             # the dip sets the offset: 6 cm up
+    assert abs(hover(solved)) < 0.01
+    assert solved.heads[:, [mapping[j] for j in feet], 2].min() == pytest.approx(0.0, abs=1e-9)
+    assert solved.legs_solved[short, 0].all() and not solved.legs_solved[:, 1].any()
+    from runtime.retarget.retarget import below_generated_floor
+    below = below_generated_floor(rest, mapping, directions_only.heads, directions_only.target,
+                                  0.01)             # columns: l_ankle, l_toe, r_ankle, r_toe
+    assert below[short, :2].any(axis=1).sum() >= 3 and not below[:, 2:].any()
+    assert not np.delete(below, np.arange(len(below))[short], axis=0).any()
+
+
+def test_a_grounded_toe_bends_up_where_the_heel_lifts_and_rides_on_a_raised_foot(reference):
+    """A toe's bone rides on its foot, except where the ball of the foot is on the
+    ground: there it never pitches below its reference pitch against the floor (the toes
+    bend as the heel lifts); a foot off the ground (TOE_FREE of the leg length up) keeps
+    its toes in line with it."""
+    from runtime.retarget.retarget import TOE_FREE, TOE_GROUNDED
+    _, joints = reference
+    joints = np.array(joints, np.float64)
+    orientations = np.tile(np.eye(3), (22, 1, 1))
+    orientations[[10, 11]] = np.diag([-1.0, -1.0, 1.0])   # the toe bones point forward (-Y)
+    joints[:5, [4, 7, 10], 1] += 0.3                       # the left foot raised (a knee lift)
+    rest, mapping = _rig(_tpose_heads(), orientations)
+    result = retarget(joints, rest, mapping)
+    up = np.array([0.0, 0.0, 1.0])
+    along = rest.reference_orientations[mapping[10]][:, 1]               # the toe bone's axis
+    toe = result.world[:, mapping[10]] @ np.linalg.inv(rest.reference_orientations[mapping[10]]) @ along
+    foot = result.world[:, mapping[7]] @ np.linalg.inv(rest.reference_orientations[mapping[7]]) @ along
+    pitch = lambda d: np.degrees(np.arcsin(np.clip(d @ up, -1, 1)))      # noqa: E731
+    legs = 0.5 * sum(np.linalg.norm(_tpose_heads()[a] - _tpose_heads()[b])
+                     for a, b in ((1, 4), (4, 7), (2, 5), (5, 8)))
+    height = (result.heads[:, mapping[10], 2] - result.heads[:, [mapping[j] for j in (7, 8, 10, 11)],
+                                                             2].min()) / legs
+    grounded, free = height <= TOE_GROUNDED, height >= TOE_FREE
+    riding_down = grounded & (pitch(foot) < pitch(along) - 5)
+    assert riding_down.sum() >= 3                  # the clip lifts a heel with its toes down
+    assert pitch(toe)[grounded].min() >= pitch(along) - 1e-6
+    assert free.any()
+    np.testing.assert_allclose(toe[free], foot[free], atol=1e-9)

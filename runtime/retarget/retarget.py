@@ -28,7 +28,10 @@ The method, per frame:
 * root motion goes to the hips bone when it can translate, otherwise to its nearest
   ancestor that can, otherwise to the armature object (``Retargeted.carrier`` says which);
 * one constant vertical offset puts the lowest foot of the whole clip on the scene's
-  floor (world z = ``floor``).
+  floor (world z = ``floor``); with planted feet, a foot joint that the rig's leg,
+  pointed along the generated directions, would put below the generated clip's lowest
+  foot is solved onto its generated place like a planted one first
+  (``below_generated_floor``), so no such frame sets that offset.
 
 ``landing_problems`` checks what a rig did with it (feet on the floor, body upright, bone
 directions) from heads measured after writing.
@@ -89,7 +92,23 @@ SIBLING_LINE = 0.1
 # walking backward, whose legs would need more).
 MAX_HIPS_DROP = 0.06
 HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
+# A free foot joint that the rig's leg would put more than this (motion metres) below the
+# generated clip's lowest foot joint is solved onto its generated place like a planted one.
+# The generated bones stretch and shrink from frame to frame (``metrics.bone_stretch``),
+# and the rig's do not: on one frame of a run the rig's foot came 5 cm below the generated
+# one, and the clip's one floor offset, set there, left the feet 6-10 cm above the floor
+# for the whole stance after it (Bandai, CMU and the built-in armature alike).
+BELOW_FLOOR_TOLERANCE = 0.01
+# The foot joints in the order of ``retarget(planted=...)``'s columns.
+PLANTED_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right          # (7, 10, 8, 11)
 REACH = 0.999                    # share of thigh + shin a leg is asked to stretch to
+# A toe's bone has no joint to point at, so it rides on the foot; where the ball of the
+# foot (the toe joint) is on the ground, it bends up instead of pitching below its
+# reference pitch against the floor, as toes do when the heel lifts (riding on the
+# foot, the built-in character's toes went 4 cm into the floor at a run's toe-off).
+# Fully below TOE_GROUNDED of the leg length above the clip's lowest foot joint, not at
+# all above TOE_FREE (a kick's pointed foot keeps its toes in line).
+TOE_GROUNDED, TOE_FREE = 0.06, 0.18
 
 
 @dataclass(frozen=True)
@@ -398,11 +417,33 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
                 target, weight = hinges.twist_to_plane(swing, hinge, current[:, 0], lower,
                                                        deltas.get(hinge.body, inherited))
             deltas[j] = _continuous_twist(swing, current[:, 0], target=target, weight=weight)
+        elif j in (HUMANML3D.feet_left[1], HUMANML3D.feet_right[1]):
+            deltas[j] = _grounded_toe(inherited, rest, joint_bones, joints, j)
         else:
             deltas[j] = np.array(inherited)
         if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's
             deltas[j] = np.where(np.isfinite(deltas[j]), deltas[j], np.array(inherited))
     return deltas
+
+
+def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
+                  joints: np.ndarray, toe: int) -> np.ndarray:
+    """The delta (T, 3, 3) of toe joint ``toe``'s bone: its foot's ``inherited``, turned up
+    about the floor's horizontal where that pitches the bone below its reference pitch,
+    by as much of the difference as the ball of the foot is grounded (``TOE_GROUNDED``,
+    ``TOE_FREE``; ``joints`` (T, 22, 3) in armature space)."""
+    up = np.linalg.solve(rest.matrix_world[:3, :3], np.array([0.0, 0.0, 1.0]))
+    up = up / np.linalg.norm(up)                                              # armature space
+    along = _unit(rest.reference_orientations[joint_bones[toe]][:, 1])       # the bone's Y axis
+    now = inherited @ along                                                   # (T, 3)
+    lowest = (joints[:, list(FOOT_JOINTS)] @ up).min()
+    height = (joints[:, toe] @ up - lowest) / max(_leg_length(_rest_joints(rest, joint_bones)), 1e-9)
+    grounded = np.clip((TOE_FREE - height) / (TOE_FREE - TOE_GROUNDED), 0.0, 1.0)  # (T,)
+    below = np.arcsin(np.clip(along @ up, -1, 1)) - np.arcsin(np.clip(now @ up, -1, 1))
+    axis = np.cross(now, up)                                                  # (T, 3)
+    width = np.linalg.norm(axis, axis=-1)
+    angle = np.where(width > 1e-6, grounded * np.maximum(below, 0.0), 0.0)   # (T,)
+    return _axis_angle(axis / np.maximum(width, 1e-12)[:, None], angle) @ inherited
 
 
 def _heads(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
@@ -444,7 +485,8 @@ class LegGoal:
 
 def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
               joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
-              weights: np.ndarray | None = None) -> list[LegGoal]:
+              weights: np.ndarray | None = None,
+              placed_by: np.ndarray | None = None) -> list[LegGoal]:
     """Per leg with thigh, shin and foot bones, where ``solve_legs`` sends it: the ankle
     and toe joints of ``joints (T, 22, 3)`` (armature space, scaled to the rig), all moved
     by one offset, and a planted toe's ankle at the rig's foot length from it.
@@ -453,15 +495,19 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     are on average (the rig's hips may sit higher or lower on its legs than the motion's):
     constant, so a planted foot stays planted, and 0 for the motion's own proportions.
     ``weights (T, 4)``: how much each foot joint (l_ankle, l_toe, r_ankle, r_toe) is
-    planted; a leg takes the larger of its two (None: 1 everywhere, no toe planted)."""
+    planted; a leg takes the larger of its two (None: 1 everywhere, no toe planted).
+    ``placed_by (T, 4)``: the weights the offset is averaged with, where they are not
+    ``weights`` (the feet planted on the ground, not those solved off the floor: on those
+    the rig's foot misses by the very dip the solve is there to undo)."""
     legs = [(hip, knee, ankle, toe) for hip, knee, ankle, toe in (LEFT_LEG + (10,), RIGHT_LEG + (11,))
             if all(j in joint_bones for j in (hip, knee, ankle))]
     offset = np.zeros(3)
     if legs:
         misses = np.stack([_heads(rest, joint_bones, deltas, heads, leg[:3])[2] - joints[:, leg[2]]
                            for leg in legs], 1)                                # (T, L, 3)
-        w = np.ones(misses.shape[:2]) if weights is None else np.stack(
-            [np.maximum(weights[:, 2 * s], weights[:, 2 * s + 1])
+        placing = weights if placed_by is None else placed_by
+        w = np.ones(misses.shape[:2]) if placing is None else np.stack(
+            [np.maximum(placing[:, 2 * s], placing[:, 2 * s + 1])
              for s in (0 if leg[0] == LEFT_LEG[0] else 1 for leg in legs)], 1)
         if w.sum() > 0:
             offset = (misses * w[..., None]).sum((0, 1)) / w.sum()
@@ -535,7 +581,8 @@ def _reach_leg(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.
 def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
                joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
                weights: np.ndarray | None = None, *,
-               lowered: np.ndarray | None = None) -> dict[int, np.ndarray]:
+               lowered: np.ndarray | None = None,
+               placed_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
     """Deltas whose legs reach the ankle joints of ``joints (T, 22, 3)`` (armature space,
     scaled to the rig) from the thigh heads in ``heads (T, B, 3)``, and whose feet point
     at the toe joints, all moved by one offset (``leg_goals``).
@@ -546,7 +593,7 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     was (to rounding). ``weights (T, 4)``: how much each foot joint (l_ankle, l_toe,
     r_ankle, r_toe) is planted: a leg takes that much of each turn (the larger of its
     two), a planted toe puts the ankle at the rig's foot length from it (None: every turn
-    whole, the ankle on its joint).
+    whole, the ankle on its joint); ``placed_by``: as ``leg_goals`` takes it.
 
     ``lowered (T, 3)``: how far the hips come down on each frame (``hips_drop``, armature
     space). There each leg first reaches back to where its ankle and toe were above the
@@ -554,7 +601,7 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     through the floor), then takes its share of the turns from there; frames with no
     drop come out exactly as without it."""
     deltas = dict(deltas)
-    goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights)
+    goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights, placed_by)
     if lowered is not None and np.any(lowered != 0):
         down = np.any(lowered != 0, axis=-1).astype(np.float64)              # (T,)
         own = [_heads(rest, joint_bones, deltas, heads, goal.chain) for goal in goals]
@@ -607,6 +654,20 @@ def planted_legs(planted: np.ndarray, blend: int = 4) -> np.ndarray:
             x = np.clip(1.0 - np.abs(t[:, None] - on[None]).min(axis=1) / (blend + 1.0), 0, 1)
             out[:, c] = x * x * (3 - 2 * x)
     return out
+
+
+def below_generated_floor(rest: RigRest, joint_bones: dict[int, int], heads: np.ndarray,
+                          world_joints: np.ndarray, tolerance: float) -> np.ndarray:
+    """(T, 4) bool in ``planted``'s column order (``PLANTED_JOINTS``): where the rig's
+    foot joint, its heads ``heads`` (T, B, 3, armature space, before any leg is solved),
+    is more than ``tolerance`` (world units) below the lowest foot joint of the generated
+    ``world_joints`` (T, 22, 3, world space, scaled to the rig) over the whole clip."""
+    floor = world_joints[:, list(FOOT_JOINTS), 2].min()
+    below = np.zeros((len(heads), len(PLANTED_JOINTS)), bool)
+    for column, joint in enumerate(PLANTED_JOINTS):
+        if joint in joint_bones:
+            below[:, column] = rest.to_world(heads[:, joint_bones[joint]])[:, 2] < floor - tolerance
+    return below
 
 
 def planted_at(planted: np.ndarray, times: np.ndarray, blend: int = 4) -> np.ndarray:
@@ -819,14 +880,17 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         # aim the feet at the generated toes.
         pelvis = rest.to_armature(world_joints[:, 0])
         heads = predicted + (pelvis - predicted[:, hips])[:, None]
+        on_ground = planted
+        planted = np.maximum(planted, planted_legs(below_generated_floor(
+            rest, joint_bones, heads, world_joints, BELOW_FLOOR_TOLERANCE * scale)))
         # World down in armature space, per world unit (the object may be scaled or turned).
         down = np.linalg.inv(rest.matrix_world[:3, :3]) @ np.array([0.0, 0.0, -1.0])
-        goals = leg_goals(local, heads, rest, joint_bones, deltas, planted)
+        goals = leg_goals(local, heads, rest, joint_bones, deltas, planted, on_ground)
         drop = hips_drop(goals, np.stack([heads[:, joint_bones[g.chain[0]]] for g in goals], 1)
                          if goals else np.zeros((frames, 0, 3)), down, MAX_HIPS_DROP * scale,
                          int(round(HIPS_DROP_EASE * fps)))
         deltas = solve_legs(local, heads, rest, joint_bones, deltas, planted,
-                            lowered=drop[:, None] * down)
+                            lowered=drop[:, None] * down, placed_by=on_ground)
         solved = (np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0) | (drop > 0)[:, None]
         world = orient(deltas)
         predicted, _ = _pose(rest, world, {})

@@ -10,7 +10,8 @@ Conventions (used by whatever retargets a motion onto this armature):
 * HumanML3D is Y-up with the character facing +Z; Blender is Z-up with the character
   facing -Y, so ``(x, y, z)_blender = (x_h, -z_h, y_h)`` (``runtime.motion.skeleton.to_blender``).
 * The armature's origin is on the floor under the pelvis. The lowest foot joint (the
-  ``l_foot``/``r_foot`` toe joints, ankles level with them in the T-pose) sits
+  ``l_foot``/``r_foot`` toe joints; the ankles above them, the foot bone pitched down by
+  :data:`STANDING_FOOT_PITCH` as a standing foot is in the generated motions) sits
   :data:`SOLE_HEIGHT` above the floor, the thickness of the mesh's soles, so the feet
   rest on z = 0. HumanML3D puts its floor at the lowest joint instead, so a motion's
   root height plus ``SOLE_HEIGHT`` keeps this mesh on the floor.
@@ -27,6 +28,13 @@ from ..runtime.motion.skeleton import HUMANML3D, REST_DIRECTIONS, rest_offsets, 
 JOINT_BONES: tuple[str, ...] = HUMANML3D.names
 
 SOLE_HEIGHT = 0.03  # m from the floor to the lowest foot joint: the mesh's sole thickness
+# Degrees below the horizontal of the ankle-to-toe bone of a standing foot in the motions the
+# model learnt from (median 39.6° over 156,565 still, grounded toe frames of the built
+# dataset's first 1,500 takes, quartiles 38.9° and 39.6°). The T-pose's foot is pitched so,
+# so that a generated stance leaves it as built, flat on the floor; built flat (as HumanML3D's
+# rest directions have it), every stance turned it 40° down: toes 3.9 cm into the floor,
+# heels up.
+STANDING_FOOT_PITCH = 39.6
 
 # The bone of a joint with several children points at the one that continues its chain.
 _TAIL_CHILD = {"pelvis": "spine1", "spine3": "neck"}
@@ -43,6 +51,10 @@ def rest_joint_positions():
     """T-pose joint positions (22, 3) in the armature's space (Blender axes, floor z = 0)."""
     import numpy as np
     offsets = rest_offsets(np.asarray(HUMANML3D.bone_lengths))             # (J, 3)
+    pitch = np.radians(STANDING_FOOT_PITCH)
+    for toe in ("l_foot", "r_foot"):        # HumanML3D axes: y up, z forward
+        j = HUMANML3D.index(toe)
+        offsets[j] = HUMANML3D.bone_lengths[j] * np.array([0.0, -np.sin(pitch), np.cos(pitch)])
     joints = np.zeros_like(offsets)                                         # (J, 3)
     for j, parent in enumerate(HUMANML3D.parents):
         if parent >= 0:  # parents precede their children in HumanML3D's order
@@ -236,9 +248,8 @@ def create_character(context, name: str = "AMD Character") -> bpy.types.Object:
         for j, bone_name in enumerate(JOINT_BONES):
             bone = armature.edit_bones.new(bone_name)
             bone.head, bone.tail = heads[j], tails[j]
-            direction = tails[j] - heads[j]
-            forward = abs(np.dot(direction, _FORWARD)) > 0.9 * np.linalg.norm(direction)
-            bone.align_roll(_UP if forward else _FORWARD)
+            # The feet (ankle and toe bones) point forward: their Z axis is up.
+            bone.align_roll(_UP if bone_name.endswith(("_ankle", "_foot")) else _FORWARD)
             bone.use_connect = False
             parent = HUMANML3D.parents[j]
             if parent >= 0:

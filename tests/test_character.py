@@ -12,9 +12,13 @@ LEFT_ARM = ("l_shoulder", "l_elbow", "l_wrist")
 LEGS = ("l_hip", "l_knee", "l_ankle", "l_foot", "r_hip", "r_knee", "r_ankle", "r_foot")
 
 
-def expected_heads(sole: float) -> np.ndarray:
-    """The T-pose joints (22, 3) in Blender axes, lowest toe joint ``sole`` above z = 0."""
+def expected_heads(sole: float, pitch: float = 39.6) -> np.ndarray:
+    """The T-pose joints (22, 3) in Blender axes, lowest toe joint ``sole`` above z = 0,
+    the ankle-to-toe bones ``pitch`` degrees below the horizontal."""
     offsets = rest_offsets(np.asarray(HUMANML3D.bone_lengths))
+    for toe in (10, 11):
+        length, angle = HUMANML3D.bone_lengths[toe], math.radians(pitch)
+        offsets[toe] = length * np.array([0.0, -math.sin(angle), math.cos(angle)])
     joints = np.zeros((22, 3))
     for j in range(1, 22):
         joints[j] = joints[HUMANML3D.parents[j]] + offsets[j]
@@ -97,8 +101,12 @@ def test_tails_point_at_the_chain_child_or_continue_the_leaf(rig):
 def test_bone_z_axes_face_forward_or_up_for_the_feet(rig):
     for bone in rig.data.bones:
         z_axis = np.array(bone.matrix_local)[:3, 2]
-        wanted = (0, 0, 1) if bone.name.endswith(("_ankle", "_foot")) else (0, -1, 0)
-        np.testing.assert_allclose(z_axis, wanted, atol=1e-3, err_msg=bone.name)
+        wanted = np.array((0, 0, 1) if bone.name.endswith(("_ankle", "_foot")) else (0, -1, 0),
+                          float)
+        along = np.array(bone.matrix_local)[:3, 1]          # the bone's own direction
+        wanted = wanted - along * along.dot(wanted)          # square to it (a pitched foot)
+        np.testing.assert_allclose(z_axis, wanted / np.linalg.norm(wanted), atol=1e-3,
+                                   err_msg=bone.name)
 
 
 def test_body_is_skinned_to_the_armature(rig):

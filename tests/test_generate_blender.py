@@ -605,3 +605,33 @@ def test_edits_keep_the_curves_own_quaternion_signs_and_euler_turns(addon):
     path = kf.pose_bone_path("spine1", "rotation_quaternion")
     q = np.stack([kf.read_channel(edited, target, path, i)[1] for i in range(4)], axis=1)
     assert ((q[1:] * q[:-1]).sum(-1) > 0.9).all()        # no pair of keys across q / -q
+
+
+def test_the_builtin_characters_soles_stand_on_the_floor_and_never_hover(addon):
+    """What an animator sees of the floor with the built-in character and the shipped
+    model (Plant Feet on, 20 steps): through a standing wave its soles touch the floor on
+    every frame (its T-pose foot is pitched as a standing generated foot is: built flat,
+    every stance turned the toes 3.5 cm into the floor), and after "runs forward then
+    stops" it stands on the floor again (one frame whose generated shin was short set the
+    clip's floor offset before, and the whole stance after the run hovered 6-7 cm up)."""
+    import bpy
+    from test_character import body_of, evaluated_vertices
+    lowest = {}
+    for prompt in ("a person waves with the right hand", "a person runs forward then stops"):
+        bpy.ops.amd.create_armature()
+        target = bpy.context.scene.amd.target
+        settings = _settings(bpy, target, seconds=3.0, steps=20, prompt=prompt)
+        settings.seed = 0
+        bpy.context.scene.frame_set(1)
+        assert bpy.ops.amd.generate() == {"FINISHED"}
+        body = body_of(target)
+        heights = []
+        for frame in range(1, 73, 3):
+            bpy.context.scene.frame_set(frame)
+            heights.append(evaluated_vertices(bpy, body)[:, 2].min())
+        lowest[prompt] = np.array(heights)
+        bpy.data.objects.remove(body)
+        bpy.data.objects.remove(target)
+    wave, run = lowest.values()
+    assert np.abs(wave).max() < 0.015, wave
+    assert np.abs(run[-8:]).max() < 0.02, run          # the last second: standing again

@@ -24,6 +24,10 @@ from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
 JOIN_SECONDS = 0.3             # how long the joins at the ends of an edited range blend
+# An edited range's fewest frames: one frame is a key to set by hand, and Blender turns a
+# preview range whose start is set past its end into one (a tester's 120..60 became 60..60,
+# then 15 s of work and a new action for it).
+MIN_EDIT_FRAMES = 2
 NAME_CHARS = 48
 
 
@@ -464,14 +468,23 @@ def _edit_range(context, target) -> tuple[int, int, int, int]:
             raise UserError("Set a preview range on the timeline (or choose Range: Selected Keys)")
         first, last = scene.frame_preview_start, scene.frame_preview_end
     else:
-        selected = sorted({k.co[0] for fc in (keyframes.fcurves_for(action, target) or ())
-                           for k in fc.keyframe_points if k.select_control_point})
+        points = [k for fc in (keyframes.fcurves_for(action, target) or ())
+                  for k in fc.keyframe_points]
+        selected = sorted({k.co[0] for k in points if k.select_control_point})
         if len(selected) < 2:
             raise UserError("Select at least two keyframes: the range lies between the first "
                             "and the last")
+        if len(selected) > 2 and all(k.select_control_point for k in points):
+            # Blender's BVH import leaves every key selected: the "range" would be the take.
+            raise UserError("Every key of the action is selected: select the keys the range "
+                            "lies between (or choose Range: Preview)")
         first, last = int(round(selected[0])) + 1, int(round(selected[-1])) - 1
     if first > last:
         raise UserError(f"The range {first}..{last} is inverted or empty")
+    if last - first + 1 < MIN_EDIT_FRAMES:
+        raise UserError(f"The range {first}..{last} holds {last - first + 1} frame; choose at "
+                        f"least {MIN_EDIT_FRAMES} (a preview range set end before start "
+                        "becomes one frame)")
     low, high = actions.keyed_range(action)
     if first <= low or last >= high:
         raise UserError(f"The range {first}..{last} must lie inside the action's keys "
@@ -756,23 +769,29 @@ class AMD_OT_detect_bones(bpy.types.Operator):
     bl_label = "Detect Bones"
     bl_options = {"REGISTER", "UNDO"}
 
+    def _say(self, level: str, line: str) -> None:
+        """The report, and the panel's notices replaced by it: what the panel said before
+        (a Generate that had no target, say) no longer holds."""
+        self.report({level}, line)
+        jobs.last_notices[:] = [(level, line)]
+
     def execute(self, context) -> set[str]:
         try:
             target = _target(context)
         except UserError as error:
-            self.report({"ERROR"}, str(error))
+            self._say("ERROR", str(error))
             return {"CANCELLED"}
         detected = rig.detect(target)
         rig.store_bone_map(target, detected)
         missing = rig.check_bone_map(target, detected.bones)
-        level = {"WARNING"} if missing else {"INFO"}
         from ..runtime.motion.skeleton import HUMANML3D
         unmapped = [j for j in HUMANML3D.names if j not in detected.bones]
-        self.report(level, f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
-                    "joints mapped" + ("; " + "; ".join(missing) if missing else "")
-                    + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
-                       "their parent joint)"
-                       if unmapped and not missing else "") + _reference_hint(context, target))
+        self._say("WARNING" if missing else "INFO",
+                  f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
+                  "joints mapped" + ("; " + "; ".join(missing) if missing else "")
+                  + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
+                     "their parent joint)"
+                     if unmapped and not missing else "") + _reference_hint(context, target))
         return {"FINISHED"}
 
 
@@ -823,6 +842,12 @@ def _cancel_on_data_change(*_args) -> None:
     jobs.cancel_current()
 
 
+@bpy.app.handlers.persistent
+def _forget_notices(*_args) -> None:
+    """Another file: the panel's notices were about the one before."""
+    jobs.last_notices.clear()
+
+
 _HANDLERS = ("load_pre", "undo_pre", "redo_pre")
 
 
@@ -830,6 +855,7 @@ def register() -> None:
     _register_classes()
     for name in _HANDLERS:
         getattr(bpy.app.handlers, name).append(_cancel_on_data_change)
+    bpy.app.handlers.load_post.append(_forget_notices)
 
 
 def unregister() -> None:
@@ -837,6 +863,8 @@ def unregister() -> None:
         handlers = getattr(bpy.app.handlers, name)
         if _cancel_on_data_change in handlers:
             handlers.remove(_cancel_on_data_change)
+    if _forget_notices in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_forget_notices)
     jobs.cancel_current()
     job = jobs.current()
     if job is not None:

@@ -503,11 +503,22 @@ def test_edit_range_problems_are_reported(addon):
             k.select_control_point = False
     with pytest.raises(RuntimeError, match="Select at least two keyframes"):
         bpy.ops.amd.inbetween()
+    for fc in addon.keyframes.fcurves_for(original, target):    # all, as a BVH import leaves them
+        for k in fc.keyframe_points:
+            k.select_control_point = True
+    with pytest.raises(RuntimeError, match="Every key of the action is selected"):
+        bpy.ops.amd.inbetween()
     for fc in addon.keyframes.fcurves_for(original, target):    # neighbours: nothing between
         for k in fc.keyframe_points:
             k.select_control_point = k.co[0] in (10.0, 11.0)
     with pytest.raises(RuntimeError, match="inverted or empty"):
         bpy.ops.amd.inbetween()
+    scene.amd.range_source = "PREVIEW"
+    scene.frame_preview_start, scene.frame_preview_end = 40, 20   # Blender makes it 20..20
+    assert scene.frame_preview_start == scene.frame_preview_end
+    for operator in (bpy.ops.amd.inbetween, bpy.ops.amd.edit_upper_body):
+        with pytest.raises(RuntimeError, match="holds 1 frame"):
+            operator()
     assert set(bpy.data.actions.keys()) == keys
     assert target.animation_data.action == original
 
@@ -635,3 +646,27 @@ def test_the_builtin_characters_soles_stand_on_the_floor_and_never_hover(addon):
     wave, run = lowest.values()
     assert np.abs(wave).max() < 0.015, wave
     assert np.abs(run[-8:]).max() < 0.02, run          # the last second: standing again
+
+
+def test_the_panel_forgets_a_failure_once_the_rig_is_fixed_and_in_another_file(addon):
+    """The panel's notices say what the last action did: a Generate that failed for want
+    of a target stops showing once Detect Bones has run on the target chosen since (a
+    tester still saw "Choose a target armature" then, and after File › New)."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    scene = bpy.context.scene
+    target = scene.amd.target
+    scene.amd.target = None
+    with pytest.raises(RuntimeError, match="Choose a target armature"):
+        bpy.ops.amd.generate()
+    assert [level for level, _line in addon.jobs.last_notices] == ["ERROR"]
+    scene.amd.target = target
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    ((level, line),) = addon.jobs.last_notices
+    assert level == "INFO" and line.startswith(repr(target.name))
+    scene.amd.target = None
+    with pytest.raises(RuntimeError, match="Choose a target armature"):
+        bpy.ops.amd.detect_bones()
+    assert [level for level, _line in addon.jobs.last_notices] == ["ERROR"]
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert addon.jobs.last_notices == []

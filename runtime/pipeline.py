@@ -163,6 +163,10 @@ class AMDPipeline:
         if request.timing:
             return span_frames(request.timing, total, FPS)
         if request.compose_scripts and scripts is not None and len(scripts) > 1:
+            if len(scripts) > total:
+                raise ValueError(f"the prompt names {len(scripts)} actions, more than the "
+                                 f"{request.seconds:g}-s motion's {total} frames can give one "
+                                 "frame each: shorten the prompt or lengthen the motion")
             return span_frames(equal_spans(scripts, request.seconds), total, FPS)
         return None
 

@@ -203,6 +203,20 @@ def test_without_a_timing_scripts_in_sequence_take_equal_shares(pipeline, monkey
     pipeline.generate(_request(prompt="walk forward", seconds=2.4, scripts=("walk forward",)))
     assert isinstance(seen[2], Conditioning)
 
+def test_more_scripts_than_frames_say_so_before_sampling(pipeline, monkeypatch):
+    """A long prompt decomposes into more actions than a short motion has frames: the
+    message names the count and what to do (it said "script 'wave with' (0.0297 s from
+    0.0297 s) covers no frame at 20 fps" for a 2,000-character prompt)."""
+    seen = spy_on_sampler(monkeypatch)
+    scripts = tuple(f"wave {i} times" for i in range(25))
+    with pytest.raises(ValueError, match="names 25 actions, more than the 1-s motion's 20 "
+                                         "frames"):
+        pipeline.generate(_request(prompt="wave and wave", seconds=1.0, scripts=scripts))
+    assert not seen
+    assert pipeline.generate(_request(prompt="wave and wave", seconds=1.0,
+                                      scripts=scripts[:20])).features.shape[0] == 20
+
+
 def test_composed_parts_are_cropped_by_default_and_whole_on_request(pipeline, monkeypatch):
     """By default each part is denoised on its span and CONTEXT_FRAMES either side
     (``span_composition.part_crops``); ``part_context = None`` denoises every part over

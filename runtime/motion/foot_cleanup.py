@@ -44,7 +44,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from .leg_ik import SOFT_REACH, bend_direction, soft_extension, soft_start
-from .skeleton import FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
+from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
 # ``clean_motion``) imports ``runtime.motion.features`` (torch) when it is called.
@@ -53,7 +53,7 @@ _UP = 1
 # (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
 # 2, 3 the right ones (the order ``extract_features`` writes them in).
 LEGS = (LEFT_LEG[:2] + HUMANML3D.feet_left, RIGHT_LEG[:2] + HUMANML3D.feet_right)
-FOOT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right          # (7, 10, 8, 11)
+FOOT_JOINTS = CONTACT_JOINTS                                       # (7, 10, 8, 11)
 _LEG_JOINTS = frozenset(j for leg in LEGS for j in leg[1:])       # what IK moves
 
 

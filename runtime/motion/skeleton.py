@@ -133,9 +133,11 @@ def to_humanml3d(points: np.ndarray) -> np.ndarray:
 PELVIS, HEAD = HUMANML3D.index("pelvis"), HUMANML3D.index("head")
 LEFT_LEG = tuple(HUMANML3D.index(n) for n in ("l_hip", "l_knee", "l_ankle"))
 RIGHT_LEG = tuple(HUMANML3D.index(n) for n in ("r_hip", "r_knee", "r_ankle"))
-# Ankles and toes in index order (7, 8, 10, 11); the contact channels' order is
-# HUMANML3D.feet_left + feet_right instead.
+# Ankles and toes in index order (7, 8, 10, 11); CONTACT_JOINTS in the contact channels'
+# order (l_ankle, l_toe, r_ankle, r_toe), which the foot clean-up's planted flags and the
+# retarget's planted weights share.
 FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))
+CONTACT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right                # (7, 10, 8, 11)
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").
 LOWER_BODY_JOINTS = tuple(sorted({PELVIS, *LEFT_LEG, *RIGHT_LEG, *FOOT_JOINTS}))

@@ -44,7 +44,8 @@ import numpy as np
 
 from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
-from ..motion.skeleton import FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS, RIGHT_LEG
+from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
+                              RIGHT_LEG)
 from ..motion.leg_ik import bend_direction, soft_extension, soft_start
 from . import hinges
 from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
@@ -99,8 +100,6 @@ HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
 # one, and the clip's one floor offset, set there, left the feet 6-10 cm above the floor
 # for the whole stance after it (Bandai, CMU and the built-in armature alike).
 BELOW_FLOOR_TOLERANCE = 0.01
-# The foot joints in the order of ``retarget(planted=...)``'s columns.
-PLANTED_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right          # (7, 10, 8, 11)
 REACH = 0.999                    # share of thigh + shin a leg is asked to stretch to
 # A toe's bone has no joint to point at, so it rides on the foot; where the ball of the
 # foot (the toe joint) is on the ground, it bends up instead of pitching below its
@@ -152,6 +151,11 @@ class RigRest:
     def to_armature(self, points: np.ndarray) -> np.ndarray:
         m = np.linalg.inv(self.matrix_world)
         return np.asarray(points) @ m[:3, :3].T + m[:3, 3]
+
+    def armature_direction(self, world: np.ndarray) -> np.ndarray:
+        """A world direction (3,) in armature space, per world unit (the object may be
+        scaled or turned)."""
+        return np.linalg.solve(self.matrix_world[:3, :3], np.asarray(world, np.float64))
 
     @property
     def object_scale(self) -> float:
@@ -432,8 +436,7 @@ def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, i
     about the floor's horizontal where that pitches the bone below its reference pitch,
     by as much of the difference as the ball of the foot is grounded (``TOE_GROUNDED``,
     ``TOE_FREE``; ``joints`` (T, 22, 3) in armature space)."""
-    up = np.linalg.solve(rest.matrix_world[:3, :3], np.array([0.0, 0.0, 1.0]))
-    up = up / np.linalg.norm(up)                                              # armature space
+    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))                     # armature space
     along = _unit(rest.reference_orientations[joint_bones[toe]][:, 1])       # the bone's Y axis
     now = inherited @ along                                                   # (T, 3)
     lowest = (joints[:, list(FOOT_JOINTS)] @ up).min()
@@ -658,13 +661,13 @@ def planted_legs(planted: np.ndarray, blend: int = 4) -> np.ndarray:
 
 def below_generated_floor(rest: RigRest, joint_bones: dict[int, int], heads: np.ndarray,
                           world_joints: np.ndarray, tolerance: float) -> np.ndarray:
-    """(T, 4) bool in ``planted``'s column order (``PLANTED_JOINTS``): where the rig's
+    """(T, 4) bool in ``planted``'s column order (``CONTACT_JOINTS``): where the rig's
     foot joint, its heads ``heads`` (T, B, 3, armature space, before any leg is solved),
     is more than ``tolerance`` (world units) below the lowest foot joint of the generated
     ``world_joints`` (T, 22, 3, world space, scaled to the rig) over the whole clip."""
     floor = world_joints[:, list(FOOT_JOINTS), 2].min()
-    below = np.zeros((len(heads), len(PLANTED_JOINTS)), bool)
-    for column, joint in enumerate(PLANTED_JOINTS):
+    below = np.zeros((len(heads), len(CONTACT_JOINTS)), bool)
+    for column, joint in enumerate(CONTACT_JOINTS):
         if joint in joint_bones:
             below[:, column] = rest.to_world(heads[:, joint_bones[joint]])[:, 2] < floor - tolerance
     return below
@@ -883,8 +886,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         on_ground = planted
         planted = np.maximum(planted, planted_legs(below_generated_floor(
             rest, joint_bones, heads, world_joints, BELOW_FLOOR_TOLERANCE * scale)))
-        # World down in armature space, per world unit (the object may be scaled or turned).
-        down = np.linalg.inv(rest.matrix_world[:3, :3]) @ np.array([0.0, 0.0, -1.0])
+        down = rest.armature_direction([0.0, 0.0, -1.0])                     # per world unit
         goals = leg_goals(local, heads, rest, joint_bones, deltas, planted, on_ground)
         drop = hips_drop(goals, np.stack([heads[:, joint_bones[g.chain[0]]] for g in goals], 1)
                          if goals else np.zeros((frames, 0, 3)), down, MAX_HIPS_DROP * scale,

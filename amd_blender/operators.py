@@ -390,8 +390,8 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
-                                    planted=planted_for(result, model_times(len(joints),
-                                                                            solve.fps)))
+                                    planted=new_motion_planted(
+                                        result, model_times(len(joints), solve.fps)))
 
         def apply(context, output):
             result, retargeted = output
@@ -433,6 +433,20 @@ def planted_for(result, times):
     from ..runtime.retarget.retarget import planted_at
     report = getattr(result, "foot_cleanup", None)
     return None if report is None else planted_at(report.planted, times)
+
+
+def new_motion_planted(result, times):
+    """``planted_for`` for a motion written from scratch (Generate, Variations). Where the
+    clean-up did not run (Plant Feet off) nothing is locked, but the rig's legs still
+    reach the generated feet where the model put them down (``motion_contacts``: sliding
+    as the model made them), and the floor offset is taken there. With directions only
+    (the edits keep that: Edit Upper Body and joint edits leave the legs as they are), the
+    stance after "runs forward then stops" hovered 6-9 cm on the built-in character and
+    on Bandai and CMU rigs from Blender's BVH importer."""
+    from ..runtime.motion.foot_cleanup import motion_contacts
+    from ..runtime.retarget.retarget import planted_at
+    planted = planted_for(result, times)
+    return planted_at(motion_contacts(result.features), times) if planted is None else planted
 
 
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,

@@ -123,7 +123,9 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
     foot_cleanup: bpy.props.BoolProperty(
         name="Plant Feet", description="Lock each foot in place while it touches the floor "
         "(the legs follow by IK, the pelvis may come down a little) before retargeting; "
-        "for Generate and In-between. Edit Upper Body keeps the legs as they are",
+        "for Generate and In-between. Off, a generated foot is not locked but still "
+        "reaches the floor where the model puts it down. Edit Upper Body keeps the legs as "
+        "they are",
         default=True)
     use_scripts: bpy.props.BoolProperty(
         name="Use Edited Scripts", description="Generate from the scripts below instead of "

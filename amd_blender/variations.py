@@ -87,7 +87,8 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                 joints = resample(r.joints, FPS, solve.fps)
                 out.append(retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
-                                    floor=solve.floor, fps=solve.fps, planted=ops.planted_for(
+                                    floor=solve.floor, fps=solve.fps,
+                                    planted=ops.new_motion_planted(
                                         r, ops.model_times(len(joints), solve.fps))))
             return results, out
 

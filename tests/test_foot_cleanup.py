@@ -271,6 +271,26 @@ def pipeline(tmp_path_factory, reference):
     return AMDPipeline(load_checkpoint(folder), database=None)
 
 
+def test_the_motions_contacts_are_the_clean_ups_with_nothing_moved(reference):
+    """With Plant Feet off the retarget still reaches the feet where the model put them
+    down: ``motion_contacts`` finds the contacts the clean-up would lock (the model's
+    contact channels agreed with height and speed) on a real walk, alternating feet, and
+    a contact channel at 0 takes that joint's contacts away."""
+    from runtime.motion.foot_cleanup import motion_contacts
+    features, _ = reference
+    contacts = motion_contacts(features)
+    _, _, report = clean_motion(features)
+    np.testing.assert_array_equal(contacts, report.contacts)
+    assert contacts.shape == (len(features), 4) and contacts.dtype == bool
+    assert 0.2 < contacts.mean() < 0.9
+    left, right = contacts[:, [0, 1]].any(1), contacts[:, [2, 3]].any(1)
+    assert (left & ~right).any() and (right & ~left).any()
+    silent = np.array(features, copy=True)
+    silent[:, -4] = 0.0                                   # the l_ankle channel
+    assert not motion_contacts(silent)[:, 0].any()
+    np.testing.assert_array_equal(motion_contacts(silent)[:, 1:], contacts[:, 1:])
+
+
 def _request(prompt="walk forward", cleanup=FootCleanupConfig(), seconds=2.0):
     from runtime.pipeline import GenerationRequest
     from runtime.model.sampling import SamplingConfig

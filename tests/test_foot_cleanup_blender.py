@@ -175,19 +175,26 @@ def test_generate_puts_planted_feet_on_the_cleaned_joints(addon, rigify, kind):
         assert drop.max() < 0.02
 
 
-def test_generate_without_the_clean_up_is_what_it_was(addon):
-    """The checkbox off: no planted feet, no leg solve: the retarget is the
-    directions-only one, bit for bit."""
+def test_generate_without_the_clean_up_locks_nothing_but_reaches_the_models_feet(addon):
+    """The checkbox off: no foot is locked (the joints are the model's own), but the legs
+    are solved onto the generated feet where the model put them down
+    (``motion_contacts``), bit for bit that retarget; directions only (the retarget before
+    session 18) left the stance after a run hovering 6-9 cm."""
     import bpy
+    from runtime.motion.foot_cleanup import motion_contacts
+    from runtime.retarget.retarget import planted_at, resample_times
     bpy.ops.amd.create_armature()
     target = bpy.context.scene.amd.target
     result, retargeted = _generate(bpy, addon, target, seconds=2.0, cleanup=False)
-    assert result.foot_cleanup is None and retargeted.legs_solved is None
+    assert result.foot_cleanup is None and result.generated_joints is None
+    assert retargeted.legs_solved is not None and retargeted.legs_solved.any()
     solve = addon.operators._solve_inputs(bpy.context, target)
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
-    plain = retarget(resample(result.joints, FPS, fps), solve.rest, solve.joint_bones,
+    joints = resample(result.joints, FPS, fps)
+    planted = planted_at(motion_contacts(result.features), resample_times(len(joints), FPS, fps))
+    plain = retarget(joints, solve.rest, solve.joint_bones,
                      root_motion=bpy.context.scene.amd.root_motion, root_bone=solve.root_bone,
-                     floor=solve.floor)
+                     floor=solve.floor, fps=fps, planted=planted)
     np.testing.assert_array_equal(retargeted.rotations, plain.rotations)
     np.testing.assert_array_equal(retargeted.locations, plain.locations)
     np.testing.assert_array_equal(retargeted.heads, plain.heads)

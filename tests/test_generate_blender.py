@@ -624,15 +624,20 @@ def test_the_builtin_characters_soles_stand_on_the_floor_and_never_hover(addon):
     every frame (its T-pose foot is pitched as a standing generated foot is: built flat,
     every stance turned the toes 3.5 cm into the floor), and after "runs forward then
     stops" it stands on the floor again (one frame whose generated shin was short set the
-    clip's floor offset before, and the whole stance after the run hovered 6-7 cm up)."""
+    clip's floor offset before, and the whole stance after the run hovered 6-7 cm up).
+    With Plant Feet off the feet are not locked, but the legs still reach the generated
+    feet where the model put them down (with directions only, the run's stance hovered
+    7-9 cm)."""
     import bpy
     from test_character import body_of, evaluated_vertices
     lowest = {}
-    for prompt in ("a person waves with the right hand", "a person runs forward then stops"):
+    for prompt, plant in (("a person waves with the right hand", True),
+                          ("a person runs forward then stops", True),
+                          ("a person runs forward then stops", False)):
         bpy.ops.amd.create_armature()
         target = bpy.context.scene.amd.target
         settings = _settings(bpy, target, seconds=3.0, steps=20, prompt=prompt)
-        settings.seed = 0
+        settings.seed, settings.foot_cleanup = 0, plant
         bpy.context.scene.frame_set(1)
         assert bpy.ops.amd.generate() == {"FINISHED"}
         body = body_of(target)
@@ -640,12 +645,15 @@ def test_the_builtin_characters_soles_stand_on_the_floor_and_never_hover(addon):
         for frame in range(1, 73, 3):
             bpy.context.scene.frame_set(frame)
             heights.append(evaluated_vertices(bpy, body)[:, 2].min())
-        lowest[prompt] = np.array(heights)
+        lowest[prompt, plant] = np.array(heights)
         bpy.data.objects.remove(body)
         bpy.data.objects.remove(target)
-    wave, run = lowest.values()
+    wave, run, run_unplanted = lowest.values()
     assert np.abs(wave).max() < 0.015, wave
     assert np.abs(run[-8:]).max() < 0.02, run          # the last second: standing again
+    # Unlocked, the feet stand where the model put them: its raw stance is 2-3 cm above
+    # the run's lowest foot (the directions-only retarget put it 7-9 cm up).
+    assert np.abs(run_unplanted[-8:]).max() < 0.035, run_unplanted
 
 
 def test_the_panel_forgets_a_failure_once_the_rig_is_fixed_and_in_another_file(addon):

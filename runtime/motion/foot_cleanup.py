@@ -509,18 +509,35 @@ def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndar
     return out.astype(features.dtype)
 
 
-def clean_motion(features: np.ndarray, config: FootCleanupConfig = FootCleanupConfig(), *,
-                 editable=None, layout=None):
-    """Raw generated features (T, D) -> (features, joints (T, J, 3), FootCleanup): the
-    model's contact channels drive the clean-up, and the features are brought in line with
-    the cleaned joints (``replace_positions``)."""
+def _joints_and_channels(features: np.ndarray, layout=None):
+    """Raw generated features (T, D) -> (features, layout, joints (T, 22, 3), the model's
+    contact channels (T, 4))."""
     from .features import FeatureLayout, recover_joints
     features = np.asarray(features)
     layout = layout or FeatureLayout.for_dim(features.shape[-1])
     if layout.num_joints != HUMANML3D.num_joints:
         raise ValueError("the foot clean-up works on the 22-joint HumanML3D skeleton")
     joints = recover_joints(features.astype(np.float64), layout)
-    cleaned = clean_feet(joints, features[:, layout.foot_contact], config, editable=editable)
+    return features, layout, joints, features[:, layout.foot_contact]
+
+
+def motion_contacts(features: np.ndarray, config: FootCleanupConfig = FootCleanupConfig(), *,
+                    layout=None) -> np.ndarray:
+    """Foot contacts (T, 4, bool; l_ankle, l_toe, r_ankle, r_toe) of raw generated
+    features (T, D) as the clean-up finds them (the model's contact channels, heights and
+    speeds), with nothing locked: with the clean-up off, the retarget still puts the rig's
+    feet where the model put them down, sliding as the model made them."""
+    _, _, joints, channels = _joints_and_channels(features, layout)
+    return detect_contacts(joints, channels, config)
+
+
+def clean_motion(features: np.ndarray, config: FootCleanupConfig = FootCleanupConfig(), *,
+                 editable=None, layout=None):
+    """Raw generated features (T, D) -> (features, joints (T, J, 3), FootCleanup): the
+    model's contact channels drive the clean-up, and the features are brought in line with
+    the cleaned joints (``replace_positions``)."""
+    features, layout, joints, channels = _joints_and_channels(features, layout)
+    cleaned = clean_feet(joints, channels, config, editable=editable)
     changed = (cleaned.joints != joints).any(axis=(1, 2))
     return (replace_positions(features, cleaned.joints, changed, layout), cleaned.joints,
             cleaned)

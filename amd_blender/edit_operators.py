@@ -97,12 +97,12 @@ def _extend_plan(context, before: bool) -> ops.Plan:
             for b, g in guides.items()}
 
     def work(job):
-        from ..runtime.retarget.retarget import fit_ground_similarity, interpolate_at, retarget
+        from ..runtime.retarget.retarget import fit_take_placement, interpolate_at, retarget
         decided = ops._decided(job, request, model)
         pipeline = ops._loader(job, model.checkpoint, model.database, None)()
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
-        placed = fit_ground_similarity(result.joints[keep], original)(result.joints)
+        placed = fit_take_placement(result.joints[keep], original)(result.joints)
         # The new frames only are retargeted; their planted feet sit at the same times.
         return result, retarget(interpolate_at(placed, times), solve.rest, solve.joint_bones,
                                 in_rig_space=True, guides=hold, fps=fps,

@@ -579,7 +579,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     eulers = rig.evaluated_eulers(context, target, written_names, first - 1)
 
     def work(job):
-        from ..runtime.retarget.retarget import fit_ground_similarity, resample, retarget
+        from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         if custom:
@@ -588,7 +588,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         else:
             edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
             result = edit(features, start, end, decided, on_step=job.step)
-        placed = fit_ground_similarity(read.canonical, read.joints)(result.joints)
+        placed = fit_take_placement(read.canonical, read.joints)(result.joints)
         joints = resample(placed, FPS, solve.fps, len(window))
         # Only the range is generated (and written): the legs are solved there only.
         planted = planted_for(result, model_times(len(window), solve.fps))

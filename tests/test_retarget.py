@@ -183,6 +183,44 @@ def test_ground_similarity_recovers_a_placement(reference):
     np.testing.assert_allclose(apply(joints), moved, atol=1e-9)
 
 
+def test_take_placement_stands_the_pelvis_at_the_rigs_leg_height(reference):
+    """An edit places the canonical motion onto the rig's take; the rig's legs are 15%
+    longer against its trunk than the template's (CMU's are 13%). Its take, built from
+    the same directions with those legs and standing on the same floor, has its pelvis
+    2.3 cm (mean) off where the whole-body similarity puts it (with the hips there, an
+    in-between's feet went 12-15 cm into the floor); ``fit_take_placement`` puts it at
+    the take's height to 3 mm, each frame moved as a whole."""
+    from runtime.motion.pose import forward_kinematics
+    from runtime.retarget.retarget import fit_ground_similarity, fit_take_placement
+    _, joints = reference
+    joints = np.asarray(joints, np.float64)
+    lengths = np.asarray(HUMANML3D.bone_lengths, np.float64).copy()
+    lengths[[4, 5, 7, 8]] *= 1.15                     # knees and ankles: thigh and shin
+    parents = HUMANML3D.parents
+    take = np.zeros_like(joints)
+    take[:, 0] = joints[:, 0]
+    for j in range(1, 22):
+        bone = joints[:, j] - joints[:, parents[j]]
+        take[:, j] = take[:, parents[j]] + lengths[j] * bone / np.linalg.norm(
+            bone, axis=-1, keepdims=True)
+    feet = [7, 8, 10, 11]
+    take[..., 1] += (joints[:, feet, 1].min(1) - take[:, feet, 1].min(1))[:, None]
+    angle, scale, shift = 0.4, 1.1, np.array([0.5, 0.02, -2.0])
+    rot = np.array([[np.cos(angle), 0, -np.sin(angle)], [0, 1, 0],
+                    [np.sin(angle), 0, np.cos(angle)]])
+    take = take @ rot.T * scale + shift
+    similar = fit_ground_similarity(joints, take)(joints)
+    placed = fit_take_placement(joints, take)(joints)
+    # This clip crouches and jumps, where the map is rougher (up to 2.4 cm on a frame).
+    assert np.abs(similar[:, 0, 1] - take[:, 0, 1]).mean() > 0.02       # 2.3 cm
+    assert np.abs(placed[:, 0, 1] - take[:, 0, 1]).mean() < 0.005       # 0.3 cm
+    moved = placed - similar                                    # (T, 22, 3)
+    np.testing.assert_allclose(moved[..., [0, 2]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(moved[..., 1], moved[:, :1, 1].repeat(22, 1), atol=1e-12)
+    same = fit_take_placement(joints, similar)(joints)         # proportions alike: as before
+    np.testing.assert_allclose(same, similar, atol=1e-9)
+
+
 def test_complete_joints_fills_what_a_rig_lacks(reference):
     from runtime.retarget.retarget import complete_joints
     _, joints = reference

@@ -302,6 +302,40 @@ def test_generate_inbetween_and_upper_body_on_imported_rigs(addon, extracted_sou
         assert m["finite"] and m["twist_steps"] == 0 and m["lean"] < 45, m
 
 
+@pytest.mark.parametrize("family", ["cmu-31", "bandai"])
+@pytest.mark.parametrize("plant", [True, False])
+def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extracted_sources,
+                                                                    family, plant):
+    """In-between "walks forward" over frames 60-100 of a take from Blender's BVH importer:
+    the rig's feet stay at the height the take's own feet walk at. The canonical motion
+    is placed onto the take by one whole-body scale, but CMU's legs are 13% longer against
+    its trunk than the template's: with the hips there, the feet went 12-15 cm into the
+    floor, Plant Feet on or off (``fit_take_placement`` puts the pelvis at the rig's leg
+    height)."""
+    import bpy
+    obj = _import(bpy, extracted_sources, family)
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps, settings.foot_cleanup = "a person walks forward", 10, plant
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    feet = [mapping[j] for j in ("l_ankle", "l_foot", "r_ankle", "r_foot") if j in mapping]
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+    frames = np.arange(66, 95)                  # inside the range, past the joins
+
+    def lowest():
+        return _played(bpy, obj, feet, frames)[0][..., 2].min(1)             # (F,)
+    take = lowest()
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    edited = lowest()
+    print(f"{family} plant {plant}: take's lowest foot {np.median(take) * 100:.1f} cm, "
+          f"in-between's {np.median(edited) * 100:.1f} cm (min {edited.min() * 100:.1f})")
+    # What is left (CMU 2.6-3.9 cm lower, Bandai 0.1-1.2) is the model's: in its own
+    # canonical space its in-between walk puts the feet ~2.5 cm below the context's.
+    assert abs(np.median(edited) - np.median(take)) < 0.045
+    assert edited.min() > take.min() - 0.06
+
+
 def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
     """The add-on's animated armature through Blender's FBX exporter and importer: the
     keys survive (same frames, the bones where they were)."""

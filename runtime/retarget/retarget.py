@@ -1123,6 +1123,31 @@ def fit_ground_similarity(source: np.ndarray, target: np.ndarray):
     return apply
 
 
+def fit_take_placement(source: np.ndarray, take: np.ndarray):
+    """``fit_ground_similarity`` from motion joints ``source`` (T, 22, 3) onto the rig's own
+    joints ``take`` (T, 22, 3) on the same frames (HumanML3D axes), then each frame's
+    body lifted so that its pelvis stands at the height the rig's legs give that pose.
+    Returns a function of joints (T', 22, 3).
+
+    The similarity's one scale is the whole body's, but the canonical motion has the
+    template's proportions and the rig its own: with the hips on the placed pelvis, CMU's
+    longer legs put an in-between's feet 12-15 cm into the floor, and Bandai's 2-4 cm.
+    The take's pelvis height is, to a tenth of a millimetre over a walk, the placed one
+    times the ratio of the two leg lengths plus a constant; that map is applied to the
+    generated pelvis, and the whole frame moves with it (directions unchanged)."""
+    similarity = fit_ground_similarity(source, take)
+    placed = similarity(source)
+    take = np.asarray(take, np.float64)
+    ratio = _leg_length(take) / max(_leg_length(placed), 1e-12)
+    offset = float(np.mean(take[:, PELVIS, 1] - ratio * placed[:, PELVIS, 1]))
+
+    def apply(points: np.ndarray) -> np.ndarray:
+        out = similarity(points)                                               # (T', 22, 3)
+        out[..., 1] += ((ratio - 1.0) * out[:, PELVIS, 1] + offset)[:, None]
+        return out
+    return apply
+
+
 def complete_joints(partial: np.ndarray) -> np.ndarray:
     """All 22 joints (T, 22, 3) from positions with NaN rows for joints the rig lacks
     (spine segments, collars, neck, toes): interior joints on the line between their

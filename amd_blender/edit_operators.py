@@ -102,11 +102,12 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         pipeline = ops._loader(job, model.checkpoint, model.database, None)()
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
-        placed = fit_take_placement(result.joints[keep], original)(result.joints)
+        placement = fit_take_placement(result.joints[keep], original)
         # The new frames only are retargeted; their planted feet sit at the same times.
-        return result, retarget(interpolate_at(placed, times), solve.rest, solve.joint_bones,
-                                in_rig_space=True, guides=hold, fps=fps,
-                                planted=ops.planted_for(result, times))
+        return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
+                                solve.joint_bones, in_rig_space=True, guides=hold, fps=fps,
+                                planted=ops.feet_to_reach(result, times),
+                                reach=interpolate_at(placement.reach(result.joints), times))
 
     def apply(context, output):
         from ..runtime.retarget.range_edit import join_one_side

@@ -390,7 +390,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
-                                    planted=new_motion_planted(
+                                    planted=feet_to_reach(
                                         result, model_times(len(joints), solve.fps)))
 
         def apply(context, output):
@@ -435,14 +435,15 @@ def planted_for(result, times):
     return None if report is None else planted_at(report.planted, times)
 
 
-def new_motion_planted(result, times):
-    """``planted_for`` for a motion written from scratch (Generate, Variations). Where the
-    clean-up did not run (Plant Feet off) nothing is locked, but the rig's legs still
-    reach the generated feet where the model put them down (``motion_contacts``: sliding
-    as the model made them), and the floor offset is taken there. With directions only
-    (the edits keep that: Edit Upper Body and joint edits leave the legs as they are), the
-    stance after "runs forward then stops" hovered 6-9 cm on the built-in character and
-    on Bandai and CMU rigs from Blender's BVH importer."""
+def feet_to_reach(result, times):
+    """``retarget(planted=...)`` for a generation or an edit: where the clean-up ran, its
+    planted feet (``planted_for``); where it did not (Plant Feet off, joint edits, Edit
+    Upper Body) nothing is locked, but the rig's legs still reach the generated feet where
+    the model put them down (``motion_contacts``: sliding as the model made them). With
+    directions only, the stance after "runs forward then stops" hovered 6-9 cm on the
+    built-in character and on Bandai and CMU rigs from Blender's BVH importer, and a legs
+    edit on CMU put the feet 10 cm into the take's floor. (Edit Upper Body writes no leg
+    bone, so its legs stay as they are.)"""
     from ..runtime.motion.foot_cleanup import motion_contacts
     from ..runtime.retarget.retarget import planted_at
     planted = planted_for(result, times)
@@ -588,14 +589,14 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         else:
             edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
             result = edit(features, start, end, decided, on_step=job.step)
-        placed = fit_take_placement(read.canonical, read.joints)(result.joints)
-        joints = resample(placed, FPS, solve.fps, len(window))
+        placement = fit_take_placement(read.canonical, read.joints)
+        joints = resample(placement(result.joints), FPS, solve.fps, len(window))
+        reach = resample(placement.reach(result.joints), FPS, solve.fps, len(window))
         # Only the range is generated (and written): the legs are solved there only.
-        planted = planted_for(result, model_times(len(window), solve.fps))
-        if planted is not None:
-            planted = planted * ((window >= first) & (window <= last))[:, None]
+        planted = feet_to_reach(result, model_times(len(window), solve.fps)) * (
+            (window >= first) & (window <= last))[:, None]
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
-                                guides=guides, planted=planted, fps=solve.fps)
+                                guides=guides, planted=planted, reach=reach, fps=solve.fps)
 
     def apply(context, output):
         result, retargeted = output

@@ -88,7 +88,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                 out.append(retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
-                                    planted=ops.new_motion_planted(
+                                    planted=ops.feet_to_reach(
                                         r, ops.model_times(len(joints), solve.fps))))
             return results, out
 

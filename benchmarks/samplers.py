@@ -1,8 +1,8 @@
 """The default sampler and step count's trade-off: every figure per setting on the same draws,
 and the seconds of one 10-s motion.
 
-Each ``--settings`` entry is ``MODE:STEPS`` (``ddim:40``, ``dpm++:20``; ``runtime.model.
-schedule`` has the samplers). For each, the shipped model's quick-mode figures at the default
+Each ``--settings`` entry is ``MODE:STEPS[:ETA]`` (``ddim:40``, ``dpm++:20``, ``ddim:20:1``
+for DDIM with its noise share eta; ``runtime.model.schedule`` has the samplers). For each, the shipped model's quick-mode figures at the default
 λ and s on ``--repeats`` × ``--texts`` captions of ``--split`` (R-Precision, FID, MM-Dist,
 Diversity, Multimodality, foot skating, acceleration and jerk against real, limb pops; the
 fixed evaluator, the same texts and seeds for every setting, the real motions' row once), and
@@ -37,16 +37,32 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from compare_checkpoints import REAL, figures_table, shares_table  # noqa: E402
 
 
-def parse_settings(text: str) -> list[tuple[str, int]]:
-    """``"ddim:40,dpm++:20"`` -> [("ddim", 40), ("dpm++", 20)], each checked."""
+def parse_settings(text: str) -> list[tuple[str, int, float]]:
+    """``"ddim:40,dpm++:20,ddim:20:1"`` -> [("ddim", 40, 0.0), ("dpm++", 20, 0.0),
+    ("ddim", 20, 1.0)]: MODE:STEPS[:ETA] (ETA, DDIM's noise share, defaults to 0; DDIM's
+    alone), each checked."""
     settings = []
     for item in text.split(","):
-        mode, _, steps = item.strip().partition(":")
-        if not steps.isdigit():
-            raise SystemExit(f"a setting is MODE:STEPS (ddim:40, dpm++:20), got {item!r}")
-        SamplingConfig(mode=mode, steps=int(steps)).validate()
-        settings.append((mode, int(steps)))
+        mode, _, rest = item.strip().partition(":")
+        steps, _, eta = rest.partition(":")
+        try:
+            eta = float(eta) if eta else SamplingConfig.eta
+        except ValueError:
+            eta = None
+        if not steps.isdigit() or eta is None or (eta and mode != "ddim"):
+            raise SystemExit(f"a setting is MODE:STEPS[:ETA] (ddim:40, dpm++:20, ddim:20:1), "
+                             f"got {item!r}")
+        try:
+            SamplingConfig(mode=mode, steps=int(steps), eta=eta).validate()
+        except ValueError as error:
+            raise SystemExit(f"setting {item!r}: {error}") from None
+        settings.append((mode, int(steps), eta))
     return settings
+
+
+def setting_label(mode: str, steps: int, eta: float) -> str:
+    """The table's row name: "ddim 40", or "ddim 20 η 1" where DDIM adds noise."""
+    return f"{mode} {steps}" + (f" η {eta:g}" if eta else "")
 
 
 def seconds_per_motion(pipeline: AMDPipeline, sampling: SamplingConfig, runs: int = 3) -> float:
@@ -75,16 +91,17 @@ def main(argv: list[str] | None = None) -> int:
     pipeline = AMDPipeline.from_paths(args.checkpoint, args.database or None)
     evaluator = load_evaluator(args.evaluator)
     summaries, seconds = {}, {}
-    for mode, steps in settings:
-        label = f"{mode} {steps}"
+    for mode, steps, eta in settings:
+        label = setting_label(mode, steps, eta)
         config = EvaluationConfig.quick(repeats=args.repeats, texts=args.texts, steps=steps,
-                                        sampler=mode)
+                                        sampler=mode, eta=eta)
         run = Evaluation(pipeline, evaluator, args.dataset, config, progress=False)
         if not summaries:   # the same draws for every setting: the real row once
             summaries[REAL] = run.run_split(args.split, methods=("real",))["real"]["summary"]
         began = time.perf_counter()
         summaries[label] = run.run_split(args.split, methods=("amd",))["amd"]["summary"]
-        seconds[label] = seconds_per_motion(pipeline, SamplingConfig(mode=mode, steps=steps))
+        seconds[label] = seconds_per_motion(pipeline, SamplingConfig(mode=mode, steps=steps,
+                                                                     eta=eta))
         print(f"{label}: measured in {time.perf_counter() - began:.0f} s, "
               f"{seconds[label]:.2f} s per 10-s motion", flush=True)
     print(f"\n{args.split} split, {args.repeats} × {args.texts} texts:")

@@ -45,8 +45,11 @@ def test_samplers_measures_each_setting_on_the_same_draws(tiny_world, tmp_path, 
 
 def test_samplers_says_what_a_setting_looks_like():
     samplers = load_benchmark("samplers")
-    assert samplers.parse_settings("ddim:40, dpm++:20") == [("ddim", 40), ("dpm++", 20)]
-    for bad in ("ddim", "euler:20", "ddim:x"):
+    assert samplers.parse_settings("ddim:40, dpm++:20, ddim:20:1") == [
+        ("ddim", 40, 0.0), ("dpm++", 20, 0.0), ("ddim", 20, 1.0)]
+    assert samplers.setting_label("ddim", 20, 1.0) == "ddim 20 η 1"
+    assert samplers.setting_label("dpm++", 20, 0.0) == "dpm++ 20"
+    for bad in ("ddim", "euler:20", "ddim:x", "ddim:20:2", "ddim:20:x", "dpm++:20:1"):
         try:
             samplers.parse_settings(bad)
         except (SystemExit, ValueError) as error:

@@ -143,6 +143,19 @@ def test_report_has_the_animators_measures(tiny_world, tmp_path):
     assert (tmp_path / "trajectories.png").stat().st_size > 10_000
 
 
+def test_the_evaluations_sampler_settings_reach_every_request():
+    """A sampler measured with DDIM's noise (``EvaluationConfig.eta``) is measured so: every
+    method's request and the trajectory plot sample with it (the default stays 0)."""
+    from runtime.evaluation.report import METHODS, _request, trajectory_sampling
+    config = EvaluationConfig.quick(sampler="ddim", steps=20, eta=1.0)
+    for method in METHODS:
+        if method not in ("real", "retrieval"):
+            sampling = _request(method, "a man walks", 40, config, 3).sampling
+            assert (sampling.mode, sampling.steps, sampling.eta, sampling.seed) == ("ddim", 20, 1.0, 3)
+    assert trajectory_sampling(config).eta == 1.0
+    assert _request("amd", "a man walks", 40, EvaluationConfig.quick(), 0).sampling.eta == 0.0
+
+
 def test_the_whole_prompt_method_is_the_papers_conditioning(tiny_world):
     """``amd_whole`` is AMD with ``compose_scripts`` off (every frame on the whole caption,
     as the paper does); ``amd`` and the ablations keep the pipeline's default, and the

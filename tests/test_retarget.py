@@ -189,7 +189,8 @@ def test_take_placement_stands_the_pelvis_at_the_rigs_leg_height(reference):
     the same directions with those legs and standing on the same floor, has its pelvis
     2.3 cm (mean) off where the whole-body similarity puts it (with the hips there, an
     in-between's feet went 12-15 cm into the floor); ``fit_take_placement`` puts it at
-    the take's height to 3 mm, each frame moved as a whole."""
+    the take's height to 3 mm, each frame moved as a whole, and the feet the legs reach
+    (``reach``) at the take's own foot heights."""
     from runtime.motion.pose import forward_kinematics
     from runtime.retarget.retarget import fit_ground_similarity, fit_take_placement
     _, joints = reference
@@ -219,6 +220,17 @@ def test_take_placement_stands_the_pelvis_at_the_rigs_leg_height(reference):
     np.testing.assert_allclose(moved[..., 1], moved[:, :1, 1].repeat(22, 1), atol=1e-12)
     same = fit_take_placement(joints, similar)(joints)         # proportions alike: as before
     np.testing.assert_allclose(same, similar, atol=1e-9)
+    # The feet the legs reach: where the take's feet are, its toe joints built 3 cm higher
+    # than the template's (as Bandai's walk) included; the rest of the body as placed.
+    take[:, [10, 11], 1] += 0.03
+    placement = fit_take_placement(joints, take)
+    reach = placement.reach(joints)
+    feet = [7, 10, 8, 11]
+    assert np.abs(reach[:, feet, 1] - take[:, feet, 1]).mean() < 0.005
+    assert np.abs(placement(joints)[:, feet, 1] - take[:, feet, 1]).mean() > 0.02
+    others = [j for j in range(22) if j not in feet]
+    np.testing.assert_array_equal(reach[:, others], placement(joints)[:, others])
+    np.testing.assert_array_equal(reach[..., [0, 2]], placement(joints)[..., [0, 2]])
 
 
 def test_complete_joints_fills_what_a_rig_lacks(reference):
@@ -241,6 +253,28 @@ def test_in_rig_space_keeps_the_joints_where_they_are(reference):
     result = retarget(placed, rest, mapping, in_rig_space=True)
     assert result.scale == 1.0
     np.testing.assert_allclose(result.heads[:, 0], to_blender(placed[:, 0]), atol=1e-9)
+
+
+def test_in_rig_space_planted_legs_reach_the_given_feet_with_no_offset(reference):
+    """In the rig's own space (the edits) the planted legs reach ``reach``'s feet where
+    given, and exactly: no clip-wide offset moves them to where the rig's own feet are on
+    average (no floor offset follows in that space to undo one; the built-in character's
+    in-between feet went 3-5 cm below the generated ones). Where not planted, the legs
+    keep the generated directions."""
+    _, joints = reference
+    joints = np.asarray(joints, np.float64)
+    rest, mapping = _rig(_tpose_heads())
+    reach = joints.copy()
+    reach[:, [7, 8, 10, 11], 1] -= 0.02                  # the feet 2 cm lower than given
+    planted = np.zeros((len(joints), 4))
+    planted[:40] = 1.0
+    result = retarget(joints, rest, mapping, in_rig_space=True, planted=planted, reach=reach)
+    ankles = result.heads[:40][:, [mapping[7], mapping[8]]]
+    np.testing.assert_allclose(ankles, to_blender(reach[:40][:, [7, 8]]), atol=2e-3)
+    free = retarget(joints, rest, mapping, in_rig_space=True)
+    np.testing.assert_allclose(result.heads[60:], free.heads[60:], atol=1e-9)
+    with pytest.raises(ValueError, match="reach must be"):
+        retarget(joints, rest, mapping, in_rig_space=True, planted=planted, reach=reach[1:])
 
 
 

@@ -311,7 +311,7 @@ def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extra
     is placed onto the take by one whole-body scale, but CMU's legs are 13% longer against
     its trunk than the template's: with the hips there, the feet went 12-15 cm into the
     floor, Plant Feet on or off (``fit_take_placement`` puts the pelvis at the rig's leg
-    height)."""
+    height, and the legs reach the generated feet by the same map)."""
     import bpy
     obj = _import(bpy, extracted_sources, family)
     settings = _settings(bpy, obj)
@@ -330,10 +330,11 @@ def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extra
     edited = lowest()
     print(f"{family} plant {plant}: take's lowest foot {np.median(take) * 100:.1f} cm, "
           f"in-between's {np.median(edited) * 100:.1f} cm (min {edited.min() * 100:.1f})")
-    # What is left (CMU 2.6-3.9 cm lower, Bandai 0.1-1.2) is the model's: in its own
-    # canonical space its in-between walk puts the feet ~2.5 cm below the context's.
-    assert abs(np.median(edited) - np.median(take)) < 0.045
-    assert edited.min() > take.min() - 0.06
+    # Measured: CMU 4.4 / 3.6 cm (Plant Feet on / off) against 4.5, Bandai 5.1 / 4.9
+    # against 4.4; the legs reach the generated feet mapped as the pelvis is
+    # (TakePlacement.reach), not the feet of the body lifted whole (15 cm up on CMU).
+    assert abs(np.median(edited) - np.median(take)) < 0.015
+    assert edited.min() > take.min() - 0.02
 
 
 def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):

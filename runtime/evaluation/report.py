@@ -56,6 +56,7 @@ class EvaluationConfig:
     diversity_pairs: int = 16
     steps: int = 10
     sampler: str = SamplingConfig.mode      # SamplingConfig's mode: ddim, dpm++ or ddpm
+    eta: float = SamplingConfig.eta         # DDIM's noise share (0: deterministic)
     lam: float = SamplingConfig.lam
     guidance: float = SamplingConfig.guidance
     sweep: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
@@ -100,14 +101,14 @@ LABELS = {"real_feet": "Real motions + foot clean-up",
 def trajectory_sampling(config: EvaluationConfig) -> SamplingConfig:
     """The trajectory plot's settings: the report's λ, s, step count and seed."""
     return SamplingConfig(lam=config.lam, guidance=config.guidance, steps=config.steps,
-                          mode=config.sampler, seed=config.seed)
+                          mode=config.sampler, eta=config.eta, seed=config.seed)
 
 
 def _request(method: str, caption: str, frames: int, config: EvaluationConfig, seed: int,
              lam: float | None = None) -> GenerationRequest:
     lam = {"lambda_0": 0.0, "lambda_1": 1.0}.get(method, config.lam if lam is None else lam)
     sampling = SamplingConfig(lam=lam, guidance=config.guidance, steps=config.steps,
-                              mode=config.sampler, seed=seed)
+                              mode=config.sampler, eta=config.eta, seed=seed)
     # The model's own output: the clean-up is measured separately, on the same motions.
     return GenerationRequest(caption, seconds=frames / FPS, sampling=sampling,
                              decompose=method != "ntd", references=method != "ntds",

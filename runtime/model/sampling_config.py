@@ -54,3 +54,5 @@ class SamplingConfig:
         if self.mode not in SAMPLING_MODES:
             raise ValueError(f"sampling mode must be one of {', '.join(SAMPLING_MODES)}, "
                              f"got {self.mode!r}")
+        if not 0.0 <= self.eta <= 1.0:
+            raise ValueError(f"DDIM's eta must be within [0, 1], got {self.eta}")

@@ -806,7 +806,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              root_motion: str = "HIPS", root_bone: int | None = None,
              in_rig_space: bool = False, floor: float = 0.0,
              guides: dict[int, np.ndarray] | None = None,
-             planted: np.ndarray | None = None, fps: float = FPS) -> Retargeted:
+             planted: np.ndarray | None = None, reach: np.ndarray | None = None,
+             fps: float = FPS) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -825,6 +826,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     down (``hips_drop``: at most ``MAX_HIPS_DROP`` motion metres, eased over
     ``HIPS_DROP_EASE`` seconds at the joints' frame rate ``fps``; ``Retargeted.hips_drop``
     says how much). None: positions give directions only, as everywhere else.
+    ``reach`` (T, 22, 3, like ``joints``): where the planted legs' ankles and toes go,
+    where not ``joints`` (an edit's ``TakePlacement.reach``).
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -859,6 +862,14 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         world_joints = world_joints * scale
         world_joints[..., :2] += reference_world[hips, :2] - world_joints[0, 0, :2]
     local = rest.to_armature(world_joints)                                       # (T, 22, 3)
+    if reach is not None:
+        if np.shape(reach) != joints.shape:
+            raise ValueError(f"reach must be {joints.shape}, got {np.shape(reach)}")
+        reach_world = to_blender(np.asarray(reach, np.float64)) * scale
+        reach_world[..., :2] += world_joints[0, 0, :2] - to_blender(joints[:1, 0])[0, :2] * scale
+    else:
+        reach_world = world_joints.copy()
+    reach_local = rest.to_armature(reach_world)                                  # (T, 22, 3)
 
     deltas = joint_deltas(local, rest, joint_bones, guides)
     bone_joint = {b: j for j, b in joint_bones.items()}
@@ -883,15 +894,19 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         # aim the feet at the generated toes.
         pelvis = rest.to_armature(world_joints[:, 0])
         heads = predicted + (pelvis - predicted[:, hips])[:, None]
-        on_ground = planted
+        # The legs' one target offset (``leg_goals``) is averaged over the feet really on
+        # the ground; in the rig's own space there is none: the generated feet are where
+        # the rig's go, and no floor offset follows to undo a shift (the built-in
+        # character's in-between feet went 3-5 cm below the generated ones).
+        on_ground = np.zeros_like(planted) if in_rig_space else planted
         planted = np.maximum(planted, planted_legs(below_generated_floor(
-            rest, joint_bones, heads, world_joints, BELOW_FLOOR_TOLERANCE * scale)))
+            rest, joint_bones, heads, reach_world, BELOW_FLOOR_TOLERANCE * scale)))
         down = rest.armature_direction([0.0, 0.0, -1.0])                     # per world unit
-        goals = leg_goals(local, heads, rest, joint_bones, deltas, planted, on_ground)
+        goals = leg_goals(reach_local, heads, rest, joint_bones, deltas, planted, on_ground)
         drop = hips_drop(goals, np.stack([heads[:, joint_bones[g.chain[0]]] for g in goals], 1)
                          if goals else np.zeros((frames, 0, 3)), down, MAX_HIPS_DROP * scale,
                          int(round(HIPS_DROP_EASE * fps)))
-        deltas = solve_legs(local, heads, rest, joint_bones, deltas, planted,
+        deltas = solve_legs(reach_local, heads, rest, joint_bones, deltas, planted,
                             lowered=drop[:, None] * down, placed_by=on_ground)
         solved = (np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0) | (drop > 0)[:, None]
         world = orient(deltas)
@@ -1123,29 +1138,53 @@ def fit_ground_similarity(source: np.ndarray, target: np.ndarray):
     return apply
 
 
-def fit_take_placement(source: np.ndarray, take: np.ndarray):
+@dataclass(frozen=True)
+class TakePlacement:
+    """Where an edit's motion joints go on the rig's take (``fit_take_placement``)."""
+    similarity: object               # joints (..., 3) -> the similarity's placement
+    ratio: float                     # the take's leg length over the placed one
+    offset: float                    # the pelvis height map's constant (take units)
+    feet: np.ndarray                 # (4,) CONTACT_JOINTS: the take's foot heights minus the map's
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Joints (T, 22, 3), each frame lifted as a whole (directions unchanged) so that
+        the pelvis stands at the height the rig's legs give the pose."""
+        out = self.similarity(points)                                          # (T, 22, 3)
+        out[..., 1] += ((self.ratio - 1.0) * out[:, PELVIS, 1] + self.offset)[:, None]
+        return out
+
+    def reach(self, points: np.ndarray) -> np.ndarray:
+        """``self(points)`` with the foot joints where the rig's feet go when they reach
+        them (``retarget(reach=...)``): the pelvis map applied to each foot joint's own
+        height, plus that joint's difference on the take (the rig's foot is built unlike
+        the template's: Bandai's toe joint walks 3 cm higher)."""
+        out = self(points)
+        placed = self.similarity(points)
+        out[:, list(CONTACT_JOINTS), 1] = (self.ratio * placed[:, list(CONTACT_JOINTS), 1]
+                                           + self.offset + self.feet)
+        return out
+
+
+def fit_take_placement(source: np.ndarray, take: np.ndarray) -> TakePlacement:
     """``fit_ground_similarity`` from motion joints ``source`` (T, 22, 3) onto the rig's own
     joints ``take`` (T, 22, 3) on the same frames (HumanML3D axes), then each frame's
     body lifted so that its pelvis stands at the height the rig's legs give that pose.
-    Returns a function of joints (T', 22, 3).
 
     The similarity's one scale is the whole body's, but the canonical motion has the
     template's proportions and the rig its own: with the hips on the placed pelvis, CMU's
     longer legs put an in-between's feet 12-15 cm into the floor, and Bandai's 2-4 cm.
     The take's pelvis height is, to a tenth of a millimetre over a walk, the placed one
     times the ratio of the two leg lengths plus a constant; that map is applied to the
-    generated pelvis, and the whole frame moves with it (directions unchanged)."""
+    generated pelvis, and the whole frame moves with it (directions unchanged). The feet
+    the legs reach follow the same map (``TakePlacement.reach``)."""
     similarity = fit_ground_similarity(source, take)
     placed = similarity(source)
     take = np.asarray(take, np.float64)
     ratio = _leg_length(take) / max(_leg_length(placed), 1e-12)
     offset = float(np.mean(take[:, PELVIS, 1] - ratio * placed[:, PELVIS, 1]))
-
-    def apply(points: np.ndarray) -> np.ndarray:
-        out = similarity(points)                                               # (T', 22, 3)
-        out[..., 1] += ((ratio - 1.0) * out[:, PELVIS, 1] + offset)[:, None]
-        return out
-    return apply
+    feet = list(CONTACT_JOINTS)
+    differences = (take[:, feet, 1] - ratio * placed[:, feet, 1] - offset).mean(0)   # (4,)
+    return TakePlacement(similarity, float(ratio), offset, differences)
 
 
 def complete_joints(partial: np.ndarray) -> np.ndarray:

@@ -138,14 +138,28 @@ def _extend_plan(context, before: bool) -> ops.Plan:
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)")
         span = int(round(ops.JOIN_SECONDS * fps))
         core = np.arange(len(frames) - span) if before else np.arange(span, len(frames))
-        if not len(core):
-            return message
-        checked = replace(retargeted, target=retargeted.target[core],
-                          legs_solved=None if retargeted.legs_solved is None
-                          else retargeted.legs_solved[core])
-        return ops._checked(context, solve, checked, frames[core], message, floor=False,
-                            path=True, joints=mapped)
+        if len(core):
+            checked = replace(retargeted, target=retargeted.target[core],
+                              legs_solved=None if retargeted.legs_solved is None
+                              else retargeted.legs_solved[core])
+            message = ops._checked(context, solve, checked, frames[core], message,
+                                   floor=False, path=True, joints=mapped)
+        return _before_the_scene(message, first)
     return ops.Plan(label, work, apply)
+
+
+def _before_the_scene(outcome, first: int):
+    """``outcome`` (a message, or (level, message) from ``_checked``), as a warning where
+    the new frames start before frame 0: a scene cannot start earlier, so Blender never
+    plays them (a Prepend on a take that starts at frame 1 wrote -47..0 and said so as
+    plain success)."""
+    if first >= 0:
+        return outcome
+    level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
+    hidden = (f"frames {first}..-1 lie before frame 0, where no scene can start, so they "
+              "never play: move the action later (Dope Sheet: select all keys, G)")
+    return {"WARNING"}, (f"{message}; and {hidden}" if level == {"WARNING"}
+                         else f"{message}; but {hidden}")
 
 
 class AMD_OT_extend(ops._GenerationOperator, bpy.types.Operator):

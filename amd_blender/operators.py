@@ -344,7 +344,10 @@ class _GenerationOperator:
         try:
             outcome = self._plan.apply(context, job.result)
             level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
-            self.report(level, message)
+            if "WARNING" in level:   # what did not come out right stays in the panel too
+                self._say("WARNING", message)
+            else:
+                self.report(level, message)
         except UserError as error:
             jobs.last_notices[:] = job.notices
             self._say("ERROR", str(error))
@@ -778,6 +781,14 @@ def _reference_hint(context, target) -> str:
             "take's stance")
 
 
+def say(operator, level: str, line: str) -> None:
+    """An immediate operator's report, and the panel's notices replaced by it: what the
+    panel said before (a Generate that had no target, a refused Variations) no longer
+    holds."""
+    operator.report({level}, line)
+    jobs.last_notices[:] = [(level, line)]
+
+
 class AMD_OT_detect_bones(bpy.types.Operator):
     """Fill the target's bone map from its bone names (editable afterwards)"""
     bl_idname = "amd.detect_bones"
@@ -785,10 +796,7 @@ class AMD_OT_detect_bones(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def _say(self, level: str, line: str) -> None:
-        """The report, and the panel's notices replaced by it: what the panel said before
-        (a Generate that had no target, say) no longer holds."""
-        self.report({level}, line)
-        jobs.last_notices[:] = [(level, line)]
+        say(self, level, line)
 
     def execute(self, context) -> set[str]:
         try:

@@ -155,8 +155,8 @@ class AMD_OT_keep_variation(bpy.types.Operator):
         target = context.scene.amd.target
         ghosts = {g.get(INDEX): g for g in ghosts_of(target.name)} if target else {}
         if self.index not in ghosts:
-            self.report({"ERROR"}, f"No variation {self.index} is shown"
-                        + (f" for {target.name!r}" if target else ""))
+            ops.say(self, "ERROR", f"No variation {self.index} is shown"
+                    + (f" for {target.name!r}" if target else ""))
             return {"CANCELLED"}
         chosen = ghosts[self.index].animation_data.action
         previous = rig_actions.current_action(target)
@@ -166,8 +166,8 @@ class AMD_OT_keep_variation(bpy.types.Operator):
         keyframes.assign_action(target, chosen)
         rig_actions.keep_previous(previous[0])
         chosen.name = chosen.name.replace(f" (variation {self.index})", "")
-        self.report({"INFO"}, f"Kept variation {self.index} on {target.name!r} as action "
-                    f"{chosen.name!r}")
+        ops.say(self, "INFO", f"Kept variation {self.index} on {target.name!r} as action "
+                f"{chosen.name!r}")
         return {"FINISHED"}
 
 
@@ -180,10 +180,10 @@ class AMD_OT_discard_variations(bpy.types.Operator):
     def execute(self, context) -> set[str]:
         target = context.scene.amd.target
         if target is None or not ghosts_of(target.name):
-            self.report({"ERROR"}, "No variations are shown")
+            ops.say(self, "ERROR", "No variations are shown")
             return {"CANCELLED"}
         remove_ghosts(target.name)
-        self.report({"INFO"}, f"Variations of {target.name!r} discarded")
+        ops.say(self, "INFO", f"Variations of {target.name!r} discarded")
         return {"FINISHED"}
 
 

@@ -110,6 +110,12 @@ def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before):
         assert steps[border] <= max(np.abs(np.diff(co[:, 1])).max() * 2.0, 1e-3), key
     # the scene's range takes the new frames in (Blender's scenes start at frame 0 at most)
     assert (scene.frame_start == max(0, low - added)) if before else (scene.frame_end >= high + added)
+    # ... and frames before 0 never play: the report says so (it was plain success)
+    levels = [level for level, _line in addon.jobs.last_notices]
+    hidden = before and low - added < 0
+    assert ("WARNING" in levels) == hidden, addon.jobs.last_notices
+    if hidden:
+        assert f"frames {low - added}..-1 lie before frame 0" in addon.jobs.last_notices[-1][1]
 
 
 def test_edits_on_a_rigify_generated_rig(addon, rigify):  # noqa: F811

@@ -45,7 +45,11 @@ def test_keep_one_and_nothing_else_is_left(addon):
     chosen = actions[1]
     keys = {(fc.data_path, fc.array_index): np.array([k.co[1] for k in fc.keyframe_points])
             for fc in addon.keyframes.fcurves_for(chosen, ghosts[1])}
+    assert addon.jobs.last_notices[-1][0] == "ERROR"
     assert bpy.ops.amd.keep_variation(index=2) == {"FINISHED"}
+    # the panel says what Keep did, no longer the refusal before it
+    ((level, line),) = addon.jobs.last_notices
+    assert level == "INFO" and line.startswith("Kept variation 2"), line
     after = _data(bpy)
     kept = after["actions"] - before["actions"]
     assert len(kept) == 1 and target.animation_data.action.name in kept
@@ -71,10 +75,13 @@ def test_discard_leaves_the_file_as_it_was(addon):
     assert bpy.ops.amd.discard_variations() == {"FINISHED"}
     assert _data(bpy) == before
     assert target.animation_data.action == mine and mine.use_fake_user == fake
+    assert [line for _level, line in addon.jobs.last_notices] == [
+        f"Variations of {target.name!r} discarded"]
     with pytest.raises(RuntimeError, match="No variations are shown"):
         bpy.ops.amd.discard_variations()
     with pytest.raises(RuntimeError, match="No variation 1 is shown"):
         bpy.ops.amd.keep_variation(index=1)
+    assert [level for level, _line in addon.jobs.last_notices] == ["ERROR"]
 
 
 def test_one_undo_step_and_bad_input(addon):

@@ -427,30 +427,22 @@ def require_rigify_fk(solve: _Solve, target) -> None:
                         "edit reads and writes the FK controls")
 
 
-def planted_for(result, times):
-    """``retarget(planted=...)`` for a generation: where the foot clean-up ran
-    (``result.foot_cleanup``), its planted foot joints at the model frames ``times`` the
-    joints were resampled at, so the rig's legs reach the planted places with the rig's
-    own leg lengths (``solve_legs``); None (directions only, as before the clean-up
-    existed) where it did not run (the checkbox off, Edit Upper Body, joint edits)."""
-    from ..runtime.retarget.retarget import planted_at
-    report = getattr(result, "foot_cleanup", None)
-    return None if report is None else planted_at(report.planted, times)
-
-
 def feet_to_reach(result, times):
-    """``retarget(planted=...)`` for a generation or an edit: where the clean-up ran, its
-    planted feet (``planted_for``); where it did not (Plant Feet off, joint edits, Edit
-    Upper Body) nothing is locked, but the rig's legs still reach the generated feet where
-    the model put them down (``motion_contacts``: sliding as the model made them). With
-    directions only, the stance after "runs forward then stops" hovered 6-9 cm on the
-    built-in character and on Bandai and CMU rigs from Blender's BVH importer, and a legs
-    edit on CMU put the feet 10 cm into the take's floor. (Edit Upper Body writes no leg
-    bone, so its legs stay as they are.)"""
+    """``retarget(planted=...)`` for a generation or an edit, at the model frames ``times``
+    the joints were resampled at: where the foot clean-up ran (``result.foot_cleanup``),
+    its planted foot joints, so the rig's legs reach the planted places with the rig's own
+    leg lengths (``solve_legs``); where it did not (Plant Feet off, joint edits, Edit Upper
+    Body) nothing is locked, but the legs still reach the generated feet where the model
+    put them down (``motion_contacts``: sliding as the model made them). With directions
+    only, the stance after "runs forward then stops" hovered 6-9 cm on the built-in
+    character and on Bandai and CMU rigs from Blender's BVH importer, and a legs edit on
+    CMU put the feet 10 cm into the take's floor. (Edit Upper Body writes no leg bone, so
+    its legs stay as they are.)"""
     from ..runtime.motion.foot_cleanup import motion_contacts
     from ..runtime.retarget.retarget import planted_at
-    planted = planted_for(result, times)
-    return planted_at(motion_contacts(result.features), times) if planted is None else planted
+    report = getattr(result, "foot_cleanup", None)
+    planted = motion_contacts(result.features) if report is None else report.planted
+    return planted_at(planted, times)
 
 
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
@@ -795,26 +787,23 @@ class AMD_OT_detect_bones(bpy.types.Operator):
     bl_label = "Detect Bones"
     bl_options = {"REGISTER", "UNDO"}
 
-    def _say(self, level: str, line: str) -> None:
-        say(self, level, line)
-
     def execute(self, context) -> set[str]:
         try:
             target = _target(context)
         except UserError as error:
-            self._say("ERROR", str(error))
+            say(self, "ERROR", str(error))
             return {"CANCELLED"}
         detected = rig.detect(target)
         rig.store_bone_map(target, detected)
         missing = rig.check_bone_map(target, detected.bones)
         from ..runtime.motion.skeleton import HUMANML3D
         unmapped = [j for j in HUMANML3D.names if j not in detected.bones]
-        self._say("WARNING" if missing else "INFO",
-                  f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
-                  "joints mapped" + ("; " + "; ".join(missing) if missing else "")
-                  + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
-                     "their parent joint)"
-                     if unmapped and not missing else "") + _reference_hint(context, target))
+        say(self, "WARNING" if missing else "INFO",
+            f"{target.name!r}: {detected.kind}, {len(detected.bones)} of 22 "
+            "joints mapped" + ("; " + "; ".join(missing) if missing else "")
+            + (f" ({', '.join(unmapped)} follow{'s' if len(unmapped) == 1 else ''} "
+               "their parent joint)"
+               if unmapped and not missing else "") + _reference_hint(context, target))
         return {"FINISHED"}
 
 

@@ -852,23 +852,20 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     rest_joints = np.zeros((22, 3))
     for j, b in joint_bones.items():
         rest_joints[j] = reference_world[b]
-    if in_rig_space:
-        scale = 1.0
-    else:
+    scale, shift = 1.0, np.zeros(3)      # motion points onto the rig: points * scale + shift
+    if not in_rig_space:
         rig_legs, motion_legs = _leg_length(rest_joints), _leg_length(world_joints)
         if rig_legs < 1e-9 or motion_legs < 1e-9:
             raise ValueError("the rig's or the motion's legs have no length")
         scale = rig_legs / motion_legs
-        world_joints = world_joints * scale
-        world_joints[..., :2] += reference_world[hips, :2] - world_joints[0, 0, :2]
+        # The motion's first pelvis lands above the rig's reference hips.
+        shift[:2] = reference_world[hips, :2] - world_joints[0, 0, :2] * scale
+    world_joints = world_joints * scale + shift
     local = rest.to_armature(world_joints)                                       # (T, 22, 3)
-    if reach is not None:
-        if np.shape(reach) != joints.shape:
-            raise ValueError(f"reach must be {joints.shape}, got {np.shape(reach)}")
-        reach_world = to_blender(np.asarray(reach, np.float64)) * scale
-        reach_world[..., :2] += world_joints[0, 0, :2] - to_blender(joints[:1, 0])[0, :2] * scale
-    else:
-        reach_world = world_joints.copy()
+    if reach is not None and np.shape(reach) != joints.shape:
+        raise ValueError(f"reach must be {joints.shape}, got {np.shape(reach)}")
+    reach_world = world_joints.copy() if reach is None else \
+        to_blender(np.asarray(reach, np.float64)) * scale + shift
     reach_local = rest.to_armature(reach_world)                                  # (T, 22, 3)
 
     deltas = joint_deltas(local, rest, joint_bones, guides)
@@ -1149,20 +1146,22 @@ class TakePlacement:
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Joints (T, 22, 3), each frame lifted as a whole (directions unchanged) so that
         the pelvis stands at the height the rig's legs give the pose."""
-        out = self.similarity(points)                                          # (T, 22, 3)
-        out[..., 1] += ((self.ratio - 1.0) * out[:, PELVIS, 1] + self.offset)[:, None]
-        return out
+        return self._lifted(self.similarity(points))
 
     def reach(self, points: np.ndarray) -> np.ndarray:
         """``self(points)`` with the foot joints where the rig's feet go when they reach
         them (``retarget(reach=...)``): the pelvis map applied to each foot joint's own
         height, plus that joint's difference on the take (the rig's foot is built unlike
         the template's: Bandai's toe joint walks 3 cm higher)."""
-        out = self(points)
-        placed = self.similarity(points)
-        out[:, list(CONTACT_JOINTS), 1] = (self.ratio * placed[:, list(CONTACT_JOINTS), 1]
-                                           + self.offset + self.feet)
+        placed = self.similarity(points)                                       # (T, 22, 3)
+        out = self._lifted(placed.copy())
+        feet = list(CONTACT_JOINTS)
+        out[:, feet, 1] = self.ratio * placed[:, feet, 1] + self.offset + self.feet
         return out
+
+    def _lifted(self, placed: np.ndarray) -> np.ndarray:
+        placed[..., 1] += ((self.ratio - 1.0) * placed[:, PELVIS, 1] + self.offset)[:, None]
+        return placed
 
 
 def fit_take_placement(source: np.ndarray, take: np.ndarray) -> TakePlacement:

@@ -71,8 +71,8 @@ def _extend_plan(context, before: bool) -> ops.Plan:
                             "few frames first")
     new = max(1, int(round(settings.extend_seconds * fps)))                 # scene frames
     first, last = (low - new, low - 1) if before else (high + 1, high + new)
-    read, guides = ops._read_window(context, solve, first, last, low, high,
-                                    ops.model_window(model))
+    read, guides, held = ops._read_window(context, solve, first, last, low, high,
+                                          ops.model_window(model))
     window, features, original = read.frames, read.features, read.joints
     kept = len(features)
     if before:    # model frame N is scene frame `low`
@@ -93,8 +93,9 @@ def _extend_plan(context, before: bool) -> ops.Plan:
     border = [low, low + 1] if before else [high, high - 1]
     near_far = rig.evaluated_basis(context, target, names, border)
     eulers = rig.evaluated_eulers(context, target, names, border[0])
-    hold = {b: np.repeat(g[:1] if before else g[-1:], len(frames), axis=0)
-            for b, g in guides.items()}
+    # The new frames keep the border frame's twist and unmapped relations.
+    hold, held = ({b: np.repeat(g[:1] if before else g[-1:], len(frames), axis=0)
+                   for b, g in kept.items()} for kept in (guides, held))
 
     def work(job):
         from ..runtime.retarget.retarget import fit_take_placement, interpolate_at, retarget
@@ -105,7 +106,8 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         placement = fit_take_placement(result.joints[keep], original)
         # The new frames only are retargeted; their planted feet sit at the same times.
         return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
-                                solve.joint_bones, in_rig_space=True, guides=hold, fps=fps,
+                                solve.joint_bones, in_rig_space=True, guides=hold,
+                                held=held, fps=fps,
                                 planted=ops.feet_to_reach(result, times),
                                 reach=interpolate_at(placement.reach(result.joints), times))
 

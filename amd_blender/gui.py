@@ -193,7 +193,8 @@ class AMD_PT_rig(_SidebarPanel, bpy.types.Panel):
 
 def _unmapped_note(layout, target) -> None:
     """What the bones outside the map do: they keep the reference pose, relative to their
-    parent (and a new action keys them so, so no pose from an older action lingers)."""
+    parent (and a new action keys them so, so no pose from an older action lingers); an
+    edit keeps them as the action has them (``held_relations``)."""
     mapped = {item.bone for item in target.amd.bone_map if item.bone}
     count = sum(1 for b in target.data.bones if b.name not in mapped)
     if not count:
@@ -202,7 +203,8 @@ def _unmapped_note(layout, target) -> None:
     pose = ("the rest pose" if rig.reference_pose == "REST"
             else f"their pose at frame {rig.reference_frame}")
     _wrapped(layout.column(align=True), f"{count} unmapped bone{'s' if count > 1 else ''} "
-             f"keep {pose}, relative to their parent")
+             f"keep {pose}, relative to their parent; edits keep them as the action has "
+             "them")
 
 
 classes = (AMD_UL_scripts, AMD_UL_bone_map, AMD_PT_generate, AMD_PT_scripts, AMD_PT_edit,

@@ -514,14 +514,19 @@ def model_window(model) -> int:
 def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: int,
                  max_frames: int):
     """The rig's own animation around the range as the model's features
-    (``runtime.retarget.range_edit``), and the bones' orientations to keep their twist."""
+    (``runtime.retarget.range_edit``), the bones' orientations to keep their twist, and
+    the unmapped bones' relations to keep as the take has them (``held_relations``)."""
     from ..runtime.retarget.range_edit import rig_window, window_frames
+    from ..runtime.retarget.retarget import held_bones, held_relations
     try:
         window = window_frames(first, last, low, high, solve.fps, CONTEXT_SECONDS, max_frames)
     except ValueError as error:
         raise UserError(str(error)) from None
+    mapped = len(solve.joint_bones)
     bone_names = [solve.rest.names[b] for b in solve.joint_bones.values()]
-    heads, orientations = rig.evaluated_pose(context, solve.target, bone_names, window,
+    read_names = bone_names + [solve.rest.names[b] for b in held_bones(solve.rest,
+                                                                        solve.joint_bones)]
+    heads, orientations = rig.evaluated_pose(context, solve.target, read_names, window,
                                              world=True)                     # (F, K, 3)
     if not np.isfinite(heads).all() or not np.isfinite(orientations).all():
         rest = solve.rest
@@ -534,7 +539,9 @@ def _read_window(context, solve: _Solve, first: int, last: int, low: int, high: 
                         "first")
     # The new bones keep the twist the animation has (continuity into the kept keys).
     guides = {b: orientations[:, k] for k, b in enumerate(solve.joint_bones.values())}
-    return rig_window(heads, list(solve.joint_bones), window, solve.fps, first, last), guides
+    held = held_relations(solve.rest, solve.joint_bones, read_names, orientations)
+    return (rig_window(heads[:, :mapped], list(solve.joint_bones), window, solve.fps, first,
+                       last), guides, held)
 
 
 def _mapped_ancestor(rest, name: str, among: set[str]):
@@ -558,7 +565,8 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     require_rigify_fk(solve, target)
     model = _model_paths(context)
     first, last, low, high = _edit_range(context, target)
-    read, guides = _read_window(context, solve, first, last, low, high, model_window(model))
+    read, guides, held = _read_window(context, solve, first, last, low, high,
+                                      model_window(model))
     window, features, start, end = read.frames, read.features, read.start, read.end
     written_joints = [j for j in solve.joint_bones if j in edited]
     if not written_joints:
@@ -591,7 +599,8 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         planted = feet_to_reach(result, model_times(len(window), solve.fps)) * (
             (window >= first) & (window <= last))[:, None]
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
-                                guides=guides, planted=planted, reach=reach, fps=solve.fps)
+                                guides=guides, planted=planted, reach=reach, held=held,
+                                fps=solve.fps)
 
     def apply(context, output):
         result, retargeted = output

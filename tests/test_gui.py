@@ -50,6 +50,7 @@ def test_rig_panel_says_what_unmapped_bones_do(addon):
             item.bone = ""
     text = " ".join(t for t, _ in _draw(bpy, "AMD_PT_rig")["labels"])
     assert "2 unmapped bones keep the rest pose" in text
+    assert "edits keep them as the action has them" in text
     target.amd.reference_pose, target.amd.reference_frame = "FRAME", 7
     log = _draw(bpy, "AMD_PT_rig")
     assert "reference_frame" in {p for p, _ in log["props"]}

@@ -628,6 +628,42 @@ def test_edits_keep_the_twist_the_animation_has(reference):
     np.testing.assert_allclose(guided.heads, plain.heads, atol=1e-7)     # same positions
 
 
+def test_an_edit_keeps_an_unmapped_roots_turn_as_the_take_has_it(reference):
+    """A take whose unmapped root bone stands a quarter turn from its rest (Character
+    Creator's RL_BoneRoot; its hips undo the turn) and whose hips carry the root motion:
+    held as the take has it, the root keeps the turn in the new keys and the hips keep
+    theirs, so the joins fade between keys that hold the pose the same way (at the rest
+    relation the turn moved onto the hips and a Legs edit's joins swung the hips 20 cm).
+    The pose itself is the same either way."""
+    from runtime.retarget.retarget import held_bones, held_relations
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads(), extra_root=True)
+    rest = RigRest(rest.names, rest.parents, rest.heads, rest.orientations,
+                   tuple(b == 0 for b in range(len(rest.names))))   # only the root can move
+    assert held_bones(rest, mapping) == [0]
+    placed = joints * 1.0 + [0.0, 0.0, 0.5]
+    plain = retarget(placed, rest, mapping, in_rig_space=True)
+    turn = Rotation.from_euler("x", -90, degrees=True).as_matrix()
+    frames = len(joints)
+    names = [rest.names[0]] + [rest.names[b] for b in mapping.values()]
+    orientations = np.concatenate([np.broadcast_to(turn, (frames, 1, 3, 3)),
+                                   plain.world[:, list(mapping.values())]], axis=1)
+    held = held_relations(rest, mapping, names, orientations)
+    np.testing.assert_allclose(held[0], np.broadcast_to(turn, (frames, 3, 3)))
+    kept = retarget(placed, rest, mapping, in_rig_space=True, held=held)
+    root_turn = Rotation.from_quat(kept.rotations[:, 0][:, [1, 2, 3, 0]]).as_matrix()
+    np.testing.assert_allclose(root_turn, np.broadcast_to(turn, (frames, 3, 3)), atol=1e-9)
+    assert np.abs(plain.rotations[:, 0, 1:]).max() < 1e-9               # rest relation: none
+    mapped = list(mapping.values())
+    np.testing.assert_allclose(kept.heads[:, mapped], plain.heads[:, mapped], atol=1e-9)
+    np.testing.assert_allclose(kept.world[:, mapped], plain.world[:, mapped], atol=1e-9)
+    fk = _blender_fk(rest, kept.rotations, kept.locations)
+    np.testing.assert_allclose(fk, kept.heads, atol=1e-9)    # the channels give that pose
+    # The hips' own keys now differ from the rest-relation ones by the root's turn.
+    hips = mapping[0]
+    assert not np.allclose(kept.rotations[:, hips], plain.rotations[:, hips], atol=1e-3)
+
+
 def test_a_twist_step_keeps_the_whole_frames_turn_within_the_swing_plus_the_extra():
     """A frame's shortest arc by ``change`` then a twist by ``twist_step`` about the bone
     turns it by exactly ``change + extra``; a still bone twists by ``extra`` alone, and a

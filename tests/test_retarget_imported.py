@@ -337,6 +337,53 @@ def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extra
     assert edited.min() > take.min() - 0.02
 
 
+@pytest.mark.parametrize("edit", ["inbetween", "extend", "prepend"])
+def test_edits_on_a_character_creator_take_join_without_a_hop(addon, extracted_sources, edit):
+    """The 101-joint Character Creator take keeps a quarter turn on its unmapped
+    RL_BoneRoot that its hips undo. With the default reference pose (Rest) the new keys
+    held the pose the other way (the turn on the hips, RL_BoneRoot's location in other
+    axes), and the joins, fading each channel on its own, swung the hips up to 22 cm up
+    and 30 cm ahead and back (in-between: 15.9 cm steps against the take's 3.0). Edits now
+    keep the unmapped bones as the take has them: the hips move through the joins at the
+    take's own pace and height."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cc-101")
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps, settings.extend_seconds = "a person walks forward", 10, 2.0
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    assert obj.amd.reference_pose == "REST"
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    take_action = obj.animation_data.action
+    low, high = addon.actions.keyed_range(take_action)
+    scene = bpy.context.scene
+    if edit == "inbetween":
+        scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+        assert bpy.ops.amd.inbetween() == {"FINISHED"}
+        frames, take_frames = np.arange(55, 106), np.arange(55, 106)
+    elif edit == "extend":
+        assert bpy.ops.amd.extend() == {"FINISHED"}
+        frames, take_frames = np.arange(high - 5, high + 41), np.arange(high - 45, high + 1)
+    else:
+        assert bpy.ops.amd.extend(before=True) == {"FINISHED"}
+        frames, take_frames = np.arange(low - 40, low + 6), np.arange(low, low + 46)
+    edited = _played(bpy, obj, [mapping["pelvis"]], frames)[0][:, 0]          # (F, 3)
+    new_action = obj.animation_data.action
+    addon.keyframes.assign_action(obj, take_action)
+    take = _played(bpy, obj, [mapping["pelvis"]], take_frames)[0][:, 0]
+    addon.keyframes.assign_action(obj, new_action)
+    steps = np.linalg.norm(np.diff(edited, axis=0), axis=-1)
+    take_steps = np.linalg.norm(np.diff(take, axis=0), axis=-1)
+    print(f"{edit}: pelvis steps max {steps.max() * 100:.1f} cm (take {take_steps.max() * 100:.1f}),"
+          f" height {edited[:, 2].min() * 100:.1f}..{edited[:, 2].max() * 100:.1f} cm "
+          f"(take {take[:, 2].min() * 100:.1f}..{take[:, 2].max() * 100:.1f})")
+    # Measured (10 steps, seed 3): in-between 5.2 cm steps, Extend 6.9, Prepend 6.4 (the
+    # generated walk is faster than this take's 2.9 cm a frame), the hips at 102.5-107.8
+    # cm against the take's 105.2; before, 15.0 / 13.8 / 15.3 cm steps and up to 127 cm.
+    assert steps.max() < 2.5 * take_steps.max()
+    assert edited[:, 2].max() < take[:, 2].max() + 0.05
+    assert edited[:, 2].min() > take[:, 2].min() - 0.08
+
+
 def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
     """The add-on's animated armature through Blender's FBX exporter and importer: the
     keys survive (same frames, the bones where they were)."""

@@ -729,16 +729,54 @@ def _pose(rest: RigRest, world: np.ndarray, targets: dict[int, np.ndarray]):
     return heads, locations
 
 
-def propagate_unmapped(rest: RigRest, world: np.ndarray, mapped) -> np.ndarray:
+def propagate_unmapped(rest: RigRest, world: np.ndarray, mapped,
+                       held: dict[int, np.ndarray] | None = None) -> np.ndarray:
     """Orientations (T, B, 3, 3) of bones not in ``mapped`` from their parents' (in place):
-    they keep their reference relation to their parent."""
-    mapped = set(mapped)
+    they keep their reference relation to their parent, or the one ``held`` gives them
+    (bone -> (T, 3, 3): the parent's orientation transposed times the bone's, armature
+    space; a root bone's own orientation), as an edit's take has them."""
+    mapped, held = set(mapped), held or {}
     ref = rest.reference_orientations
     for b, p in enumerate(rest.parents):
         if b in mapped:
             continue
-        world[:, b] = world[:, p] @ ref[p].T @ ref[b] if p >= 0 else ref[b]
+        relation = held[b] if b in held else (ref[p].T @ ref[b] if p >= 0 else ref[b])
+        world[:, b] = world[:, p] @ relation if p >= 0 else relation
     return world
+
+
+def held_relations(rest: RigRest, joint_bones: dict[int, int], names: list[str],
+                   orientations: np.ndarray) -> dict[int, np.ndarray]:
+    """What ``propagate_unmapped`` holds for an edit: each unmapped bone above a mapped one
+    keeps the relation to its parent that the take gives it. ``orientations`` (F, K, 3, 3):
+    the armature-space orientations of bones ``names`` on each frame: the ``held_bones``
+    and the mapped ones.
+
+    A take's unmapped root can stand turned from its rest (Character Creator's RL_BoneRoot
+    carries a quarter turn that the hips undo): at the reference relation the new keys put
+    the quarter turn on the hips instead, and the joins, fading each channel on its own,
+    swung the hips through 20 cm between the two ways of holding the same pose."""
+    index = {n: k for k, n in enumerate(names)}
+    held = {}
+    for b in held_bones(rest, joint_bones):
+        p = rest.parents[b]
+        mine = orientations[:, index[rest.names[b]]]
+        held[b] = mine if p < 0 else np.swapaxes(orientations[:, index[rest.names[p]]], -1, -2) @ mine
+    return held
+
+
+def held_bones(rest: RigRest, joint_bones: dict[int, int]) -> list[int]:
+    """The unmapped bones an edit holds as its take has them: every unmapped ancestor of a
+    mapped bone (their parents are mapped or among them, so the relations can be read)."""
+    mapped = set(joint_bones.values())
+    above = set()
+    for b in mapped:
+        p = rest.parents[b]
+        while p >= 0:
+            if p not in mapped:
+                above.add(p)
+            p = rest.parents[p]
+    return sorted(above)
 
 
 def basis_rotations(rest: RigRest, world: np.ndarray) -> np.ndarray:
@@ -807,7 +845,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              in_rig_space: bool = False, floor: float = 0.0,
              guides: dict[int, np.ndarray] | None = None,
              planted: np.ndarray | None = None, reach: np.ndarray | None = None,
-             fps: float = FPS) -> Retargeted:
+             held: dict[int, np.ndarray] | None = None, fps: float = FPS) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -827,7 +865,9 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     ``HIPS_DROP_EASE`` seconds at the joints' frame rate ``fps``; ``Retargeted.hips_drop``
     says how much). None: positions give directions only, as everywhere else.
     ``reach`` (T, 22, 3, like ``joints``): where the planted legs' ankles and toes go,
-    where not ``joints`` (an edit's ``TakePlacement.reach``).
+    where not ``joints`` (an edit's ``TakePlacement.reach``). ``held``: unmapped bones'
+    relations to their parents (T, 3, 3) as the take has them (``held_relations``), which
+    they keep instead of the reference pose's.
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -875,7 +915,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         world = np.empty((frames, len(rest.names), 3, 3))
         for b, j in bone_joint.items():
             world[:, b] = deltas[j] @ rest.reference_orientations[b]
-        return propagate_unmapped(rest, world, bone_joint)
+        return propagate_unmapped(rest, world, bone_joint, held)
 
     world = orient(deltas)
     names = rest.names

@@ -12,6 +12,10 @@ reads there (the real motions' own figure beside it).
 
     python benchmarks/inbetween_seams.py [CHECKPOINT] [--dataset build/dataset]
         [--count 10] [--blends 0,12] [--steps 20] [--long] [--edit inbetween|upper]
+        [--sampler MODE:STEPS[:ETA]]
+
+``--sampler`` picks the sampler as ``benchmarks/samplers.py``'s settings do (``ddim:20:1``:
+20 DDIM steps with noise share 1); it replaces ``--steps``.
 
 ``--edit upper`` regenerates the same frames' upper body (Edit Upper Body) instead: the
 lower body is then the real motion's, so what the figures show above the real ones is the
@@ -34,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from runtime.data.dataset import MotionDataset  # noqa: E402
 from runtime.defaults import DEFAULT_CHECKPOINT, DEFAULT_DATABASE  # noqa: E402
@@ -82,11 +87,12 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
             count: int = 10, blends=(0, SamplingConfig().border_blend),
             steps: int = SamplingConfig.steps,
             prompts=PROMPTS, database=DEFAULT_DATABASE, start: int = START,
-            end: int = END, edit: str = "inbetween") -> dict:
+            end: int = END, edit: str = "inbetween", mode: str = SamplingConfig.mode,
+            eta: float = SamplingConfig.eta) -> dict:
     """{"real": (start, end, turn), blend: (start, end, interior, turn)}: median figures of
     ``seam_figures`` and ``zone_turn`` over ``count`` motions times ``prompts``, frames
     [start, end) edited (``edit``: "inbetween" or "upper", Edit Upper Body), each motion
-    cut to ``end + 2 (end - start)`` frames."""
+    cut to ``end + 2 (end - start)`` frames; ``mode``, ``steps`` and ``eta`` the sampler."""
     pipeline = AMDPipeline.from_paths(checkpoint, database)
     run = {"inbetween": pipeline.inbetween, "upper": pipeline.edit_upper_body}[edit]
     motions = real_motions(dataset, split, count, end + 2 * (end - start))
@@ -99,7 +105,8 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
         rows = []
         for motion in motions:
             for prompt in prompts:
-                sampling = SamplingConfig(steps=steps, seed=1, border_blend=int(blend))
+                sampling = SamplingConfig(steps=steps, seed=1, border_blend=int(blend),
+                                          mode=mode, eta=eta)
                 result = run(motion, start, end,
                              replace(GenerationRequest(prompt), sampling=sampling))
                 joints = result.joints.astype(np.float64)
@@ -110,8 +117,8 @@ def measure(checkpoint=DEFAULT_CHECKPOINT, dataset="build/dataset", split: str =
 
 def window_joins(checkpoint=DEFAULT_CHECKPOINT, blends=(0, SamplingConfig().border_blend),
                  steps: int = SamplingConfig.steps, prompts=LONG_PROMPTS, seeds: int = 2,
-                 seconds: float = 16.0,
-                 database=DEFAULT_DATABASE) -> dict:
+                 seconds: float = 16.0, database=DEFAULT_DATABASE,
+                 mode: str = SamplingConfig.mode, eta: float = SamplingConfig.eta) -> dict:
     """{blend: (near the joins, the motions' median)}: medians over prompts x seeds of the
     worst joint's acceleration around each window join of a ``seconds``-long generation."""
     pipeline = AMDPipeline.from_paths(checkpoint, database)
@@ -120,7 +127,8 @@ def window_joins(checkpoint=DEFAULT_CHECKPOINT, blends=(0, SamplingConfig().bord
         rows = []
         for prompt in prompts:
             for seed in range(seeds):
-                sampling = SamplingConfig(steps=steps, seed=seed, border_blend=int(blend))
+                sampling = SamplingConfig(steps=steps, seed=seed, border_blend=int(blend),
+                                          mode=mode, eta=eta)
                 result = pipeline.generate(replace(GenerationRequest(prompt, seconds=seconds),
                                                    sampling=sampling))
                 acc = worst_acceleration(result.joints.astype(np.float64))  # acc[k]: frame k+1
@@ -145,20 +153,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--long", action="store_true", help="a long motion's window joins")
     parser.add_argument("--edit", choices=("inbetween", "upper"), default="inbetween",
                         help="the edit whose borders are measured (upper: Edit Upper Body)")
+    parser.add_argument("--sampler", help="MODE:STEPS[:ETA] (replaces --steps), as "
+                                          "benchmarks/samplers.py's settings")
     args = parser.parse_args(argv)
     blends = [int(b) for b in args.blends.split(",")]
+    from samplers import parse_settings, setting_label
+    mode, steps, eta = (parse_settings(args.sampler)[0] if args.sampler
+                        else (SamplingConfig.mode, args.steps, SamplingConfig.eta))
+    sampler = dict(steps=steps, mode=mode, eta=eta)
+    label = f"{args.checkpoint}, {setting_label(mode, steps, eta)}"
     if args.long:
-        joins = window_joins(args.checkpoint, blends, args.steps)
-        print(f"{args.checkpoint}: worst joint acceleration near window joins (m/frame², median)")
+        joins = window_joins(args.checkpoint, blends, **sampler)
+        print(f"{label}: worst joint acceleration near window joins (m/frame², median)")
         print("| border blend | near the joins | the motions' median frame |")
         print("|---|---|---|")
         for blend in blends:
             print(f"| {blend} frames | {joins[blend][0]:.3f} | {joins[blend][1]:.3f} |")
         return 0
-    figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends, args.steps,
-                      edit=args.edit)
+    figures = measure(args.checkpoint, args.dataset, args.split, args.count, blends,
+                      edit=args.edit, **sampler)
     real = figures["real"]
-    print(f"{args.checkpoint}, {args.edit}: worst joint acceleration near the borders "
+    print(f"{label}, {args.edit}: worst joint acceleration near the borders "
           "(m/frame², median)")
     print("| border blend | start border | end border | away from the borders | worst limb turn "
           "near the borders (°/frame) |")

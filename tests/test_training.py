@@ -346,6 +346,24 @@ def test_the_inbetween_seams_benchmark_measures_the_border_pull(tiny_dataset, ed
     assert figures[12][0] < figures[0][0] and figures[12][1] < figures[0][1]
 
 
+@requires_shared
+def test_the_seams_benchmark_takes_the_sampler(tiny_dataset):
+    """``inbetween_seams.py --sampler MODE:STEPS[:ETA]``: the sampler reaches every
+    in-between (DDIM's noise changes the figures, the real motions' stay), and a setting
+    that is not one is refused with the form it takes."""
+    from runtime.defaults import DEFAULT_CHECKPOINT
+    from support import load_benchmark
+    seams = load_benchmark("inbetween_seams")
+    common = dict(count=2, blends=(12,), steps=6, prompts=("a person jumps",), start=12, end=28)
+    default = seams.measure(DEFAULT_CHECKPOINT, tiny_dataset, "train", **common)
+    noisy = seams.measure(DEFAULT_CHECKPOINT, tiny_dataset, "train", mode="ddim", eta=1.0,
+                          **common)
+    assert noisy["real"] == default["real"]
+    assert noisy[12] != default[12]
+    with pytest.raises(SystemExit, match="MODE:STEPS"):
+        seams.main(["--sampler", "ddim:many"])
+
+
 def test_the_seams_benchmark_measures_a_long_motions_window_joins():
     """``inbetween_seams.window_joins``: a motion longer than a window has a join, measured
     with and without the pull on the same seeds; the pull makes it smoother (the shipped

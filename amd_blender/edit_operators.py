@@ -105,11 +105,12 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         keep = slice(generated, generated + kept) if before else slice(0, kept)
         placement = fit_take_placement(result.joints[keep], original)
         # The new frames only are retargeted; their planted feet sit at the same times.
+        planted = ops.feet_to_reach(result, times)
+        reach, _ = placement.on_the_floor(interpolate_at(placement.reach(result.joints), times),
+                                          planted)
         return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
                                 solve.joint_bones, in_rig_space=True, guides=hold,
-                                held=held, fps=fps,
-                                planted=ops.feet_to_reach(result, times),
-                                reach=interpolate_at(placement.reach(result.joints), times))
+                                held=held, fps=fps, planted=planted, reach=reach)
 
     def apply(context, output):
         from ..runtime.retarget.range_edit import join_one_side

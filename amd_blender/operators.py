@@ -598,6 +598,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         # Only the range is generated (and written): the legs are solved there only.
         planted = feet_to_reach(result, model_times(len(window), solve.fps)) * (
             (window >= first) & (window <= last))[:, None]
+        reach, _ = placement.on_the_floor(reach, planted, written_joints)
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
                                 guides=guides, planted=planted, reach=reach, held=held,
                                 fps=solve.fps)

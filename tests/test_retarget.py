@@ -233,6 +233,33 @@ def test_take_placement_stands_the_pelvis_at_the_rigs_leg_height(reference):
     np.testing.assert_array_equal(reach[..., [0, 2]], placement(joints)[..., [0, 2]])
 
 
+def test_planted_feet_stand_on_the_takes_floor():
+    """``TakePlacement.on_the_floor``: the edit's planted feet (5th percentile of the lowest
+    planted edited joint) move onto the take's ground, every foot joint by the same shift
+    and nothing else; frames without a planted foot do not count, an edit that plants no
+    foot moves nothing, and a one-leg edit counts its own leg's joints only."""
+    from runtime.motion.skeleton import CONTACT_JOINTS
+    from runtime.retarget.retarget import TakePlacement
+    rng = np.random.default_rng(0)
+    placement = TakePlacement(None, 1.0, 0.0, np.zeros(4), floor=0.03)
+    reach = rng.normal(size=(40, 22, 3)) * 0.01 + [0.0, 0.5, 0.0]
+    feet = list(CONTACT_JOINTS)                                   # l_ankle, l_toe, r_ankle, r_toe
+    reach[:, feet, 1] = [0.09, 0.02, 0.08, -0.04]                 # the right toe sinks 7 cm
+    reach[30:, feet, 1] -= 0.5                                    # frames nothing holds
+    planted = np.zeros((40, 4))
+    planted[:30, 1] = planted[:30, 3] = 1.0                       # both toes held on 0..29
+    out, shift = placement.on_the_floor(reach, planted)
+    assert shift == pytest.approx(0.07)
+    np.testing.assert_allclose(out[:, feet, 1] - reach[:, feet, 1], 0.07)
+    others = [j for j in range(22) if j not in feet]
+    np.testing.assert_array_equal(out[:, others], reach[:, others])
+    np.testing.assert_array_equal(out[..., [0, 2]], reach[..., [0, 2]])
+    left, shift = placement.on_the_floor(reach, planted, joints=(7, 10))   # a left-leg edit
+    assert shift == pytest.approx(0.01)
+    same, shift = placement.on_the_floor(reach, np.zeros((40, 4)))
+    assert shift == 0.0 and same is reach
+
+
 def test_complete_joints_fills_what_a_rig_lacks(reference):
     from runtime.retarget.retarget import complete_joints
     _, joints = reference

@@ -330,11 +330,48 @@ def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extra
     edited = lowest()
     print(f"{family} plant {plant}: take's lowest foot {np.median(take) * 100:.1f} cm, "
           f"in-between's {np.median(edited) * 100:.1f} cm (min {edited.min() * 100:.1f})")
-    # Measured: CMU 4.4 / 3.6 cm (Plant Feet on / off) against 4.5, Bandai 5.1 / 4.9
-    # against 4.4; the legs reach the generated feet mapped as the pelvis is
+    # Measured: CMU 4.4 / 4.5 cm (Plant Feet on / off) against 4.5, Bandai 4.6 / 4.7
+    # against 4.4 (before the planted feet stood on the take's ground, on_the_floor: 4.4 /
+    # 3.6 and 5.1 / 4.9); the legs reach the generated feet mapped as the pelvis is
     # (TakePlacement.reach), not the feet of the body lifted whole (15 cm up on CMU).
     assert abs(np.median(edited) - np.median(take)) < 0.015
     assert edited.min() > take.min() - 0.02
+
+
+@pytest.mark.parametrize("edited", ["LEGS", "l_leg"])
+def test_a_walk_edited_into_a_crouching_take_stands_on_the_takes_floor(addon, extracted_sources,
+                                                                       edited):
+    """CMU 131_01 crouches around frames 400-440 (the pelvis down to 0.5 m). A Legs edit
+    and a left-leg edit walking there fitted the take's per-joint foot differences over
+    the crouch, where the template-proportioned canonical feet are not where the take's
+    are, and planted the toes below the take's floor (lowest foot 5th percentile -3.5 and
+    -5.9 cm against the take's 2.7). The planted feet now stand on the take's ground
+    (``TakePlacement.on_the_floor``)."""
+    import bpy
+    from runtime.motion.skeleton import HUMANML3D
+    obj = _import(bpy, extracted_sources, "cmu-31")
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps = "a person walks forward", 10
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    feet = [mapping[j] for j in ("l_ankle", "l_foot", "r_ankle", "r_foot") if j in mapping]
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 400, 440
+    take = _played(bpy, obj, feet, np.arange(300, 541))[0][..., 2].min(1)     # (F,)
+    if edited == "LEGS":
+        settings.edit_group = "LEGS"
+    else:
+        settings.edit_group = "CUSTOM"
+        for name in ("l_hip", "l_knee", "l_ankle", "l_foot"):
+            settings.edit_joints[HUMANML3D.index(name)] = True
+    assert bpy.ops.amd.edit_joints() == {"FINISHED"}
+    lowest = _played(bpy, obj, feet, np.arange(400, 441))[0][..., 2].min(1)
+    floor = np.percentile(take, 5)
+    print(f"{edited}: take's floor {floor * 100:.1f} cm, the edit's lowest foot 5th percentile "
+          f"{np.percentile(lowest, 5) * 100:.1f} (median {np.median(lowest) * 100:.1f})")
+    # Measured: Legs 2.6 (median 3.3), left leg 1.1 (2.9) against the take's 2.7.
+    assert abs(np.percentile(lowest, 5) - floor) < 0.02
+    assert np.median(lowest) > floor - 0.01
 
 
 @pytest.mark.parametrize("edit", ["inbetween", "extend", "prepend"])

@@ -1182,6 +1182,7 @@ class TakePlacement:
     ratio: float                     # the take's leg length over the placed one
     offset: float                    # the pelvis height map's constant (take units)
     feet: np.ndarray                 # (4,) CONTACT_JOINTS: the take's foot heights minus the map's
+    floor: float = 0.0               # the take's ground: its lowest foot joint's 5th percentile
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Joints (T, 22, 3), each frame lifted as a whole (directions unchanged) so that
@@ -1198,6 +1199,31 @@ class TakePlacement:
         feet = list(CONTACT_JOINTS)
         out[:, feet, 1] = self.ratio * placed[:, feet, 1] + self.offset + self.feet
         return out
+
+    def on_the_floor(self, reach: np.ndarray, planted: np.ndarray,
+                     joints=CONTACT_JOINTS) -> tuple[np.ndarray, float]:
+        """``reach`` (T, 22, 3, from ``self.reach``) with its foot joints moved up or down
+        together so that the planted feet stand on the take's ground, and the shift. The
+        ground is where the lowest foot joint is: the take's on its frames (``floor``)
+        against the planted ones' on frames where ``planted`` (T, 4, CONTACT_JOINTS) holds
+        a foot of ``joints`` (the edited ones), 5th percentile each. No foot planted: no
+        shift.
+
+        The pelvis map is exact to a millimetre, but the per-joint differences are means
+        over the window, and where the take crouches the template-proportioned canonical
+        feet are not where the take's are: a walk in-betweened into a CMU crouch, with the
+        differences fitted there, planted its toes 5 cm below the take's."""
+        order = list(CONTACT_JOINTS)
+        columns = [order.index(j) for j in joints if j in order]
+        held = np.asarray(planted)[:, columns] > 0.5                            # (T, K)
+        if not held.any():
+            return reach, 0.0
+        heights = reach[:, [order[k] for k in columns], 1]                      # (T, K)
+        lowest = np.where(held, heights, np.inf).min(-1)[held.any(-1)]        # (planted frames,)
+        shift = self.floor - float(np.percentile(lowest, 5))
+        out = reach.copy()
+        out[:, order, 1] += shift
+        return out, shift
 
     def _lifted(self, placed: np.ndarray) -> np.ndarray:
         placed[..., 1] += ((self.ratio - 1.0) * placed[:, PELVIS, 1] + self.offset)[:, None]
@@ -1223,7 +1249,8 @@ def fit_take_placement(source: np.ndarray, take: np.ndarray) -> TakePlacement:
     offset = float(np.mean(take[:, PELVIS, 1] - ratio * placed[:, PELVIS, 1]))
     feet = list(CONTACT_JOINTS)
     differences = (take[:, feet, 1] - ratio * placed[:, feet, 1] - offset).mean(0)   # (4,)
-    return TakePlacement(similarity, float(ratio), offset, differences)
+    floor = float(np.percentile(take[:, feet, 1].min(-1), 5))
+    return TakePlacement(similarity, float(ratio), offset, differences, floor)
 
 
 def complete_joints(partial: np.ndarray) -> np.ndarray:

@@ -23,18 +23,12 @@ from __future__ import annotations
 import bpy
 
 # numpy ships with every Blender build, and runtime.motion.skeleton needs nothing else.
-from ..runtime.motion.skeleton import HUMANML3D, REST_DIRECTIONS, rest_offsets, to_blender
+from ..runtime.motion.skeleton import (HUMANML3D, REST_DIRECTIONS, STANDING_FOOT_PITCH,
+                                       rest_offsets, to_blender)
 
 JOINT_BONES: tuple[str, ...] = HUMANML3D.names
 
 SOLE_HEIGHT = 0.03  # m from the floor to the lowest foot joint: the mesh's sole thickness
-# Degrees below the horizontal of the ankle-to-toe bone of a standing foot in the motions the
-# model learnt from (median 39.6° over 156,565 still, grounded toe frames of the built
-# dataset's first 1,500 takes, quartiles 38.9° and 39.6°). The T-pose's foot is pitched so,
-# so that a generated stance leaves it as built, flat on the floor; built flat (as HumanML3D's
-# rest directions have it), every stance turned it 40° down: toes 3.9 cm into the floor,
-# heels up.
-STANDING_FOOT_PITCH = 39.6
 
 # The bone of a joint with several children points at the one that continues its chain.
 _TAIL_CHILD = {"pelvis": "spine1", "spine3": "neck"}

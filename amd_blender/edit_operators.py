@@ -98,19 +98,23 @@ def _extend_plan(context, before: bool) -> ops.Plan:
                    for b, g in kept.items()} for kept in (guides, held))
 
     def work(job):
-        from ..runtime.retarget.retarget import fit_take_placement, interpolate_at, retarget
+        from ..runtime.motion.foot_cleanup import motion_contacts
+        from ..runtime.retarget.retarget import (fit_take_placement, foot_pitch_offsets,
+                                                 interpolate_at, retarget)
         decided = ops._decided(job, request, model)
         pipeline = ops._loader(job, model.checkpoint, model.database, None)()
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
-        placement = fit_take_placement(result.joints[keep], original)
+        contacts = motion_contacts(read.features)
+        placement = fit_take_placement(result.joints[keep], original, contacts)
         # The new frames only are retargeted; their planted feet sit at the same times.
         planted = ops.feet_to_reach(result, times)
         reach, _ = placement.on_the_floor(interpolate_at(placement.reach(result.joints), times),
                                           planted)
         return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
                                 solve.joint_bones, in_rig_space=True, guides=hold,
-                                held=held, fps=fps, planted=planted, reach=reach)
+                                held=held, fps=fps, planted=planted, reach=reach,
+                                foot_pitch=foot_pitch_offsets(original, contacts))
 
     def apply(context, output):
         from ..runtime.retarget.range_edit import join_one_side

@@ -460,7 +460,7 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
                                 floor=solve.floor if floor else None, path=path, joints=joints,
                                 legs_solved=None if solved is None else solved[:len(frames)],
-                                frames=frames)
+                                frames=frames, foot_pitch=retargeted.foot_pitch)
     if problems:
         return {"WARNING"}, f"{message}; but " + "; ".join(problems)
     return message
@@ -583,7 +583,9 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     eulers = rig.evaluated_eulers(context, target, written_names, first - 1)
 
     def work(job):
-        from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
+        from ..runtime.motion.foot_cleanup import motion_contacts
+        from ..runtime.retarget.retarget import (fit_take_placement, foot_pitch_offsets,
+                                                 resample, retarget)
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         if custom:
@@ -592,7 +594,8 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         else:
             edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
             result = edit(features, start, end, decided, on_step=job.step)
-        placement = fit_take_placement(read.canonical, read.joints)
+        contacts = motion_contacts(read.features)
+        placement = fit_take_placement(read.canonical, read.joints, contacts)
         joints = resample(placement(result.joints), FPS, solve.fps, len(window))
         reach = resample(placement.reach(result.joints), FPS, solve.fps, len(window))
         # Only the range is generated (and written): the legs are solved there only.
@@ -601,6 +604,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         reach, _ = placement.on_the_floor(reach, planted, written_joints)
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
                                 guides=guides, planted=planted, reach=reach, held=held,
+                                foot_pitch=foot_pitch_offsets(read.joints, contacts),
                                 fps=solve.fps)
 
     def apply(context, output):

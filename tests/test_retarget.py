@@ -260,6 +260,89 @@ def test_planted_feet_stand_on_the_takes_floor():
     assert shift == 0.0 and same is reach
 
 
+def test_pitched_turns_a_vector_below_the_horizontal_and_keeps_the_rest():
+    from runtime.retarget.retarget import pitched
+    up = np.array([0.0, 0.0, 1.0])
+    v = np.array([[0.3, -0.4, -0.2], [0.0, 0.0, -1.0]])                   # a foot; straight down
+    out = pitched(v, up, np.radians(-20.0))
+    np.testing.assert_allclose(np.linalg.norm(out, axis=-1), np.linalg.norm(v, axis=-1))
+    before = np.degrees(np.arctan2(0.2, 0.5))
+    after = np.degrees(np.arctan2(-out[0, 2], np.linalg.norm(out[0, :2])))
+    assert after == pytest.approx(before - 20.0)
+    np.testing.assert_allclose(out[0, :2] / np.linalg.norm(out[0, :2]), [0.6, -0.8])  # heading
+    np.testing.assert_array_equal(out[1], v[1])                          # no heading: kept
+    steep = pitched(v[:1], up, np.radians(80.0))[0]
+    assert np.degrees(np.arctan2(-steep[2], np.linalg.norm(steep[:2]))) == pytest.approx(89.0)
+
+
+def test_foot_pitch_offsets_read_the_takes_stance_against_the_motions():
+    """A take whose feet stand at 13° (left) and 26° (right) where the toe is down, against
+    the motions' 39.6°; a side with too few toe contacts has no offset."""
+    from runtime.motion.skeleton import STANDING_FOOT_PITCH
+    from runtime.retarget.retarget import MIN_CONTACT_FRAMES, foot_pitch_offsets
+    frames = 30
+    take = np.zeros((frames, 22, 3))
+    for (ankle, toe), degrees in (((7, 10), 13.0), ((8, 11), 26.0)):
+        take[:, ankle] = [0.0, 0.1, 0.0]
+        take[:, toe] = take[:, ankle] + 0.13 * np.array(
+            [0.0, -np.sin(np.radians(degrees)), np.cos(np.radians(degrees))])
+    contacts = np.zeros((frames, 4), bool)
+    contacts[:, 1] = contacts[:, 3] = True                           # both toes down
+    take[:3, 10] += [0.0, 0.1, 0.0]                                   # three frames off the pitch
+    offsets = np.degrees(foot_pitch_offsets(take, contacts))
+    np.testing.assert_allclose(offsets, [13.0 - STANDING_FOOT_PITCH, 26.0 - STANDING_FOOT_PITCH],
+                               atol=1e-9)
+    contacts[MIN_CONTACT_FRAMES - 1:, 3] = False
+    assert np.degrees(foot_pitch_offsets(take, contacts))[1] == 0.0
+
+
+def test_a_foot_pitch_turns_the_feet_and_nothing_else(reference):
+    """``retarget(foot_pitch=...)``: each foot bone points along the generated foot pitched
+    by its side's offset, every other bone as without; the landing check reads the feet
+    against the pitched directions (unpitched, they are off by the offset)."""
+    from runtime.retarget.retarget import landing_problems, pitched
+    _, joints = reference
+    rest, mapping = _rig(_tpose_heads())
+    placed = np.asarray(joints, np.float64) + [0.0, 0.05, 0.0]     # in the rig's space: no
+    plain = retarget(placed, rest, mapping, in_rig_space=True)      # floor offset moves all
+    offset = np.radians([-25.0, -15.0])
+    turned = retarget(placed, rest, mapping, in_rig_space=True, foot_pitch=offset)
+    feet = {7: 10, 8: 11}
+    up = np.array([0.0, 0.0, 1.0])
+    for (ankle, toe), radians in zip(feet.items(), offset):
+        wanted = pitched(plain.heads[:, toe] - plain.heads[:, ankle], up, radians)
+        got = turned.heads[:, toe] - turned.heads[:, ankle]
+        cos = (wanted * got).sum(-1) / np.linalg.norm(wanted, axis=-1) / np.linalg.norm(got, axis=-1)
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
+    others = [b for j, b in mapping.items() if j not in (10, 11)]
+    np.testing.assert_allclose(turned.heads[:, others], plain.heads[:, others], atol=1e-9)
+    landed = np.stack([turned.heads[:, mapping[j]] for j in range(22)], 1)
+    assert not any("off the generated direction" in p for p in landing_problems(
+        landed, turned.target, rest, mapping, floor=None, foot_pitch=turned.foot_pitch))
+    unpitched = landing_problems(landed, turned.target, rest, mapping, floor=None)
+    assert any("l_ankle" in p and "r_ankle" in p for p in unpitched), unpitched
+
+
+def test_the_take_placement_measures_the_feet_where_the_take_holds_them(reference):
+    """Given the take's contacts, each foot joint's difference is its median over the
+    frames where the take holds it down, not the mean over every frame: a rig whose
+    toe, built otherwise than the template's, stands 3 cm higher on the ground but
+    swings as the template's would."""
+    from runtime.retarget.retarget import fit_take_placement
+    _, joints = reference
+    joints = np.asarray(joints, np.float64)
+    take = joints.copy()
+    down = np.zeros((len(joints), 4), bool)
+    down[::2, 1] = True                                               # the left toe held
+    take[down[:, 1], 10, 1] += 0.03
+    everywhere = fit_take_placement(joints, take)
+    held = fit_take_placement(joints, take, down)
+    assert everywhere.feet[1] == pytest.approx(0.015, abs=3e-3)
+    assert held.feet[1] == pytest.approx(0.03, abs=3e-3)
+    others = [0, 2, 3]                                                # no contacts: all frames
+    np.testing.assert_allclose(held.feet[others], everywhere.feet[others])
+
+
 def test_complete_joints_fills_what_a_rig_lacks(reference):
     from runtime.retarget.retarget import complete_joints
     _, joints = reference

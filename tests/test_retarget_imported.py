@@ -374,6 +374,41 @@ def test_a_walk_edited_into_a_crouching_take_stands_on_the_takes_floor(addon, ex
     assert np.median(lowest) > floor - 0.01
 
 
+def test_an_inbetween_on_a_cmu_take_stands_its_feet_as_the_take_does(addon, extracted_sources):
+    """A generated stance pitches the foot 40° (ankle joint to toe joint, the motions'
+    skeleton), CMU's BVH rig stands at 13° (left) and 26° (right) in this take: turned
+    onto the generated directions, an in-between walked on tiptoe, 37° and 40° with the
+    heels 3 cm above the take's (``foot_pitch_offsets``: the feet are pitched by what the
+    take's stance differs from the motions')."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cmu-31")
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps = "a person walks forward", 10
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+
+    def stance(frames):
+        """Per side, the foot's median pitch (degrees) where its toe is within 2 cm of
+        its lowest."""
+        out = []
+        for side in "lr":
+            heads = _played(bpy, obj, [mapping[f"{side}_ankle"], mapping[f"{side}_foot"]],
+                            frames)[0]
+            foot = heads[:, 1] - heads[:, 0]
+            pitch = np.degrees(np.arctan2(-foot[:, 2], np.linalg.norm(foot[:, :2], axis=1)))
+            down = heads[:, 1, 2] < heads[:, 1, 2].min() + 0.02
+            out.append(float(np.median(pitch[down])))
+        return np.array(out)
+    take = stance(np.arange(60, 101))
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    edited = stance(np.arange(66, 95))
+    print(f"stance pitch: take {take.round(1)}, in-between {edited.round(1)}")
+    # Measured: take 12.7 / 26.4, in-between 12.0 / 23.4 (38.5 / 37.4 unpitched).
+    assert np.abs(edited - take).max() < 6
+
+
 @pytest.mark.parametrize("edit", ["inbetween", "extend", "prepend"])
 def test_edits_on_a_character_creator_take_join_without_a_hop(addon, extracted_sources, edit):
     """The 101-joint Character Creator take keeps a quarter turn on its unmapped
@@ -414,11 +449,13 @@ def test_edits_on_a_character_creator_take_join_without_a_hop(addon, extracted_s
           f" height {edited[:, 2].min() * 100:.1f}..{edited[:, 2].max() * 100:.1f} cm "
           f"(take {take[:, 2].min() * 100:.1f}..{take[:, 2].max() * 100:.1f})")
     # Measured (10 steps, seed 3): in-between 5.2 cm steps, Extend 6.9, Prepend 6.4 (the
-    # generated walk is faster than this take's 2.9 cm a frame), the hips at 102.5-107.8
-    # cm against the take's 105.2; before, 15.0 / 13.8 / 15.3 cm steps and up to 127 cm.
+    # generated walk is faster than this take's 2.9 cm a frame), the hips at 96.7-105.2
+    # cm against the take's 105.2 (the walk's longer strides on the take's flatter feet,
+    # foot_pitch_offsets, bring them down up to 8.5 cm); before, 15.0 / 13.8 / 15.3 cm
+    # steps and up to 127 cm.
     assert steps.max() < 2.5 * take_steps.max()
     assert edited[:, 2].max() < take[:, 2].max() + 0.05
-    assert edited[:, 2].min() > take[:, 2].min() - 0.08
+    assert edited[:, 2].min() > take[:, 2].min() - 0.10
 
 
 def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):

@@ -45,7 +45,7 @@ import numpy as np
 from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3d  # noqa: F401
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
-                              RIGHT_LEG)
+                              RIGHT_LEG, STANDING_FOOT_PITCH)
 from ..motion.leg_ik import bend_direction, soft_extension, soft_start
 from . import hinges
 from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
@@ -100,6 +100,10 @@ HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
 # one, and the clip's one floor offset, set there, left the feet 6-10 cm above the floor
 # for the whole stance after it (Bandai, CMU and the built-in armature alike).
 BELOW_FLOOR_TOLERANCE = 0.01
+# Contact frames a take needs for a foot joint's difference or a foot's pitch to be
+# measured on them alone (``fit_take_placement``, ``foot_pitch_offsets``): a fifth of a
+# second at the model's 20 fps.
+MIN_CONTACT_FRAMES = 4
 REACH = 0.999                    # share of thigh + shin a leg is asked to stretch to
 # A toe's bone has no joint to point at, so it rides on the foot; where the ball of the
 # foot (the toe joint) is on the ground, it bends up instead of pitching below its
@@ -176,6 +180,7 @@ class Retargeted:
     floor: float = 0.0
     legs_solved: np.ndarray | None = None      # (T, 2) frames whose left/right leg solve_legs turned
     hips_drop: np.ndarray | None = None        # (T,) world units the hips came down (hips_drop)
+    foot_pitch: np.ndarray | None = None       # (2,) radians added to the feet's pitch (retarget)
 
 
 def _kabsch(rest: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -359,7 +364,8 @@ def directing_children(rest: RigRest, joint_bones: dict[int, int]) -> dict[int, 
 
 
 def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
-                 guides: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray]:
+                 guides: dict[int, np.ndarray] | None = None,
+                 foot_pitch=None) -> dict[int, np.ndarray]:
     """Delta rotation (T, 3, 3) from the reference pose of every mapped joint's bone, for
     positions (T, 22, 3) already in the rig's armature space.
 
@@ -368,8 +374,12 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     parent's, so it keeps the twist the animation gives it. Upper arms and thighs take
     their twist from the elbow's and knee's bend plane where those are bent, about the
     hinge axis the rig's reference pose, or the guiding animation, has
-    (``runtime.retarget.hinges``); forearms and shins then only bend from there."""
+    (``runtime.retarget.hinges``); forearms and shins then only bend from there.
+    ``foot_pitch`` (2,): radians added to the left and right foot's pitch
+    (``foot_pitch_offsets``)."""
     guides = guides or {}
+    pitch = _foot_pitches(foot_pitch)
+    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))
     children = directing_children(rest, joint_bones)
     frames = len(joints)
     deltas: dict[int, np.ndarray] = {}
@@ -388,6 +398,8 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         kids = children[j]
         head = heads[joint_bones[j]]
         current = joints[:, kids] - joints[:, j:j + 1]                          # (T, K, 3)
+        if j in pitch:
+            current = pitched(current, up, pitch[j])
         if len(kids) > 1:
             rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
             deltas[j] = _spread_fit(rest_dirs, _unit(current))
@@ -428,6 +440,55 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's
             deltas[j] = np.where(np.isfinite(deltas[j]), deltas[j], np.array(inherited))
     return deltas
+
+
+def foot_pitch_offsets(take: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """Radians (2,: left, right) the rig's standing foot is pitched more than a generated
+    one (``STANDING_FOOT_PITCH``): the ankle-to-toe pitch of the take's joints ``take``
+    (T, 22, 3, HumanML3D axes), its median over the frames where the take holds the toe
+    on the ground (``contacts`` (T, 4, CONTACT_JOINTS)), as ``STANDING_FOOT_PITCH`` is the
+    motions'; 0 for a side with fewer than ``MIN_CONTACT_FRAMES`` of them.
+
+    The bones turn onto the generated directions, and for the foot that carries the
+    motion's skeleton into the rig: the model stands its ankle joint 40° above the toe
+    joint, CMU's BVH rig stands at 13° (its ankle joint sits lower in the foot), so an
+    edit's stance on a CMU take stood on tiptoe, the heels 3 cm above the take's."""
+    held = np.asarray(contacts, bool)
+    out = np.zeros(2)
+    for side, (ankle, toe) in enumerate((HUMANML3D.feet_left, HUMANML3D.feet_right)):
+        down = held[:, 2 * side + 1]
+        if down.sum() >= MIN_CONTACT_FRAMES:
+            stance = np.median(_pitch_of(take[down, toe] - take[down, ankle]))
+            out[side] = float(stance - np.radians(STANDING_FOOT_PITCH))
+    return out
+
+
+def _pitch_of(vectors: np.ndarray) -> np.ndarray:
+    """Radians below the horizontal of vectors (..., 3) in HumanML3D axes (y up)."""
+    return np.arctan2(-vectors[..., 1], np.linalg.norm(vectors[..., [0, 2]], axis=-1))
+
+
+def _foot_pitches(foot_pitch) -> dict[int, float]:
+    """{ankle joint: radians} of ``foot_pitch`` (2,) or None, zeros left out."""
+    if foot_pitch is None:
+        return {}
+    return {ankle: float(d) for ankle, d in zip((HUMANML3D.feet_left[0], HUMANML3D.feet_right[0]),
+                                                np.asarray(foot_pitch, np.float64)) if d}
+
+
+def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
+    """Vectors (..., 3) pitched ``radians`` further below the horizontal of ``up`` (unit),
+    their length and heading kept; within 89° of straight down or up. A vertical vector
+    has no heading and stays."""
+    height = vectors @ up                                                      # (...,)
+    flat = vectors - height[..., None] * up
+    across = np.linalg.norm(flat, axis=-1)
+    length = np.linalg.norm(vectors, axis=-1)
+    limit = np.radians(89.0)
+    angle = np.clip(np.arctan2(-height, across) + radians, -limit, limit)
+    heading = flat / np.maximum(across, 1e-12)[..., None]
+    turned = length[..., None] * (np.cos(angle)[..., None] * heading - np.sin(angle)[..., None] * up)
+    return np.where((across > 1e-9 * np.maximum(length, 1e-12))[..., None], turned, vectors)
 
 
 def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
@@ -489,7 +550,7 @@ class LegGoal:
 def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
               joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
               weights: np.ndarray | None = None,
-              placed_by: np.ndarray | None = None) -> list[LegGoal]:
+              placed_by: np.ndarray | None = None, foot_pitch=None) -> list[LegGoal]:
     """Per leg with thigh, shin and foot bones, where ``solve_legs`` sends it: the ankle
     and toe joints of ``joints (T, 22, 3)`` (armature space, scaled to the rig), all moved
     by one offset, and a planted toe's ankle at the rig's foot length from it.
@@ -501,7 +562,11 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     planted; a leg takes the larger of its two (None: 1 everywhere, no toe planted).
     ``placed_by (T, 4)``: the weights the offset is averaged with, where they are not
     ``weights`` (the feet planted on the ground, not those solved off the floor: on those
-    the rig's foot misses by the very dip the solve is there to undo)."""
+    the rig's foot misses by the very dip the solve is there to undo). ``foot_pitch``
+    (2,): the radians each foot stands pitched more than the motion's
+    (``foot_pitch_offsets``): a planted toe's ankle then sits at that pitch."""
+    pitch = _foot_pitches(foot_pitch)
+    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))
     legs = [(hip, knee, ankle, toe) for hip, knee, ankle, toe in (LEFT_LEG + (10,), RIGHT_LEG + (11,))
             if all(j in joint_bones for j in (hip, knee, ankle))]
     offset = np.zeros(3)
@@ -532,7 +597,8 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             # A planted toe holds its place: the ankle goes onto the sphere of the rig's
             # foot length round it (the rig's foot may be longer or shorter than the motion's).
             length = np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]])
-            on_toe = joints[:, toe] + length * _unit(target - joints[:, toe])
+            foot = pitched(joints[:, toe] - target, up, pitch.get(ankle, 0.0))  # ankle to toe
+            on_toe = joints[:, toe] - length * _unit(foot)
             target = target + toe_weight[:, None] * (on_toe - target)
         chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
         goals.append(LegGoal(chain, float(thigh), float(shin), weight, target, joints[:, toe]))
@@ -585,7 +651,7 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
                joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
                weights: np.ndarray | None = None, *,
                lowered: np.ndarray | None = None,
-               placed_by: np.ndarray | None = None) -> dict[int, np.ndarray]:
+               placed_by: np.ndarray | None = None, foot_pitch=None) -> dict[int, np.ndarray]:
     """Deltas whose legs reach the ankle joints of ``joints (T, 22, 3)`` (armature space,
     scaled to the rig) from the thigh heads in ``heads (T, B, 3)``, and whose feet point
     at the toe joints, all moved by one offset (``leg_goals``).
@@ -596,7 +662,8 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     was (to rounding). ``weights (T, 4)``: how much each foot joint (l_ankle, l_toe,
     r_ankle, r_toe) is planted: a leg takes that much of each turn (the larger of its
     two), a planted toe puts the ankle at the rig's foot length from it (None: every turn
-    whole, the ankle on its joint); ``placed_by``: as ``leg_goals`` takes it.
+    whole, the ankle on its joint); ``placed_by`` and ``foot_pitch``: as ``leg_goals``
+    takes them.
 
     ``lowered (T, 3)``: how far the hips come down on each frame (``hips_drop``, armature
     space). There each leg first reaches back to where its ankle and toe were above the
@@ -604,7 +671,8 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     through the floor), then takes its share of the turns from there; frames with no
     drop come out exactly as without it."""
     deltas = dict(deltas)
-    goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights, placed_by)
+    goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights, placed_by,
+                      foot_pitch)
     if lowered is not None and np.any(lowered != 0):
         down = np.any(lowered != 0, axis=-1).astype(np.float64)              # (T,)
         own = [_heads(rest, joint_bones, deltas, heads, goal.chain) for goal in goals]
@@ -845,7 +913,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              in_rig_space: bool = False, floor: float = 0.0,
              guides: dict[int, np.ndarray] | None = None,
              planted: np.ndarray | None = None, reach: np.ndarray | None = None,
-             held: dict[int, np.ndarray] | None = None, fps: float = FPS) -> Retargeted:
+             held: dict[int, np.ndarray] | None = None, foot_pitch=None,
+             fps: float = FPS) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -867,7 +936,9 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     ``reach`` (T, 22, 3, like ``joints``): where the planted legs' ankles and toes go,
     where not ``joints`` (an edit's ``TakePlacement.reach``). ``held``: unmapped bones'
     relations to their parents (T, 3, 3) as the take has them (``held_relations``), which
-    they keep instead of the reference pose's.
+    they keep instead of the reference pose's. ``foot_pitch`` (2,): radians each foot
+    stands pitched more than the motion's (an edit's ``foot_pitch_offsets``), added to the
+    generated feet's pitch.
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -908,7 +979,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         to_blender(np.asarray(reach, np.float64)) * scale + shift
     reach_local = rest.to_armature(reach_world)                                  # (T, 22, 3)
 
-    deltas = joint_deltas(local, rest, joint_bones, guides)
+    deltas = joint_deltas(local, rest, joint_bones, guides, foot_pitch)
     bone_joint = {b: j for j, b in joint_bones.items()}
 
     def orient(deltas):
@@ -939,12 +1010,14 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         planted = np.maximum(planted, planted_legs(below_generated_floor(
             rest, joint_bones, heads, reach_world, BELOW_FLOOR_TOLERANCE * scale)))
         down = rest.armature_direction([0.0, 0.0, -1.0])                     # per world unit
-        goals = leg_goals(reach_local, heads, rest, joint_bones, deltas, planted, on_ground)
+        goals = leg_goals(reach_local, heads, rest, joint_bones, deltas, planted, on_ground,
+                          foot_pitch)
         drop = hips_drop(goals, np.stack([heads[:, joint_bones[g.chain[0]]] for g in goals], 1)
                          if goals else np.zeros((frames, 0, 3)), down, MAX_HIPS_DROP * scale,
                          int(round(HIPS_DROP_EASE * fps)))
         deltas = solve_legs(reach_local, heads, rest, joint_bones, deltas, planted,
-                            lowered=drop[:, None] * down, placed_by=on_ground)
+                            lowered=drop[:, None] * down, placed_by=on_ground,
+                            foot_pitch=foot_pitch)
         solved = (np.maximum(planted[:, [0, 2]], planted[:, [1, 3]]) > 0) | (drop > 0)[:, None]
         world = orient(deltas)
         predicted, _ = _pose(rest, world, {})
@@ -992,7 +1065,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
                                                   | ~np.isfinite(locations).all(axis=(0, 2)))[0]})
         raise ValueError("retargeting gave non-finite values for " + ", ".join(bad))
     return Retargeted(rotations, locations, world, heads, moved, scale / rest.object_scale, note,
-                      offsets, world_joints, floor, solved, None if solved is None else drop)
+                      offsets, world_joints, floor, solved, None if solved is None else drop,
+                      None if foot_pitch is None else np.asarray(foot_pitch, np.float64))
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -1034,7 +1108,7 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                      joint_bones: dict[int, int], *, floor: float | None = 0.0,
                      path: bool = True, joints=None,
                      legs_solved: np.ndarray | None = None,
-                     frames=None) -> list[str]:
+                     frames=None, foot_pitch=None) -> list[str]:
     """What did not come out right, in words (empty: all checks pass).
 
     ``landed`` (T, 22, 3): world heads of the mapped joints' bones as Blender evaluated
@@ -1048,7 +1122,9 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     thigh, shin and foot are not checked for direction: ``solve_legs`` turned them off it
     to put the planted foot on its place. Last, every written bone whose direction from its
     parent's head turns more than ``POP_TOLERANCE`` between two frames (a pop), named by
-    ``frames`` (the scene frame of each row of ``landed``) where given."""
+    ``frames`` (the scene frame of each row of ``landed``) where given. ``foot_pitch``
+    (``Retargeted.foot_pitch``): the feet are checked against the generated ones pitched
+    so."""
     mapped = sorted(joint_bones)
     landed = np.asarray(landed, np.float64)
     if not np.isfinite(landed[:, mapped]).all():
@@ -1070,12 +1146,16 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
         problems.append(f"the body is up to {lean:.0f}° off the generated trunk direction "
                         "(not upright)")
     worst = {}
+    pitch = _foot_pitches(foot_pitch)
     checked = set(joint_bones if joints is None else joints)
     exempt = solved_leg_joints(legs_solved, len(landed))
     for j, kids in directing_children(rest, joint_bones).items():
         if len(kids) == 1 and j in checked and not exempt[:, j].all():
             k = kids[0]
-            error = _angles(landed[:, k] - landed[:, j], target[:, k] - target[:, j])
+            wanted = target[:, k] - target[:, j]
+            if j in pitch:                           # world space: z up
+                wanted = pitched(wanted, np.array([0.0, 0.0, 1.0]), pitch[j])
+            error = _angles(landed[:, k] - landed[:, j], wanted)
             error = error[~exempt[:, j]].max()
             if error > DIRECTION_TOLERANCE:
                 worst[HUMANML3D.names[j]] = error
@@ -1230,7 +1310,8 @@ class TakePlacement:
         return placed
 
 
-def fit_take_placement(source: np.ndarray, take: np.ndarray) -> TakePlacement:
+def fit_take_placement(source: np.ndarray, take: np.ndarray,
+                       contacts: np.ndarray | None = None) -> TakePlacement:
     """``fit_ground_similarity`` from motion joints ``source`` (T, 22, 3) onto the rig's own
     joints ``take`` (T, 22, 3) on the same frames (HumanML3D axes), then each frame's
     body lifted so that its pelvis stands at the height the rig's legs give that pose.
@@ -1241,14 +1322,26 @@ def fit_take_placement(source: np.ndarray, take: np.ndarray) -> TakePlacement:
     The take's pelvis height is, to a tenth of a millimetre over a walk, the placed one
     times the ratio of the two leg lengths plus a constant; that map is applied to the
     generated pelvis, and the whole frame moves with it (directions unchanged). The feet
-    the legs reach follow the same map (``TakePlacement.reach``)."""
+    the legs reach follow the same map (``TakePlacement.reach``), plus each foot joint's
+    own difference on the take: measured where the take holds that joint on the ground
+    (``contacts`` (T, 4) bool, CONTACT_JOINTS, at least ``MIN_CONTACT_FRAMES`` of them),
+    since the legs reach a joint only where it is planted, and the difference changes
+    with the foot's pitch: over every frame of a built-in character's walk it put an
+    in-between's planted ankles 2-3.5 cm low, heels into the floor. Elsewhere, over every
+    frame."""
     similarity = fit_ground_similarity(source, take)
     placed = similarity(source)
     take = np.asarray(take, np.float64)
     ratio = _leg_length(take) / max(_leg_length(placed), 1e-12)
     offset = float(np.mean(take[:, PELVIS, 1] - ratio * placed[:, PELVIS, 1]))
     feet = list(CONTACT_JOINTS)
-    differences = (take[:, feet, 1] - ratio * placed[:, feet, 1] - offset).mean(0)   # (4,)
+    apart = take[:, feet, 1] - ratio * placed[:, feet, 1] - offset                # (T, 4)
+    differences = apart.mean(0)                                                   # (4,)
+    if contacts is not None:
+        held = np.asarray(contacts, bool)
+        for k in range(len(feet)):
+            if held[:, k].sum() >= MIN_CONTACT_FRAMES:
+                differences[k] = float(np.median(apart[held[:, k], k]))
     floor = float(np.percentile(take[:, feet, 1].min(-1), 5))
     return TakePlacement(similarity, float(ratio), offset, differences, floor)
 

@@ -2,6 +2,7 @@
 putting things back when writing fails, so a failed apply leaves the scene as it was."""
 from __future__ import annotations
 
+import json
 from contextlib import contextmanager
 
 import numpy as np
@@ -9,6 +10,24 @@ import numpy as np
 import bpy
 
 from . import keyframes, rig
+
+# An action made here -> the stance (``stance_pitch``, JSON: radians, or null) of the take it
+# was made for, so the next generation or edit on it stands the feet as that take did
+# instead of re-measuring its own output (the rig's legs shift the pitch a degree or two,
+# and so did every generation after the last).
+STANCE = "amd_stance"
+
+
+def remember_stance(action, stance) -> None:
+    action[STANCE] = json.dumps(None if stance is None else [float(x) for x in stance])
+
+
+def remembered_stance(action):
+    """(whether ``action`` was made here with a stance remembered, that stance or None)."""
+    if action is None or STANCE not in action:
+        return False, None
+    stance = json.loads(action[STANCE])
+    return True, None if stance is None else np.asarray(stance, np.float64)
 
 
 def current_action(target):
@@ -73,11 +92,12 @@ def channel_values(context, solve, retargeted, bones: list[int], frames):
     return retargeted.rotations[:, bones], retargeted.locations[:, bones]
 
 
-def write_new_action(context, solve, retargeted, name: str, start: int):
+def write_new_action(context, solve, retargeted, name: str, start: int, stance=None):
     """A new action with the retargeted keys, starting at frame ``start``. Rigs solved by
     the maths get a key on every bone (unmapped ones hold the reference pose), so no pose an
     older action left on a bone lingers; constraint rigs get keys on the solved bones only.
-    A ValueError (non-finite values) writes nothing and names the target."""
+    ``stance``: the take's stance it was made for (``remember_stance``). A ValueError
+    (non-finite values) writes nothing and names the target."""
     from ..runtime.retarget.retarget import OBJECT
     target = solve.target
     previous = current_action(target)
@@ -104,5 +124,6 @@ def write_new_action(context, solve, retargeted, name: str, start: int):
             keyframes.write_channels(action, target, channels)
     except ValueError as error:
         raise ValueError(f"Cannot retarget onto {target.name!r}: {error}") from None
+    remember_stance(action, stance)
     keep_previous(previous[0])
     return action

@@ -93,18 +93,19 @@ def _extend_plan(context, before: bool) -> ops.Plan:
     border = [low, low + 1] if before else [high, high - 1]
     near_far = rig.evaluated_basis(context, target, names, border)
     eulers = rig.evaluated_eulers(context, target, names, border[0])
+    remembered = actions.remembered_stance(action)
     # The new frames keep the border frame's twist and unmapped relations.
     hold, held = ({b: np.repeat(g[:1] if before else g[-1:], len(frames), axis=0)
-                   for b, g in kept.items()} for kept in (guides, held))
+                   for b, g in source.items()} for source in (guides, held))
 
     def work(job):
         from ..runtime.motion.foot_cleanup import motion_contacts
-        from ..runtime.retarget.retarget import (fit_take_placement, foot_pitch_offsets,
-                                                 interpolate_at, retarget)
+        from ..runtime.retarget.retarget import fit_take_placement, interpolate_at, retarget
         decided = ops._decided(job, request, model)
         pipeline = ops._loader(job, model.checkpoint, model.database, None)()
         result = pipeline.extend(features, decided, before=before, on_step=job.step)
         keep = slice(generated, generated + kept) if before else slice(0, kept)
+        new_frames = slice(0, generated) if before else slice(kept, None)
         contacts = motion_contacts(read.features)
         placement = fit_take_placement(result.joints[keep], original, contacts)
         # The new frames only are retargeted; their planted feet sit at the same times.
@@ -114,7 +115,9 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
                                 solve.joint_bones, in_rig_space=True, guides=hold,
                                 held=held, fps=fps, planted=planted, reach=reach,
-                                foot_pitch=foot_pitch_offsets(original, contacts))
+                                foot_pitch=ops.foot_pitch(
+                                    ops.edit_stance(remembered, original, contacts), result,
+                                    new_frames))
 
     def apply(context, output):
         from ..runtime.retarget.range_edit import join_one_side

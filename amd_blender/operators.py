@@ -23,6 +23,7 @@ from ..runtime.motion.skeleton import FPS, PELVIS
 from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
+STANCE_SECONDS = 10.0          # of a target's action read for how its feet stand (Generate)
 JOIN_SECONDS = 0.3             # how long the joins at the ends of an edited range blend
 # An edited range's fewest frames: one frame is a key to set by hand, and Blender turns a
 # preview range whose start is set past its end into one (a tester's 120..60 became 60..60,
@@ -369,6 +370,46 @@ def _redraw(context) -> None:
 
 
 # --------------------------------------------------------------------------- generate
+def action_stance(context, solve) -> np.ndarray | None:
+    """How the feet stand in the target's current action (its first ``STANCE_SECONDS``;
+    ``stance_pitch``), for a new action on it (``foot_pitch``); None when it has none or
+    less than a second of keys; the stance an action made here remembers
+    (``actions.remembered_stance``). A rig imported with its take (CMU's stands at 13° and
+    26°, the motions at 40°) then gets a generated stance on its own feet, not on tiptoe."""
+    from ..runtime.motion.foot_cleanup import motion_contacts
+    from ..runtime.retarget.range_edit import rig_window
+    from ..runtime.retarget.retarget import stance_pitch
+    target = solve.target
+    action = target.animation_data.action if target.animation_data else None
+    if action is None:
+        return None
+    made_here, stance = actions.remembered_stance(action)
+    if made_here:
+        return stance
+    low, high = actions.keyed_range(action)
+    high = min(high, low + int(round(STANCE_SECONDS * solve.fps)))
+    if high - low < solve.fps:
+        return None
+    frames = np.arange(low, high + 1)
+    names = [solve.rest.names[b] for b in solve.joint_bones.values()]
+    heads, _ = rig.evaluated_pose(context, target, names, frames, world=True)  # (F, K, 3)
+    if not np.isfinite(heads).all():
+        return None
+    read = rig_window(heads, list(solve.joint_bones), frames, solve.fps, low, high)
+    return stance_pitch(read.joints, motion_contacts(read.features))
+
+
+def foot_pitch(take_stance, result, frames=slice(None)) -> np.ndarray | None:
+    """``retarget(foot_pitch=...)``: the take's stance (``action_stance``, an edit's
+    window; None: none) against the generated ``result``'s own on its model ``frames``
+    (``foot_pitch_offsets``)."""
+    from ..runtime.retarget.retarget import foot_pitch_offsets, stance_pitch
+    if take_stance is None:
+        return None
+    return foot_pitch_offsets(take_stance, stance_pitch(result.joints[frames],
+                                                        model_contacts(result)[frames]))
+
+
 class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
     """Generate a new action on the target armature from the prompt, starting at the
     current frame (the armature's current action is kept)"""
@@ -383,6 +424,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
         root_motion = context.scene.amd.root_motion
         start = context.scene.frame_current
         hint = _reference_hint(context, target)   # before the new action replaces the take
+        stance = action_stance(context, solve)
 
         def work(job):
             from ..runtime.retarget.retarget import resample, retarget
@@ -393,6 +435,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
+                                    foot_pitch=foot_pitch(stance, result),
                                     planted=feet_to_reach(
                                         result, model_times(len(joints), solve.fps)))
 
@@ -401,7 +444,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             solve.resolve(context)
             try:
                 action = actions.write_new_action(context, solve, retargeted,
-                                                  _action_name(request.prompt), start)
+                                                  _action_name(request.prompt), start, stance)
             except ValueError as error:   # non-finite values: nothing was written
                 raise UserError(str(error)) from None
             _remember_scripts(context, result)
@@ -438,11 +481,24 @@ def feet_to_reach(result, times):
     character and on Bandai and CMU rigs from Blender's BVH importer, and a legs edit on
     CMU put the feet 10 cm into the take's floor. (Edit Upper Body writes no leg bone, so
     its legs stay as they are.)"""
-    from ..runtime.motion.foot_cleanup import motion_contacts
     from ..runtime.retarget.retarget import planted_at
+    return planted_at(model_contacts(result), times)
+
+
+def edit_stance(remembered, take: np.ndarray, contacts: np.ndarray):
+    """The take's stance for an edit: the one its action remembers (``remembered``, from
+    ``actions.remembered_stance``), else measured on the window's joints ``take``."""
+    from ..runtime.retarget.retarget import stance_pitch
+    made_here, stance = remembered
+    return stance if made_here else stance_pitch(take, contacts)
+
+
+def model_contacts(result) -> np.ndarray:
+    """(T, 4) bool: the generated result's planted foot joints on its model frames, the
+    clean-up's where it ran, else where the model put them down (``motion_contacts``)."""
+    from ..runtime.motion.foot_cleanup import motion_contacts
     report = getattr(result, "foot_cleanup", None)
-    planted = motion_contacts(result.features) if report is None else report.planted
-    return planted_at(planted, times)
+    return motion_contacts(result.features) if report is None else report.planted
 
 
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
@@ -580,12 +636,12 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     written_names = [solve.rest.names[b] for b in written]
     border = rig.evaluated_basis(context, target, written_names,
                                  [max(first - 2, low), first - 1, last + 1, min(last + 2, high)])
+    remembered = actions.remembered_stance(actions.current_action(target)[0])
     eulers = rig.evaluated_eulers(context, target, written_names, first - 1)
 
     def work(job):
         from ..runtime.motion.foot_cleanup import motion_contacts
-        from ..runtime.retarget.retarget import (fit_take_placement, foot_pitch_offsets,
-                                                 resample, retarget)
+        from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         if custom:
@@ -604,7 +660,9 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         reach, _ = placement.on_the_floor(reach, planted, written_joints)
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
                                 guides=guides, planted=planted, reach=reach, held=held,
-                                foot_pitch=foot_pitch_offsets(read.joints, contacts),
+                                foot_pitch=foot_pitch(edit_stance(remembered, read.joints,
+                                                                  contacts),
+                                                      result, slice(start, end)),
                                 fps=solve.fps)
 
     def apply(context, output):

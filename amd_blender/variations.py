@@ -76,6 +76,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
         count, root_motion = settings.variations, settings.root_motion
         start = context.scene.frame_current
         spacing = max(max(target.dimensions), 1.0) * 1.2
+        stance = ops.action_stance(context, solve)
 
         def work(job):
             from ..runtime.retarget.retarget import resample, retarget
@@ -88,6 +89,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                 out.append(retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
+                                    foot_pitch=ops.foot_pitch(stance, r),
                                     planted=ops.feet_to_reach(
                                         r, ops.model_times(len(joints), solve.fps))))
             return results, out
@@ -109,7 +111,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                     context.scene.collection.children.link(collection)
                 for i, motion in enumerate(retargeted, 1):
                     action = rig_actions.write_new_action(context, solve, motion,
-                                                   f"{name} (variation {i})", start)
+                                                   f"{name} (variation {i})", start, stance)
                     actions.append(action)
                     # the copy plays the candidate (its action and slot come along) with the
                     # limbs' switches as the keys need them

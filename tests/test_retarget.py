@@ -275,25 +275,36 @@ def test_pitched_turns_a_vector_below_the_horizontal_and_keeps_the_rest():
     assert np.degrees(np.arctan2(-steep[2], np.linalg.norm(steep[:2]))) == pytest.approx(89.0)
 
 
-def test_foot_pitch_offsets_read_the_takes_stance_against_the_motions():
-    """A take whose feet stand at 13° (left) and 26° (right) where the toe is down, against
-    the motions' 39.6°; a side with too few toe contacts has no offset."""
+def test_foot_pitch_offsets_read_the_takes_stance_against_the_generated_one():
+    """A take whose feet stand at 13° (left) and 26° (right) where the toe is down: against
+    a generated stance of 42°, or the motions' usual 39.6° where the generated motion puts
+    no toe down; a side the take does not show gets no offset."""
     from runtime.motion.skeleton import STANDING_FOOT_PITCH
-    from runtime.retarget.retarget import MIN_CONTACT_FRAMES, foot_pitch_offsets
-    frames = 30
-    take = np.zeros((frames, 22, 3))
-    for (ankle, toe), degrees in (((7, 10), 13.0), ((8, 11), 26.0)):
-        take[:, ankle] = [0.0, 0.1, 0.0]
-        take[:, toe] = take[:, ankle] + 0.13 * np.array(
-            [0.0, -np.sin(np.radians(degrees)), np.cos(np.radians(degrees))])
-    contacts = np.zeros((frames, 4), bool)
+    from runtime.retarget.retarget import MIN_CONTACT_FRAMES, foot_pitch_offsets, stance_pitch
+
+    def standing(left, right, frames=30):
+        joints = np.zeros((frames, 22, 3))
+        for (ankle, toe), degrees in (((7, 10), left), ((8, 11), right)):
+            joints[:, ankle] = [0.0, 0.1, 0.0]
+            joints[:, toe] = joints[:, ankle] + 0.13 * np.array(
+                [0.0, -np.sin(np.radians(degrees)), np.cos(np.radians(degrees))])
+        return joints
+    take = standing(13.0, 26.0)
+    contacts = np.zeros((30, 4), bool)
     contacts[:, 1] = contacts[:, 3] = True                           # both toes down
     take[:3, 10] += [0.0, 0.1, 0.0]                                   # three frames off the pitch
-    offsets = np.degrees(foot_pitch_offsets(take, contacts))
+    np.testing.assert_allclose(np.degrees(stance_pitch(take, contacts)), [13.0, 26.0])
+    generated = standing(42.0, 42.0)
+    offsets = np.degrees(foot_pitch_offsets(stance_pitch(take, contacts),
+                                            stance_pitch(generated, contacts)))
+    np.testing.assert_allclose(offsets, [13.0 - 42.0, 26.0 - 42.0], atol=1e-9)
+    offsets = np.degrees(foot_pitch_offsets(stance_pitch(take, contacts),
+                                            stance_pitch(generated, np.zeros((30, 4), bool))))
     np.testing.assert_allclose(offsets, [13.0 - STANDING_FOOT_PITCH, 26.0 - STANDING_FOOT_PITCH],
                                atol=1e-9)
     contacts[MIN_CONTACT_FRAMES - 1:, 3] = False
-    assert np.degrees(foot_pitch_offsets(take, contacts))[1] == 0.0
+    assert np.isnan(stance_pitch(take, contacts)[1])
+    assert foot_pitch_offsets(stance_pitch(take, contacts))[1] == 0.0
 
 
 def test_a_foot_pitch_turns_the_feet_and_nothing_else(reference):
@@ -341,6 +352,22 @@ def test_the_take_placement_measures_the_feet_where_the_take_holds_them(referenc
     assert held.feet[1] == pytest.approx(0.03, abs=3e-3)
     others = [0, 2, 3]                                                # no contacts: all frames
     np.testing.assert_allclose(held.feet[others], everywhere.feet[others])
+
+
+def test_a_toe_bone_built_pointing_up_rides_on_its_foot(reference):
+    """A toe bone whose reference pose points it up (Character Creator's rest lies down,
+    Bandai's right toe bone is built so) has no standing pitch to keep: it turns with its
+    foot, frame by frame. Bent up about the cross of a near-vertical bone with the
+    vertical, its axis swung between frames and the toes rolled 50-79° a frame."""
+    _, joints = reference
+    orientations = np.broadcast_to(np.eye(3), (22, 3, 3)).copy()
+    orientations[[10, 11]] = Rotation.from_euler("x", 90, degrees=True).as_matrix()  # Y up
+    rest, mapping = _rig(_tpose_heads(), orientations)
+    result = retarget(joints, rest, mapping)
+    for ankle, toe in ((7, 10), (8, 11)):
+        foot_turn = result.world[:, mapping[ankle]] @ rest.reference_orientations[mapping[ankle]].T
+        toe_turn = result.world[:, mapping[toe]] @ rest.reference_orientations[mapping[toe]].T
+        np.testing.assert_allclose(toe_turn, foot_turn, atol=1e-9)
 
 
 def test_complete_joints_fills_what_a_rig_lacks(reference):

@@ -374,6 +374,46 @@ def test_a_walk_edited_into_a_crouching_take_stands_on_the_takes_floor(addon, ex
     assert np.median(lowest) > floor - 0.01
 
 
+def _stance(bpy, obj, mapping, frames):
+    """Per side, the foot's median pitch (degrees, ankle to toe joint) where its toe is
+    within 2 cm of its lowest."""
+    out = []
+    for side in "lr":
+        heads = _played(bpy, obj, [mapping[f"{side}_ankle"], mapping[f"{side}_foot"]], frames)[0]
+        foot = heads[:, 1] - heads[:, 0]
+        pitch = np.degrees(np.arctan2(-foot[:, 2], np.linalg.norm(foot[:, :2], axis=1)))
+        down = heads[:, 1, 2] < heads[:, 1, 2].min() + 0.02
+        out.append(float(np.median(pitch[down])))
+    return np.array(out)
+
+
+def test_generate_onto_a_cmu_take_stands_its_feet_as_the_take_does(addon, extracted_sources):
+    """Generate onto CMU's BVH rig with its take: the stance is the take's (13° and 26°,
+    ankle joint to toe joint), not the motions' 40° turned onto the rig (on tiptoe, the
+    heels 6 cm up: 40.5° and 43.7° before). The new action remembers the take's stance,
+    so Generate again stands the same way instead of re-measuring its own output."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cmu-31")
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps, settings.seconds = "a person walks forward", 10, 4.0
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    take = _stance(bpy, obj, mapping, np.arange(1, 241))
+    bpy.context.scene.frame_set(1)                   # Generate starts at the current frame
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    first = obj.animation_data.action
+    generated = _stance(bpy, obj, mapping, np.arange(1, 97))
+    print(f"stance pitch: take {take.round(1)}, generated {generated.round(1)}")
+    # Measured: take 12.8 / 25.5, generated 13.0 / 25.6.
+    assert np.abs(generated - take).max() < 6
+    made_here, remembered = addon.actions.remembered_stance(first)
+    assert made_here and np.abs(np.degrees(remembered) - take).max() < 3
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    again = addon.actions.remembered_stance(obj.animation_data.action)
+    assert obj.animation_data.action != first and again[0]
+    np.testing.assert_array_equal(again[1], remembered)
+
+
 def test_an_inbetween_on_a_cmu_take_stands_its_feet_as_the_take_does(addon, extracted_sources):
     """A generated stance pitches the foot 40° (ankle joint to toe joint, the motions'
     skeleton), CMU's BVH rig stands at 13° (left) and 26° (right) in this take: turned
@@ -389,24 +429,36 @@ def test_an_inbetween_on_a_cmu_take_stands_its_feet_as_the_take_does(addon, extr
     scene = bpy.context.scene
     scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
 
-    def stance(frames):
-        """Per side, the foot's median pitch (degrees) where its toe is within 2 cm of
-        its lowest."""
-        out = []
-        for side in "lr":
-            heads = _played(bpy, obj, [mapping[f"{side}_ankle"], mapping[f"{side}_foot"]],
-                            frames)[0]
-            foot = heads[:, 1] - heads[:, 0]
-            pitch = np.degrees(np.arctan2(-foot[:, 2], np.linalg.norm(foot[:, :2], axis=1)))
-            down = heads[:, 1, 2] < heads[:, 1, 2].min() + 0.02
-            out.append(float(np.median(pitch[down])))
-        return np.array(out)
-    take = stance(np.arange(60, 101))
+    take = _stance(bpy, obj, mapping, np.arange(60, 101))
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
-    edited = stance(np.arange(66, 95))
+    edited = _stance(bpy, obj, mapping, np.arange(66, 95))
     print(f"stance pitch: take {take.round(1)}, in-between {edited.round(1)}")
-    # Measured: take 12.7 / 26.4, in-between 12.0 / 23.4 (38.5 / 37.4 unpitched).
+    # Measured: take 12.7 / 26.4, in-between 15.9 / 25.6 (38.5 / 37.4 unpitched).
     assert np.abs(edited - take).max() < 6
+
+
+def test_a_character_creator_inbetweens_toes_turn_with_their_feet(addon, extracted_sources):
+    """Character Creator's rest pose lies down, so its toe bones' reference points them up:
+    bent up from there where the ball of the foot is grounded, about the cross of a
+    near-vertical bone with the vertical, the toes rolled 50-79° a frame while the feet
+    turned 22° at most. Such a toe rides on its foot."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cc-101")
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps = "a person walks forward", 10
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    bones = [mapping[j] for j in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
+    mats = _played(bpy, obj, bones, np.arange(57, 104))[1]                   # (F, 4, 3, 3)
+    rel = np.einsum("fkji,fkjl->fkil", mats[:-1], mats[1:])
+    turn = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=2, axis2=3) - 1) / 2, -1, 1)))
+    feet, toes = turn[:, :2].max(), turn[:, 2:].max()
+    print(f"largest turn a frame: feet {feet:.0f}°, toes {toes:.0f}°")
+    # Measured: feet 22°, toes 22° (toes 73° before).
+    assert toes < feet + 10
 
 
 @pytest.mark.parametrize("edit", ["inbetween", "extend", "prepend"])

@@ -112,6 +112,12 @@ REACH = 0.999                    # share of thigh + shin a leg is asked to stret
 # Fully below TOE_GROUNDED of the leg length above the clip's lowest foot joint, not at
 # all above TOE_FREE (a kick's pointed foot keeps its toes in line).
 TOE_GROUNDED, TOE_FREE = 0.06, 0.18
+# A toe bone more than this many degrees from the horizontal in the reference pose has no
+# standing pitch to keep and rides on the foot: Character Creator's rest pose lies down
+# (its toe bones point up, 84°) and Bandai's right toe bone is built pointing up (90°), and
+# there the bend, about the cross of a near-vertical bone with the vertical, swung its
+# axis from frame to frame (the toes rolled 50-79° a frame, flapped 54° on Bandai).
+TOE_REFERENCE_PITCH_LIMIT = 60.0
 
 
 @dataclass(frozen=True)
@@ -442,25 +448,36 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     return deltas
 
 
-def foot_pitch_offsets(take: np.ndarray, contacts: np.ndarray) -> np.ndarray:
-    """Radians (2,: left, right) the rig's standing foot is pitched more than a generated
-    one (``STANDING_FOOT_PITCH``): the ankle-to-toe pitch of the take's joints ``take``
-    (T, 22, 3, HumanML3D axes), its median over the frames where the take holds the toe
-    on the ground (``contacts`` (T, 4, CONTACT_JOINTS)), as ``STANDING_FOOT_PITCH`` is the
-    motions'; 0 for a side with fewer than ``MIN_CONTACT_FRAMES`` of them.
-
-    The bones turn onto the generated directions, and for the foot that carries the
-    motion's skeleton into the rig: the model stands its ankle joint 40° above the toe
-    joint, CMU's BVH rig stands at 13° (its ankle joint sits lower in the foot), so an
-    edit's stance on a CMU take stood on tiptoe, the heels 3 cm above the take's."""
+def stance_pitch(joints: np.ndarray, contacts: np.ndarray) -> np.ndarray:
+    """Radians (2,: left, right) below the horizontal of the ankle-to-toe joints (T, 22,
+    3, HumanML3D axes) where the toe is on the ground (``contacts`` (T, 4,
+    CONTACT_JOINTS)), the median; NaN for a side with fewer than ``MIN_CONTACT_FRAMES``."""
     held = np.asarray(contacts, bool)
-    out = np.zeros(2)
+    out = np.full(2, np.nan)
     for side, (ankle, toe) in enumerate((HUMANML3D.feet_left, HUMANML3D.feet_right)):
         down = held[:, 2 * side + 1]
         if down.sum() >= MIN_CONTACT_FRAMES:
-            stance = np.median(_pitch_of(take[down, toe] - take[down, ankle]))
-            out[side] = float(stance - np.radians(STANDING_FOOT_PITCH))
+            out[side] = float(np.median(_pitch_of(joints[down, toe] - joints[down, ankle])))
     return out
+
+
+def foot_pitch_offsets(take: np.ndarray, motion: np.ndarray | None = None) -> np.ndarray:
+    """``retarget(foot_pitch=...)``: radians (2,) to pitch each generated foot by so it
+    stands as the rig's take does, from the take's ``stance_pitch`` ``take`` and the
+    generated motion's ``motion`` (where it has none, the motions' usual
+    ``STANDING_FOOT_PITCH``); 0 for a side the take does not show.
+
+    The bones turn onto the generated directions, and for the foot that carries the
+    motion's skeleton into the rig: the model stands its ankle joint 40° above the toe
+    joint, CMU's BVH rig stands at 13° (its ankle joint sits lower in the foot), so a
+    generation or an edit on a CMU take stood on tiptoe, the heels 3-6 cm up. Against the
+    generated motion's own stance, not the usual one: so a rig whose take was generated
+    here keeps its stance, generation after generation, instead of drifting by the
+    model's few degrees each time."""
+    motion = np.full(2, np.nan) if motion is None else np.asarray(motion, np.float64)
+    motion = np.where(np.isfinite(motion), motion, np.radians(STANDING_FOOT_PITCH))
+    take = np.asarray(take, np.float64)
+    return np.where(np.isfinite(take), take - motion, 0.0)
 
 
 def _pitch_of(vectors: np.ndarray) -> np.ndarray:
@@ -496,9 +513,12 @@ def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, i
     """The delta (T, 3, 3) of toe joint ``toe``'s bone: its foot's ``inherited``, turned up
     about the floor's horizontal where that pitches the bone below its reference pitch,
     by as much of the difference as the ball of the foot is grounded (``TOE_GROUNDED``,
-    ``TOE_FREE``; ``joints`` (T, 22, 3) in armature space)."""
+    ``TOE_FREE``; ``joints`` (T, 22, 3) in armature space). A bone that stands steeper
+    than ``TOE_REFERENCE_PITCH_LIMIT`` in the reference pose rides on the foot."""
     up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))                     # armature space
     along = _unit(rest.reference_orientations[joint_bones[toe]][:, 1])       # the bone's Y axis
+    if abs(along @ up) > np.sin(np.radians(TOE_REFERENCE_PITCH_LIMIT)):
+        return np.array(inherited)
     now = inherited @ along                                                   # (T, 3)
     lowest = (joints[:, list(FOOT_JOINTS)] @ up).min()
     height = (joints[:, toe] @ up - lowest) / max(_leg_length(_rest_joints(rest, joint_bones)), 1e-9)

@@ -338,25 +338,32 @@ def test_an_inbetween_on_an_imported_take_stands_on_the_takes_floor(addon, extra
     assert edited.min() > take.min() - 0.02
 
 
+def _walk_edit(bpy, addon, sources, family, first=60, last=100):
+    """A take of ``family`` imported, its bones detected, "a person walks forward" at 10
+    steps, the scene's preview range on ``first..last``: (object, settings, bone map)."""
+    obj = _import(bpy, sources, family)
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps = "a person walks forward", 10
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, first, last
+    return obj, settings, mapping
+
+
 @pytest.mark.parametrize("edited", ["LEGS", "l_leg"])
 def test_a_walk_edited_into_a_crouching_take_stands_on_the_takes_floor(addon, extracted_sources,
                                                                        edited):
     """CMU 131_01 crouches around frames 400-440 (the pelvis down to 0.5 m). A Legs edit
     and a left-leg edit walking there fitted the take's per-joint foot differences over
-    the crouch, where the template-proportioned canonical feet are not where the take's
-    are, and planted the toes below the take's floor (lowest foot 5th percentile -3.5 and
-    -5.9 cm against the take's 2.7). The planted feet now stand on the take's ground
+    the crouch, where the placement's linear height map does not hold for the feet, and
+    planted the toes below the take's floor (lowest foot 5th percentile -3.5 and -5.9 cm
+    against the take's 2.7). The planted feet now stand on the take's ground
     (``TakePlacement.on_the_floor``)."""
     import bpy
     from runtime.motion.skeleton import HUMANML3D
-    obj = _import(bpy, extracted_sources, "cmu-31")
-    settings = _settings(bpy, obj)
-    settings.prompt, settings.steps = "a person walks forward", 10
-    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
-    mapping, _, _ = addon.rig.bone_map_of(obj)
+    obj, settings, mapping = _walk_edit(bpy, addon, extracted_sources, "cmu-31", 400, 440)
     feet = [mapping[j] for j in ("l_ankle", "l_foot", "r_ankle", "r_foot") if j in mapping]
-    scene = bpy.context.scene
-    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 400, 440
     take = _played(bpy, obj, feet, np.arange(300, 541))[0][..., 2].min(1)     # (F,)
     if edited == "LEGS":
         settings.edit_group = "LEGS"
@@ -421,13 +428,7 @@ def test_an_inbetween_on_a_cmu_take_stands_its_feet_as_the_take_does(addon, extr
     heels 3 cm above the take's (``foot_pitch_offsets``: the feet are pitched by what the
     take's stance differs from the motions')."""
     import bpy
-    obj = _import(bpy, extracted_sources, "cmu-31")
-    settings = _settings(bpy, obj)
-    settings.prompt, settings.steps = "a person walks forward", 10
-    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
-    mapping, _, _ = addon.rig.bone_map_of(obj)
-    scene = bpy.context.scene
-    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+    obj, settings, mapping = _walk_edit(bpy, addon, extracted_sources, "cmu-31")
 
     take = _stance(bpy, obj, mapping, np.arange(60, 101))
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
@@ -443,13 +444,7 @@ def test_a_character_creator_inbetweens_toes_turn_with_their_feet(addon, extract
     near-vertical bone with the vertical, the toes rolled 50-79° a frame while the feet
     turned 22° at most. Such a toe rides on its foot."""
     import bpy
-    obj = _import(bpy, extracted_sources, "cc-101")
-    settings = _settings(bpy, obj)
-    settings.prompt, settings.steps = "a person walks forward", 10
-    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
-    mapping, _, _ = addon.rig.bone_map_of(obj)
-    scene = bpy.context.scene
-    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 60, 100
+    obj, settings, mapping = _walk_edit(bpy, addon, extracted_sources, "cc-101")
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
     bones = [mapping[j] for j in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
     mats = _played(bpy, obj, bones, np.arange(57, 104))[1]                   # (F, 4, 3, 3)

@@ -1309,10 +1309,10 @@ class TakePlacement:
         a foot of ``joints`` (the edited ones), 5th percentile each. No foot planted: no
         shift.
 
-        The pelvis map is exact to a millimetre, but the per-joint differences are means
-        over the window, and where the take crouches the template-proportioned canonical
-        feet are not where the take's are: a walk in-betweened into a CMU crouch, with the
-        differences fitted there, planted its toes 5 cm below the take's."""
+        The pelvis map is exact to a millimetre, but the per-joint differences are fitted
+        over the window, and where the take crouches the map does not hold for the feet:
+        a walk edited into a CMU crouch, with the differences fitted there, planted its
+        toes 5 cm below the take's."""
         order = list(CONTACT_JOINTS)
         columns = [order.index(j) for j in joints if j in order]
         held = np.asarray(planted)[:, columns] > 0.5                            # (T, K)

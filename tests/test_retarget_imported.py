@@ -438,22 +438,26 @@ def test_an_inbetween_on_a_cmu_take_stands_its_feet_as_the_take_does(addon, extr
     assert np.abs(edited - take).max() < 6
 
 
-def test_a_character_creator_inbetweens_toes_turn_with_their_feet(addon, extracted_sources):
-    """Character Creator's rest pose lies down, so its toe bones' reference points them up:
-    bent up from there where the ball of the foot is grounded, about the cross of a
-    near-vertical bone with the vertical, the toes rolled 50-79° a frame while the feet
-    turned 22° at most. Such a toe rides on its foot."""
+@pytest.mark.parametrize("family", ["cc-101", "bandai"])
+def test_an_inbetweens_toes_turn_smoothly_on_their_feet(addon, extracted_sources, family):
+    """A toe bone rides on its foot and bends up where the ball of the foot is grounded;
+    how it stands against its foot changes by at most 30° a frame. Character Creator's
+    rest pose lies down, so its toe bones' reference points them up and the bend, about
+    the cross of a near-vertical bone with the vertical, rolled them 50-79° a frame (such
+    a toe now only rides on its foot); Bandai's right toe, on a foot pointed 60-80° at a
+    toe-off, bent about an axis that turned with the heading and flapped 70-87° a frame
+    (the bend keeps the axis of the nearest steadier frame there)."""
     import bpy
-    obj, settings, mapping = _walk_edit(bpy, addon, extracted_sources, "cc-101")
+    obj, settings, mapping = _walk_edit(bpy, addon, extracted_sources, family)
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
     bones = [mapping[j] for j in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
     mats = _played(bpy, obj, bones, np.arange(57, 104))[1]                   # (F, 4, 3, 3)
-    rel = np.einsum("fkji,fkjl->fkil", mats[:-1], mats[1:])
+    on_foot = np.einsum("fkji,fkjl->fkil", mats[:, :2], mats[:, 2:])          # (F, 2, 3, 3)
+    rel = np.einsum("fkji,fkjl->fkil", on_foot[:-1], on_foot[1:])
     turn = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=2, axis2=3) - 1) / 2, -1, 1)))
-    feet, toes = turn[:, :2].max(), turn[:, 2:].max()
-    print(f"largest turn a frame: feet {feet:.0f}°, toes {toes:.0f}°")
-    # Measured: feet 22°, toes 22° (toes 73° before).
-    assert toes < feet + 10
+    print(f"{family}: the toes' largest turn on their feet a frame {turn.max():.0f}°")
+    # Measured: cc-101 10°, Bandai 13° (67° and 71° before).
+    assert turn.max() < 30
 
 
 @pytest.mark.parametrize("edit", ["inbetween", "extend", "prepend"])

@@ -527,7 +527,19 @@ def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, i
     axis = np.cross(now, up)                                                  # (T, 3)
     width = np.linalg.norm(axis, axis=-1)
     angle = np.where(width > 1e-6, grounded * np.maximum(below, 0.0), 0.0)   # (T,)
-    return _axis_angle(axis / np.maximum(width, 1e-12)[:, None], angle) @ inherited
+    axis = axis / np.maximum(width, 1e-12)[:, None]
+    # Within 30° of vertical (a foot pointed 60-80° at a toe-off) the cross turns with any
+    # small change of heading, and the bend about it swung the toe 70-87° a frame (Bandai):
+    # there the bend keeps the axis of the nearest frame whose bone is further from it.
+    steady = width >= 0.5
+    if steady.any() and not steady.all():
+        frames = np.arange(len(axis))
+        known = frames[steady]
+        nearest = known[np.clip(np.searchsorted(known, frames), 0, len(known) - 1)]
+        before = known[np.clip(np.searchsorted(known, frames) - 1, 0, len(known) - 1)]
+        nearest = np.where(np.abs(before - frames) < np.abs(nearest - frames), before, nearest)
+        axis = np.where(steady[:, None], axis, axis[nearest])
+    return _axis_angle(axis, angle) @ inherited
 
 
 def _heads(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.ndarray],

@@ -138,13 +138,14 @@ RIGHT_LEG = tuple(HUMANML3D.index(n) for n in ("r_hip", "r_knee", "r_ankle"))
 # retarget's planted weights share.
 FOOT_JOINTS = tuple(sorted(HUMANML3D.feet_left + HUMANML3D.feet_right))
 CONTACT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right                # (7, 10, 8, 11)
-# Degrees below the horizontal of the ankle-to-toe bone of a standing foot in the motions the
-# model learnt from (median 39.6° over 156,565 still, grounded toe frames of the built
-# dataset's first 1,500 takes, quartiles 38.9° and 39.6°). The built-in character's T-pose foot is
-# pitched so (amd_blender.character), so that a generated stance leaves it as built, flat on
-# the floor; built flat (as HumanML3D's rest directions have it), every stance turned it 40°
-# down: toes 3.9 cm into the floor, heels up. An edit turns the feet by what the take's
-# stance differs from it (runtime.retarget.retarget.foot_pitch_offsets).
+# Degrees below the horizontal of the ankle-to-toe bone of a standing foot in the motions
+# the model learnt from (median 39.6° over 156,565 still, grounded toe frames of the built
+# dataset's first 1,500 takes, quartiles 38.9° and 39.6°). The built-in character's T-pose
+# foot is pitched so (amd_blender.character), so that a generated stance leaves it as
+# built, flat on the floor; built flat (as HumanML3D's rest directions have it), every
+# stance turned it 40° down: toes 3.9 cm into the floor, heels up. On a rig with a take,
+# the feet turn by what the take's stance differs from the generated one's, this where the
+# generated motion shows none (runtime.retarget.retarget.foot_pitch_offsets).
 STANDING_FOOT_PITCH = 39.6
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").

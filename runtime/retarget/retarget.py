@@ -504,7 +504,8 @@ def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
     limit = np.radians(89.0)
     angle = np.clip(np.arctan2(-height, across) + radians, -limit, limit)
     heading = flat / np.maximum(across, 1e-12)[..., None]
-    turned = length[..., None] * (np.cos(angle)[..., None] * heading - np.sin(angle)[..., None] * up)
+    turned = length[..., None] * (np.cos(angle)[..., None] * heading
+                                  - np.sin(angle)[..., None] * up)
     return np.where((across > 1e-9 * np.maximum(length, 1e-12))[..., None], turned, vectors)
 
 
@@ -861,7 +862,8 @@ def held_relations(rest: RigRest, joint_bones: dict[int, int], names: list[str],
     for b in held_bones(rest, joint_bones):
         p = rest.parents[b]
         mine = orientations[:, index[rest.names[b]]]
-        held[b] = mine if p < 0 else np.swapaxes(orientations[:, index[rest.names[p]]], -1, -2) @ mine
+        parent = orientations[:, index[rest.names[p]]] if p >= 0 else None
+        held[b] = mine if p < 0 else np.swapaxes(parent, -1, -2) @ mine
     return held
 
 

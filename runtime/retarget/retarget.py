@@ -480,9 +480,11 @@ def foot_pitch_offsets(take: np.ndarray, motion: np.ndarray | None = None) -> np
     return np.where(np.isfinite(take), take - motion, 0.0)
 
 
-def _pitch_of(vectors: np.ndarray) -> np.ndarray:
-    """Radians below the horizontal of vectors (..., 3) in HumanML3D axes (y up)."""
-    return np.arctan2(-vectors[..., 1], np.linalg.norm(vectors[..., [0, 2]], axis=-1))
+def _pitch_of(vectors: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """Radians below the horizontal of ``up`` (unit; HumanML3D's y by default) of vectors
+    (..., 3)."""
+    height = vectors @ np.asarray(up, np.float64)
+    return np.arctan2(-height, np.linalg.norm(vectors - height[..., None] * up, axis=-1))
 
 
 def _foot_pitches(foot_pitch) -> dict[int, float]:
@@ -497,12 +499,11 @@ def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
     """Vectors (..., 3) pitched ``radians`` further below the horizontal of ``up`` (unit),
     their length and heading kept; within 89° of straight down or up. A vertical vector
     has no heading and stays."""
-    height = vectors @ up                                                      # (...,)
-    flat = vectors - height[..., None] * up
+    flat = vectors - (vectors @ up)[..., None] * up
     across = np.linalg.norm(flat, axis=-1)
     length = np.linalg.norm(vectors, axis=-1)
     limit = np.radians(89.0)
-    angle = np.clip(np.arctan2(-height, across) + radians, -limit, limit)
+    angle = np.clip(_pitch_of(vectors, up) + radians, -limit, limit)
     heading = flat / np.maximum(across, 1e-12)[..., None]
     turned = length[..., None] * (np.cos(angle)[..., None] * heading
                                   - np.sin(angle)[..., None] * up)
@@ -532,14 +533,11 @@ def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, i
     # Within 30° of vertical (a foot pointed 60-80° at a toe-off) the cross turns with any
     # small change of heading, and the bend about it swung the toe 70-87° a frame (Bandai):
     # there the bend keeps the axis of the nearest frame whose bone is further from it.
-    steady = width >= 0.5
-    if steady.any() and not steady.all():
+    steady = np.flatnonzero(width >= 0.5)
+    if 0 < len(steady) < len(axis):
         frames = np.arange(len(axis))
-        known = frames[steady]
-        nearest = known[np.clip(np.searchsorted(known, frames), 0, len(known) - 1)]
-        before = known[np.clip(np.searchsorted(known, frames) - 1, 0, len(known) - 1)]
-        nearest = np.where(np.abs(before - frames) < np.abs(nearest - frames), before, nearest)
-        axis = np.where(steady[:, None], axis, axis[nearest])
+        nearest = steady[np.abs(frames[:, None] - steady[None]).argmin(1)]    # (T,)
+        axis = axis[nearest]                       # a steady frame's nearest is itself
     return _axis_angle(axis, angle) @ inherited
 
 
@@ -862,8 +860,10 @@ def held_relations(rest: RigRest, joint_bones: dict[int, int], names: list[str],
     for b in held_bones(rest, joint_bones):
         p = rest.parents[b]
         mine = orientations[:, index[rest.names[b]]]
-        parent = orientations[:, index[rest.names[p]]] if p >= 0 else None
-        held[b] = mine if p < 0 else np.swapaxes(parent, -1, -2) @ mine
+        if p < 0:
+            held[b] = mine
+        else:
+            held[b] = np.swapaxes(orientations[:, index[rest.names[p]]], -1, -2) @ mine
     return held
 
 
@@ -1359,10 +1359,9 @@ def fit_take_placement(source: np.ndarray, take: np.ndarray,
     the legs reach follow the same map (``TakePlacement.reach``), plus each foot joint's
     own difference on the take: measured where the take holds that joint on the ground
     (``contacts`` (T, 4) bool, CONTACT_JOINTS, at least ``MIN_CONTACT_FRAMES`` of them),
-    since the legs reach a joint only where it is planted, and the difference changes
-    with the foot's pitch: over every frame of a built-in character's walk it put an
-    in-between's planted ankles 2-3.5 cm low, heels into the floor. Elsewhere, over every
-    frame."""
+    since the legs reach a joint only where it is planted and the difference changes with
+    the foot's pitch (a swinging foot's joints are not where a planted one's are).
+    Elsewhere, over every frame."""
     similarity = fit_ground_similarity(source, take)
     placed = similarity(source)
     take = np.asarray(take, np.float64)

@@ -31,10 +31,19 @@ SHIPPED_DATABASE = defaults.DEFAULT_DATABASE
 def _build_dataset(args) -> int:
     from .data.build import BuildConfig, build_dataset, format_stats
     config = BuildConfig(shared_data=Path(args.data), out_dir=Path(args.out), seed=args.seed,
-                         limit_per_source=args.limit, workers=args.workers)
+                         limit_per_source=args.limit, workers=args.workers,
+                         take_pack=Path(args.take_pack) if args.take_pack else None)
     stats = build_dataset(config, progress=not args.quiet)
     print(f"dataset in {config.out_dir}")
     print(format_stats(stats))
+    return 0
+
+
+def _pack_takes(args) -> int:
+    from .data.build import pack_takes
+    summary = pack_takes(Path(args.data), Path(args.out), args.workers, not args.quiet)
+    print(f"{summary['takes']} takes, {summary['frames']} frames at 20 fps in {args.out} "
+          f"({summary['bytes'] / 1e6:.1f} MB); {len(summary['unreadable'])} unreadable")
     return 0
 
 
@@ -48,6 +57,24 @@ def run_command(args) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _pack_texts(args) -> int:
+    from .data.dataset import MotionDataset
+    from .model.training import cached_embeddings, conditioning_texts
+    from .text.embedding_table import write_embedding_table
+    from .text.text_encoder import shared_encoder
+    texts: set[str] = set()
+    for split in args.splits:
+        # Every length and every script: the table serves any crop and any model's
+        # script count.
+        dataset = MotionDataset(args.dataset, split, min_length=1)
+        texts |= set(conditioning_texts(dataset, max_scripts=1_000))
+    ordered = sorted(texts)
+    size = write_embedding_table(ordered, cached_embeddings(Path(args.dataset), ordered,
+                                                            shared_encoder()), Path(args.out))
+    print(f"{len(ordered)} texts of {', '.join(args.splits)} in {args.out} ({size / 1e6:.1f} MB)")
+    return 0
 
 
 def _build_db(args) -> int:
@@ -128,6 +155,7 @@ def _train(args) -> int:
                          checkpoint_every=args.checkpoint_every, subset=args.subset,
                          bf16=args.bf16, threads=args.threads, warmup_steps=args.warmup,
                          cooldown_steps=args.cooldown, init_from=args.init,
+                         loader_workers=args.loader_workers, time_limit=args.time_limit,
                          losses=LossWeights(**{name: value for name, value in (
                              ("velocity", args.velocity_weight),
                              ("foot_contact", args.foot_contact_weight),
@@ -500,8 +528,27 @@ def main(argv: list[str] | None = None) -> int:
     build.add_argument("--limit", type=int, default=None,
                        help="use only this many takes per source (a quick look)")
     build.add_argument("--workers", type=int, default=2)
+    build.add_argument("--take-pack", default=None,
+                       help="build from this take pack (pack-takes) instead of --data")
     build.add_argument("--quiet", action="store_true", help="no progress bars")
     build.set_defaults(run=_build_dataset)
+
+    pack = commands.add_parser("pack-takes", help="every take's 20 fps joints and labels in "
+                               "one small file, to build the dataset where the mocap is not")
+    pack.add_argument("--data", default=str(DEFAULT_SHARED_DATA),
+                      help="folder with the mocap archives (default: ../shared/data)")
+    pack.add_argument("--out", required=True, help="the pack file to write")
+    pack.add_argument("--workers", type=int, default=2)
+    pack.add_argument("--quiet", action="store_true", help="no progress bar")
+    pack.set_defaults(run=_pack_takes)
+
+    texts = commands.add_parser("pack-texts", help="the MiniLM embeddings of a dataset's "
+                                "captions and scripts in one small file, to train where "
+                                "MiniLM is not (AMD_TEXT_TABLE)")
+    texts.add_argument("--dataset", default=str(DEFAULT_DATASET))
+    texts.add_argument("--splits", nargs="+", default=["train", "val"])
+    texts.add_argument("--out", required=True, help="the table file to write")
+    texts.set_defaults(run=_pack_texts)
 
     db = commands.add_parser("build-db", help="build the retrieval database from a dataset's "
                              "training split")
@@ -569,6 +616,11 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--checkpoint-every", type=int, default=1000)
+    tr.add_argument("--loader-workers", type=int, default=0,
+                    help="processes building batches ahead of the step (for a GPU; the run "
+                         "is the same with any number)")
+    tr.add_argument("--time-limit", type=float, default=0.0,
+                    help="stop and save after this many wall seconds (0: no limit)")
     tr.add_argument("--fresh", action="store_true", help="ignore a resumable state in --out")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(run=_train)

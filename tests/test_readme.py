@@ -55,7 +55,7 @@ def test_the_readme_prints_runtime_commands_only_where_this_test_runs_them():
     command named in the prose is one of them (so none escapes this test)."""
     text = README.read_text(encoding="utf-8")
     blocks = section_blocks()
-    assert [len(b) for b in blocks] == [12, 5, 7]
+    assert [len(b) for b in blocks] == [12, 5, 7, 2]
     every = [c for block in blocks for c in block]
     outside = [c for block in _blocks(text) for c in _commands(block)]
     assert len(outside) == len(every)
@@ -152,6 +152,18 @@ def test_the_full_run_parses(monkeypatch):
     train = parsed[2]
     assert train.init == "assets/default_model" and train.steps == 200000 and train.bf16
     assert parsed[-2].checkpoint == "build/train/model" and parsed[-1].texts == 32
+
+
+def test_the_device_packs_parse(monkeypatch):
+    """The two pack commands for a GPU machine (the block after the full run) parse; their
+    work is tested in test_take_pack, test_embedding_table and test_device_train."""
+    import runtime.__main__
+    parsed = []
+    monkeypatch.setattr(runtime.__main__, "run_command", lambda args: parsed.append(args) or 0)
+    for command in section_blocks()[3]:
+        assert runtime.__main__.main(command[3:]) == 0, command
+    assert [p.command for p in parsed] == ["pack-takes", "pack-texts"]
+    assert {p.out for p in parsed} == {"build/device/takes.pack", "build/device/texts.pack"}
 
 
 @requires_shared

@@ -116,6 +116,31 @@ def test_resume_continues_exactly(tiny_dataset, tmp_path):
 
 
 @requires_shared
+def test_loader_workers_build_the_same_run(tiny_dataset, tmp_path):
+    inline = train(_config(tiny_dataset, tmp_path / "a", steps=4), progress=False, resume=False)
+    ahead = train(_config(tiny_dataset, tmp_path / "b", steps=4, loader_workers=2),
+                  progress=False, resume=False)
+    assert inline.losses == ahead.losses and len(ahead.losses) == 4
+    from safetensors.torch import load_file
+    a = load_file(str(tmp_path / "a" / "model" / "model.safetensors"))
+    b = load_file(str(tmp_path / "b" / "model" / "model.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@requires_shared
+def test_a_time_limit_stops_the_run_and_saves_where_it_stopped(tiny_dataset, tmp_path):
+    import json
+    out = tmp_path / "timed"
+    result = train(_config(tiny_dataset, out, steps=500, checkpoint_every=1000,
+                           time_limit=1e-6), progress=False, resume=False)
+    assert result.steps == 1 and len(result.losses) == 1
+    info = json.loads((out / "model" / "config.json").read_text())["info"]
+    assert info["steps"] == 1
+    state = json.loads((out / "train_state" / "state.json").read_text())
+    assert state["step"] == 1
+
+
+@requires_shared
 def test_two_cpu_processes_with_torchrun(tiny_dataset, tmp_path):
     out = tmp_path / "ddp"
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone",

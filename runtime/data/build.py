@@ -39,6 +39,7 @@ from ..motion.features import Normalizer, extract_features, recover_joints
 from .mocap import load_mocap
 from ..motion.skeleton import FPS, mirror_joints
 from .sources import ATTRIBUTION, Take, all_takes, cache_dir, extract_archives
+from .take_pack import read_take_pack, write_take_pack
 from .transitions import join_clips
 
 BUILD_VERSION = 1  # bump when the outputs of the same inputs change
@@ -82,11 +83,14 @@ class BuildConfig:
     limit_per_source: int | None = None  # a small build for tests and quick looks
     workers: int = 2
     takes_filter: tuple[str, ...] = field(default=())  # only takes whose id contains one
+    # The takes from a pack (``runtime.data.take_pack``) instead of the archives in
+    # shared_data: how a machine without the raw mocap builds the dataset.
+    take_pack: Path | None = None
 
     def fingerprint(self) -> str:
         d = asdict(self)
         d.pop("workers")
-        d["shared_data"] = d["out_dir"] = ""
+        d["shared_data"] = d["out_dir"] = d["take_pack"] = ""
         d["version"] = BUILD_VERSION
         d["code"] = _code_hash(_OUTPUT_MODULES)
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -192,6 +196,40 @@ def load_take_joints(take: Take) -> tuple[str, np.ndarray | None, str]:
     return take.take_id, joints, ""
 
 
+def _process_pool(workers: int) -> ProcessPoolExecutor:
+    """Worker processes started fresh ("spawn"): a process forked from one whose torch
+    threads have run can wait forever on a lock it inherited (a build inside the test
+    session hung that way in the features' torch calls)."""
+    import multiprocessing
+    return ProcessPoolExecutor(max_workers=max(1, workers),
+                               mp_context=multiprocessing.get_context("spawn"))
+
+
+def read_takes(takes: list[Take], workers: int, progress: bool = True
+               ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """({take_id: joints at 20 fps}, {take_id: why it could not be read}), in parallel."""
+    from tqdm import tqdm
+    joints_of, errors = {}, {}
+    with _process_pool(workers) as pool:
+        results = pool.map(load_take_joints, takes, chunksize=8)
+        for take_id, joints, error in tqdm(results, total=len(takes), desc="reading mocap",
+                                           disable=not progress, unit="take"):
+            if joints is None:
+                errors[take_id] = error
+            else:
+                joints_of[take_id] = joints
+    return joints_of, errors
+
+
+def pack_takes(shared_data: Path, path: Path, workers: int = 2, progress: bool = True) -> dict:
+    """Every readable take of the archives into one take pack (``runtime.data.take_pack``)."""
+    takes = all_takes(extract_archives(shared_data))
+    joints_of, errors = read_takes(takes, workers, progress)
+    summary = write_take_pack(takes, joints_of, path)
+    summary["unreadable"] = errors
+    return summary
+
+
 # ---------------------------------------------------------------- captions and composites
 
 def take_captions(take: Take, config: BuildConfig) -> list[Caption]:
@@ -247,7 +285,8 @@ def make_composites(split: str, clips: list[tuple[Take, np.ndarray, list[Caption
 
 # ---------------------------------------------------------------- writing
 
-def _write_item(out: Path, item_id: str, joints: np.ndarray, captions: list[Caption]) -> np.ndarray:
+def _write_item(out: Path, item_id: str, joints: np.ndarray, captions: list[Caption]) -> int:
+    """Write one motion's features, joints, texts and scripts; returns its feature frames."""
     features = extract_features(joints)
     np.save(out / "new_joint_vecs" / f"{item_id}.npy", features)
     np.save(out / "new_joints" / f"{item_id}.npy", recover_joints(features).astype(np.float32))
@@ -255,7 +294,7 @@ def _write_item(out: Path, item_id: str, joints: np.ndarray, captions: list[Capt
         "\n".join(c.text_line() for c in captions) + "\n", encoding="utf-8")
     (out / "scripts" / f"{item_id}.txt").write_text(
         "\n".join(c.script_line() for c in captions) + "\n", encoding="utf-8")
-    return features
+    return len(features)
 
 
 def _summary(values: list[float]) -> dict:
@@ -272,11 +311,16 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
 
     started = time.time()
     out = Path(config.out_dir)
-    folders = extract_archives(config.shared_data)
-    takes = select_takes(all_takes(folders), config)
+    packed: dict[str, np.ndarray] | None = None
+    if config.take_pack is not None:
+        pack_takes, packed, digest = read_take_pack(config.take_pack)
+        takes = select_takes(pack_takes, config)
+        stamps = {t.take_id: f"pack:{digest}" for t in takes}
+    else:
+        takes = select_takes(all_takes(extract_archives(config.shared_data)), config)
+        stamps = {t.take_id: _take_stamp(t) for t in takes}
     if not takes:
         raise ValueError("no takes selected: check the data folder and the filters")
-    stamps = {t.take_id: _take_stamp(t) for t in takes}
     manifest_key = hashlib.sha256(json.dumps([config.fingerprint(), stamps],
                                              sort_keys=True).encode()).hexdigest()
     manifest = out / "manifest.json"
@@ -286,18 +330,16 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
         return stats
 
     split_of = assign_splits(takes, config)
+    if packed is None:
+        loaded, errors = read_takes(takes, config.workers, progress)
+    else:
+        loaded, errors = {t.take_id: packed[t.take_id] for t in takes}, {}
     joints_of: dict[str, np.ndarray] = {}
-    errors: dict[str, str] = {}
-    with ProcessPoolExecutor(max_workers=max(1, config.workers)) as pool:
-        results = pool.map(load_take_joints, takes, chunksize=8)
-        for take_id, joints, error in tqdm(results, total=len(takes), desc="reading mocap",
-                                           disable=not progress, unit="take"):
-            if joints is None:
-                errors[take_id] = error
-            elif len(joints) < config.min_frames:
-                errors[take_id] = f"shorter than {config.min_frames} frames"
-            else:
-                joints_of[take_id] = joints.astype(np.float64)
+    for take_id, joints in loaded.items():
+        if len(joints) < config.min_frames:
+            errors[take_id] = f"shorter than {config.min_frames} frames"
+        else:
+            joints_of[take_id] = joints.astype(np.float64)
 
     items: list[Item] = []
     per_split: dict[str, list[tuple[Take, np.ndarray, list[Caption]]]] = defaultdict(list)
@@ -321,16 +363,19 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
         shutil.rmtree(staging)
     for sub in ("new_joint_vecs", "new_joints", "texts", "scripts"):
         (staging / sub).mkdir(parents=True)
-    train_features, split_ids = [], defaultdict(list)
+    split_ids = defaultdict(list)
     script_counts: dict[str, int] = {}
     frames: dict[str, int] = {}
-    for item in tqdm(items, desc="writing features", disable=not progress, unit="motion"):
-        features = _write_item(staging, item.item_id, item.joints, item.captions)
-        if item.split == "train":
-            train_features.append(features)
-        split_ids[item.split].append(item.item_id)
-        script_counts[item.item_id] = max(len(c.scripts) for c in item.captions)
-        frames[item.item_id] = len(features)
+    with _process_pool(config.workers) as pool:
+        lengths = pool.map(_write_item, [staging] * len(items), [it.item_id for it in items],
+                           [it.joints for it in items], [it.captions for it in items],
+                           chunksize=16)
+        for item, length in tqdm(zip(items, lengths), total=len(items), desc="writing features",
+                                 disable=not progress, unit="motion"):
+            split_ids[item.split].append(item.item_id)
+            script_counts[item.item_id] = max(len(c.scripts) for c in item.captions)
+            frames[item.item_id] = length
+    train_features = [np.load(staging / "new_joint_vecs" / f"{i}.npy") for i in split_ids["train"]]
     spans = {item.item_id: item.script_spans() for item in items}
     (staging / "script_spans.json").write_text(json.dumps(spans, separators=(",", ":")))
     Normalizer.fit(train_features or [np.load(staging / "new_joint_vecs" / f"{items[0].item_id}.npy")]).save(staging)

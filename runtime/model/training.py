@@ -68,6 +68,8 @@ class TrainConfig:
     threads: int = 0                 # torch intra-op threads (0: torch's default)
     init_from: str | None = None     # checkpoint to continue from when out_dir has no state
     device: str = "auto"
+    loader_workers: int = 0          # processes building batches ahead (0: in the loop)
+    time_limit: float = 0.0          # wall seconds: stop and save after this many (0: none)
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(asdict(self), default=str))
@@ -147,6 +149,24 @@ def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
     return vectors
 
 
+def _scripts_of(record, decomposed: dict, max_scripts: int) -> tuple[str, ...]:
+    scripts = record.scripts or decomposed.get(record.caption) or (record.caption,)
+    return tuple(scripts)[:max_scripts]
+
+
+def conditioning_texts(dataset: MotionDataset, max_scripts: int, indices=None,
+                       decomposed: dict | None = None) -> list[str]:
+    """Every caption and script the batches of ``indices`` (default: all) condition on,
+    sorted: what training encodes, and what an embedding table for it must hold."""
+    if decomposed is None:
+        decomposed = decomposed_scripts(dataset)
+    records = [dataset.entries[i][2] for i in (range(len(dataset.entries)) if indices is None
+                                               else indices)]
+    texts = {r.caption for r in records}
+    texts |= {s for r in records for s in _scripts_of(r, decomposed, max_scripts)}
+    return sorted(texts)
+
+
 class Batches:
     """Turns dataset entries into padded tensors with text embeddings and references."""
 
@@ -154,17 +174,12 @@ class Batches:
                  max_scripts: int, subset=None):
         self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
         self.decomposed = decomposed_scripts(dataset)
-        encoder = shared_encoder()
-        indices = range(len(dataset.entries)) if subset is None else subset
-        texts = {dataset.entries[i][2].caption for i in indices}
-        texts |= {s for i in indices for s in self.scripts_of(i)}
-        ordered = sorted(texts)
-        self.embedding = dict(zip(ordered, cached_embeddings(dataset.root, ordered, encoder)))
+        ordered = conditioning_texts(dataset, max_scripts, subset, self.decomposed)
+        self.embedding = dict(zip(ordered, cached_embeddings(dataset.root, ordered,
+                                                             shared_encoder())))
 
     def scripts_of(self, index: int) -> tuple[str, ...]:
-        record = self.dataset.entries[index][2]
-        scripts = record.scripts or self.decomposed.get(record.caption) or (record.caption,)
-        return tuple(scripts)[: self.max_scripts]
+        return _scripts_of(self.dataset.entries[index][2], self.decomposed, self.max_scripts)
 
     def make(self, indices: list[int], rng: random.Random,
              crop: bool = True) -> dict[str, torch.Tensor]:
@@ -223,6 +238,33 @@ def database_references(database, k: int = 8) -> ReferenceFn:
         return np.concatenate(parts, axis=0)
 
     return references
+
+
+class StepInputs(torch.utils.data.Dataset):
+    """Everything random in training step ``step``: its batch, timesteps, noise and which
+    samples take branch B or drop their conditioning, drawn from that step's own seeds
+    (``train`` builds them here or in loader workers, alike)."""
+
+    def __init__(self, config: TrainConfig, batches: Batches, timesteps: int, rank: int):
+        self.config, self.batches, self.timesteps, self.rank = config, batches, timesteps, rank
+
+    def __len__(self) -> int:
+        return self.config.steps
+
+    def __getitem__(self, step: int) -> dict[str, torch.Tensor]:
+        config, rank = self.config, self.rank
+        rng = random.Random(hash((config.seed, rank, step)) & 0xFFFFFFFF)
+        generator = torch.Generator().manual_seed((config.seed * 1_000_003 + rank) * 7919 + step)
+        count = len(self.batches.dataset)
+        batch = self.batches.make([rng.randrange(count) for _ in range(config.batch_size)], rng)
+        b = batch["motion"].shape[0]
+        batch["t"] = torch.randint(0, self.timesteps, (b,), generator=generator)      # (B,)
+        batch["noise"] = torch.randn(batch["motion"].shape, generator=generator)      # (B, N, D)
+        batch["use_reference"] = torch.rand(b, generator=generator) < config.reference_share
+        batch["drop_text"] = torch.rand(b, generator=generator) < config.cond_drop
+        batch["drop_refs"] = batch["use_reference"] & (
+            torch.rand(b, generator=generator) < config.reference_drop)
+        return batch
 
 
 @torch.no_grad()
@@ -448,19 +490,24 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     began, began_cpu = time.time(), time.process_time()
     bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
                disable=not progress or rank != 0, unit="step")
+    inputs = StepInputs(config, batches, schedule.num_train_timesteps, rank)
+    steps = range(start, config.steps)
+    if config.loader_workers:
+        # Worker processes build the next steps' batches while this one trains: on a GPU
+        # the batches (crops, retrieval, noise) are the slow part. Each step's inputs come
+        # from that step's own seeds, so the run is the same with or without workers.
+        from torch.utils.data import DataLoader
+        loaded = iter(DataLoader(inputs, batch_size=None, sampler=steps,
+                                 num_workers=config.loader_workers, prefetch_factor=4,
+                                 pin_memory=device.type == "cuda"))
+    else:
+        loaded = (inputs[step] for step in steps)
     for step in bar:
-        rng = random.Random(hash((config.seed, rank, step)) & 0xFFFFFFFF)
-        generator = torch.Generator().manual_seed((config.seed * 1_000_003 + rank) * 7919 + step)
-        batch = {k: v.to(device) for k, v in batches.make(
-            [rng.randrange(len(dataset)) for _ in range(config.batch_size)], rng).items()}
-        b = batch["motion"].shape[0]
-        t = torch.randint(0, schedule.num_train_timesteps, (b,), generator=generator).to(device)
-        noise = torch.randn(batch["motion"].shape, generator=generator).to(device)
+        batch = {k: v.to(device, non_blocking=True) for k, v in next(loaded).items()}
+        t, noise, use_reference = batch["t"], batch["noise"], batch["use_reference"]
+        drop_refs = batch["drop_refs"]
         x_t = schedule.add_noise(batch["motion"], noise, t)
-        use_reference = (torch.rand(b, generator=generator) < config.reference_share).to(device)
-        drop_text = (torch.rand(b, generator=generator) < config.cond_drop).to(device)
-        drop_refs = use_reference & (torch.rand(b, generator=generator) < config.reference_drop).to(device)
-        text = model.text_or_null(batch["text_emb"], drop_text | drop_refs)
+        text = model.text_or_null(batch["text_emb"], batch["drop_text"] | drop_refs)
         script_mask = batch["script_mask"] & ~drop_refs[:, None]
         ref_mask = batch["reference_mask"] & ~drop_refs[:, None]
         for group in optimizer.param_groups:
@@ -494,13 +541,18 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
                     row += [f"{float(terms[k].detach()):.6f}"
                             for k in log_columns[len(row):]]
                     handle.write(",".join(map(str, row)) + "\n")
-            if (step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps:
+        out_of_time = _out_of_time(config, began, world, device)
+        if rank == 0:
+            if ((step + 1) % config.checkpoint_every == 0 or step + 1 == config.steps
+                    or out_of_time):
                 seconds = earlier_seconds + time.time() - began
                 cpu = earlier_cpu + time.process_time() - began_cpu
                 _write_outputs(out, model, ema, optimizer, step + 1, dataset, config, seconds,
                                cpu, loaded_at)
                 if check is not None:
                     _log_x0_check(out, ema.module, schedule, check, step + 1, seconds, cpu)
+        if out_of_time:
+            break
     result.seconds = time.time() - began
     if config.eval_samples and rank == 0:
         result.final_eval_loss = fixed_batch_loss(ema.module, batches, schedule,
@@ -510,6 +562,17 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         import torch.distributed as dist
         dist.barrier()
     return result
+
+
+def _out_of_time(config: TrainConfig, began: float, world: int, device) -> bool:
+    """Whether ``config.time_limit`` has passed: every process stops at the same step."""
+    if not config.time_limit:
+        return False
+    late = torch.tensor(float(time.time() - began > config.time_limit), device=device)
+    if world > 1:
+        import torch.distributed as dist
+        dist.all_reduce(late, op=dist.ReduceOp.MAX)
+    return bool(late)
 
 
 # loss.csv's columns: the terms every run has, the clocks, then optional terms (after the

@@ -95,16 +95,25 @@ def _bert_state_dict(weights: dict) -> dict:
 class TextEncoder:
     """``encode(texts) -> (N, 384)`` float32, L2-normalised, deterministic."""
 
-    def __init__(self, device: str = "cpu", batch_size: int = 64):
+    def __init__(self, device: str = "cpu", batch_size: int = 64,
+                 table: dict[str, np.ndarray] | None = None, table_name: str = ""):
         self.device, self.batch_size = device, batch_size
         self._model = None
         self._tokenizer = None
-        self._cache: dict[str, np.ndarray] = {}
+        # A precomputed table (``embedding_table``) answers its texts without the model.
+        self._cache: dict[str, np.ndarray] = dict(table or {})
+        self._table, self._table_name = dict(table or {}), table_name
         self._lock = threading.Lock()
 
     def _load(self):
         if self._model is None:
-            folder = model_folder()
+            try:
+                folder = model_folder()
+            except RuntimeError as error:
+                if not self._table:
+                    raise
+                raise RuntimeError(f"a text is not in the embedding table {self._table_name} "
+                                   f"and {error}") from error
             try:
                 from safetensors.torch import load_file
                 from tokenizers import Tokenizer
@@ -145,18 +154,28 @@ class TextEncoder:
             return np.stack([self._cache[t] for t in texts])
 
     def clear_cache(self) -> None:
-        """Forget every embedding (the model stays loaded): the next prompt costs what a new
-        prompt costs, which is what a benchmark has to time."""
+        """Forget every embedding but a table's (the model stays loaded): the next prompt
+        costs what a new prompt costs, which is what a benchmark has to time."""
         with self._lock:
-            self._cache.clear()
+            self._cache = dict(self._table)
 
 
 _shared: TextEncoder | None = None
+TABLE_VARIABLE = "AMD_TEXT_TABLE"  # a text embedding table to answer from (embedding_table)
 
 
 def shared_encoder() -> TextEncoder:
-    """One encoder per process: loading MiniLM takes a second and 90 MB."""
+    """One encoder per process: loading MiniLM takes a second and 90 MB. With
+    ``AMD_TEXT_TABLE`` set, the table's texts are answered from it (a machine without
+    MiniLM trains on a table of the dataset's texts)."""
     global _shared
     if _shared is None:
-        _shared = TextEncoder()
+        import os
+        table_path = os.environ.get(TABLE_VARIABLE)
+        if table_path:
+            from .embedding_table import read_embedding_table
+            _shared = TextEncoder(table=read_embedding_table(Path(table_path)),
+                                  table_name=table_path)
+        else:
+            _shared = TextEncoder()
     return _shared

@@ -51,7 +51,7 @@ class AMD_OT_edit_joints(ops._GenerationOperator, bpy.types.Operator):
 
 
 # --------------------------------------------------------------------------- extend
-def _extend_plan(context, before: bool) -> ops.Plan:
+def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Plan:
     from ..runtime.model.extend import MIN_CONTEXT
     label = "Prepend" if before else "Extend"
     request = ops._request(context)
@@ -143,19 +143,35 @@ def _extend_plan(context, before: bool) -> ops.Plan:
         actions.keep_previous(previous[0])
         ops._remember_scripts(context, result)
         scene = context.scene
-        scene.frame_start, scene.frame_end = min(scene.frame_start, first), max(scene.frame_end, last)
-        message = (f"{label}: frames {first}..{last} of {target.name!r} generated into action "
+        offset = later_into_the_scene(first, scene.frame_start) if move_into_range else 0
+        if offset:
+            keyframes.shift_keys(copy, target, offset)
+        start, end = first + offset, last + offset
+        scene.frame_start = min(scene.frame_start, start)
+        # A moved take's last key moves with it, and stays in the scene if it was.
+        scene.frame_end = max(scene.frame_end, end, high + offset if offset else end)
+        message = (f"{label}: frames {start}..{end} of {target.name!r} generated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+        if offset:
+            message += (f"; the new action starts {offset} frames later than the original, "
+                        f"at frame {start}, because no scene can start before frame 0")
         span = int(round(ops.JOIN_SECONDS * fps))
         core = np.arange(len(frames) - span) if before else np.arange(span, len(frames))
         if len(core):
             checked = replace(retargeted, target=retargeted.target[core],
                               legs_solved=None if retargeted.legs_solved is None
                               else retargeted.legs_solved[core])
-            message = ops._checked(context, solve, checked, frames[core], message,
+            message = ops._checked(context, solve, checked, frames[core] + offset, message,
                                    floor=False, path=True, joints=mapped)
-        return _before_the_scene(message, first)
+        return _before_the_scene(message, start)
     return ops.Plan(label, work, apply)
+
+
+def later_into_the_scene(first: int, scene_start: int) -> int:
+    """Frames to move a new action later so that its first frame ``first`` plays: 0 when it
+    is at or after frame 0, else up to the scene's start (frame 1 in a new file), so a
+    Prepend before a take at frame 1 starts where the scene does."""
+    return 0 if first >= 0 else max(scene_start, 0) - first
 
 
 def _before_the_scene(outcome, first: int):
@@ -181,6 +197,12 @@ class AMD_OT_extend(ops._GenerationOperator, bpy.types.Operator):
     before: bpy.props.BoolProperty(
         name="Prepend", description="Generate before the first key instead of after the last",
         default=False)
+    move_into_range: bpy.props.BoolProperty(
+        name="Move Into the Scene",
+        description="When prepended frames would lie before frame 0, where no scene can "
+                    "start and Blender never plays them, move the new action later so that "
+                    "it starts at the scene's start (the original action is kept as it was)",
+        default=True)
 
     @classmethod
     def description(cls, _context, properties) -> str:
@@ -191,7 +213,7 @@ class AMD_OT_extend(ops._GenerationOperator, bpy.types.Operator):
                 "every existing key is kept")
 
     def plan(self, context) -> ops.Plan:
-        return _extend_plan(context, self.before)
+        return _extend_plan(context, self.before, self.move_into_range)
 
 
 classes = (AMD_OT_edit_joints, AMD_OT_extend)

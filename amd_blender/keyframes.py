@@ -236,6 +236,24 @@ def _write_span(fcurve, frames: np.ndarray, values: np.ndarray, interpolation: i
             points.foreach_set(name, handles.ravel())
 
 
+def shift_keys(action: bpy.types.Action, obj: bpy.types.Object, offset: float) -> None:
+    """Move every key of ``obj``'s F-curves in ``action`` ``offset`` frames later, handles
+    with them (as Dope Sheet's G over all keys does), and a manual frame range too."""
+    fcurves = fcurves_for(action, obj)
+    for fcurve in fcurves or ():
+        points = fcurve.keyframe_points
+        for name in ("co", "handle_left", "handle_right"):
+            values = np.empty(len(points) * 2, np.float32)
+            points.foreach_get(name, values)
+            values[0::2] += offset                           # x is the frame, y the value
+            points.foreach_set(name, values)
+        # No update(): it would recompute the auto handles beside an edit's new keys,
+        # which write_channels put back as they were; a shift leaves every handle right.
+    if action.use_frame_range:
+        action.frame_end += offset          # end first: the start may not pass the end
+        action.frame_start += offset
+
+
 def write_channels(action: bpy.types.Action, obj: bpy.types.Object,
                    channels: Iterable[Channel], *,
                    interpolation: str = DEFAULT_INTERPOLATION) -> None:

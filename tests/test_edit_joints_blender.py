@@ -82,40 +82,57 @@ def test_custom_joints_and_the_upper_body_preset(addon):
             np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("before", [False, True])
-def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before):
+@pytest.mark.parametrize("before, move", [(False, True), (True, True), (True, False)])
+def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before, move, capfd):
     import bpy
     target, original = _animated_character(bpy, seconds=3.0)
     scene = bpy.context.scene
     fps = scene.render.fps / scene.render.fps_base
     low, high = (int(round(f)) for f in original.frame_range)
+    start_before = scene.frame_start
     old = _curves(addon, original, target)
     scene.amd.prompt, scene.amd.extend_seconds = "a person jumps", 1.5
-    assert bpy.ops.amd.extend(before=before) == {"FINISHED"}
+    assert bpy.ops.amd.extend(before=before, move_into_range=move) == {"FINISHED"}
     edited = target.animation_data.action
     assert edited != original
     new = _curves(addon, edited, target)
     added = int(round(1.5 * fps))
+    # A Prepend past frame 0 moves the new action later so that it starts where the scene
+    # does (frames before 0 never play: no scene can start there); or, not moved, says so.
+    hidden = before and low - added < 0
+    assert hidden == before      # the take starts at frame 1: 1.5 s before it is below 0
+    offset = start_before - (low - added) if hidden and move else 0
     for key, (co, left, right) in old.items():
         co2 = new[key][0]
-        kept = (co2[:, 0] >= low) & (co2[:, 0] <= high)
-        np.testing.assert_array_equal(co2[kept], co)                    # bit-exact
+        kept = (co2[:, 0] >= low + offset) & (co2[:, 0] <= high + offset)
+        np.testing.assert_array_equal(co2[kept], co + [offset, 0])     # bit-exact values
+        for handle, moved in ((left, new[key][1]), (right, new[key][2])):
+            np.testing.assert_allclose(moved[kept], handle + [offset, 0], atol=1e-4)
         fresh = co2[~kept, 0]
         if "rotation" not in key[0] and not len(fresh):
             continue      # a constant location (an unmapped bone's offset) holds its value
         assert len(fresh) == added, key
-        assert (fresh < low).all() if before else (fresh > high).all()
+        assert (fresh < low + offset).all() if before else (fresh > high).all()
         steps = np.abs(np.diff(co2[:, 1]))
-        border = np.searchsorted(co2[:, 0], low) - 1 if before else np.searchsorted(co2[:, 0], high)
+        border = (np.searchsorted(co2[:, 0], low + offset) - 1 if before
+                  else np.searchsorted(co2[:, 0], high))
         assert steps[border] <= max(np.abs(np.diff(co[:, 1])).max() * 2.0, 1e-3), key
     # the scene's range takes the new frames in (Blender's scenes start at frame 0 at most)
-    assert (scene.frame_start == max(0, low - added)) if before else (scene.frame_end >= high + added)
-    # ... and frames before 0 never play: the report says so (it was plain success)
+    if before:
+        assert scene.frame_start == (start_before if move else max(0, low - added))
+        assert scene.frame_end >= high + offset
+    else:
+        assert scene.frame_end >= high + added
     levels = [level for level, _line in addon.jobs.last_notices]
-    hidden = before and low - added < 0
-    assert ("WARNING" in levels) == hidden, addon.jobs.last_notices
-    if hidden:
-        assert f"frames {low - added}..-1 lie before frame 0" in addon.jobs.last_notices[-1][1]
+    # A warning stays in the panel's notices; an Info report goes to the status bar (and,
+    # headless, to stdout).
+    report = " ".join(line for _level, line in addon.jobs.last_notices) + capfd.readouterr().out
+    assert ("WARNING" in levels) == (hidden and not move), addon.jobs.last_notices
+    if hidden and not move:
+        assert f"frames {low - added}..-1 lie before frame 0" in report
+    if hidden and move:
+        assert f"starts {offset} frames later than the original, at frame {start_before}" in report
+        assert original.frame_range[0] == low                     # the original is as it was
 
 
 def test_edits_on_a_rigify_generated_rig(addon, rigify):  # noqa: F811

@@ -488,7 +488,12 @@ def test_edits_on_a_character_creator_take_join_without_a_hop(addon, extracted_s
         frames, take_frames = np.arange(high - 5, high + 41), np.arange(high - 45, high + 1)
     else:
         assert bpy.ops.amd.extend(before=True) == {"FINISHED"}
-        frames, take_frames = np.arange(low - 40, low + 6), np.arange(low, low + 46)
+        # The take starts at frame 1: the new action moved later into the scene.
+        fps = scene.render.fps / scene.render.fps_base
+        new_low = addon.actions.keyed_range(obj.animation_data.action)[0]
+        offset = new_low - (low - int(round(settings.extend_seconds * fps)))
+        assert offset > 0 and new_low == scene.frame_start
+        frames, take_frames = np.arange(low - 40, low + 6) + offset, np.arange(low, low + 46)
     edited = _played(bpy, obj, [mapping["pelvis"]], frames)[0][:, 0]          # (F, 3)
     new_action = obj.animation_data.action
     addon.keyframes.assign_action(obj, take_action)

@@ -51,3 +51,20 @@ def test_both_branches_are_checked_when_there_are_references(tiny_world, pipelin
         assert all(np.isfinite(e) and e > 0 for e in by_t.values())
     assert errors["canonical"] != errors["reference"]
     assert branch_errors(pipeline_with_database, batch, seed=1) != errors  # other noise
+
+
+def test_the_check_runs_on_the_models_device_whatever_the_batchs():
+    """A GPU run's x0 check scores a batch built on the CPU with the model on the GPU. No
+    GPU here: PyTorch's meta device (shapes only) stands in for it, and mixing it with CPU
+    tensors fails as a GPU's would."""
+    from runtime.model.denoising_check import CleanBatch, reconstruct
+    from runtime.model.network import AMDConfig, AMDNetwork
+    from runtime.model.schedule import DiffusionSchedule
+    config = AMDConfig(feature_dim=263, latent_dim=32, num_heads=2, ff_dim=64, fusion_layers=1,
+                       encoder_layers=1, max_frames=16)
+    model = AMDNetwork(config).to("meta")
+    batch = CleanBatch(torch.zeros(2, 16, 263), torch.ones(2, 16, dtype=torch.bool),
+                       torch.zeros(2, 384))
+    x0 = reconstruct(model, DiffusionSchedule(), batch, 10, torch.zeros(2, 16, 263))
+    assert x0.device.type == "meta" and x0.shape == (2, 16, 263)
+    assert batch.to("meta").motion.device.type == "meta" and batch.motion.device.type == "cpu"

@@ -29,12 +29,21 @@ class CleanBatch:
     reference: torch.Tensor | None = None        # (B, R, F)
     reference_mask: torch.Tensor | None = None   # (B, R)
 
+    def to(self, device) -> "CleanBatch":
+        """The batch on ``device`` (the model's: a GPU run checks a CPU-built batch)."""
+        from dataclasses import fields
+        return CleanBatch(**{f.name: None if getattr(self, f.name) is None
+                             else getattr(self, f.name).to(device) for f in fields(self)})
+
 
 @torch.inference_mode()
 def reconstruct(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatch, t: int,
                 noise: torch.Tensor, branch: str = "canonical") -> torch.Tensor:
-    """The batch noised to step ``t`` with ``noise`` (B, N, F), denoised in one call -> x0."""
-    t_batch = torch.full((batch.motion.shape[0],), int(t), dtype=torch.long)
+    """The batch noised to step ``t`` with ``noise`` (B, N, F), denoised in one call -> x0,
+    on the model's device."""
+    device = next(model.parameters()).device
+    batch, noise = batch.to(device), noise.to(device)
+    t_batch = torch.full((batch.motion.shape[0],), int(t), dtype=torch.long, device=device)
     x_t = schedule.add_noise(batch.motion, noise, t_batch)                   # (B, N, F)
     if branch == "canonical":
         return model.forward_canonical(x_t, t_batch, batch.text_emb, batch.mask)
@@ -47,6 +56,7 @@ def reconstruct(model: AMDNetwork, schedule: DiffusionSchedule, batch: CleanBatc
 
 def reconstruction_error(x0: torch.Tensor, batch: CleanBatch) -> float:
     """Mean squared error of x0 (B, N, F) over the batch's valid frames and features."""
+    batch = batch.to(x0.device)
     valid = batch.mask[..., None].float()                                    # (B, N, 1)
     squared = (x0 - batch.motion) ** 2 * valid                               # (B, N, F)
     return float(squared.sum() / (valid.sum() * batch.motion.shape[-1]))

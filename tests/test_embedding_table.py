@@ -35,7 +35,8 @@ def test_an_encoder_on_a_table_answers_without_the_model_and_names_the_table_whe
     assert (encoder.encode(TEXTS[::-1]) * vectors[::-1]).sum(1).min() > 0.9999
     encoder.clear_cache()                                   # the table stays
     assert encoder.encode(["bow"]).shape == (1, 384)
-    with pytest.raises(RuntimeError, match="not in the embedding table .*texts.pack"):
+    with pytest.raises(RuntimeError,
+                       match="not in the embedding table .*texts.pack .'a cartwheel' first"):
         encoder.encode(["a cartwheel"])
 
 

@@ -313,8 +313,8 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     out = Path(config.out_dir)
     packed: dict[str, np.ndarray] | None = None
     if config.take_pack is not None:
-        pack_takes, packed, digest = read_take_pack(config.take_pack)
-        takes = select_takes(pack_takes, config)
+        in_pack, packed, digest = read_take_pack(config.take_pack)
+        takes = select_takes(in_pack, config)
         stamps = {t.take_id: f"pack:{digest}" for t in takes}
     else:
         takes = select_takes(all_takes(extract_archives(config.shared_data)), config)

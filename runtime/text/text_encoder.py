@@ -107,13 +107,7 @@ class TextEncoder:
 
     def _load(self):
         if self._model is None:
-            try:
-                folder = model_folder()
-            except RuntimeError as error:
-                if not self._table:
-                    raise
-                raise RuntimeError(f"a text is not in the embedding table {self._table_name} "
-                                   f"and {error}") from error
+            folder = model_folder()
             try:
                 from safetensors.torch import load_file
                 from tokenizers import Tokenizer
@@ -148,7 +142,15 @@ class TextEncoder:
         with self._lock:
             missing = list(dict.fromkeys(t for t in texts if t not in self._cache))
             if missing:
-                self._cache.update(zip(missing, self._embed(missing).astype(np.float32)))
+                try:
+                    vectors = self._embed(missing)
+                except RuntimeError as error:
+                    if not self._table:
+                        raise
+                    raise RuntimeError(f"{len(missing)} text(s) are not in the embedding table "
+                                       f"{self._table_name} ({missing[0]!r} first), and "
+                                       f"{error}") from error
+                self._cache.update(zip(missing, vectors.astype(np.float32)))
             if not texts:
                 return np.zeros((0, EMBEDDING_DIM), np.float32)
             return np.stack([self._cache[t] for t in texts])

@@ -173,3 +173,25 @@ def test_text_lines_parse_and_reject_garbage(tmp_path):
 def test_missing_split_is_a_clear_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="dataset folder"):
         MotionDataset(tmp_path, "train")
+
+
+@requires_shared
+def test_a_build_in_worker_processes_is_the_build_in_one(tmp_path, extracted_sources,
+                                                          monkeypatch):
+    """Big builds read takes and write features in spawned workers (a forked pool hung in
+    the test session), small ones in their own process: both give the same files."""
+    import filecmp
+    import runtime.data.build as build
+    common = dict(shared_data=SHARED / "data", takes_filter=FEW_TAKES[:3], test_fraction=0.3,
+                  workers=2)
+    build_dataset(BuildConfig(out_dir=tmp_path / "serial", **common), progress=False)
+    monkeypatch.setattr(build, "PARALLEL_FROM", 1)
+    build_dataset(BuildConfig(out_dir=tmp_path / "workers", **common), progress=False)
+    serial, workers = tmp_path / "serial", tmp_path / "workers"
+    names = sorted(p.relative_to(serial) for p in serial.rglob("*")
+                   if p.is_file() and p.name != "stats.json")
+    assert len(names) > 20
+    assert names == sorted(p.relative_to(workers) for p in workers.rglob("*")
+                           if p.is_file() and p.name != "stats.json")
+    assert all(filecmp.cmp(serial / n, workers / n, shallow=False) for n in names)
+

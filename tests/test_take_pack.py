@@ -34,7 +34,8 @@ def test_a_pack_gives_back_each_takes_labels_and_joints_to_half_a_quantum(tmp_pa
         "walk", "normal", 3, "walk far away")
     for take_id, original in joints.items():
         assert joints_back[take_id].shape == original.shape
-        assert np.abs(joints_back[take_id] - original).max() <= QUANTUM / 2 + 1e-5   # float32 at 40 m: 4e-6
+        # float32 at 40 m is good to 4e-6
+        assert np.abs(joints_back[take_id] - original).max() <= QUANTUM / 2 + 1e-5
     assert len(digest) == 16
 
 

@@ -27,6 +27,7 @@ import shutil
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -196,13 +197,24 @@ def load_take_joints(take: Take) -> tuple[str, np.ndarray | None, str]:
     return take.take_id, joints, ""
 
 
-def _process_pool(workers: int) -> ProcessPoolExecutor:
-    """Worker processes started fresh ("spawn"): a process forked from one whose torch
-    threads have run can wait forever on a lock it inherited (a build inside the test
-    session hung that way in the features' torch calls)."""
+# Below this many jobs a build maps in its own process: starting workers (each imports
+# torch, seconds apiece) costs more than the few takes or motions of a test's build.
+PARALLEL_FROM = 64
+
+
+@contextmanager
+def _mapper(workers: int, jobs: int):
+    """``map`` over worker processes started fresh ("spawn": a process forked from one
+    whose torch threads have run can wait forever on a lock it inherited; a build inside
+    the test session hung that way in the features' torch calls), or the built-in ``map``
+    for one worker or a few jobs. The results are the same either way, in order."""
+    if workers <= 1 or jobs < PARALLEL_FROM:
+        yield lambda fn, *iterables, chunksize=1: map(fn, *iterables)
+        return
     import multiprocessing
-    return ProcessPoolExecutor(max_workers=max(1, workers),
-                               mp_context=multiprocessing.get_context("spawn"))
+    with ProcessPoolExecutor(max_workers=workers,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield pool.map
 
 
 def read_takes(takes: list[Take], workers: int, progress: bool = True
@@ -210,8 +222,8 @@ def read_takes(takes: list[Take], workers: int, progress: bool = True
     """({take_id: joints at 20 fps}, {take_id: why it could not be read}), in parallel."""
     from tqdm import tqdm
     joints_of, errors = {}, {}
-    with _process_pool(workers) as pool:
-        results = pool.map(load_take_joints, takes, chunksize=8)
+    with _mapper(workers, len(takes)) as parallel_map:
+        results = parallel_map(load_take_joints, takes, chunksize=8)
         for take_id, joints, error in tqdm(results, total=len(takes), desc="reading mocap",
                                            disable=not progress, unit="take"):
             if joints is None:
@@ -366,8 +378,8 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
     split_ids = defaultdict(list)
     script_counts: dict[str, int] = {}
     frames: dict[str, int] = {}
-    with _process_pool(config.workers) as pool:
-        lengths = pool.map(_write_item, [staging] * len(items), [it.item_id for it in items],
+    with _mapper(config.workers, len(items)) as parallel_map:
+        lengths = parallel_map(_write_item, [staging] * len(items), [it.item_id for it in items],
                            [it.joints for it in items], [it.captions for it in items],
                            chunksize=16)
         for item, length in tqdm(zip(items, lengths), total=len(items), desc="writing features",
@@ -375,7 +387,8 @@ def build_dataset(config: BuildConfig, progress: bool = True) -> dict:
             split_ids[item.split].append(item.item_id)
             script_counts[item.item_id] = max(len(c.scripts) for c in item.captions)
             frames[item.item_id] = length
-    train_features = [np.load(staging / "new_joint_vecs" / f"{i}.npy") for i in split_ids["train"]]
+    train_features = [np.load(staging / "new_joint_vecs" / f"{i}.npy")
+                      for i in split_ids["train"]]
     spans = {item.item_id: item.script_spans() for item in items}
     (staging / "script_spans.json").write_text(json.dumps(spans, separators=(",", ":")))
     Normalizer.fit(train_features or [np.load(staging / "new_joint_vecs" / f"{items[0].item_id}.npy")]).save(staging)

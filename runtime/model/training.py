@@ -568,11 +568,14 @@ def _out_of_time(config: TrainConfig, began: float, world: int, device) -> bool:
     """Whether ``config.time_limit`` has passed: every process stops at the same step."""
     if not config.time_limit:
         return False
-    late = torch.tensor(float(time.time() - began > config.time_limit), device=device)
-    if world > 1:
-        import torch.distributed as dist
-        dist.all_reduce(late, op=dist.ReduceOp.MAX)
-    return bool(late)
+    late = time.time() - began > config.time_limit
+    if world == 1:
+        return late
+    # Only several processes need a tensor (and a sync on the device) to agree on the step.
+    import torch.distributed as dist
+    flag = torch.tensor(float(late), device=device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+    return bool(flag)
 
 
 # loss.csv's columns: the terms every run has, the clocks, then optional terms (after the

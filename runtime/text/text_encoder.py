@@ -101,8 +101,8 @@ class TextEncoder:
         self._model = None
         self._tokenizer = None
         # A precomputed table (``embedding_table``) answers its texts without the model.
-        self._cache: dict[str, np.ndarray] = dict(table or {})
-        self._table, self._table_name = dict(table or {}), table_name
+        self._table, self._table_name = table or {}, table_name
+        self._cache: dict[str, np.ndarray] = dict(self._table)
         self._lock = threading.Lock()
 
     def _load(self):

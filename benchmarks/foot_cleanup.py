@@ -12,7 +12,11 @@ s = 2.5, seed 0, with the clean-up off, then cleaned, so both columns are the sa
 held-out captions of the test split (``--test-prompts``) at their motions' lengths. Prints one markdown
 table: means over motions of the skating ratio, floor penetration, floating (``runtime.
 metrics``), the largest bone-length change, the feet's mean acceleration, the jerk and the limb pops
-(a leg bent the wrong way on one frame reads there).
+(a leg bent the wrong way on one frame reads there), and how far the clean-up brought the pelvis
+down where a leg could not reach its planted foot: the mean over frames (a walk that crouches
+reads there) and the largest. ``--max-pelvis-drop`` takes a comma list of caps
+(``FootCleanupConfig.max_pelvis_drop``, metres): one "on" row each, on the same motions, the
+places chosen as the default's (``lock_reach``).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -34,7 +38,8 @@ sys.path.insert(0, str(ROOT))
 from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
 from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
-from runtime.motion.foot_cleanup import bone_length_change, clean_motion, foot_acceleration  # noqa: E402
+from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_motion,  # noqa: E402
+                                         foot_acceleration)
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS  # noqa: E402
 
@@ -48,17 +53,20 @@ PROMPTS = ("a person walks forward", "a person walks in a circle", "a person jog
            "a person marches in place", "a person sidesteps to the right and back")
 
 
-def figures(features: list[np.ndarray]) -> tuple[dict, dict, dict]:
+def figures(features: list[np.ndarray],
+            config: FootCleanupConfig = FootCleanupConfig()) -> tuple[dict, dict, dict]:
     """Mean figures (before, after) over motions, and what the clean-up did."""
-    before, after, did = [], [], {"runs": 0, "drop": 0.0, "unreached": 0.0, "seconds": 0.0}
+    before, after = [], []
+    did = {"runs": 0, "drop": 0.0, "mean_drop": 0.0, "unreached": 0.0, "seconds": 0.0}
     for f in features:
         joints = recover_joints(f.astype(np.float64))
         began = time.perf_counter()
-        cleaned, _, report = clean_motion(f)
+        cleaned, _, report = clean_motion(f, config)
         did["seconds"] += time.perf_counter() - began
         out = recover_joints(cleaned.astype(np.float64))
         did["runs"] += report.runs
         did["drop"] = max(did["drop"], float(report.pelvis_drop.max()))
+        did["mean_drop"] += float(report.pelvis_drop.mean()) / len(features)
         did["unreached"] = max(did["unreached"], report.unreached)
         for row, j in ((before, joints), (after, out)):
             m = metrics.physical_metrics(j)
@@ -123,6 +131,8 @@ def main() -> None:
     parser.add_argument("--real", type=int, default=100, help="dataset test motions (0: none)")
     parser.add_argument("--test-prompts", type=int, default=64,
                         help="held-out captions to generate from (0: none)")
+    parser.add_argument("--max-pelvis-drop", default=str(FootCleanupConfig().max_pelvis_drop),
+                        help="comma list of caps in metres, one clean-up row each")
     parser.add_argument("--evaluator", default=None, help="evaluator folder: FID as well")
     parser.add_argument("--texts", type=int, default=64, help="texts per repeat for FID")
     parser.add_argument("--repeats", type=int, default=2)
@@ -140,18 +150,21 @@ def main() -> None:
         sets.append((f"shipped model, {len(held_out)} test-split captions at their lengths, "
                      f"{args.steps} steps", generated(held_out, args.steps)))
     print(f"(generation took {time.time() - began:.0f} s)\n")
+    caps = [float(c) for c in args.max_pelvis_drop.split(",")]
     print("| motions | clean-up | " + " | ".join(label for _, label in COLUMNS)
-          + " | runs | max drop cm | ms / motion |")
-    print("|---" * (len(COLUMNS) + 5) + "|")
+          + " | runs | pelvis down cm (mean) | max drop cm | ms / motion |")
+    print("|---" * (len(COLUMNS) + 6) + "|")
     for name, motions in sets:
-        before, after, did = figures(motions)
-        for flag, row in (("off", before), ("on", after)):
-            cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else
-                               f"{row[k] * 1000:.2f}" if k == "floor_penetration" else
-                               f"{row[k]:.3f}" for k, _ in COLUMNS)
-            extra = (f"{did['runs']} | {did['drop'] * 100:.1f} | {did['seconds'] * 1000:.0f}"
-                     if flag == "on" else "| |")
-            print(f"| {name} | {flag} | {cells} | {extra} |")
+        for i, cap in enumerate(caps):
+            before, after, did = figures(motions, FootCleanupConfig(max_pelvis_drop=cap))
+            rows = ((("off", before),) if i == 0 else ()) + ((f"on, drop ≤ {cap * 100:g} cm", after),)
+            for flag, row in rows:
+                cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else
+                                   f"{row[k] * 1000:.2f}" if k == "floor_penetration" else
+                                   f"{row[k]:.3f}" for k, _ in COLUMNS)
+                extra = (f"{did['runs']} | {did['mean_drop'] * 100:.2f} | {did['drop'] * 100:.1f} | "
+                         f"{did['seconds'] * 1000:.0f}" if flag != "off" else "| | |")
+                print(f"| {name} | {flag} | {cells} | {extra} |")
 
 
 def with_fid(args) -> None:

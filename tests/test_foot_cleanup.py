@@ -174,6 +174,39 @@ def test_out_of_reach_lowers_the_pelvis_by_at_most_the_limit():
     assert bone_length_change(joints, result.joints) < 1e-6
 
 
+def test_a_leg_too_short_for_its_place_lifts_the_heel_and_the_toe_holds():
+    """Nearly straight legs gliding 3 cm a frame: holding the toe at one place over the
+    contact asks more of the leg than it has, even with the body 2 cm down (the default
+    cap). The foot then turns about the toe (the heel lifts, as at a toe-off) and the toe
+    stays put; a short leg pointed straight at the ankle's place dragged the toe 1.5 cm
+    along instead. Before session 21 the body came down by up to 5 cm for such a place: a
+    generated walk's pelvis dipped that much on every step."""
+    joints = _standing(24, slide=0.03, knee=0.05)
+    channels = np.zeros((24, 4))
+    channels[:, 1] = 1                                   # the left toe, one contact
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    held = result.planted[:, 1]
+    assert result.runs == 1 and held.sum() > 15
+    assert result.pelvis_drop.max() == pytest.approx(FootCleanupConfig().max_pelvis_drop)
+    assert np.ptp(result.joints[held, L_TOE], axis=0).max() < 1e-6   # the toe holds
+    lift = result.joints[held, L_ANKLE, 1] - joints[held, L_ANKLE, 1]
+    assert lift.max() > 0.02                                          # the heel lifts
+    assert result.unreached < 1e-6 and bone_length_change(joints, result.joints) < 1e-6
+
+
+def test_a_place_may_ask_more_than_the_body_comes_down():
+    """The contact's places are chosen as if the body could come down by ``lock_reach``
+    (5 cm) while it comes down by ``max_pelvis_drop`` (2 cm): choosing them by the 2 cm
+    cut contacts into more pieces, the foot stepping between them (on 20 prompts' walks
+    301 -> 320 runs, floating 0.087 -> 0.112, no less skating)."""
+    joints = _standing(60, slide=0.02, knee=0.05)
+    default = clean_feet(joints, _all_contact(60))
+    cut = clean_feet(joints, _all_contact(60), FootCleanupConfig(lock_reach=0.02))
+    assert default.runs < cut.runs
+    assert default.pelvis_drop.max() <= FootCleanupConfig().max_pelvis_drop + 1e-12
+    assert default.unreached < 1e-6
+
+
 def test_locks_blend_in_and_out_without_a_pop():
     joints = _standing(40, slide=0.01)
     channels = np.zeros((40, 4))
@@ -248,6 +281,8 @@ def test_bad_input_is_one_clear_line():
         clean_feet(_standing(5), np.ones((5, 3)))
     with pytest.raises(ValueError, match="max_pelvis_drop"):
         clean_feet(_standing(5), config=FootCleanupConfig(max_pelvis_drop=2.0))
+    with pytest.raises(ValueError, match="lock_reach"):
+        clean_feet(_standing(5), config=FootCleanupConfig(max_pelvis_drop=0.04, lock_reach=0.03))
     with pytest.raises(ValueError, match="editable"):
         clean_feet(_standing(5), editable=np.ones(4))
 
@@ -347,7 +382,7 @@ def test_a_free_foot_keeps_its_path_when_the_pelvis_comes_down():
     joints = _standing(40, slide=0.02, knee=0.05)
     channels = np.zeros((40, 4))
     channels[:, :2] = 1                                  # only the left foot is planted
-    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, max_pelvis_drop=0.05))
     assert result.pelvis_drop.max() > 0.02
     np.testing.assert_allclose(result.joints[:, [R_ANKLE, R_TOE]],
                                joints[:, [R_ANKLE, R_TOE]], atol=1e-9)

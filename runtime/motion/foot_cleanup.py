@@ -29,9 +29,10 @@ Runs after sampling on the 22 joint positions, before retargeting, so every rig 
    thigh and shin lengths (near full stretch a free or swinging leg stretches softly, so
    its knee never snaps straight; a planted one reaches exactly; ``leg_ik``). Where a
    leg cannot reach, the whole body above the legs is lowered by at most
-   ``max_pelvis_drop`` (smoothed over time, so it never pops either);
-   a free foot keeps its own path meanwhile (its knee bends), so it never goes through the
-   floor.
+   ``max_pelvis_drop`` (2 cm; smoothed over time, so it never pops either), and past that
+   the foot turns about its planted toe towards the hip, the heel lifting (places are
+   chosen within ``lock_reach`` of the legs' reach); a free foot keeps its own path
+   meanwhile (its knee bends), so it never goes through the floor.
 3. Every bone keeps its generated length on every frame (translations and IK only), and
    frames with no lock and no drop come back bit for bit. ``editable`` limits the
    clean-up to generated frames of an edit and blends it toward the kept ones.
@@ -98,7 +99,24 @@ class FootCleanupConfig:
     fade_step: float = 0.02          # metres/frame a fade may add to the foot's own motion
     blend: int = 4                   # frames of ease in and out around each lock
     floor: float = 0.0               # height of the floor (HumanML3D: 0)
-    max_pelvis_drop: float = 0.05    # metres the body may come down for a leg to reach
+    # Metres the body may come down for a leg to reach its planted foot. 5 cm until session
+    # 21: the model's contact feet glide, so a foot held at its contact's mean place makes
+    # a stride the generated legs cannot span, and the body came down on every step: over
+    # 10 walking and running prompts the pelvis 1.8 cm lower on average, dipping up to
+    # 5 cm a step (raw 88.5 -> 83.5 cm), and an add-on walk in-between sank below anything
+    # in the take (Bandai: 81.6 cm against the take's lowest 88.2; 87.4 with Plant Feet
+    # off). At 2 cm, with the places chosen as before (``lock_reach``) and the heel lifted
+    # where the leg falls short (``_heel_lifted``): the pelvis 0.94 cm lower on average,
+    # skating 0.143 -> 0.139, floating 0.087 -> 0.092, foot acceleration +2 %, jerk -1 %
+    # (``benchmarks/foot_cleanup.py --max-pelvis-drop 0.05,0.02``; the README has the rows).
+    max_pelvis_drop: float = 0.02
+    # Metres the body would have to come down for a leg to reach a place: a contact's place
+    # that needs more is not used (the contact is cut into pieces, the foot stepping
+    # between them). Of this, the body comes down by ``max_pelvis_drop`` at most; for the
+    # rest the foot turns about its planted toe towards the hip (the heel lifts, as at a
+    # toe-off). Cutting pieces by the 2-cm drop instead added steps inside contacts (runs
+    # 301 -> 320 on the same walks) and floating (0.087 -> 0.112) for no less skating.
+    lock_reach: float = 0.05
     reach: float = 0.999             # share of thigh + shin a leg may stretch to
     # Share of thigh + shin past which the IK stretches a leg softly (``soft_extension``):
     # near full extension the knee angle a reach needs changes without bound per
@@ -120,6 +138,9 @@ class FootCleanupConfig:
             raise ValueError("min_run must be >= 1, bridge_gap and blend >= 0")
         if not 0.0 <= self.max_pelvis_drop <= 0.5:
             raise ValueError(f"max_pelvis_drop must be in [0, 0.5] m, got {self.max_pelvis_drop}")
+        if not self.max_pelvis_drop <= self.lock_reach <= 0.5:
+            raise ValueError(f"lock_reach must be in [max_pelvis_drop, 0.5] m, got "
+                             f"{self.lock_reach}")
         if not 0.5 < self.reach <= 1.0:
             raise ValueError(f"reach must be in (0.5, 1], got {self.reach}")
         if not 0.5 < self.soft_reach <= 1.0:
@@ -133,7 +154,7 @@ class FootCleanup:
     planted: np.ndarray              # (T, 4) bool, frames on which the joint holds a place
     pelvis_drop: np.ndarray          # (T,) metres the body came down
     runs: int                        # contact runs locked
-    unreached: float                 # metres: largest miss of a planted ankle (leg too short)
+    unreached: float                 # metres: largest miss of a planted toe (else ankle)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -378,6 +399,34 @@ def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
     return new_knee, new_ankle
 
 
+def _heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
+    """Ankle targets (T, 3) turned about the toe's place towards ``hip`` where the leg
+    (``reach`` (T,)) falls short of them: the nearest point at the foot's length from the
+    toe (``foot`` (T,)) that the leg reaches, the heel lifting as at a toe-off, so the
+    planted toe holds its place instead of being dragged along by a short leg. Weighted
+    by the toe's lock weight (``toe_weight`` (T,)), so it eases in and out with the lock.
+    Where even the toe is out of reach the foot points at the hip (the toe then misses).
+    (Starting the lift softly before the leg's reach, as ``soft_extension`` does for a
+    swing, lifted the heels of legs the generated pose stands straight on, and gained
+    nothing on the feet's acceleration: 11.64 m/s² either way on 10 prompts' walks.)"""
+    far = (toe_weight > 0) & (np.linalg.norm(ankle_target - hip, axis=-1) > reach)
+    if not far.any():
+        return ankle_target
+    toe, length, radius = toe_goal[far], foot[far], reach[far]
+    axis = hip[far] - toe
+    d = np.maximum(np.linalg.norm(axis, axis=-1), 1e-9)
+    u = axis / d[:, None]
+    # The circle of ankle places at ``length`` from the toe and ``radius`` from the hip.
+    along = np.clip((d ** 2 + length ** 2 - radius ** 2) / (2 * d), -length, length)
+    centre = toe + along[:, None] * u
+    aside = ankle_target[far] - centre
+    aside -= (aside * u).sum(-1, keepdims=True) * u
+    lifted = centre + np.sqrt(length ** 2 - along ** 2)[:, None] * _unit(aside)
+    out = ankle_target.copy()
+    out[far] += toe_weight[far, None] * (lifted - ankle_target[far])
+    return out
+
+
 def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig(), *,
                editable=None) -> FootCleanup:
     """Lock the feet of ``joints (T, 22, 3)`` (metres, Y-up) during their contacts.
@@ -401,9 +450,10 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
         shin = np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1)
         foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
-        # How far from the hip a place may be for the leg to reach it (the body may come
-        # down by max_pelvis_drop): a lock never asks for more.
-        lowered = joints[:, hip] - config.max_pelvis_drop * up
+        # How far from the hip a place may be for the leg to reach it with the body down
+        # by lock_reach: a lock never asks for more (the body comes down by
+        # max_pelvis_drop of it at most; for the rest the heel lifts).
+        lowered = joints[:, hip] - config.lock_reach * up
         leg = config.reach * (thigh + shin)
         ankle_goal, wa, ca, count_a, held_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
                                                      config, editable, lowered, leg)
@@ -455,6 +505,10 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
             continue
         lowered = drop[m, None] * up
         hint = joints[m, toe] - joints[m, ankle]
+        # Where the lowered body leaves a planted toe's ankle out of reach, the foot turns
+        # about the toe towards the hip (the heel lifts) so that the leg reaches it.
+        target = _heel_lifted(target, toe_goal, foot, out[:, hip],
+                              config.reach * (thigh + shin), wt)
         # A planted foot is reached exactly; a swing or a free foot stretches softly up
         # to its landing frame (eased over the frames before it, the leg still went
         # straight there: 171 straight-knee frames over 128 captions against 55).
@@ -463,17 +517,19 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
                                            joints[m, ankle] - lowered, target[m], hint,
                                            thigh[m], shin[m], config.soft_reach,
                                            hold[m])
-        # (A swing may ask for more than the leg has, when it leaves a place at rest while
-        # the body travels on: the leg points straight at it, a miss nobody sees; what
-        # counts is a planted foot off its place.)
-        miss = np.linalg.norm(new_ankle - target[m], axis=-1)
-        held = planted[m, 2 * side] | planted[m, 2 * side + 1]
-        unreached = max(unreached, float(miss[held].max(initial=0.0)))
         # The toe: rigidly with the ankle's move, pulled to its place when it is planted,
         # at the generated foot length from the new ankle.
         follow = joints[m, toe] + (new_ankle - joints[m, ankle])
         aim = follow + wt[m, None] * (toe_goal[m] - follow)
         new_toe = new_ankle + foot[m, None] * _unit(aim - new_ankle)
+        # A planted joint off its place: the toe where the toe is planted, else the ankle.
+        # (A swing may ask for more than the leg has, when it leaves a place at rest while
+        # the body travels on: the leg points straight at it, a miss nobody sees.)
+        miss = np.where(planted[m, 2 * side + 1],
+                        np.linalg.norm(new_toe - toe_goal[m], axis=-1),
+                        np.linalg.norm(new_ankle - target[m], axis=-1))
+        held = planted[m, 2 * side] | planted[m, 2 * side + 1]
+        unreached = max(unreached, float(miss[held].max(initial=0.0)))
         out[m, knee], out[m, ankle], out[m, toe] = new_knee, new_ankle, new_toe
     return FootCleanup(out, contacts, planted, drop, runs, unreached)
 

@@ -143,8 +143,9 @@ def main() -> None:
     sets = real_motions(args.real)
     began = time.time()
     prompts = [(PROMPTS[i % len(PROMPTS)], args.seconds) for i in range(args.prompts)]
-    sets.append((f"shipped model, {args.prompts} prompts, {args.steps} steps, "
-                 f"{args.seconds:g} s", generated(prompts, args.steps)))
+    if prompts:                                          # (--prompts 0: none)
+        sets.append((f"shipped model, {args.prompts} prompts, {args.steps} steps, "
+                     f"{args.seconds:g} s", generated(prompts, args.steps)))
     held_out = test_captions(args.test_prompts)
     if held_out:
         sets.append((f"shipped model, {len(held_out)} test-split captions at their lengths, "

@@ -473,3 +473,22 @@ def test_a_target_passing_the_legs_reach_does_not_snap_the_knee_straight():
     np.testing.assert_allclose(shin_turns(0.98, np.ones(frames, bool)), shin_turns(1.0))
     _, on_own = _two_bone_ik(hip, knee, ankle, ankle, toes, thigh, shin, 0.5 + 1e-9)
     np.testing.assert_allclose(on_own, ankle, atol=1e-9)
+
+
+def test_the_benchmark_prints_a_row_per_pelvis_drop_cap(monkeypatch, capsys):
+    """``benchmarks/foot_cleanup.py --max-pelvis-drop 0.05,0.02`` cleans the same motions
+    once per cap and says how far the pelvis came down; here on a stick figure whose
+    nearly straight legs glide (real motions only: ``--prompts 0 --test-prompts 0``)."""
+    from support import load_benchmark
+    bench = load_benchmark("foot_cleanup")
+    motion = extract_features(_standing(41, slide=0.03, knee=0.05))
+    monkeypatch.setattr(bench, "real_motions", lambda limit: [("gliding stick figure", [motion])])
+    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
+                                     "--max-pelvis-drop", "0.05,0.02"])
+    bench.main()
+    rows = [line.split(" | ") for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| gliding stick figure")]
+    assert [r[1] for r in rows] == ["off", "on, drop ≤ 5 cm", "on, drop ≤ 2 cm"]
+    mean_drop = [float(r[-3]) for r in rows[1:]]                   # pelvis down cm (mean)
+    largest = [float(r[-2]) for r in rows[1:]]
+    assert mean_drop[0] > mean_drop[1] > 0 and largest[1] <= 2.0 < largest[0]

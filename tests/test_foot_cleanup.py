@@ -492,3 +492,23 @@ def test_the_benchmark_prints_a_row_per_pelvis_drop_cap(monkeypatch, capsys):
     mean_drop = [float(r[-3]) for r in rows[1:]]                   # pelvis down cm (mean)
     largest = [float(r[-2]) for r in rows[1:]]
     assert mean_drop[0] > mean_drop[1] > 0 and largest[1] <= 2.0 < largest[0]
+
+
+def test_heel_lifted_turns_the_foot_about_the_toe_only_where_the_leg_falls_short():
+    """``leg_ik.heel_lifted``, shared by the clean-up and the rig's leg solve: an ankle
+    out of the leg's reach moves onto the point at the foot's length from the toe that
+    the leg reaches, nearest where it was (the heel rises towards the hip); a reachable
+    ankle, or one whose toe is not planted, is left where it is."""
+    from runtime.motion.leg_ik import heel_lifted
+    hip = np.array([[0.0, 0.9, 0.0]] * 3)
+    toe = np.array([[0.0, 0.0, 0.3]] * 3)
+    ankle = toe - [0.0, -0.05, 0.15]                     # heel down, 15 cm behind the toe
+    foot = np.linalg.norm(ankle - toe, axis=-1)
+    reach = np.array([0.8, 0.99, 0.8])                   # short, long enough, short
+    weight = np.array([1.0, 1.0, 0.0])                   # the third toe is not planted
+    out = heel_lifted(ankle, toe, foot, hip, reach, weight)
+    np.testing.assert_allclose(out[1:], ankle[1:])
+    assert np.linalg.norm(ankle[0] - hip[0]) > 0.8
+    assert np.linalg.norm(out[0] - hip[0]) == pytest.approx(0.8)
+    assert np.linalg.norm(out[0] - toe[0]) == pytest.approx(foot[0])
+    assert out[0, 1] > ankle[0, 1] + 0.02                # the heel lifted

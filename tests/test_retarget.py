@@ -921,9 +921,10 @@ def _planted_feet_error(result, mapping, joints, planted):
 def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(reference, monkeypatch):
     """A rig whose left leg is 6 % shorter than the motion's (and the right 6 % longer, so
     the scale stays 1) cannot reach the left foot's planted places with a straight leg:
-    the hips come down, eased over HIPS_DROP_EASE and at most MAX_HIPS_DROP, until it
-    does; the free foot keeps its path (its knee bends), and frames that need no drop are
-    what they were without it, bit for bit."""
+    the hips come down, eased over HIPS_DROP_EASE and at most MAX_HIPS_DROP, and past
+    that the foot turns about its planted toe (the heel lifts), until it does; the free
+    foot keeps its path (its knee bends), and frames that need no drop are what they were
+    without it, bit for bit."""
     from runtime.motion.foot_cleanup import clean_motion
     from runtime.retarget import retarget as module
     from runtime.retarget.retarget import (FPS, HIPS_DROP_EASE, MAX_HIPS_DROP, landing_problems,
@@ -933,16 +934,27 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
     weights = planted_legs(report.planted)
     rest, mapping = _rig(_tpose_with_legs(0.94, 1.06))
     result = retarget(joints, rest, mapping, planted=weights)
-    with monkeypatch.context() as patch:            # the lowering off: as before it existed
+    with monkeypatch.context() as patch:            # no lowering and no heel lift
         patch.setattr(module, "MAX_HIPS_DROP", 0.0)
+        lifted = retarget(joints, rest, mapping, planted=weights)
+        patch.setattr(module, "heel_lifted", lambda ankle, *args: ankle)
         stretched = retarget(joints, rest, mapping, planted=weights)
-    assert not stretched.hips_drop.any()
+    assert not stretched.hips_drop.any() and not lifted.hips_drop.any()
     short = _planted_feet_error(stretched, mapping, joints, report.planted)
     assert (short >= 0.01).sum() >= 3 and short.max() > 0.02         # out of reach: up to 2.4 cm
+    # The heel lift alone lands the planted toes (the error is the toe's where it is
+    # planted): 53 of 257 toe-frames missed by up to 2.9 cm without it, 1 by 7.5 mm with it
+    # (there the toe is out of reach even with the foot pointing at the hip).
+    toes = report.planted[:, [0, 2, 1, 3]].copy()
+    toes[:, :2] &= ~toes[:, 2:]
+    on_toe = np.concatenate([np.zeros_like(toes[:, :2]), toes[:, 2:]], 1)[toes]
+    alone = _planted_feet_error(lifted, mapping, joints, report.planted)
+    assert (short[on_toe] > 1e-3).sum() > 40
+    assert (alone[on_toe] > 1e-3).sum() <= 2 and alone[on_toe].max() < 0.01
     error = _planted_feet_error(result, mapping, joints, report.planted)
     assert error.max() < 1e-3                                        # every planted foot lands
     drop = result.hips_drop
-    assert 0.02 < drop.max() <= MAX_HIPS_DROP * result.scale + 1e-12
+    assert 0.01 < drop.max() <= MAX_HIPS_DROP * result.scale + 1e-12
     assert np.abs(np.diff(drop)).max() < 0.01                        # eased: no pop
     # the drop starts and ends with an ease of HIPS_DROP_EASE seconds, not a step
     ease = int(round(HIPS_DROP_EASE * FPS))

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .leg_ik import SOFT_REACH, bend_direction, soft_extension, soft_start
+from .leg_ik import SOFT_REACH, bend_direction, heel_lifted, soft_extension, soft_start
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
@@ -106,7 +106,7 @@ class FootCleanupConfig:
     # 5 cm a step (raw 88.5 -> 83.5 cm), and an add-on walk in-between sank below anything
     # in the take (Bandai: 81.6 cm against the take's lowest 88.2; 87.4 with Plant Feet
     # off). At 2 cm, with the places chosen as before (``lock_reach``) and the heel lifted
-    # where the leg falls short (``_heel_lifted``): the pelvis 0.94 cm lower on average,
+    # where the leg falls short (``leg_ik.heel_lifted``): the pelvis 0.94 cm lower on average,
     # skating 0.143 -> 0.139, floating 0.087 -> 0.092, foot acceleration +2 %, jerk -1 %
     # (``benchmarks/foot_cleanup.py --max-pelvis-drop 0.05,0.02``; the README has the rows).
     max_pelvis_drop: float = 0.02
@@ -399,34 +399,6 @@ def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
     return new_knee, new_ankle
 
 
-def _heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
-    """Ankle targets (T, 3) turned about the toe's place towards ``hip`` where the leg
-    (``reach`` (T,)) falls short of them: the nearest point at the foot's length from the
-    toe (``foot`` (T,)) that the leg reaches, the heel lifting as at a toe-off, so the
-    planted toe holds its place instead of being dragged along by a short leg. Weighted
-    by the toe's lock weight (``toe_weight`` (T,)), so it eases in and out with the lock.
-    Where even the toe is out of reach the foot points at the hip (the toe then misses).
-    (Starting the lift softly before the leg's reach, as ``soft_extension`` does for a
-    swing, lifted the heels of legs the generated pose stands straight on, and gained
-    nothing on the feet's acceleration: 11.64 m/s² either way on 10 prompts' walks.)"""
-    far = (toe_weight > 0) & (np.linalg.norm(ankle_target - hip, axis=-1) > reach)
-    if not far.any():
-        return ankle_target
-    toe, length, radius = toe_goal[far], foot[far], reach[far]
-    axis = hip[far] - toe
-    d = np.maximum(np.linalg.norm(axis, axis=-1), 1e-9)
-    u = axis / d[:, None]
-    # The circle of ankle places at ``length`` from the toe and ``radius`` from the hip.
-    along = np.clip((d ** 2 + length ** 2 - radius ** 2) / (2 * d), -length, length)
-    centre = toe + along[:, None] * u
-    aside = ankle_target[far] - centre
-    aside -= (aside * u).sum(-1, keepdims=True) * u
-    lifted = centre + np.sqrt(length ** 2 - along ** 2)[:, None] * _unit(aside)
-    out = ankle_target.copy()
-    out[far] += toe_weight[far, None] * (lifted - ankle_target[far])
-    return out
-
-
 def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig(), *,
                editable=None) -> FootCleanup:
     """Lock the feet of ``joints (T, 22, 3)`` (metres, Y-up) during their contacts.
@@ -507,8 +479,8 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         hint = joints[m, toe] - joints[m, ankle]
         # Where the lowered body leaves a planted toe's ankle out of reach, the foot turns
         # about the toe towards the hip (the heel lifts) so that the leg reaches it.
-        target = _heel_lifted(target, toe_goal, foot, out[:, hip],
-                              config.reach * (thigh + shin), wt)
+        target = heel_lifted(target, toe_goal, foot, out[:, hip],
+                             config.reach * (thigh + shin), wt)
         # A planted foot is reached exactly; a swing or a free foot stretches softly up
         # to its landing frame (eased over the frames before it, the leg still went
         # straight there: 171 straight-knee frames over 128 captions against 55).

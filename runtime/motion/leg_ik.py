@@ -1,10 +1,12 @@
 """Two-bone leg IK shared by the foot clean-up (on joint positions) and the rig retarget
 (on the rig's own bones): which way a knee bends and how far a leg stretches (numpy only).
 
-Both solve a hip-knee-ankle chain for a new ankle target. The knee's bend is read from
-the leg as it is (its offset from its own hip-to-ankle line, pushed a little towards the
-toes), then made square to the new line: read from the new line, a target moved behind
-the knee put the knee on the line's other side, and the leg bent backwards for a frame.
+Both solve a hip-knee-ankle chain for a new ankle target, and both turn a foot about its
+planted toe where the leg falls short of the ankle's place (``heel_lifted``). The knee's
+bend is read from the leg as it is (its offset from its own hip-to-ankle line, pushed a
+little towards the toes), then made square to the new line: read from the new line, a
+target moved behind the knee put the knee on the line's other side, and the leg bent
+backwards for a frame.
 The push matters where a leg is (nearly) straight, because there the offset is a few
 millimetres of noise and the knee would swing about the leg from frame to frame: a
 Rigify shin turned 51-60° in one frame on heel strikes where the generated leg was
@@ -77,3 +79,34 @@ def soft_start(hip, ankle, length, soft_reach: float = SOFT_REACH, hold=None) ->
     own = np.linalg.norm(ankle - hip, axis=-1)
     start = np.minimum(np.maximum(soft_reach * length, own), length)
     return start if hold is None else np.where(hold, length, start)
+
+
+def heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
+    """Ankle targets (T, 3) turned about the toe's place towards ``hip`` where the leg
+    (``reach`` (T,) or one length) falls short of them: the nearest point at the foot's
+    length from the toe (``foot`` (T,) or one length) that the leg reaches, the heel
+    lifting as at a toe-off, so the planted toe holds its place instead of being dragged
+    along by a short leg. Weighted
+    by the toe's lock weight (``toe_weight`` (T,)), so it eases in and out with the lock.
+    Where even the toe is out of reach the foot points at the hip (the toe then misses).
+    (Starting the lift softly before the leg's reach, as ``soft_extension`` does for a
+    swing, lifted the heels of legs the generated pose stands straight on, and gained
+    nothing on the feet's acceleration in the clean-up: 11.64 m/s² either way on 10
+    prompts' walks.)"""
+    far = (toe_weight > 0) & (np.linalg.norm(ankle_target - hip, axis=-1) > reach)
+    if not far.any():
+        return ankle_target
+    foot, reach = np.broadcast_to(foot, far.shape), np.broadcast_to(reach, far.shape)
+    toe, length, radius = toe_goal[far], foot[far], reach[far]
+    axis = hip[far] - toe
+    d = np.maximum(np.linalg.norm(axis, axis=-1), 1e-9)
+    u = axis / d[:, None]
+    # The circle of ankle places at ``length`` from the toe and ``radius`` from the hip.
+    along = np.clip((d ** 2 + length ** 2 - radius ** 2) / (2 * d), -length, length)
+    centre = toe + along[:, None] * u
+    aside = ankle_target[far] - centre
+    aside -= (aside * u).sum(-1, keepdims=True) * u
+    lifted = centre + np.sqrt(length ** 2 - along ** 2)[:, None] * _unit(aside)
+    out = ankle_target.copy()
+    out[far] += toe_weight[far, None] * (lifted - ankle_target[far])
+    return out

@@ -46,7 +46,7 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
                               RIGHT_LEG, STANDING_FOOT_PITCH)
-from ..motion.leg_ik import bend_direction, soft_extension, soft_start
+from ..motion.leg_ik import bend_direction, heel_lifted, soft_extension, soft_start
 from . import hinges
 from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
 
@@ -86,12 +86,11 @@ POP_TOLERANCE = 90.0             # degrees between neighbouring frames
 SIBLING_LINE = 0.1
 # A planted foot the rig's leg cannot reach (its legs are proportionally shorter than the
 # generated skeleton's on that frame, as Rigify's are) brings the hips down, by at most
-# MAX_HIPS_DROP motion metres (scaled to the rig like the motion). 6 cm is about 7% of
-# the leg (thigh + shin 0.8 m) and reads as a slightly softer knee, where a larger drop
-# would show as a crouch the text never asked for; on Rigify it reaches all but 3 of the
-# 730 planted foot-frames of six of the shipped model's walks through Generate (those 3
-# walking backward, whose legs would need more).
-MAX_HIPS_DROP = 0.06
+# MAX_HIPS_DROP motion metres (scaled to the rig like the motion), and past that a leg
+# short of its planted toe lifts the heel (``leg_ik.heel_lifted``), as the foot clean-up's
+# legs do. 6 cm until session 21, when the clean-up's own drop was cut from 5 cm to 2:
+# the two added up, and a Bandai walk in-between sank 6.7 cm below the take's lowest.
+MAX_HIPS_DROP = 0.02
 HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
 # A free foot joint that the rig's leg would put more than this (motion metres) below the
 # generated clip's lowest foot joint is solved onto its generated place like a planted one.
@@ -576,6 +575,8 @@ class LegGoal:
     weight: np.ndarray               # (T,) how much the leg is solved
     ankle: np.ndarray                # (T, 3) where the ankle goes
     toe: np.ndarray                  # (T, 3) what the foot points at
+    toe_weight: np.ndarray | None = None   # (T,) how much the toe is planted (None: not)
+    foot: float = 0.0                # the rig's foot length (ankle to toe head)
 
 
 def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
@@ -624,15 +625,17 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
         if thigh < 1e-9 or shin < 1e-9:
             continue
         target = joints[:, ankle]
+        length = 0.0
         if toe_weight.any():
             # A planted toe holds its place: the ankle goes onto the sphere of the rig's
             # foot length round it (the rig's foot may be longer or shorter than the motion's).
-            length = np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]])
+            length = float(np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]]))
             foot = pitched(joints[:, toe] - target, up, pitch.get(ankle, 0.0))  # ankle to toe
             on_toe = joints[:, toe] - length * _unit(foot)
             target = target + toe_weight[:, None] * (on_toe - target)
         chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
-        goals.append(LegGoal(chain, float(thigh), float(shin), weight, target, joints[:, toe]))
+        goals.append(LegGoal(chain, float(thigh), float(shin), weight, target, joints[:, toe],
+                             toe_weight if toe_weight.any() else None, length))
     return goals
 
 
@@ -700,7 +703,8 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     space). There each leg first reaches back to where its ankle and toe were above the
     hips' old place (so a free foot keeps its path, the knee bending, and never goes
     through the floor), then takes its share of the turns from there; frames with no
-    drop come out exactly as without it."""
+    drop come out exactly as without it. A leg still short of a planted toe's ankle turns
+    the foot about the toe (``leg_ik.heel_lifted``), so the toe holds its place."""
     deltas = dict(deltas)
     goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights, placed_by,
                       foot_pitch)
@@ -712,7 +716,14 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             _reach_leg(rest, joint_bones, deltas, heads, goal, ankle,
                        toe[0] if toe else goal.toe, down, soft=True)
     for goal in goals:
-        _reach_leg(rest, joint_bones, deltas, heads, goal, goal.ankle, goal.toe,
+        ankle = goal.ankle
+        if goal.toe_weight is not None:
+            # Past what the hips came down, a leg short of its planted toe's ankle turns
+            # the foot about the toe (the heel lifts), as the clean-up's legs do.
+            hip = heads[:, joint_bones[goal.chain[0]]]
+            ankle = heel_lifted(ankle, goal.toe, goal.foot, hip,
+                                REACH * (goal.thigh + goal.shin), goal.toe_weight)
+        _reach_leg(rest, joint_bones, deltas, heads, goal, ankle, goal.toe,
                    None if weights is None else goal.weight)
     return deltas
 
@@ -966,7 +977,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     the rig's leg is too short to reach, the hips and everything above the legs come
     down (``hips_drop``: at most ``MAX_HIPS_DROP`` motion metres, eased over
     ``HIPS_DROP_EASE`` seconds at the joints' frame rate ``fps``; ``Retargeted.hips_drop``
-    says how much). None: positions give directions only, as everywhere else.
+    says how much), and past that a planted toe's heel lifts (``solve_legs``). None: positions give directions only, as everywhere else.
     ``reach`` (T, 22, 3, like ``joints``): where the planted legs' ankles and toes go,
     where not ``joints`` (an edit's ``TakePlacement.reach``). ``held``: unmapped bones'
     relations to their parents (T, 3, 3) as the take has them (``held_relations``), which

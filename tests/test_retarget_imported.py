@@ -514,6 +514,39 @@ def test_edits_on_a_character_creator_take_join_without_a_hop(addon, extracted_s
     assert edited[:, 2].min() > take[:, 2].min() - 0.10
 
 
+def test_an_inbetween_on_a_120_hz_take_imported_with_scale_fps(addon, extracted_sources):
+    """CMU's BVH files are 120 Hz. Blender's importer keys one file frame per scene frame
+    by default, so the take plays 5x slow (131_01's pelvis at 0.08 m/s median at 24 fps,
+    0.44 with Scale FPS on) and an edit's new frames, read at the scene's rate, would run
+    at five times the take's speed; the README says to tick Scale FPS. Its keys then sit
+    at fractional frames (1 .. 199.6): an in-between on them finishes with no NaN, and the
+    take plays as before outside the range and its joins."""
+    import bpy
+    key, rel, scale = FAMILIES["cmu-31"]
+    assert bpy.ops.import_anim.bvh(filepath=str(extracted_sources[key] / rel),
+                                   global_scale=scale, use_fps_scale=True) == {"FINISHED"}
+    obj = bpy.context.object
+    bpy.context.scene.amd.target = obj
+    bpy.context.scene.frame_set(1)
+    take = obj.animation_data.action
+    keys = np.array([k.co[0] for fc in addon.keyframes.fcurves_for(take, obj)
+                     for k in fc.keyframe_points])
+    assert (keys % 1 > 0.01).any()                                  # fractional frames
+    settings = _settings(bpy, obj)
+    settings.prompt, settings.steps = "a person walks forward", 10
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    names = [mapping[j] for j in ("pelvis", "l_ankle", "r_wrist")]
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 30, 60
+    outside = np.r_[1:20, 75:190]
+    before = _played(bpy, obj, names, outside)[0]
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert obj.animation_data.action is not take and _nan_curves(addon, obj) == 0
+    after = _played(bpy, obj, names, outside)[0]
+    assert np.abs(after - before).max() < 1e-5
+
+
 def test_fbx_round_trip_keeps_the_keys(addon, tmp_path):
     """The add-on's animated armature through Blender's FBX exporter and importer: the
     keys survive (same frames, the bones where they were)."""

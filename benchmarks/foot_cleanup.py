@@ -12,11 +12,13 @@ s = 2.5, seed 0, with the clean-up off, then cleaned, so both columns are the sa
 held-out captions of the test split (``--test-prompts``) at their motions' lengths. Prints one markdown
 table: means over motions of the skating ratio, floor penetration, floating (``runtime.
 metrics``), the largest bone-length change, the feet's mean acceleration, the jerk and the limb pops
-(a leg bent the wrong way on one frame reads there), and how far the clean-up brought the pelvis
-down where a leg could not reach its planted foot: the mean over frames (a walk that crouches
-reads there) and the largest. ``--max-pelvis-drop`` takes a comma list of caps
-(``FootCleanupConfig.max_pelvis_drop``, metres): one "on" row each, on the same motions, the
-places chosen as the default's (``lock_reach``).
+(a leg bent the wrong way on one frame reads there), how far the clean-up brought the pelvis
+down where a leg could not reach its planted foot (the mean over all frames, where a walk that
+crouches reads, and the largest), and the largest miss of a planted joint
+(``FootCleanup.unreached``: the toe where it is planted, else the ankle). ``--max-pelvis-drop``
+takes a comma list of caps (``FootCleanupConfig.max_pelvis_drop``, metres): one "on" row each,
+on the same motions, the places chosen as the default's (``lock_reach``, or the cap where it
+is larger).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -58,6 +60,7 @@ def figures(features: list[np.ndarray],
     """Mean figures (before, after) over motions, and what the clean-up did."""
     before, after = [], []
     did = {"runs": 0, "drop": 0.0, "mean_drop": 0.0, "unreached": 0.0, "seconds": 0.0}
+    frames = sum(len(f) for f in features)
     for f in features:
         joints = recover_joints(f.astype(np.float64))
         began = time.perf_counter()
@@ -66,7 +69,7 @@ def figures(features: list[np.ndarray],
         out = recover_joints(cleaned.astype(np.float64))
         did["runs"] += report.runs
         did["drop"] = max(did["drop"], float(report.pelvis_drop.max()))
-        did["mean_drop"] += float(report.pelvis_drop.mean()) / len(features)
+        did["mean_drop"] += float(report.pelvis_drop.sum()) / frames
         did["unreached"] = max(did["unreached"], report.unreached)
         for row, j in ((before, joints), (after, out)):
             m = metrics.physical_metrics(j)
@@ -153,18 +156,22 @@ def main() -> None:
     print(f"(generation took {time.time() - began:.0f} s)\n")
     caps = [float(c) for c in args.max_pelvis_drop.split(",")]
     print("| motions | clean-up | " + " | ".join(label for _, label in COLUMNS)
-          + " | runs | pelvis down cm (mean) | max drop cm | ms / motion |")
-    print("|---" * (len(COLUMNS) + 6) + "|")
+          + " | runs | pelvis down cm (mean) | max drop cm | planted miss cm (max) | ms / motion |")
+    print("|---" * (len(COLUMNS) + 7) + "|")
     for name, motions in sets:
         for i, cap in enumerate(caps):
-            before, after, did = figures(motions, FootCleanupConfig(max_pelvis_drop=cap))
+            # (the places as the default's, or as the cap allows where it is larger)
+            config = FootCleanupConfig(max_pelvis_drop=cap,
+                                       lock_reach=max(cap, FootCleanupConfig().lock_reach))
+            before, after, did = figures(motions, config)
             rows = ((("off", before),) if i == 0 else ()) + ((f"on, drop ≤ {cap * 100:g} cm", after),)
             for flag, row in rows:
                 cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else
                                    f"{row[k] * 1000:.2f}" if k == "floor_penetration" else
                                    f"{row[k]:.3f}" for k, _ in COLUMNS)
                 extra = (f"{did['runs']} | {did['mean_drop'] * 100:.2f} | {did['drop'] * 100:.1f} | "
-                         f"{did['seconds'] * 1000:.0f}" if flag != "off" else "| | |")
+                         f"{did['unreached'] * 100:.1f} | {did['seconds'] * 1000:.0f}"
+                         if flag != "off" else "| | | |")
                 print(f"| {name} | {flag} | {cells} | {extra} |")
 
 

@@ -91,10 +91,10 @@ def test_quick_report_end_to_end(tiny_world, tmp_path):
     # 10.9 m/s²), a cost bounded here, not hidden (issue 12). Since session 21 the body
     # comes down 2 cm at most and a leg short of its planted toe lifts the heel instead,
     # and these strides outreach the stick legs on every step: 8.5 -> 11.4 (1.35x). Real
-    # motions keep theirs (100 test motions of the built dataset 1.45 -> 1.46 m/s², the
-    # benchmark's 2 x 64 real texts 6.09 -> 6.22 in session 4; test_foot_cleanup.py holds
-    # the reference clip to 1.05x), so 1.05x here would test the stick figure, not the
-    # clean-up.
+    # motions keep theirs (100 test motions of the built dataset 1.45 -> 1.46 m/s² since
+    # session 21, 1.45 before; the benchmark's 2 x 64 real texts 6.09 -> 6.22 in session
+    # 4, 6.09 -> 6.33 in session 21; test_foot_cleanup.py holds the reference clip to
+    # 1.05x), so 1.05x here would test the stick figure, not the clean-up.
     assert real_feet["foot_acceleration"]["mean"] <= real["foot_acceleration"]["mean"] * 1.4
     assert real_feet["fid"]["mean"] > 0.0 and amd_feet["fid"]["mean"] > 0.0
     assert amd_feet["multimodality"]["n"] == 2

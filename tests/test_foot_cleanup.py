@@ -197,8 +197,8 @@ def test_a_leg_too_short_for_its_place_lifts_the_heel_and_the_toe_holds():
 def test_a_place_may_ask_more_than_the_body_comes_down():
     """The contact's places are chosen as if the body could come down by ``lock_reach``
     (5 cm) while it comes down by ``max_pelvis_drop`` (2 cm): choosing them by the 2 cm
-    cut contacts into more pieces, the foot stepping between them (on 20 prompts' walks
-    301 -> 320 runs, floating 0.087 -> 0.112, no less skating)."""
+    cut contacts into more pieces, the foot stepping between them (the benchmark's 20
+    prompts: 300 -> 312 runs, floating 0.092 -> 0.114, no less skating)."""
     joints = _standing(60, slide=0.02, knee=0.05)
     default = clean_feet(joints, _all_contact(60))
     cut = clean_feet(joints, _all_contact(60), FootCleanupConfig(lock_reach=0.02))
@@ -489,8 +489,8 @@ def test_the_benchmark_prints_a_row_per_pelvis_drop_cap(monkeypatch, capsys):
     rows = [line.split(" | ") for line in capsys.readouterr().out.splitlines()
             if line.startswith("| gliding stick figure")]
     assert [r[1] for r in rows] == ["off", "on, drop ≤ 5 cm", "on, drop ≤ 2 cm"]
-    mean_drop = [float(r[-3]) for r in rows[1:]]                   # pelvis down cm (mean)
-    largest = [float(r[-2]) for r in rows[1:]]
+    mean_drop = [float(r[-4]) for r in rows[1:]]                   # pelvis down cm (mean)
+    largest = [float(r[-3]) for r in rows[1:]]
     assert mean_drop[0] > mean_drop[1] > 0 and largest[1] <= 2.0 < largest[0]
 
 
@@ -511,4 +511,21 @@ def test_heel_lifted_turns_the_foot_about_the_toe_only_where_the_leg_falls_short
     assert np.linalg.norm(ankle[0] - hip[0]) > 0.8
     assert np.linalg.norm(out[0] - hip[0]) == pytest.approx(0.8)
     assert np.linalg.norm(out[0] - toe[0]) == pytest.approx(foot[0])
-    assert out[0, 1] > ankle[0, 1] + 0.02                # the heel lifted
+    assert out[0, 1] > ankle[0, 1] + 0.02                # the heel lifted ...
+    assert out[0, 2] < toe[0, 2] - 0.05                  # ... behind the toe, as it was
+
+
+def test_heel_lifted_has_an_answer_on_the_hip_toe_line_and_for_a_long_leg():
+    """The two cases with no circle to pick from: a target on the line from the toe to
+    the hip (any side will do, at the foot's length), and a leg long enough to reach the
+    whole sphere round the toe (a target off it, where the toe's weight eases: the
+    target's own direction from the toe)."""
+    from runtime.motion.leg_ik import heel_lifted
+    hip = np.array([[0.0, 0.9, 0.0], [0.0, 0.9, 0.0]])
+    toe = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.3]])
+    target = np.array([[0.0, -0.15, 0.0], [0.0, -0.7, 0.0]])  # below the toe; far below
+    out = heel_lifted(target, toe, 0.15, hip, np.array([0.8, 1.5]), np.array([1.0, 0.5]))
+    assert np.linalg.norm(out[0] - toe[0]) == pytest.approx(0.15)
+    assert np.linalg.norm(out[0] - hip[0]) <= 0.8 + 1e-9
+    whole = toe[1] + 0.15 * (target[1] - toe[1]) / np.linalg.norm(target[1] - toe[1])
+    np.testing.assert_allclose(out[1], target[1] + 0.5 * (whole - target[1]))

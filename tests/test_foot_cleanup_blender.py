@@ -163,16 +163,18 @@ def test_generate_puts_planted_feet_on_the_cleaned_joints(addon, rigify, kind):
     assert len(error) > 40
     # The model's legs are longer than Rigify's on some frames (its bone lengths vary):
     # there a stretched leg could not reach its place (4 of 120 planted foot-frames, up to
-    # 4.7 cm off), so the hips come down, smoothly and by MAX_HIPS_DROP at most, and every
-    # planted foot is on its joint.
+    # 4.7 cm off), so the hips come down, smoothly and by MAX_HIPS_DROP at most, and past
+    # that a planted toe's heel lifts (``leg_ik.heel_lifted``): every planted foot is on
+    # its joint (the toe where the toe is planted).
     assert error.max() < 0.01
     assert drop.max() <= MAX_HIPS_DROP + 1e-9 and np.abs(np.diff(drop)).max() < 0.01
     if kind == "built-in armature":
         # The template's proportions: the hips come down only where the model's own leg
         # stretches past them (its bone lengths vary from frame to frame) or a planted
         # foot is held while the hips move on: a few mm with the 9,250-step network, 1.7 cm
-        # on this clip with the 17,500-step one; a third of MAX_HIPS_DROP would show.
-        assert drop.max() < 0.02
+        # on this clip with the 17,500-step one, 0.22 cm since the clean-up lifts the heel
+        # where its own leg falls short (session 21); half of MAX_HIPS_DROP would show.
+        assert drop.max() < 0.01
 
 
 def test_generate_without_the_clean_up_locks_nothing_but_reaches_the_models_feet(addon):

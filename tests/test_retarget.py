@@ -941,7 +941,7 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
         stretched = retarget(joints, rest, mapping, planted=weights)
     assert not stretched.hips_drop.any() and not lifted.hips_drop.any()
     short = _planted_feet_error(stretched, mapping, joints, report.planted)
-    assert (short >= 0.01).sum() >= 3 and short.max() > 0.02         # out of reach: up to 2.4 cm
+    assert (short >= 0.01).sum() >= 3 and short.max() > 0.02         # out of reach: up to 2.9 cm
     # The heel lift alone lands the planted toes (the error is the toe's where it is
     # planted): 53 of 257 toe-frames missed by up to 2.9 cm without it, 1 by 7.5 mm with it
     # (there the toe is out of reach even with the foot pointing at the hip).

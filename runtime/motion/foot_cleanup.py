@@ -101,21 +101,22 @@ class FootCleanupConfig:
     floor: float = 0.0               # height of the floor (HumanML3D: 0)
     # Metres the body may come down for a leg to reach its planted foot. 5 cm until session
     # 21: the model's contact feet glide, so a foot held at its contact's mean place makes
-    # a stride the generated legs cannot span, and the body came down on every step: over
-    # 10 walking and running prompts the pelvis 1.8 cm lower on average, dipping up to
-    # 5 cm a step (raw 88.5 -> 83.5 cm), and an add-on walk in-between sank below anything
-    # in the take (Bandai: 81.6 cm against the take's lowest 88.2; 87.4 with Plant Feet
-    # off). At 2 cm, with the places chosen as before (``lock_reach``) and the heel lifted
-    # where the leg falls short (``leg_ik.heel_lifted``): the pelvis 0.94 cm lower on average,
-    # skating 0.143 -> 0.139, floating 0.087 -> 0.092, foot acceleration +2 %, jerk -1 %
-    # (``benchmarks/foot_cleanup.py --max-pelvis-drop 0.05,0.02``; the README has the rows).
+    # a stride the generated legs cannot span, and the body came down on every step (the
+    # pelvis 1.5 cm lower on average over the benchmark's 20 prompts, dipping up to 5 cm a
+    # step), and an add-on walk in-between sank below anything in the take (Bandai: 81.6 cm
+    # against the take's lowest 88.2; 87.4 with Plant Feet off). At 2 cm, with the places
+    # chosen as before (``lock_reach``) and the heel lifted where the leg falls short
+    # (``leg_ik.heel_lifted``): the pelvis 0.78 cm lower on average, skating and floating
+    # level, foot acceleration +1 % (``benchmarks/foot_cleanup.py --max-pelvis-drop
+    # 0.05,0.02``; the README has the rows).
     max_pelvis_drop: float = 0.02
     # Metres the body would have to come down for a leg to reach a place: a contact's place
     # that needs more is not used (the contact is cut into pieces, the foot stepping
     # between them). Of this, the body comes down by ``max_pelvis_drop`` at most; for the
     # rest the foot turns about its planted toe towards the hip (the heel lifts, as at a
-    # toe-off). Cutting pieces by the 2-cm drop instead added steps inside contacts (runs
-    # 301 -> 320 on the same walks) and floating (0.087 -> 0.112) for no less skating.
+    # toe-off). Cutting pieces by the 2-cm drop instead (the benchmark before this field
+    # existed) added steps inside contacts (runs 300 -> 312 over the 20 prompts) and
+    # floating (0.092 -> 0.114) for no less skating (0.119 -> 0.122).
     lock_reach: float = 0.05
     reach: float = 0.999             # share of thigh + shin a leg may stretch to
     # Share of thigh + shin past which the IK stretches a leg softly (``soft_extension``):
@@ -139,8 +140,8 @@ class FootCleanupConfig:
         if not 0.0 <= self.max_pelvis_drop <= 0.5:
             raise ValueError(f"max_pelvis_drop must be in [0, 0.5] m, got {self.max_pelvis_drop}")
         if not self.max_pelvis_drop <= self.lock_reach <= 0.5:
-            raise ValueError(f"lock_reach must be in [max_pelvis_drop, 0.5] m, got "
-                             f"{self.lock_reach}")
+            raise ValueError(f"lock_reach must be in [max_pelvis_drop = {self.max_pelvis_drop}, "
+                             f"0.5] m, got {self.lock_reach}")
         if not 0.5 < self.reach <= 1.0:
             raise ValueError(f"reach must be in (0.5, 1], got {self.reach}")
         if not 0.5 < self.soft_reach <= 1.0:
@@ -424,7 +425,11 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         foot = np.linalg.norm(joints[:, toe] - joints[:, ankle], axis=-1)           # (T,)
         # How far from the hip a place may be for the leg to reach it with the body down
         # by lock_reach: a lock never asks for more (the body comes down by
-        # max_pelvis_drop of it at most; for the rest the heel lifts).
+        # max_pelvis_drop of it at most; for the rest the heel lifts about a planted toe).
+        # The ankle's places are chosen the same way: cut by the 2-cm reach instead, its
+        # pieces parted from the toe's and a 1.8-m glide skated on 10 % of its frames
+        # (test_a_long_glide_becomes_steps_that_clear_the_floor). An ankle planted without
+        # its toe can then fall short (``FootCleanup.unreached``, the benchmark's "miss").
         lowered = joints[:, hip] - config.lock_reach * up
         leg = config.reach * (thigh + shin)
         ankle_goal, wa, ca, count_a, held_a = _lock_targets(joints[:, ankle], contacts[:, 2 * side],
@@ -478,7 +483,10 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         lowered = drop[m, None] * up
         hint = joints[m, toe] - joints[m, ankle]
         # Where the lowered body leaves a planted toe's ankle out of reach, the foot turns
-        # about the toe towards the hip (the heel lifts) so that the leg reaches it.
+        # about the toe towards the hip (the heel lifts) so that the leg reaches it. The
+        # toe's weight is 1 on a swing between two locks too (its path is corrected
+        # there), so a swing leaving a place faster than the leg follows points the foot
+        # down as at a toe-off instead of stopping short of its path.
         target = heel_lifted(target, toe_goal, foot, out[:, hip],
                              config.reach * (thigh + shin), wt)
         # A planted foot is reached exactly; a swing or a free foot stretches softly up

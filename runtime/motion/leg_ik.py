@@ -86,13 +86,14 @@ def heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
     (``reach`` (T,) or one length) falls short of them: the nearest point at the foot's
     length from the toe (``foot`` (T,) or one length) that the leg reaches, the heel
     lifting as at a toe-off, so the planted toe holds its place instead of being dragged
-    along by a short leg. Weighted
-    by the toe's lock weight (``toe_weight`` (T,)), so it eases in and out with the lock.
-    Where even the toe is out of reach the foot points at the hip (the toe then misses).
+    along by a short leg. Weighted by ``toe_weight`` (T,): how much the toe's place
+    counts, so the lift eases in and out with it. Where even the toe is out of reach the
+    foot points at the hip (the toe then misses).
+
     (Starting the lift softly before the leg's reach, as ``soft_extension`` does for a
     swing, lifted the heels of legs the generated pose stands straight on, and gained
-    nothing on the feet's acceleration in the clean-up: 11.64 m/s² either way on 10
-    prompts' walks.)"""
+    nothing on the feet's acceleration in the clean-up: 11.64 m/s² either way on the
+    benchmark's first 10 prompts, session 21.)"""
     far = (toe_weight > 0) & (np.linalg.norm(ankle_target - hip, axis=-1) > reach)
     if not far.any():
         return ankle_target
@@ -101,12 +102,21 @@ def heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
     axis = hip[far] - toe
     d = np.maximum(np.linalg.norm(axis, axis=-1), 1e-9)
     u = axis / d[:, None]
-    # The circle of ankle places at ``length`` from the toe and ``radius`` from the hip.
+    target = ankle_target[far]
+    # Where the ankle would go: the point of the circle of places at ``length`` from the
+    # toe and ``radius`` from the hip nearest the target, the circle's plane square to u.
     along = np.clip((d ** 2 + length ** 2 - radius ** 2) / (2 * d), -length, length)
-    centre = toe + along[:, None] * u
-    aside = ankle_target[far] - centre
-    aside -= (aside * u).sum(-1, keepdims=True) * u
-    lifted = centre + np.sqrt(length ** 2 - along ** 2)[:, None] * _unit(aside)
+    aside = _square_to(target - toe, u)
+    # (A target on the hip-toe line has no nearest side: any square direction will do.)
+    flat = np.linalg.norm(aside, axis=-1) < 1e-9
+    if flat.any():
+        other = np.where(np.abs(u[flat, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        aside[flat] = _square_to(other, u[flat])
+    lifted = toe + along[:, None] * u + np.sqrt(length ** 2 - along ** 2)[:, None] * _unit(aside)
+    # A leg that reaches the whole sphere round the toe (a target off the sphere, where
+    # the toe's weight eases) reaches the target's own direction from the toe.
+    whole = d + length <= radius
+    lifted[whole] = toe[whole] + length[whole, None] * _unit(target[whole] - toe[whole])
     out = ankle_target.copy()
-    out[far] += toe_weight[far, None] * (lifted - ankle_target[far])
+    out[far] += toe_weight[far, None] * (lifted - target)
     return out

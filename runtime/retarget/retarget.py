@@ -89,7 +89,7 @@ SIBLING_LINE = 0.1
 # MAX_HIPS_DROP motion metres (scaled to the rig like the motion), and past that a leg
 # short of its planted toe lifts the heel (``leg_ik.heel_lifted``), as the foot clean-up's
 # legs do. 6 cm until session 21, when the clean-up's own drop was cut from 5 cm to 2:
-# the two added up, and a Bandai walk in-between sank 6.7 cm below the take's lowest.
+# the two added up, and a Bandai walk in-between sank 6.6 cm below the take's lowest.
 MAX_HIPS_DROP = 0.02
 HIPS_DROP_EASE = 0.3             # seconds the drop eases in and out over
 # A free foot joint that the rig's leg would put more than this (motion metres) below the
@@ -576,7 +576,7 @@ class LegGoal:
     ankle: np.ndarray                # (T, 3) where the ankle goes
     toe: np.ndarray                  # (T, 3) what the foot points at
     toe_weight: np.ndarray | None = None   # (T,) how much the toe is planted (None: not)
-    foot: float = 0.0                # the rig's foot length (ankle to toe head)
+    foot_length: float = 0.0         # the rig's (ankle to toe head)
 
 
 def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
@@ -721,7 +721,7 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             # Past what the hips came down, a leg short of its planted toe's ankle turns
             # the foot about the toe (the heel lifts), as the clean-up's legs do.
             hip = heads[:, joint_bones[goal.chain[0]]]
-            ankle = heel_lifted(ankle, goal.toe, goal.foot, hip,
+            ankle = heel_lifted(ankle, goal.toe, goal.foot_length, hip,
                                 REACH * (goal.thigh + goal.shin), goal.toe_weight)
         _reach_leg(rest, joint_bones, deltas, heads, goal, ankle, goal.toe,
                    None if weights is None else goal.weight)
@@ -977,7 +977,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     the rig's leg is too short to reach, the hips and everything above the legs come
     down (``hips_drop``: at most ``MAX_HIPS_DROP`` motion metres, eased over
     ``HIPS_DROP_EASE`` seconds at the joints' frame rate ``fps``; ``Retargeted.hips_drop``
-    says how much), and past that a planted toe's heel lifts (``solve_legs``). None: positions give directions only, as everywhere else.
+    says how much), and past that a planted toe's heel lifts (``solve_legs``). None:
+    positions give directions only, as everywhere else.
     ``reach`` (T, 22, 3, like ``joints``): where the planted legs' ankles and toes go,
     where not ``joints`` (an edit's ``TakePlacement.reach``). ``held``: unmapped bones'
     relations to their parents (T, 3, 3) as the take has them (``held_relations``), which

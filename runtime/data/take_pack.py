@@ -15,15 +15,12 @@ frame-to-frame differences, 0 on the first frame), ``lengths`` (takes,) int64 an
 """
 from __future__ import annotations
 
-import hashlib
-import io
-import json
-import lzma
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ..packed_file import read_packed, write_packed
 from .sources import Take
 
 QUANTUM = 5e-4      # metres: 0.5 mm, about mocap marker noise
@@ -44,36 +41,20 @@ def write_take_pack(takes: list[Take], joints_of: dict[str, np.ndarray], path: P
                          f"pack's int16 differences in {QUANTUM * 1e3:g} mm cannot hold it")
     starts = np.array([q[0] for q in quantised], np.int32).reshape(len(kept), 66)
     labels = [{k: v for k, v in asdict(t).items() if k in _LABELS} for t in kept]
-    buffer = io.BytesIO()
     # Transposed so each joint coordinate's differences lie together: LZMA finds the runs.
-    np.savez(buffer, starts=starts, deltas=np.ascontiguousarray(stacked.astype(np.int16).T),
-             lengths=np.array([len(d) for d in deltas], np.int64),
-             takes=np.array(json.dumps({"format": _FORMAT, "quantum": QUANTUM,
-                                        "takes": labels})))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = lzma.compress(buffer.getvalue(), preset=9)
-    path.write_bytes(data)
-    return {"takes": len(kept), "frames": int(stacked.shape[0]), "bytes": len(data)}
+    size = write_packed(path, "takes", {"format": _FORMAT, "quantum": QUANTUM, "takes": labels},
+                        {"starts": starts,
+                         "deltas": np.ascontiguousarray(stacked.astype(np.int16).T),
+                         "lengths": np.array([len(d) for d in deltas], np.int64)})
+    return {"takes": len(kept), "frames": int(stacked.shape[0]), "bytes": size}
 
 
 def read_take_pack(path: Path) -> tuple[list[Take], dict[str, np.ndarray], str]:
     """(takes, {take_id: joints (T, 22, 3) float32}, the pack's digest)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"take pack not found: {path}")
-    raw = path.read_bytes()
-    try:
-        with np.load(io.BytesIO(lzma.decompress(raw))) as packed:
-            header = json.loads(str(packed["takes"]))
-            starts = packed["starts"].astype(np.int64)                           # (N, 66)
-            deltas = packed["deltas"].T.astype(np.int64)                         # (F, 66)
-            lengths = packed["lengths"]
-    except (lzma.LZMAError, ValueError, KeyError) as error:
-        raise ValueError(f"{path} is not a take pack ({error})") from error
-    if header.get("format") != _FORMAT:
-        raise ValueError(f"{path}: take pack format {header.get('format')}, this code reads "
-                         f"{_FORMAT}")
+    header, packed, digest = read_packed(path, "takes", "take pack", _FORMAT)
+    starts = packed["starts"].astype(np.int64)                                   # (N, 66)
+    deltas = packed["deltas"].T.astype(np.int64)                                 # (F, 66)
+    lengths = packed["lengths"]
     takes, joints_of = [], {}
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     for label, first, start, end in zip(header["takes"], starts, offsets[:-1], offsets[1:]):
@@ -81,4 +62,4 @@ def read_take_pack(path: Path) -> tuple[list[Take], dict[str, np.ndarray], str]:
         positions = (first + np.cumsum(deltas[start:end], axis=0)) * header["quantum"]  # (T, 66)
         takes.append(take)
         joints_of[take.take_id] = positions.reshape(-1, 22, 3).astype(np.float32)
-    return takes, joints_of, hashlib.sha256(raw).hexdigest()[:16]
+    return takes, joints_of, digest

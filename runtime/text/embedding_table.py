@@ -9,13 +9,11 @@ with its own scale (cosine to the float32 vector above 0.9999), LZMA-compressed:
 """
 from __future__ import annotations
 
-import io
-import json
-import lzma
 from pathlib import Path
 
 import numpy as np
 
+from ..packed_file import read_packed, write_packed
 from .text_encoder import EMBEDDING_DIM
 
 _FORMAT = 1
@@ -28,29 +26,13 @@ def write_embedding_table(texts: list[str], vectors: np.ndarray, path: Path) -> 
         raise ValueError(f"{vectors.shape} vectors for {len(texts)} texts")
     scale = np.abs(vectors).max(axis=1, keepdims=True).clip(min=1e-12) / 127.0   # (N, 1)
     codes = np.round(vectors / scale).astype(np.int8)                            # (N, 384)
-    buffer = io.BytesIO()
-    np.savez(buffer, codes=codes, scale=scale.astype(np.float32),
-             texts=np.array(json.dumps({"format": _FORMAT, "texts": list(texts)})))
-    data = lzma.compress(buffer.getvalue(), preset=9)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data)
-    return len(data)
+    return write_packed(path, "texts", {"format": _FORMAT, "texts": list(texts)},
+                        {"codes": codes, "scale": scale.astype(np.float32)})
 
 
 def read_embedding_table(path: Path) -> dict[str, np.ndarray]:
     """{text: (384,) float32, L2-normalised} from a table ``write_embedding_table`` wrote."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"text embedding table not found: {path}")
-    try:
-        with np.load(io.BytesIO(lzma.decompress(path.read_bytes()))) as table:
-            header = json.loads(str(table["texts"]))
-            vectors = table["codes"].astype(np.float32) * table["scale"]         # (N, 384)
-    except (lzma.LZMAError, ValueError, KeyError) as error:
-        raise ValueError(f"{path} is not a text embedding table ({error})") from error
-    if header.get("format") != _FORMAT:
-        raise ValueError(f"{path}: table format {header.get('format')}, this code reads "
-                         f"{_FORMAT}")
+    header, table, _ = read_packed(path, "texts", "text embedding table", _FORMAT)
+    vectors = table["codes"].astype(np.float32) * table["scale"]                 # (N, 384)
     vectors /= np.linalg.norm(vectors, axis=1, keepdims=True).clip(min=1e-12)
     return dict(zip(header["texts"], vectors))

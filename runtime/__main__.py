@@ -47,18 +47,6 @@ def _pack_takes(args) -> int:
     return 0
 
 
-def run_command(args) -> int:
-    """Run ``args.run(args)``; expected failures print ``error: ...`` and return 2."""
-    try:
-        return args.run(args)
-    except (ValueError, OSError, RuntimeError) as error:  # FileNotFoundError is an OSError
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-
-
 def _pack_texts(args) -> int:
     from .data.dataset import MotionDataset
     from .model.training import cached_embeddings, conditioning_texts
@@ -75,6 +63,18 @@ def _pack_texts(args) -> int:
                                                             shared_encoder()), Path(args.out))
     print(f"{len(ordered)} texts of {', '.join(args.splits)} in {args.out} ({size / 1e6:.1f} MB)")
     return 0
+
+
+def run_command(args) -> int:
+    """Run ``args.run(args)``; expected failures print ``error: ...`` and return 2."""
+    try:
+        return args.run(args)
+    except (ValueError, OSError, RuntimeError) as error:  # FileNotFoundError is an OSError
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def _build_db(args) -> int:

@@ -488,10 +488,10 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         result.initial_eval_loss = fixed_batch_loss(model, batches, schedule, config.eval_samples,
                                                     config.seed + 1, config.losses, device)
     began, began_cpu = time.time(), time.process_time()
-    bar = tqdm(range(start, config.steps), initial=start, total=config.steps, desc="training",
+    steps = range(start, config.steps)
+    bar = tqdm(steps, initial=start, total=config.steps, desc="training",
                disable=not progress or rank != 0, unit="step")
     inputs = StepInputs(config, batches, schedule.num_train_timesteps, rank)
-    steps = range(start, config.steps)
     if config.loader_workers:
         # Worker processes build the next steps' batches while this one trains: on a GPU
         # the batches (crops, retrieval, noise) are the slow part. Each step's inputs come

@@ -23,8 +23,8 @@ from __future__ import annotations
 import bpy
 
 # numpy ships with every Blender build, and runtime.motion.skeleton needs nothing else.
-from ..runtime.motion.skeleton import (HUMANML3D, REST_DIRECTIONS, STANDING_FOOT_PITCH,
-                                       rest_offsets, to_blender)
+from ..runtime.motion.skeleton import (HEEL_BACK, HUMANML3D, REST_DIRECTIONS,
+                                       STANDING_FOOT_PITCH, rest_offsets, to_blender)
 
 JOINT_BONES: tuple[str, ...] = HUMANML3D.names
 
@@ -114,7 +114,7 @@ def _body_parts(heads, tails):
              (at[f"{side}_knee"], at[f"{side}_ankle"], 0.055, SOLE_HEIGHT - 0.002, 1.0)),
         ]
         ankle, toe, toe_tip = at[f"{side}_ankle"], at[f"{side}_foot"], tip[f"{side}_foot"]
-        heel = ankle - np.array(_FORWARD) * 0.05
+        heel = ankle - np.array(_FORWARD) * HEEL_BACK
         parts += [
             (f"{side}_ankle", "box", _foot_box(heel, toe, ankle[2] + 0.045, toe[2] + 0.025)),
             (f"{side}_foot", "box", _foot_box(toe, toe_tip, toe[2] + 0.025, toe[2] + 0.012)),

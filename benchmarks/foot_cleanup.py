@@ -18,7 +18,9 @@ crouches reads, and the largest), and the largest miss of a planted joint
 (``FootCleanup.unreached``: the toe where it is planted, else the ankle). ``--max-pelvis-drop``
 takes a comma list of caps (``FootCleanupConfig.max_pelvis_drop``, metres): one "on" row each,
 on the same motions, the places chosen as the default's (``lock_reach``, or the cap where it
-is larger).
+is larger); ``--keep-heels off,on`` one row each way (``FootCleanupConfig.keep_heels``), and
+a column with how deep the heels go below the floor (``metrics.heel_depth``: each motion's
+deepest, the mean over motions).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -74,6 +76,7 @@ def figures(features: list[np.ndarray],
         for row, j in ((before, joints), (after, out)):
             m = metrics.physical_metrics(j)
             m["foot_acceleration"] = foot_acceleration(j)
+            m["heel_depth"] = metrics.heel_depth(j)
             m["bone_length_change"] = bone_length_change(joints, j)
             row.append(m)
     mean = lambda rows: {k: (max if k == "bone_length_change" else np.mean)(  # noqa: E731
@@ -121,7 +124,8 @@ def test_captions(count: int) -> list[tuple[str, float]]:
 
 
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
-           ("floating", "floating"), ("bone_length_change", "bone Δ m (max)"),
+           ("floating", "floating"), ("heel_depth", "heel below floor cm"),
+           ("bone_length_change", "bone Δ m (max)"),
            ("foot_acceleration", "foot acc. m/s²"), ("jerk", "jerk m/s³"),
            ("limb_pops", "limb pops /s"))
 
@@ -136,6 +140,8 @@ def main() -> None:
                         help="held-out captions to generate from (0: none)")
     parser.add_argument("--max-pelvis-drop", default=str(FootCleanupConfig().max_pelvis_drop),
                         help="comma list of caps in metres, one clean-up row each")
+    parser.add_argument("--keep-heels", default="on",
+                        help="comma list of on/off (FootCleanupConfig.keep_heels), rows for each")
     parser.add_argument("--evaluator", default=None, help="evaluator folder: FID as well")
     parser.add_argument("--texts", type=int, default=64, help="texts per repeat for FID")
     parser.add_argument("--repeats", type=int, default=2)
@@ -155,19 +161,23 @@ def main() -> None:
                      f"{args.steps} steps", generated(held_out, args.steps)))
     print(f"(generation took {time.time() - began:.0f} s)\n")
     caps = [float(c) for c in args.max_pelvis_drop.split(",")]
+    heels = [h.strip() == "on" for h in args.keep_heels.split(",")]
+    variants = [(cap, keep) for cap in caps for keep in heels]
     print("| motions | clean-up | " + " | ".join(label for _, label in COLUMNS)
           + " | runs | pelvis down cm (mean) | max drop cm | planted miss cm (max) | ms / motion |")
     print("|---" * (len(COLUMNS) + 7) + "|")
     for name, motions in sets:
-        for i, cap in enumerate(caps):
+        for i, (cap, keep) in enumerate(variants):
             # (the places as the default's, or as the cap allows where it is larger)
-            config = FootCleanupConfig(max_pelvis_drop=cap,
+            config = FootCleanupConfig(max_pelvis_drop=cap, keep_heels=keep,
                                        lock_reach=max(cap, FootCleanupConfig().lock_reach))
             before, after, did = figures(motions, config)
-            rows = ((("off", before),) if i == 0 else ()) + ((f"on, drop ≤ {cap * 100:g} cm", after),)
+            label = f"on, drop ≤ {cap * 100:g} cm" + ("" if keep else ", heels not kept")
+            rows = ((("off", before),) if i == 0 else ()) + ((label, after),)
             for flag, row in rows:
                 cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else
                                    f"{row[k] * 1000:.2f}" if k == "floor_penetration" else
+                                   f"{row[k] * 100:.2f}" if k == "heel_depth" else
                                    f"{row[k]:.3f}" for k, _ in COLUMNS)
                 extra = (f"{did['runs']} | {did['mean_drop'] * 100:.2f} | {did['drop'] * 100:.1f} | "
                          f"{did['unreached'] * 100:.1f} | {did['seconds'] * 1000:.0f}"

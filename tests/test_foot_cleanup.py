@@ -529,3 +529,94 @@ def test_heel_lifted_has_an_answer_on_the_hip_toe_line_and_for_a_long_leg():
     assert np.linalg.norm(out[0] - hip[0]) <= 0.8 + 1e-9
     whole = toe[1] + 0.15 * (target[1] - toe[1]) / np.linalg.norm(target[1] - toe[1])
     np.testing.assert_allclose(out[1], target[1] + 0.5 * (whole - target[1]))
+
+
+def test_heel_height_puts_a_standing_heel_at_the_toe_and_heel_kept_lifts_a_flat_one():
+    """``leg_ik.heel_height``: a foot standing at ``STANDING_FOOT_PITCH`` has its heel at
+    the toe's height; pitched 15° flatter about the toe the heel goes down by the toe-to-
+    heel distance times sin 15°. ``heel_kept`` turns that foot back up about the toe just
+    until its heel is at the lowest allowed, heading and length kept, and leaves a foot
+    whose heel is above it alone."""
+    from runtime.motion.leg_ik import heel_height, heel_kept, pitched
+    from runtime.motion.skeleton import HEEL_BACK, STANDING_FOOT_PITCH
+    up = np.array([0.0, 1.0, 0.0])
+    standing = np.radians(STANDING_FOOT_PITCH)
+    length = 0.14
+    # toe to ankle: up and back (-z) at the standing pitch, then 15° flatter, then 10° steeper
+    heading = np.array([0.3, 0.0, -1.0]) / np.hypot(0.3, 1.0)
+    stand = length * (np.cos(standing) * heading + np.sin(standing) * up)[None]
+    flat, steep = pitched(stand, up, np.radians(15.0)), pitched(stand, up, np.radians(-10.0))
+    toe = np.array([0.02])
+    assert heel_height(stand, toe)[0] == pytest.approx(0.02)
+    back = length * np.cos(standing) + HEEL_BACK
+    assert heel_height(flat, toe)[0] == pytest.approx(0.02 - back * np.sin(np.radians(15.0)))
+    kept = heel_kept(np.concatenate([flat, steep]), np.array([0.02, 0.02]), np.array([0.01, 0.01]))
+    assert heel_height(kept[:1], toe)[0] == pytest.approx(0.01)
+    np.testing.assert_allclose(kept[1], steep[0])                        # left alone
+    np.testing.assert_allclose(np.linalg.norm(kept, axis=-1), length)
+    across = kept[0, [0, 2]] / np.linalg.norm(kept[0, [0, 2]])
+    np.testing.assert_allclose(across, heading[[0, 2]])
+
+
+def _flattening_foot(frames):
+    """A figure standing still whose left foot, at first at the standing pitch, turns 20°
+    flatter about its ankle over the ``frames`` (the toe comes up), the lowest foot joint
+    on the floor."""
+    from runtime.motion.leg_ik import pitch_of, pitched
+    from runtime.motion.skeleton import STANDING_FOOT_PITCH
+    joints = _standing(frames, slide=0.0)
+    foot = joints[:, L_TOE] - joints[:, L_ANKLE]
+    up = np.array([0.0, 1.0, 0.0])
+    turn = np.radians(STANDING_FOOT_PITCH - np.linspace(0.0, 20.0, frames)) - pitch_of(foot, up)
+    joints[:, L_TOE] = joints[:, L_ANKLE] + pitched(foot, up, turn)
+    joints[..., 1] -= joints[:, [L_ANKLE, L_TOE, R_ANKLE, R_TOE], 1].min()
+    return joints
+
+
+def test_a_toe_pulled_onto_its_place_does_not_take_the_heel_through_the_floor():
+    """A landing foot flattening about its ankle (the toe comes up 2-3 cm over the
+    contact while the generated heel stays near the floor): holding the toe at its
+    contact's one place pulls it down on the frames it was high, and with the foot's
+    generated pitch kept the heel went through the floor (the built-in character's mesh
+    dipped 3.8 cm at heel strikes, the cleaned joints' heels 6.9 cm on a brisk walk
+    where the model's own went 0.5 cm). With ``keep_heels`` the foot turns up about the
+    planted toe instead: no heel deeper than the generated one, the toe still held."""
+    from runtime.motion.leg_ik import heel_height
+    frames = 24
+    joints = _flattening_foot(frames)
+    channels = np.zeros((frames, 4))
+    channels[:, 1] = 1                                                 # the left toe's contact
+
+    def heel(j):
+        return heel_height(j[:, L_ANKLE] - j[:, L_TOE], j[:, L_TOE, 1])
+    generated = heel(joints)
+    kept = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    loose = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5, keep_heels=False))
+    held = kept.planted[:, 1]
+    assert held.sum() > 15 and np.array_equal(held, loose.planted[:, 1])
+    assert np.ptp(joints[:, L_TOE, 1]) > 0.02                           # the toe came up ...
+    assert np.ptp(kept.joints[held, L_TOE], axis=0).max() < 1e-6        # ... and is held
+    floor = np.minimum(generated - joints[:, [L_ANKLE, L_TOE, R_ANKLE, R_TOE], 1].min(), 0.0)
+    assert (heel(kept.joints) >= floor - 1e-6).all()                    # no deeper than made
+    assert (heel(loose.joints) - floor).min() < -0.01                   # the heel went through
+    assert bone_length_change(joints, kept.joints) < 1e-6
+
+
+def test_the_benchmark_prints_a_row_with_and_without_kept_heels(monkeypatch, capsys):
+    """``benchmarks/foot_cleanup.py --keep-heels off,on`` cleans the same motions both ways
+    and says how deep the heels went (here the flattening foot above, whose toe the
+    clean-up pulls down onto its place)."""
+    from support import load_benchmark
+    bench = load_benchmark("foot_cleanup")
+    motion = extract_features(_flattening_foot(41))
+    monkeypatch.setattr(bench, "real_motions", lambda limit: [("flattening foot", [motion])])
+    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
+                                     "--keep-heels", "off,on"])
+    bench.main()
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if line.startswith("| motions"))
+    column = header.split(" | ").index("heel below floor cm")
+    rows = [line.split(" | ") for line in out.splitlines() if line.startswith("| flattening foot")]
+    assert [r[1] for r in rows] == ["off", "on, drop ≤ 2 cm, heels not kept", "on, drop ≤ 2 cm"]
+    off, loose, kept = (float(r[column]) for r in rows)
+    assert loose > kept + 0.5 and kept <= off + 0.05

@@ -20,6 +20,7 @@ import numpy as np
 from scipy import linalg
 from scipy.stats import norm
 
+from ..motion.leg_ik import heel_height
 from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS
 
 # HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
@@ -269,6 +270,17 @@ def floor_penetration(joints, *, floor: float = 0.0) -> float:
     joints = _joint_positions(joints)
     lowest = joints[..., _UP_AXIS].min(axis=1)                               # (T,)
     return float(np.maximum(floor - lowest, 0.0).mean())
+
+
+def heel_depth(joints, *, floor: float = 0.0) -> float:
+    """Metres the deepest heel goes below ``floor`` on any frame (0: never), the heels
+    those of rigid feet on the ankle and toe joints (``leg_ik.heel_height``): a foot lying
+    flatter about a grounded toe than a standing one puts its heel, and a character's
+    mesh, through the floor, which no joint shows."""
+    joints = _joint_positions(joints)
+    heels = [heel_height(joints[:, ankle] - joints[:, toe], joints[:, toe, _UP_AXIS])
+             for ankle, toe in (HUMANML3D.feet_left, HUMANML3D.feet_right)]
+    return float(np.maximum(floor - np.minimum(*heels), 0.0).max(initial=0.0))
 
 
 def floating(joints, *, height: float = CONTACT_HEIGHT) -> float:

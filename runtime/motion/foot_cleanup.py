@@ -44,7 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .leg_ik import SOFT_REACH, bend_direction, heel_lifted, soft_extension, soft_start
+from .leg_ik import (SOFT_REACH, bend_direction, heel_height, heel_kept, heel_lifted,
+                     soft_extension, soft_start)
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
@@ -118,6 +119,12 @@ class FootCleanupConfig:
     # existed) added steps inside contacts (runs 300 -> 312 over the 20 prompts) and
     # floating (0.092 -> 0.114) for no less skating (0.119 -> 0.122).
     lock_reach: float = 0.05
+    # A planted toe's foot turns up about the toe where its heel (``leg_ik.heel_height``)
+    # would go further below the floor than the generated heel: the toe and the ankle take
+    # their places apart, so where the ankle's lay further from the toe's than the foot is
+    # long the foot lay flat about the toe, and a landing toe pulled down onto its place
+    # took the heel down with it (False: the foot keeps the pitch it is given).
+    keep_heels: bool = True
     reach: float = 0.999             # share of thigh + shin a leg may stretch to
     # Share of thigh + shin past which the IK stretches a leg softly (``soft_extension``):
     # near full extension the knee angle a reach needs changes without bound per
@@ -418,6 +425,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     up = np.zeros(3)
     up[_UP] = 1.0
     legs, runs, need = [], 0, np.zeros(frames)
+    own_floor = joints[:, list(FOOT_JOINTS), _UP].min()
     planted = np.zeros((frames, 4), bool)
     for side, (hip, knee, ankle, toe) in enumerate(LEGS):
         thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
@@ -451,7 +459,14 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         # length changes from frame to frame (by 2.7 cm at the 90th percentile in the
         # shipped model), so one of the two must move by it, and the toe is on the floor.
         target = ankle_goal + ((1 - wa) * editable)[:, None] * ct
-        from_toe = toe_goal + foot[:, None] * _unit(target - toe_goal)
+        from_toe = foot[:, None] * _unit(target - toe_goal)                         # toe to ankle
+        if config.keep_heels:
+            # No deeper than the generated heel under the generated motion's own floor (a
+            # motion may stand a little low; the toes' places are never below the floor).
+            generated = heel_height(joints[:, ankle] - joints[:, toe], joints[:, toe, _UP])
+            lowest = config.floor + np.minimum(generated - own_floor, 0.0)
+            from_toe = heel_kept(from_toe, toe_goal[:, _UP], lowest)
+        from_toe = toe_goal + from_toe
         target = target + wt[:, None] * (from_toe - target)
         moving = np.maximum(wa, wt) > 0
         thigh = np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)

@@ -1,8 +1,9 @@
 """Two-bone leg IK shared by the foot clean-up (on joint positions) and the rig retarget
 (on the rig's own bones): which way a knee bends and how far a leg stretches (numpy only).
 
-Both solve a hip-knee-ankle chain for a new ankle target, and both turn a foot about its
-planted toe where the leg falls short of the ankle's place (``heel_lifted``). The knee's
+Both solve a hip-knee-ankle chain for a new ankle target, both turn a foot about its
+planted toe where the leg falls short of the ankle's place (``heel_lifted``), and both
+read and set a foot's pitch below the horizontal (``pitch_of``, ``pitched``). The knee's
 bend is read from the leg as it is (its offset from its own hip-to-ankle line, pushed a
 little towards the toes), then made square to the new line: read from the new line, a
 target moved behind the knee put the knee on the line's other side, and the leg bent
@@ -15,6 +16,8 @@ straight (the joints' shin turned 11-22°).
 from __future__ import annotations
 
 import numpy as np
+
+from .skeleton import HEEL_BACK, STANDING_FOOT_PITCH
 
 # Share of the thigh's length by which the knee is pushed towards the toes before its
 # bend is read (2 cm on HumanML3D's 0.4-m thigh), so a straight leg bends forward, the
@@ -58,6 +61,53 @@ def bend_direction(hip, knee, ankle, line, pole_hint, thigh, *,
     if weak.any():
         v[weak] = _square_to(pole_hint, line)[weak]
     return _unit(v)
+
+
+def pitch_of(vectors: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """Radians below the horizontal of ``up`` (unit; HumanML3D's y by default) of vectors
+    (..., 3)."""
+    up = np.asarray(up, np.float64)
+    height = vectors @ up
+    return np.arctan2(-height, np.linalg.norm(vectors - height[..., None] * up, axis=-1))
+
+
+def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
+    """Vectors (..., 3) pitched ``radians`` further below the horizontal of ``up`` (unit),
+    their length and heading kept; within 89° of straight down or up. A vertical vector
+    has no heading and stays."""
+    flat = vectors - (vectors @ up)[..., None] * up
+    across = np.linalg.norm(flat, axis=-1)
+    length = np.linalg.norm(vectors, axis=-1)
+    limit = np.radians(89.0)
+    angle = np.clip(pitch_of(vectors, up) + radians, -limit, limit)
+    heading = flat / np.maximum(across, 1e-12)[..., None]
+    turned = length[..., None] * (np.cos(angle)[..., None] * heading
+                                  - np.sin(angle)[..., None] * up)
+    return np.where((across > 1e-9 * np.maximum(length, 1e-12))[..., None], turned, vectors)
+
+
+def heel_height(toe_to_ankle, toe_height, up=(0.0, 1.0, 0.0)):
+    """Heights (T,) of the heels of rigid feet whose toe joints are at ``toe_height`` (T,)
+    and whose ankles are ``toe_to_ankle`` (T, 3) from them: in a standing foot (the ankle
+    ``STANDING_FOOT_PITCH`` above the toe) the heel is ``HEEL_BACK`` behind the ankle at
+    the toe's height, and it turns with the foot about the toe in the foot's own upright
+    plane (the joints give no roll)."""
+    length = np.linalg.norm(toe_to_ankle, axis=-1)
+    standing = np.radians(STANDING_FOOT_PITCH)
+    back = length * np.cos(standing) + HEEL_BACK                  # toe to heel
+    return toe_height + back * np.sin(-pitch_of(toe_to_ankle, up) - standing)
+
+
+def heel_kept(toe_to_ankle, toe_height, lowest, up=(0.0, 1.0, 0.0)):
+    """``toe_to_ankle`` (T, 3) turned up about the toe, heading kept, where its heel
+    (``heel_height``) would be below ``lowest`` (T,): the flattest foot whose heel is at
+    ``lowest``."""
+    length = np.linalg.norm(toe_to_ankle, axis=-1)
+    standing = np.radians(STANDING_FOOT_PITCH)
+    back = np.maximum(length * np.cos(standing) + HEEL_BACK, 1e-9)
+    least = standing + np.arcsin(np.clip((lowest - toe_height) / back, -1.0, 1.0))
+    raise_by = np.maximum(least + pitch_of(toe_to_ankle, up), 0.0)  # elevation = -pitch
+    return pitched(toe_to_ankle, np.asarray(up, np.float64), -raise_by)
 
 
 def soft_extension(dist, length, start):

@@ -147,6 +147,11 @@ CONTACT_JOINTS = HUMANML3D.feet_left + HUMANML3D.feet_right                # (7,
 # the feet turn by what the take's stance differs from the generated one's, this where the
 # generated motion shows none (runtime.retarget.retarget.foot_pitch_offsets).
 STANDING_FOOT_PITCH = 39.6
+# Metres behind the ankle joint where the heel meets the floor in a standing foot (at the
+# toe joint's height), about an adult's: the built-in character's mesh puts its heel there
+# (amd_blender.character), and the foot clean-up keeps that point out of the floor
+# (runtime.motion.leg_ik.heel_height).
+HEEL_BACK = 0.05
 # Joints that belong to the lower body for upper-body editing: pelvis, hips, knees,
 # ankles, feet (the method's "root and leg joints").
 LOWER_BODY_JOINTS = tuple(sorted({PELVIS, *LEFT_LEG, *RIGHT_LEG, *FOOT_JOINTS}))

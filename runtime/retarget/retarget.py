@@ -46,7 +46,8 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
                               RIGHT_LEG, STANDING_FOOT_PITCH)
-from ..motion.leg_ik import bend_direction, heel_lifted, soft_extension, soft_start
+from ..motion.leg_ik import (bend_direction, heel_lifted, pitch_of, pitched,  # noqa: F401 (pitched re-exported)
+                             soft_extension, soft_start)
 from . import hinges
 from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
 
@@ -456,7 +457,7 @@ def stance_pitch(joints: np.ndarray, contacts: np.ndarray) -> np.ndarray:
     for side, (ankle, toe) in enumerate((HUMANML3D.feet_left, HUMANML3D.feet_right)):
         down = held[:, 2 * side + 1]
         if down.sum() >= MIN_CONTACT_FRAMES:
-            out[side] = float(np.median(_pitch_of(joints[down, toe] - joints[down, ankle])))
+            out[side] = float(np.median(pitch_of(joints[down, toe] - joints[down, ankle])))
     return out
 
 
@@ -479,34 +480,12 @@ def foot_pitch_offsets(take: np.ndarray, motion: np.ndarray | None = None) -> np
     return np.where(np.isfinite(take), take - motion, 0.0)
 
 
-def _pitch_of(vectors: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
-    """Radians below the horizontal of ``up`` (unit; HumanML3D's y by default) of vectors
-    (..., 3)."""
-    height = vectors @ np.asarray(up, np.float64)
-    return np.arctan2(-height, np.linalg.norm(vectors - height[..., None] * up, axis=-1))
-
-
 def _foot_pitches(foot_pitch) -> dict[int, float]:
     """{ankle joint: radians} of ``foot_pitch`` (2,) or None, zeros left out."""
     if foot_pitch is None:
         return {}
     return {ankle: float(d) for ankle, d in zip((HUMANML3D.feet_left[0], HUMANML3D.feet_right[0]),
                                                 np.asarray(foot_pitch, np.float64)) if d}
-
-
-def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
-    """Vectors (..., 3) pitched ``radians`` further below the horizontal of ``up`` (unit),
-    their length and heading kept; within 89° of straight down or up. A vertical vector
-    has no heading and stays."""
-    flat = vectors - (vectors @ up)[..., None] * up
-    across = np.linalg.norm(flat, axis=-1)
-    length = np.linalg.norm(vectors, axis=-1)
-    limit = np.radians(89.0)
-    angle = np.clip(_pitch_of(vectors, up) + radians, -limit, limit)
-    heading = flat / np.maximum(across, 1e-12)[..., None]
-    turned = length[..., None] * (np.cos(angle)[..., None] * heading
-                                  - np.sin(angle)[..., None] * up)
-    return np.where((across > 1e-9 * np.maximum(length, 1e-12))[..., None], turned, vectors)
 
 
 def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, int],

@@ -71,10 +71,10 @@ def pitch_of(vectors: np.ndarray, up=(0.0, 1.0, 0.0)) -> np.ndarray:
     return np.arctan2(-height, np.linalg.norm(vectors - height[..., None] * up, axis=-1))
 
 
-def pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
-    """Vectors (..., 3) pitched ``radians`` further below the horizontal of ``up`` (unit),
-    their length and heading kept; within 89° of straight down or up. A vertical vector
-    has no heading and stays."""
+def pitched(vectors: np.ndarray, up: np.ndarray, radians) -> np.ndarray:
+    """Vectors (..., 3) pitched ``radians`` (one, or one per vector) further below the
+    horizontal of ``up`` (unit), their length and heading kept; within 89° of straight
+    down or up. A vertical vector has no heading and stays."""
     flat = vectors - (vectors @ up)[..., None] * up
     across = np.linalg.norm(flat, axis=-1)
     length = np.linalg.norm(vectors, axis=-1)

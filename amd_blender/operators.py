@@ -348,7 +348,7 @@ class _GenerationOperator:
             if "WARNING" in level:   # what did not come out right stays in the panel too
                 self._say("WARNING", message)
             else:
-                self.report(level, message)
+                self.report(*with_panel_warnings(level, message, jobs.last_notices))
         except UserError as error:
             jobs.last_notices[:] = job.notices
             self._say("ERROR", str(error))
@@ -360,6 +360,17 @@ class _GenerationOperator:
                       "the scene was left as it was")
             return {"CANCELLED"}
         return {"FINISHED"}
+
+
+def with_panel_warnings(level: set[str], message: str, notices) -> tuple[set[str], str]:
+    """An operator's report (``level``, ``message``) as a warning naming the warnings among
+    the panel's ``notices`` ((level, line) pairs), if there are any: a result that left one
+    (no reference close to a script: the model may not know the action) had the status bar
+    and the Info log say plain success while only the panel warned."""
+    warned = [line for notice, line in notices if notice == "WARNING"]
+    if not warned or "WARNING" in level:
+        return level, message
+    return {"WARNING"}, f"{message}; but " + "; ".join(line[0].lower() + line[1:] for line in warned)
 
 
 def _redraw(context) -> None:

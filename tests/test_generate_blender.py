@@ -678,3 +678,34 @@ def test_the_panel_forgets_a_failure_once_the_rig_is_fixed_and_in_another_file(a
     assert [level for level, _line in addon.jobs.last_notices] == ["ERROR"]
     bpy.ops.wm.read_homefile(use_empty=True)
     assert addon.jobs.last_notices == []
+
+
+def test_an_action_the_model_may_not_know_is_a_warning_not_success(addon, capfd):
+    """"does a cartwheel": nothing in the database is close to the script, and the panel
+    said so while the operator's own report (the status bar, the Info log) said plain
+    success. Now the report is a warning naming it; a known action's stays Info."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    _settings(bpy, bpy.context.scene.amd.target)
+    settings = bpy.context.scene.amd
+    settings.prompt = "a person does a cartwheel"
+    capfd.readouterr()
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Warning: Generated" in out and "the model may not know this action" in out
+    assert "Info: Generated" not in out
+    settings.prompt = "a person walks forward"
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert "Info: Generated" in out and "Warning" not in out
+
+
+def test_panel_warnings_turn_a_report_into_a_warning(addon):
+    """``operators.with_panel_warnings``: only warnings count, and a warning report stays
+    as it is."""
+    say = addon.operators.with_panel_warnings
+    assert say({"INFO"}, "Done", [("INFO", "Online access is off")]) == ({"INFO"}, "Done")
+    assert say({"INFO"}, "Done", [("WARNING", "Nothing is close")]) == (
+        {"WARNING"}, "Done; but nothing is close")
+    assert say({"WARNING"}, "Done; but a foot", [("WARNING", "X")]) == (
+        {"WARNING"}, "Done; but a foot")

@@ -20,7 +20,8 @@ takes a comma list of caps (``FootCleanupConfig.max_pelvis_drop``, metres): one 
 on the same motions, the places chosen as the default's (``lock_reach``, or the cap where it
 is larger); ``--keep-heels off,on`` one row each way (``FootCleanupConfig.keep_heels``), and
 a column with how deep the heels go below the floor (``metrics.heel_depth``: each motion's
-deepest, the mean over motions).
+deepest, the mean over motions) and one with the share of the feet's frames that the
+clean-up turned to face more than 90° away from the generated feet (``feet_turned_back``).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -43,7 +44,7 @@ from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
 from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_motion,  # noqa: E402
-                                         foot_acceleration)
+                                         feet_turned_back, foot_acceleration)
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS  # noqa: E402
 
@@ -78,6 +79,7 @@ def figures(features: list[np.ndarray],
             m["foot_acceleration"] = foot_acceleration(j)
             m["heel_depth"] = metrics.heel_depth(j)
             m["bone_length_change"] = bone_length_change(joints, j)
+            m["feet_turned_back"] = feet_turned_back(joints, j)
             row.append(m)
     mean = lambda rows: {k: (max if k == "bone_length_change" else np.mean)(  # noqa: E731
         [r[k] for r in rows]) for k in rows[0]}
@@ -125,7 +127,7 @@ def test_captions(count: int) -> list[tuple[str, float]]:
 
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
            ("floating", "floating"), ("heel_depth", "heel below floor cm"),
-           ("bone_length_change", "bone Δ m (max)"),
+           ("bone_length_change", "bone Δ m (max)"), ("feet_turned_back", "feet turned back %"),
            ("foot_acceleration", "foot acc. m/s²"), ("jerk", "jerk m/s³"),
            ("limb_pops", "limb pops /s"))
 
@@ -177,7 +179,7 @@ def main() -> None:
             for flag, row in rows:
                 cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else
                                    f"{row[k] * 1000:.2f}" if k == "floor_penetration" else
-                                   f"{row[k] * 100:.2f}" if k == "heel_depth" else
+                                   f"{row[k] * 100:.2f}" if k in ("heel_depth", "feet_turned_back") else
                                    f"{row[k]:.3f}" for k, _ in COLUMNS)
                 extra = (f"{did['runs']} | {did['mean_drop'] * 100:.2f} | {did['drop'] * 100:.1f} | "
                          f"{did['unreached'] * 100:.1f} | {did['seconds'] * 1000:.0f}"

@@ -620,3 +620,29 @@ def test_the_benchmark_prints_a_row_with_and_without_kept_heels(monkeypatch, cap
     assert [r[1] for r in rows] == ["off", "on, drop ≤ 2 cm, heels not kept", "on, drop ≤ 2 cm"]
     off, loose, kept = (float(r[column]) for r in rows)
     assert loose > kept + 0.5 and kept <= off + 0.05
+
+
+def test_a_foot_keeps_facing_forward_while_its_toe_swings_and_its_ankle_lands():
+    """The toe and the ankle ease towards their own places on their own schedules: here the
+    toe swings between two locks (frames 0-9 and 22-39) while the ankle's own lock starts
+    at frame 16, further along the glide. The ankle went to its place while the toe, still
+    on its swing from the first lock, lagged behind, and the foot faced backwards (a CMU
+    in-between's turned back 129° in one frame as its toe landed). The foot now keeps the
+    generated direction from the toe until the toe holds its place (eased in over the
+    blend frames inside the hold), and a direction from two places that disagree with the
+    generated foot counts for less."""
+    frames = 40
+    joints = _standing(frames, slide=0.02)
+    channels = np.zeros((frames, 4))
+    channels[:10, 1] = channels[22:, 1] = 1                          # the left toe's two locks
+    channels[16:, 0] = 1                                               # the left ankle's
+    result = clean_feet(joints, channels, FootCleanupConfig(max_drift=0.5))
+    assert result.planted[:10, 1].all() and result.planted[22:, 1].all()
+
+    def facing(j):
+        foot = (j[:, L_TOE] - j[:, L_ANKLE])[:, [0, 2]]
+        return foot / np.linalg.norm(foot, axis=-1, keepdims=True)
+    cos = (facing(result.joints) * facing(joints)).sum(-1)
+    assert cos.min() > np.cos(np.radians(60)), np.degrees(np.arccos(cos.min()))
+    steps = np.linalg.norm(np.diff(result.joints[:, L_ANKLE], axis=0), axis=-1)
+    assert steps.max() < 0.08                                          # no jump either

@@ -407,6 +407,35 @@ def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
     return new_knee, new_ankle
 
 
+# Degrees: a foot direction from the places further than this from the generated one
+# counts for less, and not at all at twice this (``_agreeing``).
+TURN_BACK = 45.0
+
+
+def _agreeing(placed: np.ndarray, generated: np.ndarray) -> np.ndarray:
+    """(T,) how much the unit directions ``placed`` may count against the ``generated``
+    ones (T, 3): 1 within ``TURN_BACK`` of them, easing (smoothstep) to 0 at twice that.
+    Two places taken apart (a pivot, a glide cut into pieces) can put the ankle's ahead of
+    the toe's: held by both, the foot faced backwards on 37 frames of 84 motions."""
+    angle = np.degrees(np.arccos(np.clip((placed * generated).sum(-1), -1.0, 1.0)))
+    return 1.0 - _smoothstep((angle - TURN_BACK) / TURN_BACK)
+
+
+def _slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Unit vectors (T, 3) ``w (T,)`` of the way from unit ``a`` to unit ``b`` along the
+    great circle (``a`` where they are opposite: no circle to take)."""
+    cos = np.clip((a * b).sum(-1), -1.0, 1.0)
+    angle = np.arccos(cos)
+    sin = np.sin(angle)
+    ok = sin > 1e-6
+    safe = np.where(ok, sin, 1.0)
+    wa = np.where(ok, np.sin((1 - w) * angle) / safe, 1 - w)
+    wb = np.where(ok, np.sin(w * angle) / safe, w)
+    wb = np.where(cos < -1 + 1e-9, 0.0, wb)
+    wa = np.where(cos < -1 + 1e-9, 1.0, wa)
+    return _unit(wa[:, None] * a + wb[:, None] * b)
+
+
 def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig(), *,
                editable=None) -> FootCleanup:
     """Lock the feet of ``joints (T, 22, 3)`` (metres, Y-up) during their contacts.
@@ -459,12 +488,23 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         # length changes from frame to frame (by 2.7 cm at the 90th percentile in the
         # shipped model), so one of the two must move by it, and the toe is on the floor.
         target = ankle_goal + ((1 - wa) * editable)[:, None] * ct
-        from_toe = foot[:, None] * _unit(target - toe_goal)                         # toe to ankle
+        # Where the toe holds a place, the ankle's target (its own place, if it has one)
+        # gives the foot's direction from the toe; elsewhere (a swing between two locks,
+        # a fade) the generated foot's, eased over the blend frames. The toe and the ankle
+        # ease towards their own places on their own schedules, so before a landing the
+        # ankle had gone to its next place while the toe, still on its swing, lagged
+        # behind: the foot pointed backwards (the ankle 17 cm ahead of the toe on a CMU
+        # in-between, turning back 129° in one frame as the toe landed), and 0.9 % of the
+        # feet's frames over 84 generated motions faced against the generated ones.
+        generated = joints[:, ankle] - joints[:, toe]                              # toe to ankle
+        toward, own = _unit(target - toe_goal), _unit(generated)
+        placed = 1.0 - covering_ease((~held_t).astype(np.float64), config.blend)
+        from_toe = foot[:, None] * _slerp(own, toward, placed * _agreeing(toward, own))
         if config.keep_heels:
             # No deeper than the generated heel under the generated motion's own floor (a
             # motion may stand a little low; the toes' places are never below the floor).
-            generated = heel_height(joints[:, ankle] - joints[:, toe], joints[:, toe, _UP])
-            lowest = config.floor + np.minimum(generated - own_floor, 0.0)
+            heel = heel_height(generated, joints[:, toe, _UP])
+            lowest = config.floor + np.minimum(heel - own_floor, 0.0)
             from_toe = heel_kept(from_toe, toe_goal[:, _UP], lowest)
         from_toe = toe_goal + from_toe
         target = target + wt[:, None] * (from_toe - target)
@@ -611,6 +651,21 @@ def bone_length_change(before, after) -> float:
     a = np.linalg.norm(before[:, 1:] - before[:, parents], axis=-1)
     b = np.linalg.norm(after[:, 1:] - after[:, parents], axis=-1)
     return float(np.abs(a - b).max())
+
+
+def feet_turned_back(before, after, *, across: float = 0.05) -> float:
+    """Share of the feet's frames on which the foot (ankle to toe, seen from above) of
+    ``after`` faces more than 90° away from ``before``'s, of the frames where both reach
+    at least ``across`` metres sideways (a foot pointing straight down has no facing)."""
+    before, after = _check_joints(before), _check_joints(after)
+    turned = seen = 0
+    for ankle, toe in (HUMANML3D.feet_left, HUMANML3D.feet_right):
+        a = (before[:, toe] - before[:, ankle])[:, [0, 2]]
+        b = (after[:, toe] - after[:, ankle])[:, [0, 2]]
+        ok = np.minimum(np.linalg.norm(a, axis=-1), np.linalg.norm(b, axis=-1)) >= across
+        seen += int(ok.sum())
+        turned += int((ok & ((a * b).sum(-1) < 0)).sum())
+    return turned / seen if seen else 0.0
 
 
 def foot_acceleration(joints, *, fps: float = FPS) -> float:

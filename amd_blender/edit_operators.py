@@ -141,7 +141,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
             actions.put_back(target, previous, copy, {})
             raise
         actions.keep_previous(previous[0])
-        ops._remember_scripts(context, result)
+        ops._remember_scripts(context, result, request, len(frames) / fps)
         scene = context.scene
         offset = later_into_the_scene(first, scene.frame_start) if move_into_range else 0
         if offset:
@@ -162,7 +162,10 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
                               legs_solved=None if retargeted.legs_solved is None
                               else retargeted.legs_solved[core])
             message = ops._checked(context, solve, checked, frames[core] + offset, message,
-                                   floor=False, path=True, joints=mapped)
+                                   floor=False, path=True, joints=mapped, pops=False)
+        # Pops over every new frame and the take's frame it joins (as the edits check).
+        joined = np.append(frames, frames[-1] + 1) if before else np.insert(frames, 0, frames[0] - 1)
+        message = ops.pops_checked(context, solve, message, joined + offset, mapped)
         return _before_the_scene(message, start)
     return ops.Plan(label, work, apply)
 
@@ -181,11 +184,9 @@ def _before_the_scene(outcome, first: int):
     plain success)."""
     if first >= 0:
         return outcome
-    level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
-    hidden = (f"frames {first}..-1 lie before frame 0, where no scene can start, so they "
-              "never play: move the action later (Dope Sheet: select all keys, G)")
-    return {"WARNING"}, (f"{message}; and {hidden}" if level == {"WARNING"}
-                         else f"{message}; but {hidden}")
+    return ops.with_problems(outcome, [
+        f"frames {first}..-1 lie before frame 0, where no scene can start, so they never "
+        "play: move the action later (Dope Sheet: select all keys, G)"])
 
 
 class AMD_OT_extend(ops._GenerationOperator, bpy.types.Operator):

@@ -157,7 +157,11 @@ def _action_name(prompt: str) -> str:
     return "AMD " + (words if len(words) <= NAME_CHARS else words[:NAME_CHARS - 1] + "…")
 
 
-def _remember_scripts(context, result) -> None:
+def _remember_scripts(context, result, request, seconds: float) -> None:
+    """The scripts and references in the panel, and a warning there when the scripts'
+    equal shares of the ``seconds`` generated are too short (``timing.crowded_notice``;
+    a timing the user set is theirs)."""
+    from ..runtime.text.timing import crowded_notice
     settings = context.scene.amd
     if not settings.use_scripts:
         settings.scripts.clear()
@@ -166,6 +170,8 @@ def _remember_scripts(context, result) -> None:
     # One reference per script for a single window; a long motion has one per window's
     # script. Each hit names the script it was found for.
     _show_references(settings, result.references)
+    if not request.timing and (notice := crowded_notice(result.scripts, seconds)):
+        jobs.last_notices.append(("WARNING", notice[0].upper() + notice[1:]))
 
 
 def _show_references(settings, hits) -> None:
@@ -244,7 +250,7 @@ class _GenerationOperator:
     _timer = None
     _workspace = None
 
-    needs_object_mode = True
+    needs_object_or_pose_mode = True
 
     @classmethod
     def poll(cls, context) -> bool:
@@ -254,8 +260,10 @@ class _GenerationOperator:
         if jobs.current() is not None:
             cls.poll_message_set("A generation is already running (Esc or Cancel stops it)")
             return False
-        if cls.needs_object_mode and context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode first")
+        # Pose Mode is where animators select keys and scrub; Edit Mode holds the bones'
+        # rest data, which the solve reads (and a job's result is not applied there).
+        if cls.needs_object_or_pose_mode and context.mode not in {"OBJECT", "POSE"}:
+            cls.poll_message_set("Switch to Object or Pose Mode first")
             return False
         return True
 
@@ -367,10 +375,10 @@ def with_panel_warnings(level: set[str], message: str, notices) -> tuple[set[str
     the panel's ``notices`` ((level, line) pairs), if there are any: a result that left one
     (no reference close to a script: the model may not know the action) had the status bar
     and the Info log say plain success while only the panel warned."""
-    warned = [line for notice, line in notices if notice == "WARNING"]
-    if not warned or "WARNING" in level:
+    if "WARNING" in level:
         return level, message
-    return {"WARNING"}, f"{message}; but " + "; ".join(line[0].lower() + line[1:] for line in warned)
+    return with_problems((level, message), [line[0].lower() + line[1:]
+                                            for notice, line in notices if notice == "WARNING"])
 
 
 def _redraw(context) -> None:
@@ -458,8 +466,8 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                                                   _action_name(request.prompt), start, stance)
             except ValueError as error:   # non-finite values: nothing was written
                 raise UserError(str(error)) from None
-            _remember_scripts(context, result)
             frames = len(retargeted.rotations)
+            _remember_scripts(context, result, request, frames / solve.fps)
             return _checked(context, solve, retargeted, start + np.arange(frames),
                             f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
                             f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
@@ -512,10 +520,33 @@ def model_contacts(result) -> np.ndarray:
     return motion_contacts(result.features) if report is None else report.planted
 
 
+def with_problems(outcome, problems: list[str]):
+    """``outcome`` (a message, or (level, message)) as a warning that also names
+    ``problems`` (none: as it is)."""
+    if not problems:
+        return outcome
+    level, message = outcome if isinstance(outcome, tuple) else ({"INFO"}, outcome)
+    joiner = "; and " if "WARNING" in level else "; but "
+    return {"WARNING"}, message + joiner + "; ".join(problems)
+
+
+def pops_checked(context, solve: _Solve, outcome, frames, joints):
+    """``outcome`` (``with_problems``), naming the bones of ``joints`` that pop between two
+    of the scene ``frames`` as Blender plays them (``retarget.pop_problems``). An edit
+    checks its whole written range and the kept frame on either side this way, joins
+    included: the landing check leaves the joins out (they blend towards the kept keys on
+    purpose), and a foot that flipped 100° at a join's last frame went unreported."""
+    from ..runtime.retarget.retarget import pop_problems
+    landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
+    return with_problems(outcome, pop_problems(landed, solve.rest, solve.joint_bones,
+                                               joints=joints, frames=frames))
+
+
 def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints=None,
-             floor=True, path=True):
+             floor=True, path=True, pops=True):
     """``message``, or a warning naming what did not land right: the written animation is
-    played back by Blender and measured (``runtime.retarget.retarget.landing_problems``)."""
+    played back by Blender and measured (``runtime.retarget.retarget.landing_problems``;
+    ``pops`` False: not its pop check, which the caller makes over more frames)."""
     from ..runtime.retarget.retarget import landing_problems
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     target = retargeted.target[:len(frames)]
@@ -527,10 +558,8 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
                                 floor=solve.floor if floor else None, path=path, joints=joints,
                                 legs_solved=None if solved is None else solved[:len(frames)],
-                                frames=frames, foot_pitch=retargeted.foot_pitch)
-    if problems:
-        return {"WARNING"}, f"{message}; but " + "; ".join(problems)
-    return message
+                                frames=frames, foot_pitch=retargeted.foot_pitch, pops=pops)
+    return with_problems(message, problems)
 
 
 # --------------------------------------------------------------------------- editing
@@ -703,19 +732,22 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         except ValueError as error:   # non-finite values: nothing is written
             raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         actions.keep_previous(action)
-        _remember_scripts(context, result)
+        _remember_scripts(context, result, request, (last - first + 1) / solve.fps)
         message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)")
-        # The joins blend towards the kept keys by design: check the frames between them.
+        # The joins blend towards the kept keys by design: check the frames between them,
+        # and for pops the whole range and the kept frame on either side.
         span = int(round(JOIN_SECONDS * solve.fps))
         core = np.nonzero(inside & (window >= first + span) & (window <= last - span))[0]
-        if not len(core):
-            return message
-        checked = replace(retargeted, target=retargeted.target[core],
-                          legs_solved=None if retargeted.legs_solved is None
-                          else retargeted.legs_solved[core])
-        return _checked(context, solve, checked, window[core], message, floor=False,
-                        path=edits_root(edited), joints=written_joints)
+        if len(core):
+            checked = replace(retargeted, target=retargeted.target[core],
+                              legs_solved=None if retargeted.legs_solved is None
+                              else retargeted.legs_solved[core])
+            message = _checked(context, solve, checked, window[core], message, floor=False,
+                               path=edits_root(edited), joints=written_joints, pops=False)
+        return pops_checked(context, solve, message, np.arange(max(first - 1, low),
+                                                               min(last + 1, high) + 1),
+                            written_joints)
     return Plan(label, work, apply)
 
 
@@ -762,7 +794,7 @@ class AMD_OT_decompose(_GenerationOperator, bpy.types.Operator):
     motion for each"""
     bl_idname = "amd.decompose"
     bl_label = "Decompose"
-    needs_object_mode = False  # it changes no object
+    needs_object_or_pose_mode = False  # it changes no object
 
     def plan(self, context) -> Plan:
         # the prompt itself, not the scripts the animator edited from the last one

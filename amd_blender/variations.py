@@ -137,7 +137,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                 target.location = location
                 if was_fake is not None:
                     previous[0].use_fake_user = was_fake
-            ops._remember_scripts(context, results[0])
+            ops._remember_scripts(context, results[0], request, request.seconds)
             return (f"{count} variations of {request.prompt or '(no prompt)'!r} beside "
                     f"{target.name!r}: Keep one (Variations panel) or Discard them")
         return ops.Plan("Variations", work, apply)

@@ -709,3 +709,40 @@ def test_panel_warnings_turn_a_report_into_a_warning(addon):
         {"WARNING"}, "Done; but nothing is close")
     assert say({"WARNING"}, "Done; but a foot", [("WARNING", "X")]) == (
         {"WARNING"}, "Done; but a foot")
+
+
+def test_actions_crowded_into_a_short_motion_are_a_warning(addon, capfd):
+    """Five actions in 1.5 s (0.3 s each, equal shares): none has time to play out, and
+    the report says so as a warning instead of plain success (a 2,000-character prompt
+    became 69 scripts of 2 frames each without a word)."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    settings = _settings(bpy, bpy.context.scene.amd.target, seconds=1.5,
+                         prompt="a person walks forward, waves, bows, jumps and then kicks")
+    capfd.readouterr()
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    out = capfd.readouterr().out
+    assert len(settings.scripts) == 5, [s.text for s in settings.scripts]
+    assert "Warning: Generated" in out and "5 actions share 1.5 s, 0.30 s each" in out, out
+
+
+def test_generate_and_edits_run_in_pose_mode(addon):
+    """Animators select keys and scrub in Pose Mode: Generate and an In-between start and
+    apply there (they were refused with "Switch to Object Mode first"); Edit Mode is still
+    refused, with a message."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    _settings(bpy, target)
+    bpy.context.view_layer.objects.active = target
+    bpy.ops.object.mode_set(mode="POSE")
+    assert bpy.context.mode == "POSE"
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert target.animation_data.action.name.startswith("AMD a person walks")
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 12, 30
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert target.animation_data.action.name.endswith("In-between")
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert not bpy.ops.amd.generate.poll()
+    bpy.ops.object.mode_set(mode="OBJECT")

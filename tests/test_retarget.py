@@ -309,9 +309,10 @@ def test_foot_pitch_offsets_read_the_takes_stance_against_the_generated_one():
 
 def test_a_foot_pitch_turns_the_feet_and_nothing_else(reference):
     """``retarget(foot_pitch=...)``: each foot bone points along the generated foot pitched
-    by its side's offset, every other bone as without; the landing check reads the feet
-    against the pitched directions (unpitched, they are off by the offset)."""
-    from runtime.retarget.retarget import landing_problems, pitched
+    by its side's offset (``stance_pitched``), every other bone as without; the landing
+    check reads the feet against the pitched directions (unpitched, they are off by the
+    offset)."""
+    from runtime.retarget.retarget import landing_problems, stance_pitched
     _, joints = reference
     rest, mapping = _rig(_tpose_heads())
     placed = np.asarray(joints, np.float64) + [0.0, 0.05, 0.0]     # in the rig's space: no
@@ -321,7 +322,7 @@ def test_a_foot_pitch_turns_the_feet_and_nothing_else(reference):
     feet = {7: 10, 8: 11}
     up = np.array([0.0, 0.0, 1.0])
     for (ankle, toe), radians in zip(feet.items(), offset):
-        wanted = pitched(plain.heads[:, toe] - plain.heads[:, ankle], up, radians)
+        wanted = stance_pitched(plain.heads[:, toe] - plain.heads[:, ankle], up, radians)
         got = turned.heads[:, toe] - turned.heads[:, ankle]
         cos = (wanted * got).sum(-1) / np.linalg.norm(wanted, axis=-1) / np.linalg.norm(got, axis=-1)
         assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
@@ -332,6 +333,26 @@ def test_a_foot_pitch_turns_the_feet_and_nothing_else(reference):
         landed, turned.target, rest, mapping, floor=None, foot_pitch=turned.foot_pitch))
     unpitched = landing_problems(landed, turned.target, rest, mapping, floor=None)
     assert any("l_ankle" in p and "r_ankle" in p for p in unpitched), unpitched
+
+
+def test_a_stance_offset_fades_out_towards_a_vertical_foot():
+    """``stance_pitched``: the whole offset up to 45° from the horizontal, none at vertical,
+    so a foot swinging through vertical (a kneel's tucked toes) turns smoothly instead of
+    jumping from one side to the other (with ``pitched``, 26° in one 1° step here)."""
+    from runtime.retarget.retarget import pitch_of, pitched, stance_pitched
+    up = np.array([0.0, 0.0, 1.0])
+    angles = np.radians(np.arange(30.0, 151.0, 1.0))          # down past vertical (90°) and on
+    feet = np.stack([np.cos(angles), 0 * angles, -np.sin(angles)], -1)   # ankle to toe, in xz
+    offset = np.radians(-25.0)
+    turned = stance_pitched(feet, up, offset)
+    def steps(v):
+        cos = (v[1:] * v[:-1]).sum(-1) / np.linalg.norm(v[1:], axis=-1) / np.linalg.norm(v[:-1], axis=-1)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert steps(turned).max() < 3.0 and steps(pitched(feet, up, offset)).max() > 20
+    flat = np.abs(np.degrees(pitch_of(feet, up))) <= 45
+    np.testing.assert_allclose(turned[flat], pitched(feet[flat], up, offset), atol=1e-12)
+    np.testing.assert_allclose(turned[60], feet[60], atol=1e-12)       # vertical: as it was
+    np.testing.assert_allclose(np.linalg.norm(turned, axis=-1), 1.0)
 
 
 def test_the_take_placement_measures_the_feet_where_the_take_holds_them(reference):
@@ -862,7 +883,8 @@ def test_a_guide_that_jumps_never_turns_a_shin_about_itself_in_a_frame(reference
 def test_solved_legs_are_exempt_from_the_direction_check_on_solved_frames_only(reference):
     """A leg solved onto a planted foot leaves the generated direction on purpose: the
     check skips its thigh, shin and foot on those frames, and keeps every other bone and
-    frame (a bent shin on an unsolved frame, or a bent forearm anywhere, still shows)."""
+    frame (a bent shin on an unsolved frame, or a bent forearm anywhere, still shows); the
+    pop check skips nothing."""
     from runtime.retarget.retarget import landing_problems, solved_leg_joints
     _, joints = reference
     rest, mapping = _rig(_tpose_heads())
@@ -874,7 +896,12 @@ def test_solved_legs_are_exempt_from_the_direction_check_on_solved_frames_only(r
     assert any("l_knee" in p for p in landing_problems(bent, result.target, rest, mapping,
                                                       legs_solved=solved))
     solved[:10, 0] = True
-    assert landing_problems(bent, result.target, rest, mapping, legs_solved=solved) == []
+    assert landing_problems(bent, result.target, rest, mapping, legs_solved=solved,
+                            pops=False) == []
+    # ... but not from the pop check: the ankle jumping back at frame 10 turns the foot
+    # (a solved foot on a kneeling CMU take flipped 100° in one frame, unreported)
+    popped = landing_problems(bent, result.target, rest, mapping, legs_solved=solved)
+    assert len(popped) == 1 and "l_ankle→l_foot" in popped[0] and "at frame 10" in popped[0]
     solved[:10] = [False, True]                                # the other leg: still wrong
     assert any("l_knee" in p for p in landing_problems(bent, result.target, rest, mapping,
                                                       legs_solved=solved))

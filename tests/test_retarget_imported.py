@@ -620,3 +620,69 @@ def test_edits_refuse_an_action_with_non_finite_keys(addon):
     with pytest.raises(RuntimeError, match=r"non-finite values: spine[23] \(and the bones below\)"):
         bpy.ops.amd.inbetween()
     assert set(bpy.data.actions.keys()) == actions and obj.animation_data.action == action
+
+
+def test_an_inbetween_from_a_kneel_turns_the_feet_smoothly(addon, extracted_sources, capfd):
+    """CMU 131_01 kneels around scene frame 83 (Scale FPS), its toes tucked under the ankles:
+    the in-between 80..110 starts from that pose, and each generated foot swings through
+    vertical. CMU's rig stands its feet 27° flatter than the model, and pitched by the
+    whole offset a vertical foot jumped from one side to the other: the left foot turned
+    100-109° about its toe in one frame (QA, session 22), reported as plain success. The
+    stance offset now fades out towards vertical (``retarget.stance_pitched``): no foot
+    line turns more than 60° a frame (the take's own swings turn up to 26°, the new
+    frames' swings 48°), and the report names no pop."""
+    import bpy
+    key, rel, scale = FAMILIES["cmu-31"]
+    assert bpy.ops.import_anim.bvh(filepath=str(extracted_sources[key] / rel),
+                                   global_scale=scale, use_fps_scale=True) == {"FINISHED"}
+    obj = bpy.context.object
+    settings = _settings(bpy, obj, seconds=6.0)
+    settings.prompt, settings.seed = "a person walks forward", 0       # (QA's: the defaults
+    settings.steps = type(settings).bl_rna.properties["steps"].default  # of a new scene)
+    bpy.context.scene.frame_set(1)
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(obj)
+    names = [mapping[j] for j in ("pelvis", "l_ankle", "l_foot", "r_ankle", "r_foot")]
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 80, 110
+    assert _played(bpy, obj, names, [83])[0][0, 0, 2] < 0.65          # the take kneels there
+    capfd.readouterr()
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert "pops there" not in capfd.readouterr().out
+    heads = _played(bpy, obj, names, np.arange(79, 112))[0]            # (F, 5, 3)
+    for ankle, toe in ((1, 2), (3, 4)):
+        foot = heads[:, toe] - heads[:, ankle]
+        foot /= np.linalg.norm(foot, axis=-1, keepdims=True)
+        turns = np.degrees(np.arccos(np.clip((foot[1:] * foot[:-1]).sum(-1), -1, 1)))
+        assert turns.max() < 60, (ankle, turns.max())
+
+
+def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, extracted_sources,
+                                                                       walk):
+    """``operators.pops_checked``, which the edits run over their whole written range and
+    the kept frame on either side (the landing check leaves the joins out): a foot keyed
+    120° off on one frame is named with that frame or the next (it turns back there);
+    where the frames given leave it out, the outcome is as given."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "bandai")
+    bpy.ops.amd.detect_bones()
+    solve = addon.operators._solve_inputs(bpy.context, obj)
+    joints = resample(walk, 20, _fps(bpy))[:24]
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.0)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    frames = np.arange(1, 25)
+    assert addon.operators.pops_checked(bpy.context, solve, "done", frames, None) == "done"
+    from mathutils import Quaternion
+    foot = obj.pose.bones["Foot_L"]
+    bpy.context.scene.frame_set(12)
+    path = "rotation_quaternion" if foot.rotation_mode == "QUATERNION" else "rotation_euler"
+    if path == "rotation_quaternion":
+        foot.rotation_quaternion = foot.rotation_quaternion @ Quaternion((1, 0, 0), np.radians(120))
+    else:
+        foot.rotation_euler.x += np.radians(120)
+    foot.keyframe_insert(path, frame=12)
+    level, message = addon.operators.pops_checked(bpy.context, solve, "done", frames, None)
+    assert level == {"WARNING"} and message.startswith("done; but bones that turn")
+    # (it turns off at 12 and back at 13: the worst of the two is named)
+    assert "l_ankle→l_foot" in message and ("at frame 12" in message or "at frame 13" in message)
+    assert addon.operators.pops_checked(bpy.context, solve, "done", frames[:10], None) == "done"

@@ -323,3 +323,14 @@ def test_a_batch_samples_each_part_count_on_its_own(pipeline, monkeypatch):
     np.testing.assert_array_equal(mixed[1].features, alone.features)
     np.testing.assert_array_equal(mixed[0].features, pair[0].features)
     np.testing.assert_array_equal(mixed[2].features, pair[1].features)
+
+
+def test_scripts_crowded_into_short_equal_shares_get_a_notice():
+    """``timing.crowded_notice``: several scripts whose equal shares are under
+    ``MIN_SHARE_SECONDS`` each (a 2,000-character prompt gave 69 scripts in 6 s) get one
+    line saying so; one script, or shares long enough, none."""
+    from runtime.text.timing import MIN_SHARE_SECONDS, crowded_notice
+    assert crowded_notice(["walk"], 0.2) is None
+    assert crowded_notice(["walk", "wave"], 2 * MIN_SHARE_SECONDS) is None
+    line = crowded_notice(["walk"] * 69, 6.0)
+    assert line.startswith("69 actions share 6 s, 0.09 s each") and "shorten the prompt" in line

@@ -81,6 +81,7 @@ UPRIGHT_TOLERANCE = 10.0         # degrees
 # bone shrinks (runtime.evaluation.metrics.bone_stretch), turned a jump in-between's collar
 # 110° in one frame (session 15).
 POP_TOLERANCE = 90.0             # degrees between neighbouring frames
+STANCE_FADE = 45.0               # degrees from the horizontal where a stance offset starts to fade
 # Two children of one bone whose reference heads are closer than this fraction of the leg
 # length draw no line worth checking (cc-101's collar heads: a few centimetres of sway
 # turned their line 94° in a frame without a visible pop).
@@ -405,7 +406,7 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         head = heads[joint_bones[j]]
         current = joints[:, kids] - joints[:, j:j + 1]                          # (T, K, 3)
         if j in pitch:
-            current = pitched(current, up, pitch[j])
+            current = stance_pitched(current, up, pitch[j])
         if len(kids) > 1:
             rest_dirs = _unit(np.stack([heads[joint_bones[k]] - head for k in kids]))
             deltas[j] = _spread_fit(rest_dirs, _unit(current))
@@ -478,6 +479,19 @@ def foot_pitch_offsets(take: np.ndarray, motion: np.ndarray | None = None) -> np
     motion = np.where(np.isfinite(motion), motion, np.radians(STANDING_FOOT_PITCH))
     take = np.asarray(take, np.float64)
     return np.where(np.isfinite(take), take - motion, 0.0)
+
+
+def stance_pitched(vectors: np.ndarray, up: np.ndarray, radians: float) -> np.ndarray:
+    """Feet (ankle to toe, (..., 3)) ``pitched`` by a stance offset of ``radians``
+    (``foot_pitch_offsets``), the offset whole up to ``STANCE_FADE`` degrees from the
+    horizontal and fading (smoothstep) to none at straight down or up. A vertical foot has
+    no heading: pitched by the whole offset, a foot passing through vertical (a kneel's
+    tucked toes on a CMU take, whose stance offset is -27°) jumped from one side to the
+    other, 100-109° in one frame. Over the 45° of the fade an offset up to 30° keeps the
+    turned pitch rising with the foot's own."""
+    angle = np.abs(pitch_of(vectors, up))
+    x = np.clip((angle - np.radians(STANCE_FADE)) / np.radians(90.0 - STANCE_FADE), 0.0, 1.0)
+    return pitched(vectors, up, radians * (1.0 - x * x * (3.0 - 2.0 * x)))
 
 
 def _foot_pitches(foot_pitch) -> dict[int, float]:
@@ -609,7 +623,7 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             # A planted toe holds its place: the ankle goes onto the sphere of the rig's
             # foot length round it (the rig's foot may be longer or shorter than the motion's).
             length = float(np.linalg.norm(ref[joint_bones[toe]] - ref[joint_bones[ankle]]))
-            foot = pitched(joints[:, toe] - target, up, pitch.get(ankle, 0.0))  # ankle to toe
+            foot = stance_pitched(joints[:, toe] - target, up, pitch.get(ankle, 0.0))  # ankle to toe
             on_toe = joints[:, toe] - length * _unit(foot)
             target = target + toe_weight[:, None] * (on_toe - target)
         chain = (hip, knee, ankle) + ((toe,) if toe in joint_bones else ())
@@ -1133,7 +1147,7 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                      joint_bones: dict[int, int], *, floor: float | None = 0.0,
                      path: bool = True, joints=None,
                      legs_solved: np.ndarray | None = None,
-                     frames=None, foot_pitch=None) -> list[str]:
+                     frames=None, foot_pitch=None, pops: bool = True) -> list[str]:
     """What did not come out right, in words (empty: all checks pass).
 
     ``landed`` (T, 22, 3): world heads of the mapped joints' bones as Blender evaluated
@@ -1146,8 +1160,9 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     ``legs_solved (T, 2)`` (``Retargeted.legs_solved``): on those frames the solved leg's
     thigh, shin and foot are not checked for direction: ``solve_legs`` turned them off it
     to put the planted foot on its place. Last, every written bone whose direction from its
-    parent's head turns more than ``POP_TOLERANCE`` between two frames (a pop), named by
-    ``frames`` (the scene frame of each row of ``landed``) where given. ``foot_pitch``
+    parent's head turns more than ``POP_TOLERANCE`` between two frames (a pop,
+    ``pop_problems``; solved legs too), named by ``frames`` (the scene frame of each row of
+    ``landed``) where given (not with ``pops`` False). ``foot_pitch``
     (``Retargeted.foot_pitch``): the feet are checked against the generated ones pitched
     so."""
     mapped = sorted(joint_bones)
@@ -1179,7 +1194,7 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
             k = kids[0]
             wanted = target[:, k] - target[:, j]
             if j in pitch:                           # world space: z up
-                wanted = pitched(wanted, np.array([0.0, 0.0, 1.0]), pitch[j])
+                wanted = stance_pitched(wanted, np.array([0.0, 0.0, 1.0]), pitch[j])
             error = _angles(landed[:, k] - landed[:, j], wanted)
             error = error[~exempt[:, j]].max()
             if error > DIRECTION_TOLERANCE:
@@ -1187,27 +1202,39 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     if worst:
         problems.append("bones off the generated direction: " + ", ".join(
             f"{name} {error:.0f}°" for name, error in sorted(worst.items(), key=lambda x: -x[1])))
-    pops = _pops(landed, rest, joint_bones, checked, exempt)
-    if pops:
-        problems.append("bones that turn more than "
-                        f"{POP_TOLERANCE:.0f}° between two frames (the animation pops there, "
-                        "another seed may not): " + ", ".join(
-                            f"{name} {turn:.0f}° at frame "
-                            f"{at + 1 if frames is None else int(frames[at + 1])}"
-                            for name, (turn, at) in pops))
-    return problems
+    if not pops:
+        return problems
+    return problems + pop_problems(landed, rest, joint_bones, joints=joints, frames=frames)
 
 
-def _pops(landed: np.ndarray, rest: RigRest, joint_bones: dict[int, int], checked,
-          exempt: np.ndarray) -> list:
+def pop_problems(landed: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
+                 joints=None, frames=None) -> list[str]:
+    """``landing_problems``' last check alone, in words: the bones (of ``joints`` only,
+    when given) that turn more than ``POP_TOLERANCE`` between two frames of ``landed``
+    (T, 22, 3), named by ``frames`` (the scene frame of each row) where given. A solved
+    leg is checked too: turned onto a planted foot it may leave the generated direction,
+    but not in one jump (a foot on a kneeling CMU take flipped 100° about its toe in one
+    frame of an in-between and nothing said so)."""
+    pops = _pops(np.asarray(landed, np.float64), rest, joint_bones,
+                 set(joint_bones if joints is None else joints))
+    if not pops:
+        return []
+    return ["bones that turn more than "
+            f"{POP_TOLERANCE:.0f}° between two frames (the animation pops there, "
+            "another seed may not): " + ", ".join(
+                f"{name} {turn:.0f}° at frame "
+                f"{at + 1 if frames is None else int(frames[at + 1])}"
+                for name, (turn, at) in pops)]
+
+
+def _pops(landed: np.ndarray, rest: RigRest, joint_bones: dict[int, int], checked) -> list:
     """[(line, (degrees, frame index))], worst first: the lines between heads that turn more
     than ``POP_TOLERANCE`` between neighbouring frames — from each checked joint to each of
     its mapped children ("spine3→neck"), and between the children of a joint with several
     ("l_collar↔r_collar": a chest that spins about itself moves no child off its line from
-    the chest's head by much, but swaps the collars). A frame pair with either frame
-    ``exempt`` (T, 22) for the joint (its leg solved onto a planted foot) is not counted.
-    Children whose reference heads are co-located mark no line, nor do siblings closer than
-    ``SIBLING_LINE`` of the leg length."""
+    the chest's head by much, but swaps the collars). Children whose reference heads are
+    co-located mark no line, nor do siblings closer than ``SIBLING_LINE`` of the leg
+    length."""
     names, rest_joints = HUMANML3D.names, _rest_joints(rest, joint_bones)
     short = SIBLING_LINE * _leg_length(rest_joints)
     lines = []
@@ -1223,7 +1250,6 @@ def _pops(landed: np.ndarray, rest: RigRest, joint_bones: dict[int, int], checke
         if len(landed) < 2 or (np.linalg.norm(line, axis=-1) < 1e-6).any():
             continue                       # co-located heads: no direction to turn
         turns = _angles(line[1:], line[:-1])                                     # (T-1,)
-        turns = np.where(exempt[1:, owner] | exempt[:-1, owner], 0.0, turns)
         if turns.max() > POP_TOLERANCE:
             found.append((name, (float(turns.max()), int(turns.argmax()))))
     return sorted(found, key=lambda item: -item[1][0])

@@ -45,6 +45,23 @@ class ScriptSpan:
         return int(round(self.start_s * fps)), int(round(self.end_s * fps))
 
 
+# Seconds: an action given less than this in equal shares has no time to play out (a
+# 2,000-character prompt became 69 scripts in 6 s, 2 frames each, and the walk in it
+# hardly moved: 2.87 m of travel with 2 scripts, 0.47 m with 17, 0.21 m with 29).
+MIN_SHARE_SECONDS = 0.5
+
+
+def crowded_notice(scripts, seconds: float) -> str | None:
+    """One line when several ``scripts`` in equal shares of ``seconds`` leave each less
+    than ``MIN_SHARE_SECONDS``, or None."""
+    n = len(scripts)
+    if n < 2 or seconds / n >= MIN_SHARE_SECONDS:
+        return None
+    return (f"{n} actions share {seconds:g} s, {seconds / n:.2f} s each: too short for any of "
+            f"them to play out (at least {MIN_SHARE_SECONDS:g} s each reads): shorten the "
+            "prompt, lengthen the motion, or time the scripts")
+
+
 def equal_spans(scripts, seconds: float) -> tuple[ScriptSpan, ...]:
     """The default: ``seconds`` in equal consecutive shares, in the scripts' order."""
     n = len(scripts)

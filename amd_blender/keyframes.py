@@ -261,7 +261,10 @@ def write_channels(action: bpy.types.Action, obj: bpy.types.Object,
     ``channel.group``) as needed.
 
     Within each channel's frame span [min, max] the old keys are replaced by the new ones;
-    every key outside it keeps its co, handles, interpolation and the rest bit-exact."""
+    every key outside it keeps its co, handles, interpolation and the rest bit-exact, but
+    for one less than 0.01 frame from the span's end keys: Blender's curve update merges
+    keys that close into the new one (a 120-Hz take imported with Scale FPS keys 79.9997
+    beside a range from 80)."""
     code = _INTERPOLATION[interpolation]
     if LAYERED:
         channelbag = _channelbag(action, obj, create=True)

@@ -152,6 +152,23 @@ def test_replacing_a_span_keeps_every_other_key_bit_exact(keyframes, rig):
     assert np.array_equal(frames, FRAMES)
 
 
+def test_a_key_within_a_hundredth_of_a_frame_of_the_span_merges_into_it(keyframes, rig):
+    """Blender's curve update merges keys less than 0.01 frame apart, keeping the later:
+    a 120-Hz take imported with Scale FPS keys 79.9997, and an edit of 80..85 takes it into
+    its first new key (the README says so); one 0.02 frame off stays, bit for bit."""
+    action = keyframes.new_action(rig, "AMD motion")
+    path = keyframes.pose_bone_path("root", "location")
+    old = np.array([78.0, 79.98, 79.9997, 86.0], np.float32)
+    keyframes.write_channels(action, rig, [keyframes.Channel(path, 0, BONES[0], old,
+                                                             np.arange(4, dtype=np.float32))])
+    span = np.arange(80.0, 86.0, dtype=np.float32)[:-1]                  # 80..84
+    keyframes.write_channels(action, rig, [keyframes.Channel(path, 0, BONES[0], span,
+                                                             np.full(5, 9.0, np.float32))])
+    frames, values = keyframes.read_channel(action, rig, path, 0)
+    assert np.array_equal(frames, np.r_[78.0, 79.98, span, 86.0].astype(np.float32))
+    assert np.array_equal(values[:2], [0.0, 1.0]) and values[2] == 9.0
+
+
 def test_appending_after_the_last_key_keeps_the_earlier_keys_bit_exact(keyframes, rig):
     action = keyframes.new_action(rig, "AMD motion")
     path = keyframes.pose_bone_path("arm.L", "location")

@@ -21,7 +21,11 @@ on the same motions, the places chosen as the default's (``lock_reach``, or the 
 is larger); ``--keep-heels off,on`` one row each way (``FootCleanupConfig.keep_heels``), and
 a column with how deep the heels go below the floor (``metrics.heel_depth``: each motion's
 deepest, the mean over motions) and one with the share of the feet's frames that the
-clean-up turned to face more than 90° away from the generated feet (``feet_turned_back``).
+clean-up turned to face more than 90° away from the generated feet (``feet_turned_back``);
+``--trim-ends off,on`` one row each way (``FootCleanupConfig.trim_moving_ends``), and columns
+with each motion's fastest foot joint (``fastest_foot``) and its largest knee, ankle or toe
+acceleration (``peak_leg_acceleration``), means over motions: a swing squeezed between two
+locks, a foot slammed onto its place or a knee snapped straight for a frame read there.
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -44,7 +48,8 @@ from runtime.data.dataset import MAX_MOTION_FRAMES  # noqa: E402
 from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_motion,  # noqa: E402
-                                         feet_turned_back, foot_acceleration)
+                                         fastest_foot, feet_turned_back, foot_acceleration,
+                                         peak_leg_acceleration)
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS  # noqa: E402
 
@@ -77,6 +82,8 @@ def figures(features: list[np.ndarray],
         for row, j in ((before, joints), (after, out)):
             m = metrics.physical_metrics(j)
             m["foot_acceleration"] = foot_acceleration(j)
+            m["fastest_foot"] = fastest_foot(j)
+            m["peak_leg_acceleration"] = peak_leg_acceleration(j)
             m["heel_depth"] = metrics.heel_depth(j)
             m["bone_length_change"] = bone_length_change(joints, j)
             m["feet_turned_back"] = feet_turned_back(joints, j)
@@ -128,7 +135,8 @@ def test_captions(count: int) -> list[tuple[str, float]]:
 COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
            ("floating", "floating"), ("heel_depth", "heel below floor cm"),
            ("bone_length_change", "bone Δ m (max)"), ("feet_turned_back", "feet turned back %"),
-           ("foot_acceleration", "foot acc. m/s²"), ("jerk", "jerk m/s³"),
+           ("foot_acceleration", "foot acc. m/s²"), ("fastest_foot", "fastest foot m/s"),
+           ("peak_leg_acceleration", "peak leg acc. m/s²"), ("jerk", "jerk m/s³"),
            ("limb_pops", "limb pops /s"))
 
 
@@ -144,6 +152,8 @@ def main() -> None:
                         help="comma list of caps in metres, one clean-up row each")
     parser.add_argument("--keep-heels", default="on",
                         help="comma list of on/off (FootCleanupConfig.keep_heels), rows for each")
+    parser.add_argument("--trim-ends", default="on",
+                        help="comma list of on/off (FootCleanupConfig.trim_moving_ends), rows for each")
     parser.add_argument("--evaluator", default=None, help="evaluator folder: FID as well")
     parser.add_argument("--texts", type=int, default=64, help="texts per repeat for FID")
     parser.add_argument("--repeats", type=int, default=2)
@@ -164,17 +174,20 @@ def main() -> None:
     print(f"(generation took {time.time() - began:.0f} s)\n")
     caps = [float(c) for c in args.max_pelvis_drop.split(",")]
     heels = [h.strip() == "on" for h in args.keep_heels.split(",")]
-    variants = [(cap, keep) for cap in caps for keep in heels]
+    trims = [t.strip() == "on" for t in args.trim_ends.split(",")]
+    variants = [(cap, keep, trim) for cap in caps for keep in heels for trim in trims]
     print("| motions | clean-up | " + " | ".join(label for _, label in COLUMNS)
           + " | runs | pelvis down cm (mean) | max drop cm | planted miss cm (max) | ms / motion |")
     print("|---" * (len(COLUMNS) + 7) + "|")
     for name, motions in sets:
-        for i, (cap, keep) in enumerate(variants):
+        for i, (cap, keep, trim) in enumerate(variants):
             # (the places as the default's, or as the cap allows where it is larger)
             config = FootCleanupConfig(max_pelvis_drop=cap, keep_heels=keep,
+                                       trim_moving_ends=trim,
                                        lock_reach=max(cap, FootCleanupConfig().lock_reach))
             before, after, did = figures(motions, config)
-            label = f"on, drop ≤ {cap * 100:g} cm" + ("" if keep else ", heels not kept")
+            label = (f"on, drop ≤ {cap * 100:g} cm" + ("" if keep else ", heels not kept")
+                     + ("" if trim else ", moving ends locked"))
             rows = ((("off", before),) if i == 0 else ()) + ((label, after),)
             for flag, row in rows:
                 cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else

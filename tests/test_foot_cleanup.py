@@ -7,7 +7,8 @@ from runtime.evaluation import metrics
 from runtime.motion.features import extract_features, recover_joints
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
                                          clean_motion, contact_runs, detect_contacts,
-                                         editable_frames, foot_acceleration, replace_positions)
+                                         editable_frames, fastest_foot, foot_acceleration,
+                                         peak_leg_acceleration, replace_positions)
 from runtime.motion.pose import forward_kinematics, rest_offsets
 from runtime.motion.skeleton import HUMANML3D
 
@@ -112,6 +113,29 @@ def test_a_swinging_leg_is_untouched_while_the_other_is_locked():
     np.testing.assert_array_equal(result.joints[:, [2, 5, R_ANKLE, R_TOE]],
                                   joints[:, [2, 5, R_ANKLE, R_TOE]])
     assert np.ptp(result.joints[:, L_ANKLE], axis=0).max() < 1e-3
+
+
+def test_contacts_called_while_the_foot_still_moves_leave_those_frames_to_the_swing():
+    """The model calls a toe in contact two frames before it stops and after it starts
+    (a shipped-model walk, session 23); locked there, the foot covered its 60-cm step in
+    the three frames left between the locks, four times as fast as the generated foot."""
+    frames = 30
+    joints = _standing(frames, slide=0.0)
+    x = np.clip((np.arange(frames) - 9) / 8, 0, 1)
+    joints[..., 2] += 0.6 * (x * x * (3 - 2 * x))[:, None]  # one 60-cm stride, frames 9..17
+    channels = np.zeros((frames, 4))
+    channels[:12], channels[15:] = 1, 1                  # two frames late and early
+    old = FootCleanupConfig(trim_moving_ends=False)
+    assert (detect_contacts(joints, channels, old) == (channels > 0.5)).all()
+    contacts = detect_contacts(joints, channels)
+    step = np.abs(np.diff(joints[:, L_TOE, 2]))
+    speed = np.concatenate([[0], (step[1:] + step[:-1]) / 2, [0]])
+    np.testing.assert_array_equal(contacts[:, 1], (channels[:, 1] > 0.5) & (speed < 0.045))
+    generated = fastest_foot(joints)
+    squeezed, trimmed = (clean_feet(joints, channels, c).joints for c in (old, FootCleanupConfig()))
+    assert fastest_foot(squeezed) > 1.8 * generated
+    assert fastest_foot(trimmed) < 1.15 * generated
+    assert peak_leg_acceleration(trimmed) < 0.5 * peak_leg_acceleration(squeezed)
 
 
 def test_model_contacts_are_agreed_with_height_and_speed():

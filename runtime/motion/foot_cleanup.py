@@ -9,7 +9,9 @@ Runs after sampling on the 22 joint positions, before retargeting, so every rig 
    Without channels the speed decides too: the step to the next frame below HumanML3D's
    ``foot_detect`` threshold (``feet_thre`` = 0.002 m² per frame, about 4.5 cm; read on a
    path smoothed over about a frame); with them it does not, because the shipped model's
-   contact feet glide faster than that. One-frame gaps are closed and runs shorter than
+   contact feet glide faster than that; only a run's ends that still move faster than it
+   and twice the run's own median go to the swing (``trim_moving_ends``: the model calls a
+   foot in contact a frame or two early and late). One-frame gaps are closed and runs shorter than
    ``min_run`` frames ignored (``touch_height`` can grow each run by the frames next to
    it on which the joint still touches the floor; off by default, see there).
 2. **Locking**: each run is cut into pieces that one place suits (within ``max_drift`` of
@@ -92,6 +94,16 @@ class FootCleanupConfig:
     # shipped model's contact feet glide (6 cm/frame at the median where the skating
     # measure sees them slide, against the test's 4.5), so it kept 4 in 5 of them unlocked.
     speed_with_channels: bool = False
+    # Where the channels drive the contacts, a run's first and last frames on which the
+    # joint still moves faster than ``max_step`` and twice the run's median speed
+    # (centred, on the smoothed path) are left to the swing, down to the run's slowest
+    # ``min_run`` frames: the model calls a
+    # toe in contact up to two frames before it stops and after it starts, and held
+    # there the foot had the rest of the stride to cover in the one or two frames left
+    # between the locks (a walk's toe stepped 32 cm in a frame and its knee snapped
+    # straight and back at the landing, session 23). False: the runs as the channels give
+    # them.
+    trim_moving_ends: bool = True
     # Frames: two locks of a foot at most this far apart are joined by one swing whose
     # correction eases from the first lock's to the next one's (no fade to 0 between).
     swing_bridge: int = 30
@@ -242,6 +254,8 @@ def detect_contacts(joints, channels=None, config: FootCleanupConfig = FootClean
         if channels.shape != (len(joints), 4):
             raise ValueError(f"contact channels must be ({len(joints)}, 4), got {channels.shape}")
         contact &= channels > config.contact_probability
+        if config.trim_moving_ends and not config.speed_with_channels:
+            contact = _moving_ends_trimmed(contact, path, config)
     if config.touch_height > 0:
         # A contact takes in every frame next to it on which the joint still touches the
         # floor (the skating measure's height): a heel strike or toe-off is on the ground.
@@ -255,6 +269,32 @@ def detect_contacts(joints, channels=None, config: FootCleanupConfig = FootClean
                 if seeds[a:b].any():
                     contact[a:b, c] = True
     return contact
+
+
+def _moving_ends_trimmed(contact: np.ndarray, path: np.ndarray,
+                         config: FootCleanupConfig) -> np.ndarray:
+    """``contact (T, 4)`` with each run's leading and trailing frames on which the joint's
+    centred speed on ``path (T, 4, 3)`` is at least ``max_step`` and twice the run's
+    median left out (the speed test alone would unlock most of the shipped model's
+    gliding contacts). A run left shorter than ``min_run`` keeps its slowest ``min_run``
+    frames in a row instead."""
+    padded = np.concatenate([path[:1], path, path[-1:]])
+    speed = np.linalg.norm(padded[2:] - padded[:-2], axis=-1) / 2             # (T, 4)
+    out = contact.copy()
+    for c in range(contact.shape[1]):
+        for start, end in contact_runs(contact[:, c], config.min_run, config.bridge_gap):
+            run = speed[start:end, c]
+            # (a contact that glides all along keeps its glide: only ends faster than
+            # twice its median are the swing's)
+            slow = np.flatnonzero(run < max(config.max_step, 2.0 * float(np.median(run))))
+            first, last = (int(slow[0]), int(slow[-1]) + 1) if len(slow) else (0, 0)
+            if last - first < config.min_run:
+                window = np.convolve(run, np.ones(config.min_run), "valid")  # (n - min_run + 1,)
+                first = int(window.argmin())
+                last = first + config.min_run
+            out[start:start + first, c] = False
+            out[start + last:end, c] = False
+    return out
 
 
 def _split_drifting(points: np.ndarray, run: tuple[int, int], config: FootCleanupConfig,
@@ -675,3 +715,22 @@ def foot_acceleration(joints, *, fps: float = FPS) -> float:
         raise ValueError("foot acceleration needs at least 3 frames")
     second = np.diff(joints[:, list(FOOT_JOINTS)], n=2, axis=0) * fps ** 2
     return float(np.linalg.norm(second, axis=-1).mean())
+
+
+def fastest_foot(joints, *, fps: float = FPS) -> float:
+    """The largest speed (m/s) of an ankle or toe over the motion: a swing squeezed
+    between two locks shows as a foot far faster than the generated one."""
+    joints = _check_joints(joints)
+    step = np.diff(joints[:, list(FOOT_JOINTS)], axis=0) * fps                 # (T-1, 4, 3)
+    return float(np.linalg.norm(step, axis=-1).max())
+
+
+def peak_leg_acceleration(joints, *, fps: float = FPS) -> float:
+    """The largest acceleration (m/s²) of a knee, ankle or toe over the motion: a foot
+    slammed onto its place or a knee snapped straight for one frame reads here."""
+    joints = _check_joints(joints)
+    if len(joints) < 3:
+        raise ValueError("leg acceleration needs at least 3 frames")
+    legs = [LEFT_LEG[1], RIGHT_LEG[1], *FOOT_JOINTS]
+    second = np.diff(joints[:, legs], n=2, axis=0) * fps ** 2
+    return float(np.linalg.norm(second, axis=-1).max())

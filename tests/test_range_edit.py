@@ -78,6 +78,38 @@ def test_joins_start_where_the_kept_animation_continues_and_fade_out():
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0)
 
 
+def test_joins_carry_the_kept_animations_speed_into_the_new_curves():
+    """A kept foot landing at speed onto new keys that stand still there: the join takes
+    its rate over too, so the curves slow down over the fade instead of stopping dead at
+    the border (session 23: a built-in walk's in-between stopped a foot moving 17 cm a
+    frame in one frame). Both ends, locations and rotations (8 degrees a frame)."""
+    window = np.arange(0, 40)
+    span = 7
+    new_l = np.zeros((40, 1, 3))
+    new_l[5:35] = 0.5
+    new_q = np.tile(_about_x(40.0), (40, 1, 1))
+    border = ((np.array([_about_x(24.0)]), np.full((1, 3), 0.3)),      # frame 3
+              (np.array([_about_x(32.0)]), np.full((1, 3), 0.4)),      # frame 4: 0.1 a frame
+              (np.array([_about_x(40.0)]), np.full((1, 3), 0.5)),      # frame 35
+              (np.array([_about_x(48.0)]), np.full((1, 3), 0.6)))      # frame 36
+    quats, locs = join_borders(window, 5, 34, new_q, new_l, border, span=span)
+    path = np.concatenate([[0.3, 0.4], locs[5:35, 0, 0], [0.5, 0.6]])          # frames 3..36
+    steps = np.diff(path)
+    assert steps[:2] == pytest.approx([0.1, 0.1])                  # continues the kept 0.1
+    assert steps[-2:] == pytest.approx([0.1, 0.1])                 # meets the kept 0.1
+    assert steps[2] > 0.6 * 0.1 and steps[-3] > 0.6 * 0.1          # eases, no dead stop
+    assert np.abs(np.diff(steps)).max() < 0.06                     # dead stop: 0.1
+    assert steps[span + 3:-span - 3] == pytest.approx(0.0)         # the new curves between
+    turns = np.concatenate([[24.0, 32.0], [2 * np.degrees(np.arccos(q[0])) for q in quats[5:35, 0]],
+                            [40.0, 48.0]])
+    assert np.diff(turns)[:2] == pytest.approx([8.0, 8.0], abs=0.1)  # (chord extrapolation)
+    assert np.abs(np.diff(turns, n=2)).max() < 5.0                 # dead stop: 8
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0)
+    from runtime.retarget.range_edit import join_one_side
+    _, one = join_one_side(new_q[5:20], new_l[5:20].copy(), border[1], border[0], span, at_end=False)
+    assert np.abs(np.diff(np.concatenate([[0.3, 0.4], one[:, 0, 0]]), n=2)).max() < 0.06
+
+
 def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():
     window = np.arange(0, 20)
     q = np.array([0.9, 0.1, 0.3, 0.3]) / np.linalg.norm([0.9, 0.1, 0.3, 0.3])

@@ -60,9 +60,12 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
 
 def join_borders(window, first, last, quats, locs, border, span: int):
     """Inertialized joins (Bollo, GDC 2016): at each end of the range the new curves start
-    where the kept animation, continued at its own velocity, would be, and the difference
-    decays smoothly to nothing over ``span`` frames. The model keeps the frames outside
-    the range, but nothing forces its first new frame to continue them; this does.
+    where the kept animation, continued at its own velocity, would be, and move at that
+    velocity; the difference (offset and its rate) decays smoothly to nothing over
+    ``span`` frames (a cubic Hermite curve). The model keeps the frames outside the range,
+    but nothing forces its first new frame to continue them; this does. With the offset
+    alone the new curves kept their own speed at the border: a foot the new keys brought
+    in at 17 cm a frame onto a kept foot landing at 3 stopped dead there (session 23).
 
     ``quats`` (F, K, 4) and ``locs`` (F, K, 3) are the new channels on scene frames
     ``window``; ``border`` the kept channels ((quats (K, 4), locs (K, 3)) each) at
@@ -85,12 +88,19 @@ def join_borders(window, first, last, quats, locs, border, span: int):
         locs[i0] += 0.5 * (start_l + end_l)
     else:
         span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
-        fade = 1.0 - _smoothstep(np.arange(span) / span)                   # (span,) 1 -> 0
-        quats[i0:i0 + span] = _turned(fade[:, None, None] * start_q, quats[i0:i0 + span])
-        locs[i0:i0 + span] += fade[:, None, None] * start_l
-        quats[i1 - span + 1:i1 + 1] = _turned(fade[::-1, None, None] * end_q,
-                                             quats[i1 - span + 1:i1 + 1])
-        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l
+        fade, lift = _fade_curves(span)                                      # (span,) each
+        start_dq, start_dl = _rate_mismatch((q_a, l_a), (q_b, l_b), quats[i0 + 1],
+                                            locs[i0 + 1], start_q, start_l)
+        end_dq, end_dl = _rate_mismatch((q_d, l_d), (q_c, l_c), quats[i1 - 1],
+                                        locs[i1 - 1], end_q, end_l)
+        quats[i0:i0 + span] = _turned(fade[:, None, None] * start_q + lift[:, None, None]
+                                      * start_dq, quats[i0:i0 + span])
+        locs[i0:i0 + span] += fade[:, None, None] * start_l + lift[:, None, None] * start_dl
+        quats[i1 - span + 1:i1 + 1] = _turned(fade[::-1, None, None] * end_q
+                                              + lift[::-1, None, None] * end_dq,
+                                              quats[i1 - span + 1:i1 + 1])
+        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l \
+            + lift[::-1, None, None] * end_dl
     quats = _continuous(quats, q_b, np.arange(i0, len(quats)))
     return _meet_the_end_key(quats, border[2][0], i0, i1), locs    # the kept key's own sign
 
@@ -121,25 +131,55 @@ def join_one_side(quats, locs, near, far, span: int, at_end: bool):
     kept key next to the border, ``far`` the one beyond it, each (quats (K, 4), locs)."""
     (q1, l1), (q2, l2) = near, far
     quats, locs = quats.copy(), locs.copy()
-    i = -1 if at_end else 0
+    i, inner = (-1, -2) if at_end else (0, 1)
     flip = (quats[i] * q1).sum(-1) < 0                                        # (K,)
     quats[:, flip] *= -1
     q2 = _same_hemisphere(q2, q1)
     dq, dl = _offset(_unit(2 * q1 - q2), quats[i]), 2 * l1 - l2 - locs[i]
     span = max(1, min(span, len(quats)))
-    fade = 1.0 - _smoothstep(np.arange(span) / span)                     # 1 -> 0
+    fade, lift = _fade_curves(span)                                          # 1 -> 0; 0 -> 0
+    rate_q, rate_l = (_rate_mismatch((q2, l2), (q1, l1), quats[inner], locs[inner], dq, dl)
+                      if len(quats) > 1 else (np.zeros_like(dq), np.zeros_like(dl)))
+    offsets_q = fade[:, None, None] * dq + lift[:, None, None] * rate_q      # (span, K, 3)
+    offsets_l = fade[:, None, None] * dl + lift[:, None, None] * rate_l
     if at_end:
-        quats[-span:] = _turned(fade[::-1, None, None] * dq, quats[-span:])
-        locs[-span:] += fade[::-1, None, None] * dl
+        quats[-span:] = _turned(offsets_q[::-1], quats[-span:])
+        locs[-span:] += offsets_l[::-1]
     else:
-        quats[:span] = _turned(fade[:, None, None] * dq, quats[:span])
-        locs[:span] += fade[:, None, None] * dl
+        quats[:span] = _turned(offsets_q, quats[:span])
+        locs[:span] += offsets_l
     frames = np.arange(len(quats))
     return _continuous(quats, q1, frames[::-1] if at_end else frames), locs
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3 - 2 * x)
+
+
+def _fade_curves(span: int) -> tuple[np.ndarray, np.ndarray]:
+    """The join's two cubic Hermite weights (span,) on the frames from the border in:
+    ``fade`` takes the offset from 1 at the border to 0 with no slope at either end, and
+    ``lift`` a rate of 1 a frame at the border to 0 (value 0 at both ends)."""
+    x = np.arange(span) / span
+    return 1.0 - _smoothstep(x), span * x * (1 - x) ** 2
+
+
+# Rotation offsets a frame apart differ by more than this only where the short way round
+# switched sides between them, not because the curves turn at such different rates.
+_MAX_RATE_MISMATCH = np.pi / 2
+
+
+def _rate_mismatch(beyond, kept, inner_q, inner_l, offset_q, offset_l):
+    """How much faster (rotation vectors (K, 3) and locations (K, 3) a frame) the kept
+    animation, continued across the border, moves than the new curves there: the offset
+    one frame further in (``inner_q``/``inner_l``: the new key next to the border key)
+    minus the offset at the border (``offset_q``/``offset_l``). ``kept`` is the kept key
+    at the border, ``beyond`` the one past it (each (quats (K, 4), locs (K, 3)))."""
+    (q_far, l_far), (q_near, l_near) = beyond, kept
+    q_far = _same_hemisphere(q_far, q_near)
+    rate_q = _offset(_unit(3 * q_near - 2 * q_far), inner_q) - offset_q
+    rate_q[np.linalg.norm(rate_q, axis=-1) > _MAX_RATE_MISMATCH] = 0.0
+    return rate_q, 3 * l_near - 2 * l_far - inner_l - offset_l
 
 
 # The joins fade a rotation offset, not a quaternion difference: a difference added to the

@@ -25,7 +25,8 @@ clean-up turned to face more than 90° away from the generated feet (``feet_turn
 ``--trim-ends off,on`` one row each way (``FootCleanupConfig.trim_moving_ends``), and columns
 with each motion's fastest foot joint (``fastest_foot``) and its largest knee, ankle or toe
 acceleration (``peak_leg_acceleration``), means over motions: a swing squeezed between two
-locks, a foot slammed onto its place or a knee snapped straight for a frame read there.
+locks, a foot slammed onto its place or a knee snapped straight for a frame read there; and
+the legs a second that straighten for one frame (``leg_snaps``).
 
 With ``--evaluator`` (a trained text-motion evaluator), also the evaluation report's own
 rows for real motions and AMD with and without the clean-up on the test split, FID
@@ -49,7 +50,7 @@ from runtime.evaluation import metrics  # noqa: E402
 from runtime.motion.features import recover_joints  # noqa: E402
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_motion,  # noqa: E402
                                          fastest_foot, feet_turned_back, foot_acceleration,
-                                         peak_leg_acceleration)
+                                         leg_snaps, peak_leg_acceleration)
 from runtime.model.sampling_config import SamplingConfig  # noqa: E402
 from runtime.motion.skeleton import FPS  # noqa: E402
 
@@ -84,6 +85,7 @@ def figures(features: list[np.ndarray],
             m["foot_acceleration"] = foot_acceleration(j)
             m["fastest_foot"] = fastest_foot(j)
             m["peak_leg_acceleration"] = peak_leg_acceleration(j)
+            m["leg_snaps"] = leg_snaps(j)
             m["heel_depth"] = metrics.heel_depth(j)
             m["bone_length_change"] = bone_length_change(joints, j)
             m["feet_turned_back"] = feet_turned_back(joints, j)
@@ -136,7 +138,8 @@ COLUMNS = (("foot_skating", "skating"), ("floor_penetration", "penetration mm"),
            ("floating", "floating"), ("heel_depth", "heel below floor cm"),
            ("bone_length_change", "bone Δ m (max)"), ("feet_turned_back", "feet turned back %"),
            ("foot_acceleration", "foot acc. m/s²"), ("fastest_foot", "fastest foot m/s"),
-           ("peak_leg_acceleration", "peak leg acc. m/s²"), ("jerk", "jerk m/s³"),
+           ("peak_leg_acceleration", "peak leg acc. m/s²"), ("leg_snaps", "leg snaps /s"),
+           ("jerk", "jerk m/s³"),
            ("limb_pops", "limb pops /s"))
 
 

@@ -8,7 +8,7 @@ from runtime.motion.features import extract_features, recover_joints
 from runtime.motion.foot_cleanup import (FootCleanupConfig, bone_length_change, clean_feet,
                                          clean_motion, contact_runs, detect_contacts,
                                          editable_frames, fastest_foot, foot_acceleration,
-                                         peak_leg_acceleration, replace_positions)
+                                         leg_snaps, peak_leg_acceleration, replace_positions)
 from runtime.motion.pose import forward_kinematics, rest_offsets
 from runtime.motion.skeleton import HUMANML3D
 
@@ -53,7 +53,10 @@ def test_a_sliding_foot_is_locked_within_a_millimetre():
         drift = np.ptp(result.joints[:, joint], axis=0)               # one run: 40 frames
         path = np.ptp(joints[:, joint], axis=0)
         assert path[2] > 0.15                                         # it slid 16 cm ...
-        assert np.abs(drift).max() < 1e-3, joint                      # ... now it stays put
+        assert np.abs(drift[[0, 2]]).max() < 1e-3, joint              # ... now it stays put
+        # (the heels lift 4 mm as the body passes over the toes, the legs as straight as
+        # they stand: a planted leg never straightens further, a one-frame snap)
+        assert drift[1] < (1e-3 if joint in (L_TOE, R_TOE) else 5e-3), joint
     # the hips still travel: the legs reach the planted feet by IK, not by freezing
     assert np.ptp(result.joints[:, 0, 2]) == pytest.approx(np.ptp(joints[:, 0, 2]))
     assert before > 0.9 and metrics.foot_skating_ratio(result.joints, speed=0.05) == 0.0
@@ -135,7 +138,45 @@ def test_contacts_called_while_the_foot_still_moves_leave_those_frames_to_the_sw
     squeezed, trimmed = (clean_feet(joints, channels, c).joints for c in (old, FootCleanupConfig()))
     assert fastest_foot(squeezed) > 1.8 * generated
     assert fastest_foot(trimmed) < 1.15 * generated
-    assert peak_leg_acceleration(trimmed) < 0.5 * peak_leg_acceleration(squeezed)
+    generated = peak_leg_acceleration(joints)
+    assert peak_leg_acceleration(squeezed) > 2.5 * generated
+    assert peak_leg_acceleration(trimmed) < 1.7 * generated
+
+
+def test_a_planted_toe_out_of_the_legs_soft_reach_lifts_the_heel_not_the_knee_straight():
+    """The body travels on over a planted toe: the heel lifts once the leg stands as
+    straight as its generated pose does (or 98 % of its length), as a swing's leg stretches
+    softly from there; lifting only at full reach straightened planted legs for a frame
+    between softly stretched ones (0.87 one-frame leg snaps a second on 20 prompts' cleaned
+    motions, against 0.11 raw; 0.64 with this)."""
+    joints = _standing(40, slide=0.008, knee=0.2)            # nearly straight legs
+    result = clean_feet(joints, _all_contact(40), FootCleanupConfig(max_drift=0.5))
+    held = result.planted[:, 1]
+    assert held.all()
+    out = result.joints
+    length = (np.linalg.norm(joints[:, 4] - joints[:, 1], axis=-1)
+              + np.linalg.norm(joints[:, 7] - joints[:, 4], axis=-1))
+    own = np.linalg.norm(joints[:, 7] - joints[:, 1], axis=-1) / length        # 0.995
+    stretch = np.linalg.norm(out[:, 7] - out[:, 1], axis=-1) / length
+    assert stretch.max() <= own.max() + 1e-4                 # lifting at full reach: 0.999
+    assert np.ptp(out[:, L_TOE], axis=0).max() < 1e-3        # the toe still holds its place
+    assert np.ptp(out[:, L_ANKLE, 1]) > 1e-3                 # the heel lifts
+
+
+def test_leg_snaps_count_a_leg_straightened_for_one_frame_only():
+    frames = 40
+    bent = _standing(frames, slide=0.0, knee=np.linspace(0.5, 0.3, frames))  # straightens slowly
+    assert leg_snaps(bent) == 0.0
+    snapped = bent.copy()
+    straight = _standing(frames, slide=0.0, knee=np.full(frames, 0.05))
+    leg = [4, 7, 10]                                        # left knee, ankle, toe
+
+    def straighten(frame):                                  # about the same hip
+        snapped[frame, leg] = bent[frame, 1] + straight[frame, leg] - straight[frame, 1]
+    straighten(20)
+    assert leg_snaps(snapped) == pytest.approx(20.0 / frames)   # one leg once, at 20 fps
+    straighten(21)                                          # two frames: not a one-frame snap
+    assert leg_snaps(snapped) == 0.0
 
 
 def test_model_contacts_are_agreed_with_height_and_speed():
@@ -622,7 +663,7 @@ def test_a_toe_pulled_onto_its_place_does_not_take_the_heel_through_the_floor():
     assert np.ptp(kept.joints[held, L_TOE], axis=0).max() < 1e-6        # ... and is held
     floor = np.minimum(generated - joints[:, [L_ANKLE, L_TOE, R_ANKLE, R_TOE], 1].min(), 0.0)
     assert (heel(kept.joints) >= floor - 1e-6).all()                    # no deeper than made
-    assert (heel(loose.joints) - floor).min() < -0.01                   # the heel went through
+    assert (heel(loose.joints) - floor).min() < -0.005                  # the heel went through
     assert bone_length_change(joints, kept.joints) < 1e-6
 
 

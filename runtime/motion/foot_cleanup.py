@@ -582,8 +582,15 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         # toe's weight is 1 on a swing between two locks too (its path is corrected
         # there), so a swing leaving a place faster than the leg follows points the foot
         # down as at a toe-off instead of stopping short of its path.
-        target = heel_lifted(target, toe_goal, foot, out[:, hip],
-                             config.reach * (thigh + shin), wt)
+        # It lifts where the leg would stand straighter than its generated pose (or
+        # soft_reach of its length), as a swing's leg stretches softly from there: lifting
+        # only at full reach straightened planted legs for a frame between softly
+        # stretched ones (``leg_snaps``: 0.87 a second on 20 prompts' cleaned motions,
+        # 0.11 raw; 0.64 with this, peak leg acceleration 73 -> 65 m/s², session 23).
+        length = thigh + shin
+        lift_from = np.minimum(soft_start(joints[:, hip], joints[:, ankle], length,
+                                          config.soft_reach), config.reach * length)
+        target = heel_lifted(target, toe_goal, foot, out[:, hip], lift_from, wt)
         # A planted foot is reached exactly; a swing or a free foot stretches softly up
         # to its landing frame (eased over the frames before it, the leg still went
         # straight there: 171 straight-knee frames over 128 captions against 55).
@@ -734,3 +741,19 @@ def peak_leg_acceleration(joints, *, fps: float = FPS) -> float:
     legs = [LEFT_LEG[1], RIGHT_LEG[1], *FOOT_JOINTS]
     second = np.diff(joints[:, legs], n=2, axis=0) * fps ** 2
     return float(np.linalg.norm(second, axis=-1).max())
+
+
+def leg_snaps(joints, *, fps: float = FPS, threshold: float = 0.01) -> float:
+    """Legs per second that straighten for one frame: the hip-to-ankle distance, as a
+    share of thigh + shin, more than ``threshold`` above both neighbouring frames' (a knee
+    snapping straight and back; a planted leg reached exactly between two soft ones)."""
+    joints = _check_joints(joints)
+    if len(joints) < 3:
+        raise ValueError("leg snaps need at least 3 frames")
+    count = 0
+    for hip, knee, ankle, _ in LEGS:
+        length = (np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
+                  + np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1))
+        stretch = np.linalg.norm(joints[:, ankle] - joints[:, hip], axis=-1) / length  # (T,)
+        count += int((stretch[1:-1] - np.maximum(stretch[:-2], stretch[2:]) > threshold).sum())
+    return count * fps / len(joints)

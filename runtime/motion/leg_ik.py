@@ -140,9 +140,11 @@ def heel_lifted(ankle_target, toe_goal, foot, hip, reach, toe_weight):
     counts, so the lift eases in and out with it. Where even the toe is out of reach the
     foot points at the hip (the toe then misses).
 
-    (Starting the lift softly before the leg's reach, as ``soft_extension`` does for a
-    swing, lifted the heels of legs the generated pose stands straight on, and gained
-    nothing on the feet's acceleration in the clean-up: 11.64 m/s² either way on the
+    (The clean-up passes the reach ``soft_start`` gives, past ``SOFT_REACH`` of the leg
+    or its generated stretch, whichever is more, since session 23: at full reach a
+    planted leg straightened for a frame between softly stretched ones. Starting at
+    ``SOFT_REACH`` alone lifted the heels of legs the generated pose stands straight on,
+    and gained nothing on the feet's acceleration: 11.64 m/s² either way on the
     benchmark's first 10 prompts, session 21.)"""
     far = (toe_weight > 0) & (np.linalg.norm(ankle_target - hip, axis=-1) > reach)
     if not far.any():

@@ -686,3 +686,33 @@ def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, e
     # (it turns off at 12 and back at 13: the worst of the two is named)
     assert "l_ankle→l_foot" in message and ("at frame 12" in message or "at frame 13" in message)
     assert addon.operators.pops_checked(bpy.context, solve, "done", frames[:10], None) == "done"
+
+
+def test_the_edit_check_names_a_foot_that_goes_below_the_kept_animations_floor(
+        addon, extracted_sources, walk):
+    """``operators.pops_checked(kept=...)``: an edit's floor is its take's, and its joins
+    blend bone rotations, which swung a built-in walk's foot 10 cm through it at an
+    in-between's end (session 23, reported as success). The body keyed 10 cm down on one
+    written frame is named with that frame; the frames as written are not."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "bandai")
+    bpy.ops.amd.detect_bones()
+    solve = addon.operators._solve_inputs(bpy.context, obj)
+    joints = resample(walk, 20, _fps(bpy))[:30]
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.0)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    frames, kept = np.arange(15, 26), np.concatenate([np.arange(1, 15), np.arange(26, 31)])
+    check = addon.operators.pops_checked
+    assert check(bpy.context, solve, "done", frames, None, kept=kept) == "done"
+    hips = obj.pose.bones[solve.rest.names[solve.joint_bones[0]]]
+    bpy.context.scene.frame_set(20)
+    world = obj.matrix_world @ hips.matrix
+    world.translation.z -= 0.10
+    hips.matrix = obj.matrix_world.inverted() @ world
+    hips.keyframe_insert("location", frame=20)
+    level, message = check(bpy.context, solve, "done", frames, None, kept=kept)
+    assert level == {"WARNING"}
+    assert "below the kept animation's lowest foot (frame 20)" in message, message
+    depth = float(message.split("a foot goes ")[1].split(" cm")[0])
+    assert 7.0 < depth < 12.0, message
+    assert check(bpy.context, solve, "done", frames, None) == "done"     # no kept frames

@@ -1207,6 +1207,25 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     return problems + pop_problems(landed, rest, joint_bones, joints=joints, frames=frames)
 
 
+def sunk_feet_problems(landed: np.ndarray, kept: np.ndarray, joint_bones: dict[int, int],
+                       frames) -> list[str]:
+    """In words, where the written feet of ``landed`` (T, 22, 3; world heads as Blender
+    plays them on scene ``frames``) go more than ``FLOOR_TOLERANCE`` below the lowest foot
+    of the kept animation around them, ``kept`` (K, 22, 3): an edit's floor is its take's,
+    and its joins blend bone rotations, which can swing a foot through it."""
+    feet = [j for j in FOOT_JOINTS if j in joint_bones]
+    if not feet or not len(kept):
+        return []
+    floor = np.asarray(kept, np.float64)[:, feet, 2].min()
+    lowest = np.asarray(landed, np.float64)[:, feet, 2].min(axis=1)            # (T,)
+    depth = floor - lowest.min()
+    if depth <= FLOOR_TOLERANCE:
+        return []
+    frame = frames[int(lowest.argmin())]
+    return [f"a foot goes {depth * 100:.1f} cm below the kept animation's lowest foot "
+            f"(frame {int(frame)})"]
+
+
 def pop_problems(landed: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
                  joints=None, frames=None) -> list[str]:
     """``landing_problems``' last check alone, in words: the bones (of ``joints`` only,

@@ -78,36 +78,43 @@ def test_joins_start_where_the_kept_animation_continues_and_fade_out():
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0)
 
 
-def test_joins_carry_the_kept_animations_speed_into_the_new_curves():
-    """A kept foot landing at speed onto new keys that stand still there: the join takes
-    its rate over too, so the curves slow down over the fade instead of stopping dead at
-    the border (session 23: a built-in walk's in-between stopped a foot moving 17 cm a
-    frame in one frame). Both ends, locations and rotations (8 degrees a frame)."""
+def test_joins_carry_the_kept_rate_towards_the_new_curves_but_never_past_them():
+    """Bollo's inertialization: the offset at the border decays with its rate (the kept
+    animation's speed, continued) where that takes it towards nothing, up to 3 |offset|
+    / span a frame, so the fade never passes through zero; a rate that would first grow
+    the offset is left out (it swung an in-between's shin 27° further from both curves
+    and a built-in walk's foot 10 cm through the floor, session 23)."""
     window = np.arange(0, 40)
     span = 7
-    new_l = np.zeros((40, 1, 3))
-    new_l[5:35] = 0.5
-    new_q = np.tile(_about_x(40.0), (40, 1, 1))
-    border = ((np.array([_about_x(24.0)]), np.full((1, 3), 0.3)),      # frame 3
-              (np.array([_about_x(32.0)]), np.full((1, 3), 0.4)),      # frame 4: 0.1 a frame
-              (np.array([_about_x(40.0)]), np.full((1, 3), 0.5)),      # frame 35
-              (np.array([_about_x(48.0)]), np.full((1, 3), 0.6)))      # frame 36
-    quats, locs = join_borders(window, 5, 34, new_q, new_l, border, span=span)
-    path = np.concatenate([[0.3, 0.4], locs[5:35, 0, 0], [0.5, 0.6]])          # frames 3..36
+    new_l = np.full((40, 1, 3), 0.5)
+    new_q = np.tile(_about_x(80.0), (40, 1, 1))                     # 40° past the kept 40
+
+    def border(l_far, l_near, q_far, q_near):            # kept keys at frames 3, 4, 35, 36
+        keys = ((q_far, l_far), (q_near, l_near), (q_near, l_near), (q_far, l_far))
+        return tuple((np.array([_about_x(q)]), np.full((1, 3), l)) for q, l in keys)
+    # towards: kept 0.0, 0.1 -> continues at 0.2, 0.3 (0.1 a frame towards the new 0.5)
+    quats, locs = join_borders(window, 5, 34, new_q, new_l, border(0.0, 0.1, 20.0, 30.0),
+                               span=span)
+    path = np.concatenate([[0.0, 0.1], locs[5:35, 0, 0], [0.1, 0.0]])          # frames 3..36
     steps = np.diff(path)
-    assert steps[:2] == pytest.approx([0.1, 0.1])                  # continues the kept 0.1
-    assert steps[-2:] == pytest.approx([0.1, 0.1])                 # meets the kept 0.1
-    assert steps[2] > 0.6 * 0.1 and steps[-3] > 0.6 * 0.1          # eases, no dead stop
-    assert np.abs(np.diff(steps)).max() < 0.06                     # dead stop: 0.1
-    assert steps[span + 3:-span - 3] == pytest.approx(0.0)         # the new curves between
-    turns = np.concatenate([[24.0, 32.0], [2 * np.degrees(np.arccos(q[0])) for q in quats[5:35, 0]],
-                            [40.0, 48.0]])
-    assert np.diff(turns)[:2] == pytest.approx([8.0, 8.0], abs=0.1)  # (chord extrapolation)
-    assert np.abs(np.diff(turns, n=2)).max() < 5.0                 # dead stop: 8
+    assert steps[:2] == pytest.approx([0.1, 0.1])        # continues the kept 0.1 a frame
+    assert steps[2] > 0.8 * 0.1                          # and keeps most of it (dead stop: 0.02)
+    assert (path[2:-2] <= 0.5 + 1e-12).all()             # never past the new curves
+    assert steps[-3] < -0.8 * 0.1                        # the same into the end
+    turns = np.array([2 * np.degrees(np.arccos(q[0])) for q in quats[5:35, 0]])
+    assert turns[0] == pytest.approx(40.0, abs=0.2) and turns[1] - turns[0] > 8.0
+    assert (turns <= 80.0 + 1e-6).all()
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0)
+    # away: kept 0.4, 0.3 -> continues at 0.2 moving away from 0.5; no dip below 0.2
+    _, locs = join_borders(window, 5, 34, new_q, new_l, border(0.4, 0.3, 40.0, 30.0),
+                           span=span)
+    assert locs[5, 0, 0] == pytest.approx(0.2)
+    assert (np.diff(locs[5:5 + span, 0, 0]) >= -1e-12).all()     # straight back, no swing
     from runtime.retarget.range_edit import join_one_side
-    _, one = join_one_side(new_q[5:20], new_l[5:20].copy(), border[1], border[0], span, at_end=False)
-    assert np.abs(np.diff(np.concatenate([[0.3, 0.4], one[:, 0, 0]]), n=2)).max() < 0.06
+    _, one = join_one_side(new_q[5:20], new_l[5:20].copy(), (np.array([_about_x(30.0)]),
+                           np.full((1, 3), 0.1)), (np.array([_about_x(20.0)]), np.full((1, 3), 0.0)),
+                           span, at_end=False)
+    assert one[0, 0, 0] == pytest.approx(0.2) and one[1, 0, 0] - one[0, 0, 0] > 0.08
 
 
 def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():

@@ -60,12 +60,11 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
 
 def join_borders(window, first, last, quats, locs, border, span: int):
     """Inertialized joins (Bollo, GDC 2016): at each end of the range the new curves start
-    where the kept animation, continued at its own velocity, would be, and move at that
-    velocity; the difference (offset and its rate) decays smoothly to nothing over
-    ``span`` frames (a cubic Hermite curve). The model keeps the frames outside the range,
-    but nothing forces its first new frame to continue them; this does. With the offset
-    alone the new curves kept their own speed at the border: a foot the new keys brought
-    in at 17 cm a frame onto a kept foot landing at 3 stopped dead there (session 23).
+    where the kept animation, continued at its own velocity, would be, and the difference
+    decays smoothly to nothing over ``span`` frames, with the rate at which the kept
+    animation closes it where it does (a cubic Hermite curve; ``_no_overshoot``). The
+    model keeps the frames outside the range, but nothing forces its first new frame to
+    continue them; this does.
 
     ``quats`` (F, K, 4) and ``locs`` (F, K, 3) are the new channels on scene frames
     ``window``; ``border`` the kept channels ((quats (K, 4), locs (K, 3)) each) at
@@ -90,9 +89,9 @@ def join_borders(window, first, last, quats, locs, border, span: int):
         span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
         fade, lift = _fade_curves(span)                                      # (span,) each
         start_dq, start_dl = _rate_mismatch((q_a, l_a), (q_b, l_b), quats[i0 + 1],
-                                            locs[i0 + 1], start_q, start_l)
+                                            locs[i0 + 1], start_q, start_l, span)
         end_dq, end_dl = _rate_mismatch((q_d, l_d), (q_c, l_c), quats[i1 - 1],
-                                        locs[i1 - 1], end_q, end_l)
+                                        locs[i1 - 1], end_q, end_l, span)
         quats[i0:i0 + span] = _turned(fade[:, None, None] * start_q + lift[:, None, None]
                                       * start_dq, quats[i0:i0 + span])
         locs[i0:i0 + span] += fade[:, None, None] * start_l + lift[:, None, None] * start_dl
@@ -138,7 +137,8 @@ def join_one_side(quats, locs, near, far, span: int, at_end: bool):
     dq, dl = _offset(_unit(2 * q1 - q2), quats[i]), 2 * l1 - l2 - locs[i]
     span = max(1, min(span, len(quats)))
     fade, lift = _fade_curves(span)                                          # 1 -> 0; 0 -> 0
-    rate_q, rate_l = (_rate_mismatch((q2, l2), (q1, l1), quats[inner], locs[inner], dq, dl)
+    rate_q, rate_l = (_rate_mismatch((q2, l2), (q1, l1), quats[inner], locs[inner], dq, dl,
+                                     span)
                       if len(quats) > 1 else (np.zeros_like(dq), np.zeros_like(dl)))
     offsets_q = fade[:, None, None] * dq + lift[:, None, None] * rate_q      # (span, K, 3)
     offsets_l = fade[:, None, None] * dl + lift[:, None, None] * rate_l
@@ -169,7 +169,7 @@ def _fade_curves(span: int) -> tuple[np.ndarray, np.ndarray]:
 _MAX_RATE_MISMATCH = np.pi / 2
 
 
-def _rate_mismatch(beyond, kept, inner_q, inner_l, offset_q, offset_l):
+def _rate_mismatch(beyond, kept, inner_q, inner_l, offset_q, offset_l, span: int):
     """How much faster (rotation vectors (K, 3) and locations (K, 3) a frame) the kept
     animation, continued across the border, moves than the new curves there: the offset
     one frame further in (``inner_q``/``inner_l``: the new key next to the border key)
@@ -179,7 +179,20 @@ def _rate_mismatch(beyond, kept, inner_q, inner_l, offset_q, offset_l):
     q_far = _same_hemisphere(q_far, q_near)
     rate_q = _offset(_unit(3 * q_near - 2 * q_far), inner_q) - offset_q
     rate_q[np.linalg.norm(rate_q, axis=-1) > _MAX_RATE_MISMATCH] = 0.0
-    return rate_q, 3 * l_near - 2 * l_far - inner_l - offset_l
+    return (_no_overshoot(rate_q, offset_q, span),
+            _no_overshoot(3 * l_near - 2 * l_far - inner_l - offset_l, offset_l, span))
+
+
+def _no_overshoot(rate: np.ndarray, offset: np.ndarray, span: int) -> np.ndarray:
+    """The part of ``rate`` (K, 3) along ``offset`` (K, 3) that takes the offset towards
+    nothing without passing it, as Bollo's inertialization keeps it: between 0 and
+    ``3 |offset| / span`` a frame (a cubic Hermite fade then never changes sign). A rate
+    that would grow the offset first swung an in-between's shin 27° further from both
+    curves and its foot 10 cm through the floor."""
+    size = np.linalg.norm(offset, axis=-1, keepdims=True)                  # (K, 1)
+    axis = offset / np.maximum(size, 1e-12)
+    along = np.clip((rate * axis).sum(-1, keepdims=True), -3.0 * size / span, 0.0)
+    return along * axis
 
 
 # The joins fade a rotation offset, not a quaternion difference: a difference added to the

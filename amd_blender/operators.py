@@ -688,6 +688,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
 
     def work(job):
         from ..runtime.motion.foot_cleanup import motion_contacts
+        from ..runtime.retarget.range_edit import position_join
         from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
@@ -701,6 +702,13 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         placement = fit_take_placement(read.canonical, read.joints, contacts)
         joints = resample(placement(result.joints), FPS, solve.fps, len(window))
         reach = resample(placement.reach(result.joints), FPS, solve.fps, len(window))
+        # The new joints start where the window's kept ones continue (the network's first
+        # and last new frames need not; positions keep the feet out of the floor there,
+        # and the rotation joins below blend what is left).
+        borders = (int(np.searchsorted(window, first)), int(np.searchsorted(window, last)),
+                   int(round(JOIN_SECONDS * solve.fps)))
+        joints = joints + position_join(joints, joints, *borders)
+        reach = reach + position_join(reach, reach, *borders)
         # Only the range is generated (and written): the legs are solved there only.
         planted = feet_to_reach(result, model_times(len(window), solve.fps)) * (
             (window >= first) & (window <= last))[:, None]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from runtime.motion.skeleton import FPS, HUMANML3D, rest_offsets, to_blender
-from runtime.retarget.range_edit import join_borders, rig_window, window_frames
+from runtime.retarget.range_edit import join_borders, position_join, rig_window, window_frames
 
 
 def _standing() -> np.ndarray:
@@ -115,6 +115,30 @@ def test_joins_carry_the_kept_rate_towards_the_new_curves_but_never_past_them():
                            np.full((1, 3), 0.1)), (np.array([_about_x(20.0)]), np.full((1, 3), 0.0)),
                            span, at_end=False)
     assert one[0, 0, 0] == pytest.approx(0.2) and one[1, 0, 0] - one[0, 0, 0] > 0.08
+
+
+def test_a_position_join_starts_where_the_kept_joints_continue_and_keeps_feet_up():
+    """The new joints of frames 10..29 start where the rig's own, continued at their
+    velocity, would be and fade to the new ones over the span, at both ends; nothing moves
+    outside the range. A foot that both stand on or above the floor stays on or above it
+    in the blend (rotation joins swung such feet 7 cm through it)."""
+    frames, span = 40, 6
+    t = np.arange(frames, dtype=np.float64)
+    kept = np.zeros((frames, 2, 3))
+    kept[:, 0, 2] = 0.1 * t                        # a joint travelling 0.1 a frame
+    kept[:, 1, 1] = 0.05 + 0.04 * np.abs(np.sin(t / 3))   # a foot stepping, 5-9 cm up
+    new = kept.copy()
+    new[10:30, 0, 2] += 0.5                        # the new frames 0.5 ahead
+    new[10:30, 1, 1] = 0.05                        # a foot flat on its floor
+    joined = new + position_join(new, kept, 10, 29, span)
+    np.testing.assert_array_equal(joined[:10], kept[:10])
+    np.testing.assert_array_equal(joined[30:], kept[30:])
+    assert joined[10, 0, 2] == pytest.approx(2 * kept[9, 0, 2] - kept[8, 0, 2])
+    assert joined[29, 0, 2] == pytest.approx(2 * kept[30, 0, 2] - kept[31, 0, 2])
+    np.testing.assert_allclose(joined[10 + span:30 - span], new[10 + span:30 - span])
+    steps = np.diff(joined[8:13, 0, 2])
+    assert (np.abs(steps - 0.1) < 0.1).all()       # no 0.5 jump into the range
+    assert joined[:, 1, 1].min() >= 0.05 - 1e-12   # the feet never go below either floor
 
 
 def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():

@@ -21,7 +21,7 @@ from scipy import linalg
 from scipy.stats import norm
 
 from ..motion.leg_ik import heel_height
-from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS
+from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS
 
 # HumanML3D's l_ankle, r_ankle, l_foot, r_foot.
 CONTACT_HEIGHT = 0.05  # m: a foot joint below this is on the ground (GMD's thresh_height)
@@ -42,7 +42,7 @@ LIMBS = tuple((HUMANML3D.index(a), HUMANML3D.index(b)) for a, b in (
 # (the shipped model's and the real takes' rates: its model card).
 POP_SPEED = 900.0
 
-_UP_AXIS = 1              # Y-up
+_UP_AXIS = UP_AXIS
 _GROUND_AXES = (0, 2)     # the horizontal (xz) plane
 _FIELD_Z_95 = 1.96        # T2M's get_metric_statistics hard-codes this two-decimal quantile
 

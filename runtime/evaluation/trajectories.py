@@ -20,7 +20,7 @@ import numpy as np
 
 from . import metrics
 from ..data.dataset import MAX_MOTION_FRAMES
-from ..motion.skeleton import FPS, HUMANML3D
+from ..motion.skeleton import FPS, HUMANML3D, UP_AXIS
 
 TRAJECTORY_PROMPTS = ("a person walks forward, waves with the right hand and then bows",
                       "a person waves with the right hand",
@@ -28,7 +28,7 @@ TRAJECTORY_PROMPTS = ("a person walks forward, waves with the right hand and the
                       "a person runs forward")
 TRACKED_JOINTS = ("r_wrist", "l_foot", "pelvis")
 SWAYING_JOINT = "r_wrist"  # the sideways column: a wave's swing
-_UP_AXIS = 1  # Y-up, as everywhere in the HumanML3D representation
+_UP_AXIS = UP_AXIS
 
 
 @dataclass(frozen=True)

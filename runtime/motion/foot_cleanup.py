@@ -48,12 +48,12 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from .leg_ik import (SOFT_REACH, bend_direction, heel_height, heel_kept, heel_lifted,
                      soft_extension, soft_start)
-from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG
+from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG, UP_AXIS
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
 # ``clean_motion``) imports ``runtime.motion.features`` (torch) when it is called.
 
-_UP = 1
+_UP = UP_AXIS
 # (hip, knee, ankle, toe) per leg; contact channels 0, 1 are the left ankle and toe,
 # 2, 3 the right ones (the order ``extract_features`` writes them in).
 LEGS = (LEFT_LEG[:2] + HUMANML3D.feet_left, RIGHT_LEG[:2] + HUMANML3D.feet_right)

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.features import extract_features, recover_joints
-from ..motion.skeleton import FPS, HUMANML3D, to_humanml3d
+from ..motion.skeleton import FPS, HUMANML3D, UP_AXIS, to_humanml3d
 from .retarget import complete_joints, resample
 
 
@@ -56,6 +56,40 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
     start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
     canonical = recover_joints(features.astype(np.float64))
     return RigWindow(frames, features, start, end, canonical, at_model_rate[:len(features)])
+
+
+def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
+                  span: int) -> np.ndarray:
+    """Offsets (F, J, 3) that join the new joint positions ``joints`` (F, J, 3) of frames
+    ``i0..i1`` (inclusive) to ``kept`` (F, J, 3, the same frames and space; the add-on
+    passes the window's joints themselves, whose frames outside the range are the kept
+    motion as the model reproduced it) at both ends before they are retargeted: at each border the new joints start where the
+    kept ones, continued at their velocity, would be (never lower than the lower of the
+    kept and the new joint; HumanML3D axes, y up), and the difference fades out
+    (smoothstep) over ``span`` frames inside. Positions, not bone rotations: a foot that
+    stands above the floor in both stays above it in every blend of the two, where the
+    rotation joins alone (``join_borders``) swung feet up to 7 cm through a built-in walk's
+    floor at in-betweens' ends (session 23); they then join what is left."""
+    offsets = np.zeros_like(joints, dtype=np.float64)
+    length = i1 - i0 + 1
+    if length < 1:
+        return offsets
+    span = max(1, min(span, (length + 1) // 2))
+    fade = _fade_curves(span)[0][:, None, None]                              # (span, 1, 1)
+
+    def continued(near: int, far: int, new: np.ndarray) -> np.ndarray:
+        # Not lower than the lower of the kept and the new joint: a kept foot coming down
+        # onto the floor is not continued through it.
+        ahead = 2 * kept[near] - kept[far] if 0 <= far < len(kept) else kept[near].copy()
+        ahead[:, UP_AXIS] = np.maximum(ahead[:, UP_AXIS], np.minimum(kept[near, :, UP_AXIS],
+                                                                    new[:, UP_AXIS]))
+        return ahead
+    if i0 >= 1:
+        offsets[i0:i0 + span] += fade * (continued(i0 - 1, i0 - 2, joints[i0]) - joints[i0])
+    if i1 + 1 < len(kept):
+        offsets[i1 - span + 1:i1 + 1] += fade[::-1] * (continued(i1 + 1, i1 + 2, joints[i1])
+                                                       - joints[i1])
+    return offsets
 
 
 def join_borders(window, first, last, quats, locs, border, span: int):

@@ -657,6 +657,18 @@ def test_an_inbetween_from_a_kneel_turns_the_feet_smoothly(addon, extracted_sour
         assert turns.max() < 60, (ankle, turns.max())
 
 
+def _bandai_walking(bpy, addon, sources, walk, frames: int):
+    """A Bandai take imported, its bones detected and the first ``frames`` scene frames of
+    the real ``walk`` written onto it as a new action: (object, its solve inputs)."""
+    obj = _import(bpy, sources, "bandai")
+    bpy.ops.amd.detect_bones()
+    solve = addon.operators._solve_inputs(bpy.context, obj)
+    joints = resample(walk, 20, _fps(bpy))[:frames]
+    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.0)
+    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    return obj, solve
+
+
 def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, extracted_sources,
                                                                        walk):
     """``operators.pops_checked``, which the edits run over their whole written range and
@@ -664,12 +676,7 @@ def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, e
     120° off on one frame is named with that frame or the next (it turns back there);
     where the frames given leave it out, the outcome is as given."""
     import bpy
-    obj = _import(bpy, extracted_sources, "bandai")
-    bpy.ops.amd.detect_bones()
-    solve = addon.operators._solve_inputs(bpy.context, obj)
-    joints = resample(walk, 20, _fps(bpy))[:24]
-    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.0)
-    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    obj, solve = _bandai_walking(bpy, addon, extracted_sources, walk, 24)
     frames = np.arange(1, 25)
     assert addon.operators.pops_checked(bpy.context, solve, "done", frames, None) == "done"
     from mathutils import Quaternion
@@ -695,12 +702,7 @@ def test_the_edit_check_names_a_foot_that_goes_below_the_kept_animations_floor(
     in-between's end (session 23, reported as success). The body keyed 10 cm down on one
     written frame is named with that frame; the frames as written are not."""
     import bpy
-    obj = _import(bpy, extracted_sources, "bandai")
-    bpy.ops.amd.detect_bones()
-    solve = addon.operators._solve_inputs(bpy.context, obj)
-    joints = resample(walk, 20, _fps(bpy))[:30]
-    result = retarget(joints, solve.rest, solve.joint_bones, floor=0.0)
-    addon.actions.write_new_action(bpy.context, solve, result, "AMD walk", 1)
+    obj, solve = _bandai_walking(bpy, addon, extracted_sources, walk, 30)
     frames, kept = np.arange(15, 26), np.concatenate([np.arange(1, 15), np.arange(26, 31)])
     check = addon.operators.pops_checked
     assert check(bpy.context, solve, "done", frames, None, kept=kept) == "done"

@@ -63,10 +63,11 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
     """Offsets (F, J, 3) that join the new joint positions ``joints`` (F, J, 3) of frames
     ``i0..i1`` (inclusive) to ``kept`` (F, J, 3, the same frames and space; the add-on
     passes the window's joints themselves, whose frames outside the range are the kept
-    motion as the model reproduced it) at both ends before they are retargeted: at each border the new joints start where the
-    kept ones, continued at their velocity, would be (never lower than the lower of the
-    kept and the new joint; HumanML3D axes, y up), and the difference fades out
-    (smoothstep) over ``span`` frames inside. Positions, not bone rotations: a foot that
+    motion as the model reproduced it) at both ends, before they are retargeted: at each
+    border the new joints start where the kept ones, continued at their velocity, would
+    be (never lower than the lower of the kept and the new joint; HumanML3D axes, y up),
+    and the difference fades out (smoothstep) over ``span`` frames inside. Positions, not
+    bone rotations: a foot that
     stands above the floor in both stays above it in every blend of the two, where the
     rotation joins alone (``join_borders``) swung feet up to 7 cm through a built-in walk's
     floor at in-betweens' ends (session 23); they then join what is left."""

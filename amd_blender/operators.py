@@ -530,22 +530,21 @@ def with_problems(outcome, problems: list[str]):
     return {"WARNING"}, message + joiner + "; ".join(problems)
 
 
-def pops_checked(context, solve: _Solve, outcome, frames, joints, kept=None):
+def pops_checked(context, solve: _Solve, outcome, frames, joints, kept_floor=None):
     """``outcome`` (``with_problems``), naming the bones of ``joints`` that pop between two
     of the scene ``frames`` as Blender plays them (``retarget.pop_problems``). An edit
     checks its whole written range and the kept frame on either side this way, joins
     included: the landing check leaves the joins out (they blend towards the kept keys on
     purpose), and a foot that flipped 100° at a join's last frame went unreported.
-    ``kept``: scene frames of the kept animation around the range; a foot of ``frames``
-    going below their lowest foot is named too (``retarget.sunk_feet_problems``: an
-    in-between's join swung a foot 10 cm through a built-in walk's floor, session 23)."""
+    ``kept_floor``: the world height of the kept animation's lowest foot around the range
+    (``RigWindow.kept_floor``, read before the edit); a foot of ``frames`` going below it
+    is named too (``retarget.sunk_feet_problems``: an in-between's join swung a foot 10 cm
+    through a built-in walk's floor, session 23)."""
     from ..runtime.retarget.retarget import pop_problems, sunk_feet_problems
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     problems = pop_problems(landed, solve.rest, solve.joint_bones, joints=joints, frames=frames)
-    if kept is not None and len(kept):
-        problems += sunk_feet_problems(landed, rig.landed_joints(
-            context, solve.target, solve.rest, solve.joint_bones, kept), solve.joint_bones,
-            frames)
+    if kept_floor is not None:
+        problems += sunk_feet_problems(landed, kept_floor, solve.joint_bones, frames)
     return with_problems(outcome, problems)
 
 
@@ -763,7 +762,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                                path=edits_root(edited), joints=written_joints, pops=False)
         return pops_checked(context, solve, message, np.arange(max(first - 1, low),
                                                                min(last + 1, high) + 1),
-                            written_joints, kept=window[~inside])
+                            written_joints, kept_floor=read.kept_floor)
     return Plan(label, work, apply)
 
 

@@ -47,6 +47,18 @@ def test_the_rigs_joints_become_the_models_features_and_range():
     assert travelled == pytest.approx(1.4 * 39 / 40, abs=2e-3)
 
 
+def test_the_window_knows_the_kept_animations_lowest_foot():
+    frames = np.arange(0, 30)
+    pose = np.repeat(_standing()[None], len(frames), axis=0)
+    heads = to_blender(pose)
+    heads[12, 10, 2] -= 0.3                                        # inside the range: not kept
+    heads[3, 11, 2] -= 0.2                                         # a kept toe 20 cm lower
+    read = rig_window(heads, list(range(22)), frames, 20.0, 5, 20)
+    assert read.kept_floor == pytest.approx(heads[3, 11, 2])
+    no_feet = [j for j in range(22) if j not in (7, 8, 10, 11)]
+    assert np.isnan(rig_window(heads[:, no_feet], no_feet, frames, 20.0, 5, 20).kept_floor)
+
+
 def test_unmapped_joints_are_completed_from_their_neighbours():
     fps, frames = 20.0, np.arange(0, 30)
     pose = np.repeat(_standing()[None], len(frames), axis=0)

@@ -1175,8 +1175,7 @@ def test_a_grounded_toe_bends_up_where_the_heel_lifts_and_rides_on_a_raised_foot
 
 def test_sunk_feet_are_measured_against_the_kept_animations_lowest_foot():
     from runtime.retarget.retarget import sunk_feet_problems
-    kept = np.zeros((5, 22, 3))
-    kept[..., 2] = 0.05                                       # the take's feet stand 5 cm up
+    kept = 0.05                                               # the take's feet stand 5 cm up
     landed = np.full((4, 22, 3), 0.05)
     feet = {j: j for j in range(22)}
     assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13]) == []
@@ -1187,3 +1186,4 @@ def test_sunk_feet_are_measured_against_the_kept_animations_lowest_foot():
         "a foot goes 5.0 cm below the kept animation's lowest foot (frame 11)"]
     no_feet = {j: j for j in range(22) if j not in (7, 8, 10, 11)}
     assert sunk_feet_problems(landed, kept, no_feet, [10, 11, 12, 13]) == []
+    assert sunk_feet_problems(landed, float("nan"), feet, [10, 11, 12, 13]) == []

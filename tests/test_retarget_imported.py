@@ -697,22 +697,25 @@ def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, e
 
 def test_the_edit_check_names_a_foot_that_goes_below_the_kept_animations_floor(
         addon, extracted_sources, walk):
-    """``operators.pops_checked(kept=...)``: an edit's floor is its take's, and its joins
+    """``operators.pops_checked(kept_floor=...)``: an edit's floor is its take's, and its joins
     blend bone rotations, which swung a built-in walk's foot 10 cm through it at an
     in-between's end (session 23, reported as success). The body keyed 10 cm down on one
     written frame is named with that frame; the frames as written are not."""
     import bpy
     obj, solve = _bandai_walking(bpy, addon, extracted_sources, walk, 30)
     frames, kept = np.arange(15, 26), np.concatenate([np.arange(1, 15), np.arange(26, 31)])
+    feet = [j for j in (7, 8, 10, 11) if j in solve.joint_bones]
+    floor = float(addon.rig.landed_joints(bpy.context, obj, solve.rest, solve.joint_bones,
+                                          kept)[:, feet, 2].min())
     check = addon.operators.pops_checked
-    assert check(bpy.context, solve, "done", frames, None, kept=kept) == "done"
+    assert check(bpy.context, solve, "done", frames, None, kept_floor=floor) == "done"
     hips = obj.pose.bones[solve.rest.names[solve.joint_bones[0]]]
     bpy.context.scene.frame_set(20)
     world = obj.matrix_world @ hips.matrix
     world.translation.z -= 0.10
     hips.matrix = obj.matrix_world.inverted() @ world
     hips.keyframe_insert("location", frame=20)
-    level, message = check(bpy.context, solve, "done", frames, None, kept=kept)
+    level, message = check(bpy.context, solve, "done", frames, None, kept_floor=floor)
     assert level == {"WARNING"}
     assert "below the kept animation's lowest foot (frame 20)" in message, message
     depth = float(message.split("a foot goes ")[1].split(" cm")[0])

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.features import extract_features, recover_joints
-from ..motion.skeleton import FPS, HUMANML3D, UP_AXIS, to_humanml3d
+from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, UP_AXIS, to_humanml3d
 from .retarget import complete_joints, resample
 
 
@@ -22,6 +22,8 @@ class RigWindow:
     end: int
     canonical: np.ndarray    # (T, 22, 3) joints recovered from ``features`` (canonical place)
     joints: np.ndarray       # (T, 22, 3) the rig's joints (world place), for the fit back
+    kept_floor: float        # world height of the lowest mapped foot joint outside the range
+                             # on the frames read (NaN: none), the edit's floor
 
 
 def window_frames(first: int, last: int, low: int, high: int, fps: float,
@@ -55,7 +57,11 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
     end = int(round((last + 1 - frames[0]) * FPS / fps))
     start, end = max(start, 1), min(max(end, start + 1), len(features) - 1)
     canonical = recover_joints(features.astype(np.float64))
-    return RigWindow(frames, features, start, end, canonical, at_model_rate[:len(features)])
+    feet = [k for k, j in enumerate(joints) if j in FOOT_JOINTS]
+    kept = (frames < first) | (frames > last)
+    kept_floor = float(heads[kept][:, feet, 2].min()) if feet and kept.any() else float("nan")
+    return RigWindow(frames, features, start, end, canonical, at_model_rate[:len(features)],
+                     kept_floor)
 
 
 def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,

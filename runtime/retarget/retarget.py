@@ -1207,16 +1207,16 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     return problems + pop_problems(landed, rest, joint_bones, joints=joints, frames=frames)
 
 
-def sunk_feet_problems(landed: np.ndarray, kept: np.ndarray, joint_bones: dict[int, int],
+def sunk_feet_problems(landed: np.ndarray, floor: float, joint_bones: dict[int, int],
                        frames) -> list[str]:
     """In words, where the written feet of ``landed`` (T, 22, 3; world heads as Blender
-    plays them on scene ``frames``) go more than ``FLOOR_TOLERANCE`` below the lowest foot
-    of the kept animation around them, ``kept`` (K, 22, 3): an edit's floor is its take's,
-    and its joins blend bone rotations, which can swing a foot through it."""
+    plays them on scene ``frames``) go more than ``FLOOR_TOLERANCE`` below ``floor``, the
+    world height of the kept animation's lowest foot around them (``RigWindow.kept_floor``;
+    NaN: no check): an edit's floor is its take's, and its joins blend bone rotations,
+    which can swing a foot through it."""
     feet = [j for j in FOOT_JOINTS if j in joint_bones]
-    if not feet or not len(kept):
+    if not feet or not np.isfinite(floor):
         return []
-    floor = np.asarray(kept, np.float64)[:, feet, 2].min()
     lowest = np.asarray(landed, np.float64)[:, feet, 2].min(axis=1)            # (T,)
     depth = floor - lowest.min()
     if depth <= FLOOR_TOLERANCE:

@@ -715,13 +715,17 @@ def feet_turned_back(before, after, *, across: float = 0.05) -> float:
     return turned / seen if seen else 0.0
 
 
-def foot_acceleration(joints, *, fps: float = FPS) -> float:
-    """Mean magnitude of the feet's second differences (ankles, toes), m/s²: jitter shows."""
+def _accelerations(joints, which, fps: float) -> np.ndarray:
+    """(T-2, K) magnitudes (m/s²) of the second differences of joints ``which`` (K)."""
     joints = _check_joints(joints)
     if len(joints) < 3:
-        raise ValueError("foot acceleration needs at least 3 frames")
-    second = np.diff(joints[:, list(FOOT_JOINTS)], n=2, axis=0) * fps ** 2
-    return float(np.linalg.norm(second, axis=-1).mean())
+        raise ValueError("accelerations need at least 3 frames")
+    return np.linalg.norm(np.diff(joints[:, list(which)], n=2, axis=0), axis=-1) * fps ** 2
+
+
+def foot_acceleration(joints, *, fps: float = FPS) -> float:
+    """Mean magnitude of the feet's second differences (ankles, toes), m/s²: jitter shows."""
+    return float(_accelerations(joints, FOOT_JOINTS, fps).mean())
 
 
 def fastest_foot(joints, *, fps: float = FPS) -> float:
@@ -735,12 +739,7 @@ def fastest_foot(joints, *, fps: float = FPS) -> float:
 def peak_leg_acceleration(joints, *, fps: float = FPS) -> float:
     """The largest acceleration (m/s²) of a knee, ankle or toe over the motion: a foot
     slammed onto its place or a knee snapped straight for one frame reads here."""
-    joints = _check_joints(joints)
-    if len(joints) < 3:
-        raise ValueError("leg acceleration needs at least 3 frames")
-    legs = [LEFT_LEG[1], RIGHT_LEG[1], *FOOT_JOINTS]
-    second = np.diff(joints[:, legs], n=2, axis=0) * fps ** 2
-    return float(np.linalg.norm(second, axis=-1).max())
+    return float(_accelerations(joints, (LEFT_LEG[1], RIGHT_LEG[1], *FOOT_JOINTS), fps).max())
 
 
 def leg_snaps(joints, *, fps: float = FPS, threshold: float = 0.01) -> float:

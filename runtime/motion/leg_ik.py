@@ -92,19 +92,24 @@ def heel_height(toe_to_ankle, toe_height, up=(0.0, 1.0, 0.0)):
     ``STANDING_FOOT_PITCH`` above the toe) the heel is ``HEEL_BACK`` behind the ankle at
     the toe's height, and it turns with the foot about the toe in the foot's own upright
     plane (the joints give no roll)."""
-    length = np.linalg.norm(toe_to_ankle, axis=-1)
     standing = np.radians(STANDING_FOOT_PITCH)
-    back = length * np.cos(standing) + HEEL_BACK                  # toe to heel
-    return toe_height + back * np.sin(-pitch_of(toe_to_ankle, up) - standing)
+    return toe_height + _toe_to_heel(toe_to_ankle) * np.sin(-pitch_of(toe_to_ankle, up)
+                                                            - standing)
+
+
+def _toe_to_heel(toe_to_ankle) -> np.ndarray:
+    """(T,) how far the heel of a rigid foot lies from its toe: the ankle's reach back
+    along a standing foot plus ``HEEL_BACK``."""
+    length = np.linalg.norm(toe_to_ankle, axis=-1)
+    return length * np.cos(np.radians(STANDING_FOOT_PITCH)) + HEEL_BACK
 
 
 def heel_kept(toe_to_ankle, toe_height, lowest, up=(0.0, 1.0, 0.0)):
     """``toe_to_ankle`` (T, 3) turned up about the toe, heading kept, where its heel
     (``heel_height``) would be below ``lowest`` (T,): the flattest foot whose heel is at
     ``lowest``."""
-    length = np.linalg.norm(toe_to_ankle, axis=-1)
     standing = np.radians(STANDING_FOOT_PITCH)
-    back = np.maximum(length * np.cos(standing) + HEEL_BACK, 1e-9)
+    back = np.maximum(_toe_to_heel(toe_to_ankle), 1e-9)
     least = standing + np.arcsin(np.clip((lowest - toe_height) / back, -1.0, 1.0))
     raise_by = np.maximum(least + pitch_of(toe_to_ankle, up), 0.0)  # elevation = -pitch
     return pitched(toe_to_ankle, np.asarray(up, np.float64), -raise_by)

@@ -497,6 +497,33 @@ def test_the_leg_bends_the_way_the_generated_knee_does_wherever_the_target_moves
     assert (bent[:, 2] > 0.05).all()                              # bends towards the toes
 
 
+def test_a_foot_pointing_along_a_straight_leg_leaves_the_knee_bend_to_the_body_front():
+    """A toe-off: the leg straight, the foot pointed down along it, its few millimetres
+    square to the leg a little behind. Pushed that way, the knee of a leg that must bend
+    (its target nearer) bent backwards: a Prepend's knee on the built-in character for two
+    frames, then it snapped forward (22.9 cm/frame², session 24). With the body's front
+    (``leg_ik.facing``) it bends forward; where the foot stands off the leg (30° and more)
+    the foot alone decides, as before."""
+    from runtime.motion.leg_ik import bend_direction, facing
+    hip = np.array([[0.0, 0.9, 0.0]] * 2)
+    knee = np.array([[0.0, 0.5, 0.0]] * 2)                    # straight
+    ankle = np.array([[0.0, 0.1, 0.0]] * 2)
+    pointed = np.array([[0.0, -0.15, -0.004]] * 2)            # along the leg, a hair behind
+    line = np.array([[0.0, -1.0, 0.0]] * 2)
+    front = facing(np.array([[0.1, 0.9, 0.0]] * 2), np.array([[-0.1, 0.9, 0.0]] * 2),
+                   [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(front, [[0.0, 0.0, 1.0]] * 2)  # HumanML3D faces +z
+    thigh = np.full(2, 0.4)
+    assert (bend_direction(hip, knee, ankle, line, pointed, thigh)[:, 2] < -0.99).all()
+    assert (bend_direction(hip, knee, ankle, line, pointed, thigh, front=front)[:, 2]
+            > 0.99).all()
+    standing = np.array([[0.0, -0.05, 0.15]] * 2)             # the foot well off the leg
+    back = -front                                             # (the front cannot overrule it)
+    np.testing.assert_array_equal(
+        bend_direction(hip, knee, ankle, line, standing, thigh, front=back),
+        bend_direction(hip, knee, ankle, line, standing, thigh))
+
+
 def test_soft_extension_is_exact_up_to_its_start_and_never_reaches_the_length():
     from runtime.motion.leg_ik import soft_extension
     length, start = np.full(400, 0.8), np.full(400, 0.784)

@@ -1143,6 +1143,39 @@ def test_a_frame_whose_generated_shin_shrinks_no_longer_lifts_the_whole_clip(ref
     assert not np.delete(below, np.arange(len(below))[short], axis=0).any()
 
 
+def test_a_straight_leg_on_a_pointed_foot_bends_its_knee_forward_on_a_longer_rig(reference):
+    """A toe-off as the network makes it: the leg straight and the planted toe's foot
+    pointed down along it, its few millimetres square to the leg a little behind. The
+    rig's longer leg must bend to reach; pushed towards such a foot its knee bent
+    backwards (a Prepend's on the built-in character, two frames, then it snapped
+    forward: 22.9 cm/frame², session 24). It bends towards the body's front."""
+    from runtime.motion.foot_cleanup import clean_motion
+    from runtime.motion.leg_ik import facing
+    from runtime.retarget.retarget import planted_legs
+    features, _ = reference
+    _, joints, report = clean_motion(features)
+    joints = joints.astype(np.float64)
+    hip, knee, ankle, toe = 2, 5, 8, 11                    # the right leg
+    weights = planted_legs(report.planted)
+    planted = np.flatnonzero(weights[:, 3] == 1.0)
+    frames = planted[(planted > 5) & (planted < len(joints) - 5)][:12]
+    assert len(frames) >= 6
+    front = facing(joints[frames, 1], joints[frames, 2], [0.0, 1.0, 0.0])
+    line = _unit_rows(joints[frames, ankle] - joints[frames, hip])
+    joints[frames, knee] = joints[frames, hip] + 0.5 * (joints[frames, ankle] - joints[frames, hip])
+    foot = np.linalg.norm(joints[frames, toe] - joints[frames, ankle], axis=-1)
+    joints[frames, toe] = joints[frames, ankle] + foot[:, None] * _unit_rows(
+        line - 0.03 * front)                               # pointed, a hair behind the leg
+    rest, mapping = _rig(_tpose_with_legs(1.06, 1.06))
+    result = retarget(joints, rest, mapping, planted=weights)
+    rig = result.heads[:, [mapping[j] for j in range(22)]]
+    offset = rig[frames, knee] - rig[frames, hip]
+    along = _unit_rows(rig[frames, ankle] - rig[frames, hip])
+    offset = offset - (offset * along).sum(-1, keepdims=True) * along
+    assert (np.linalg.norm(offset, axis=-1) > 0.02).all()          # it does bend to reach
+    assert ((_unit_rows(offset) * to_blender(front)).sum(-1) > 0.5).all()   # forward
+
+
 def test_a_grounded_toe_bends_up_where_the_heel_lifts_and_rides_on_a_raised_foot(reference):
     """A toe's bone rides on its foot, except where the ball of the foot is on the
     ground: there it never pitches below its reference pitch against the floor (the toes

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .leg_ik import (SOFT_REACH, bend_direction, heel_height, heel_kept, heel_lifted,
-                     soft_extension, soft_start)
+from .leg_ik import (SOFT_REACH, bend_direction, facing, heel_height, heel_kept,
+                     heel_lifted, soft_extension, soft_start)
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG, UP_AXIS
 
 # The maths needs numpy and scipy only; the feature glue at the end (``replace_positions``,
@@ -424,7 +424,7 @@ def _lock_targets(points: np.ndarray, mask: np.ndarray, config: FootCleanupConfi
 
 
 def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
-                 soft_reach: float = 1.0, hold=None):
+                 soft_reach: float = 1.0, hold=None, front=None):
     """Knee and ankle (T, 3) for a leg from ``hip`` reaching ``ankle_target``, bone lengths
     ``thigh``, ``shin`` (T,). The knee bends the way the generated leg (``knee``,
     ``ankle``) bends (``leg_ik.bend_direction``: read from the new line instead, a target
@@ -432,7 +432,8 @@ def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
     backward walk's gliding foot stepped between two locks). Out of reach, the leg points
     straight at the target. Below 1, ``soft_reach`` stretches the leg softly past that
     share of its length (``leg_ik.soft_extension``), except where ``hold (T,)`` is True:
-    a planted foot is reached exactly wherever the leg can reach it."""
+    a planted foot is reached exactly wherever the leg can reach it. ``front`` (T, 3): the
+    way the body faces, where the knee bends when the foot lies along the leg."""
     d = ankle_target - hip
     dist = np.linalg.norm(d, axis=-1)
     u = _unit(d)
@@ -440,7 +441,7 @@ def _two_bone_ik(hip, knee, ankle, ankle_target, pole_hint, thigh, shin,
     if soft_reach < 1.0:
         dist = soft_extension(dist, length, soft_start(hip, ankle, length, soft_reach, hold))
     dist = np.clip(dist, np.abs(thigh - shin) + 1e-9, length)
-    v = bend_direction(hip, knee, ankle, u, pole_hint, thigh)
+    v = bend_direction(hip, knee, ankle, u, pole_hint, thigh, front=front)
     cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
     new_knee = hip + thigh[:, None] * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
     new_ankle = hip + dist[:, None] * u
@@ -567,6 +568,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
     out = joints.copy()
     body = [j for j in range(HUMANML3D.num_joints) if j not in _LEG_JOINTS]
     out[:, body, _UP] -= drop[:, None]
+    front = facing(out[:, LEFT_LEG[0]], out[:, RIGHT_LEG[0]], up)
     unreached = 0.0
     for side, (hip, knee, ankle, toe, target, wa, wt, toe_goal, foot, thigh, shin,
                moving) in enumerate(legs):
@@ -598,7 +600,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         new_knee, new_ankle = _two_bone_ik(out[m, hip], joints[m, knee] - lowered,
                                            joints[m, ankle] - lowered, target[m], hint,
                                            thigh[m], shin[m], config.soft_reach,
-                                           hold[m])
+                                           hold[m], front[m])
         # The toe: rigidly with the ankle's move, pulled to its place when it is planted,
         # at the generated foot length from the new ankle.
         follow = joints[m, toe] + (new_ankle - joints[m, ankle])

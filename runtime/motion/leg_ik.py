@@ -11,7 +11,9 @@ backwards for a frame.
 The push matters where a leg is (nearly) straight, because there the offset is a few
 millimetres of noise and the knee would swing about the leg from frame to frame: a
 Rigify shin turned 51-60° in one frame on heel strikes where the generated leg was
-straight (the joints' shin turned 11-22°).
+straight (the joints' shin turned 11-22°). Where the foot itself lies along the leg (a
+toe-off's pointed foot) its direction square to the leg is noise too, and the push goes
+towards the body's front instead (``facing``).
 """
 from __future__ import annotations
 
@@ -23,6 +25,12 @@ from .skeleton import HEEL_BACK, STANDING_FOOT_PITCH
 # bend is read (2 cm on HumanML3D's 0.4-m thigh), so a straight leg bends forward, the
 # same way on every frame.
 KNEE_FORWARD_BIAS = 0.05
+# Sine of the angle off the leg's line from which the foot's direction alone says which
+# way the knee bends (30°); nearer the line the body's front takes over, all of it on
+# the line. Pointed along a straight leg at a toe-off, the foot's few millimetres square
+# to the line turned the push backwards: a Prepend's knee bent backwards for two frames
+# and snapped forward (22.9 cm/frame² on the built-in character, session 24).
+FOOT_HINT_TRUSTED = 0.5
 # Share of thigh + shin past which a free leg stretches softly (``soft_extension``).
 SOFT_REACH = 0.98
 
@@ -36,13 +44,22 @@ def _square_to(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return v - (v * axis).sum(-1, keepdims=True) * axis
 
 
+def facing(left_hip: np.ndarray, right_hip: np.ndarray, up) -> np.ndarray:
+    """(T, 3) unit directions the body faces, square to ``up`` (3,), from its hips (T, 3):
+    where its knees bend. Right-handed axes (a mirrored space flips it)."""
+    return _unit(np.cross(left_hip - right_hip, np.asarray(up, np.float64)))
+
+
 def bend_direction(hip, knee, ankle, line, pole_hint, thigh, *,
-                   keep_bent: bool = False) -> np.ndarray:
+                   keep_bent: bool = False, front=None) -> np.ndarray:
     """(T, 3) unit vectors square to the new hip-to-ankle ``line`` (unit, (T, 3)) towards
     which the knee of the leg ``hip``, ``knee``, ``ankle`` (T, 3) bends: its offset from
     its own hip-to-ankle line plus ``KNEE_FORWARD_BIAS`` of ``thigh (T,)`` towards
     ``pole_hint`` (the foot's direction, ankle to toe); towards the toes alone where that
-    lies along the new line.
+    lies along the new line. ``front`` (T, 3; ``facing``): where the foot lies within 30°
+    of the leg's line (``FOOT_HINT_TRUSTED``) the push turns towards it instead, easing
+    (smoothstep), as the foot's direction square to the leg is noise there (None: the
+    foot's alone).
 
     ``keep_bent``: the push fades out (smoothstep) as the offset grows to its size, so a
     knee bent further keeps its own bend exactly, as the retarget needs (a rig with the
@@ -55,11 +72,19 @@ def bend_direction(hip, knee, ankle, line, pole_hint, thigh, *,
     if keep_bent:
         x = np.clip(np.linalg.norm(bend, axis=-1) / push, 0.0, 1.0)
         push = push * (1.0 - x * x * (3.0 - 2.0 * x))
-    bend = bend + push[:, None] * _unit(_square_to(pole_hint, along))
+    aside = _square_to(pole_hint, along)
+    hint = _unit(aside)
+    if front is not None:
+        off_line = np.linalg.norm(aside, axis=-1) / np.maximum(
+            np.linalg.norm(pole_hint, axis=-1), 1e-12)
+        trust = np.clip(off_line / FOOT_HINT_TRUSTED, 0.0, 1.0)
+        trust = (trust * trust * (3.0 - 2.0 * trust))[:, None]
+        hint = _unit(trust * hint + (1.0 - trust) * _unit(_square_to(front, along)))
+    bend = bend + push[:, None] * hint
     v = _square_to(bend, line)
     weak = np.linalg.norm(v, axis=-1) < 1e-6
     if weak.any():
-        v[weak] = _square_to(pole_hint, line)[weak]
+        v[weak] = _square_to(hint if front is not None else pole_hint, line)[weak]
     return _unit(v)
 
 

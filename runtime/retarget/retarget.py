@@ -46,8 +46,8 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
                               RIGHT_LEG, STANDING_FOOT_PITCH)
-from ..motion.leg_ik import (bend_direction, heel_lifted, pitch_of, pitched,  # noqa: F401 (pitched re-exported)
-                             soft_extension, soft_start)
+from ..motion.leg_ik import (bend_direction, facing, heel_lifted, pitch_of,  # noqa: F401
+                             pitched, soft_extension, soft_start)     # (pitched re-exported)
 from . import hinges
 from .rotations import axis_angle as _axis_angle, shortest_arc as _shortest_arc, unit as _unit
 
@@ -634,7 +634,7 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
 
 def _reach_leg(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.ndarray],
                heads: np.ndarray, goal: LegGoal, ankle: np.ndarray, toe: np.ndarray,
-               weight: np.ndarray | None, soft: bool = False) -> None:
+               weight: np.ndarray | None, soft: bool = False, front=None) -> None:
     """Turn ``goal``'s leg in ``deltas`` (in place) so that its ankle reaches ``ankle``
     (T, 3) from the hip's head in ``heads`` and its foot points at ``toe``: two-bone IK
     with the rig's lengths, the knee in the plane of the hip, the target and the knee as
@@ -657,7 +657,8 @@ def _reach_leg(rest: RigRest, joint_bones: dict[int, int], deltas: dict[int, np.
         dist = soft_extension(dist, thigh + shin, soft_start(h, a, thigh + shin))
     dist = np.clip(dist, abs(thigh - shin) + 1e-9, thigh + shin)
     u = _unit(d)
-    v = bend_direction(h, k, a, u, toe - ankle, np.full(len(h), thigh), keep_bent=True)
+    v = bend_direction(h, k, a, u, toe - ankle, np.full(len(h), thigh), keep_bent=True,
+                       front=front)
     cos = np.clip((thigh ** 2 + dist ** 2 - shin ** 2) / (2 * thigh * dist), -1.0, 1.0)
     new_knee = h + thigh * (cos[:, None] * u + np.sqrt(1 - cos ** 2)[:, None] * v)
     turn = turned(_shortest_arc(k - h, new_knee - h))
@@ -701,13 +702,14 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     deltas = dict(deltas)
     goals = leg_goals(joints, heads, rest, joint_bones, deltas, weights, placed_by,
                       foot_pitch)
+    front = _front(rest, joint_bones, heads)
     if lowered is not None and np.any(lowered != 0):
         down = np.any(lowered != 0, axis=-1).astype(np.float64)              # (T,)
         own = [_heads(rest, joint_bones, deltas, heads, goal.chain) for goal in goals]
         heads = heads + lowered[:, None]
         for goal, (_, _, ankle, *toe) in zip(goals, own):
             _reach_leg(rest, joint_bones, deltas, heads, goal, ankle,
-                       toe[0] if toe else goal.toe, down, soft=True)
+                       toe[0] if toe else goal.toe, down, soft=True, front=front)
     for goal in goals:
         ankle = goal.ankle
         if goal.toe_weight is not None:
@@ -717,8 +719,20 @@ def solve_legs(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
             ankle = heel_lifted(ankle, goal.toe, goal.foot_length, hip,
                                 REACH * (goal.thigh + goal.shin), goal.toe_weight)
         _reach_leg(rest, joint_bones, deltas, heads, goal, ankle, goal.toe,
-                   None if weights is None else goal.weight)
+                   None if weights is None else goal.weight, front=front)
     return deltas
+
+
+def _front(rest: RigRest, joint_bones: dict[int, int], heads: np.ndarray):
+    """(T, 3) the way the rig's body faces on each frame, armature space (``leg_ik.facing``
+    from its hips' heads ``heads`` (T, B, 3), turned back where the object is mirrored);
+    None where a hip has no bone."""
+    left, right = LEFT_LEG[0], RIGHT_LEG[0]
+    if left not in joint_bones or right not in joint_bones:
+        return None
+    front = facing(heads[:, joint_bones[left]], heads[:, joint_bones[right]],
+                   _unit(rest.armature_direction([0.0, 0.0, 1.0])))
+    return -front if np.linalg.det(rest.matrix_world[:3, :3]) < 0 else front
 
 
 def hips_drop(goals: list[LegGoal], hips: np.ndarray, down: np.ndarray, cap: float,

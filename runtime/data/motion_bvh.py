@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..motion.bone_directions import mended_directions
 from ..motion.bvh import write_bvh
 from .mocap import AMD_22, load_mocap
 from ..motion.pose import bone_lengths, children_of, local_rotations, rest_offsets, rotation_matrices
@@ -22,6 +23,9 @@ def write_motion_bvh(path: str | Path, joints: np.ndarray, fps: float = FPS) -> 
     joints = np.asarray(joints, np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (22, 3):
         raise ValueError(f"expected joints (T, 22, 3), got {joints.shape}")
+    # Rotations over fixed offsets play directions only: a bone the network shrank takes
+    # the direction of the frames around it (``bone_directions``).
+    joints = mended_directions(joints)
     scale = 1.0 / AMD_22.metres_per_unit
     offsets = rest_offsets(bone_lengths(joints)) * scale
     local = local_rotations(joints)

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
+from .bone_directions import slerp_directions
 from .leg_ik import (SOFT_REACH, bend_direction, facing, heel_height, heel_kept,
                      heel_lifted, soft_extension, soft_start)
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG, UP_AXIS
@@ -462,21 +463,6 @@ def _agreeing(placed: np.ndarray, generated: np.ndarray) -> np.ndarray:
     return 1.0 - _smoothstep((angle - TURN_BACK) / TURN_BACK)
 
 
-def _slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Unit vectors (T, 3) ``w (T,)`` of the way from unit ``a`` to unit ``b`` along the
-    great circle (``a`` where they are opposite: no circle to take)."""
-    cos = np.clip((a * b).sum(-1), -1.0, 1.0)
-    angle = np.arccos(cos)
-    sin = np.sin(angle)
-    ok = sin > 1e-6
-    safe = np.where(ok, sin, 1.0)
-    wa = np.where(ok, np.sin((1 - w) * angle) / safe, 1 - w)
-    wb = np.where(ok, np.sin(w * angle) / safe, w)
-    wb = np.where(cos < -1 + 1e-9, 0.0, wb)
-    wa = np.where(cos < -1 + 1e-9, 1.0, wa)
-    return _unit(wa[:, None] * a + wb[:, None] * b)
-
-
 def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupConfig(), *,
                editable=None) -> FootCleanup:
     """Lock the feet of ``joints (T, 22, 3)`` (metres, Y-up) during their contacts.
@@ -540,7 +526,7 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         generated = joints[:, ankle] - joints[:, toe]                              # toe to ankle
         toward, own = _unit(target - toe_goal), _unit(generated)
         placed = 1.0 - covering_ease((~held_t).astype(np.float64), config.blend)
-        from_toe = foot[:, None] * _slerp(own, toward, placed * _agreeing(toward, own))
+        from_toe = foot[:, None] * slerp_directions(own, toward, placed * _agreeing(toward, own))
         if config.keep_heels:
             # No deeper than the generated heel under the generated motion's own floor (a
             # motion may stand a little low; the toes' places are never below the floor).

@@ -46,6 +46,7 @@ from ..motion.skeleton import HML_TO_BLENDER, HUMANML3D, to_blender, to_humanml3
 from ..motion.skeleton import REQUIRED_JOINTS, missing_joints  # noqa: F401 (re-exported)
 from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HEAD, LEFT_LEG, PELVIS,
                               RIGHT_LEG, STANDING_FOOT_PITCH)
+from ..motion.bone_directions import mended_directions
 from ..motion.leg_ik import (bend_direction, facing, heel_lifted, pitch_of,  # noqa: F401
                              pitched, soft_extension, soft_start)     # (pitched re-exported)
 from . import hinges
@@ -1001,6 +1002,9 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     joints = np.asarray(joints, np.float64)
     if not np.isfinite(joints).all():
         raise ValueError("the motion has non-finite joint positions")
+    # The rig's bones keep their lengths and take the motion's directions, and a bone the
+    # network shrank to a few centimetres points nowhere in particular on those frames.
+    joints = mended_directions(joints)
     hips = joint_bones[PELVIS]
     if root_motion == "ROOT":
         if root_bone is None:

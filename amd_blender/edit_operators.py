@@ -115,6 +115,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
         return result, retarget(interpolate_at(placement(result.joints), times), solve.rest,
                                 solve.joint_bones, in_rig_space=True, guides=hold,
                                 held=held, fps=fps, planted=planted, reach=reach,
+                                kept_floor=read.kept_floor,
                                 foot_pitch=ops.foot_pitch(
                                     ops.edit_stance(remembered, original, contacts), result,
                                     new_frames))
@@ -163,9 +164,11 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
                               else retargeted.legs_solved[core])
             message = ops._checked(context, solve, checked, frames[core] + offset, message,
                                    floor=False, path=True, joints=mapped, pops=False)
-        # Pops over every new frame and the take's frame it joins (as the edits check).
+        # Pops over every new frame and the take's frame it joins, its feet against the
+        # floor of the kept frames it continues (as the edits check).
         joined = np.append(frames, frames[-1] + 1) if before else np.insert(frames, 0, frames[0] - 1)
-        message = ops.pops_checked(context, solve, message, joined + offset, mapped)
+        message = ops.pops_checked(context, solve, message, joined + offset, mapped,
+                                   kept_floor=read.kept_floor)
         return _before_the_scene(message, start)
     return ops.Plan(label, work, apply)
 

@@ -714,6 +714,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         reach, _ = placement.on_the_floor(reach, planted, written_joints)
         return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
                                 guides=guides, planted=planted, reach=reach, held=held,
+                                kept_floor=read.kept_floor,
                                 foot_pitch=foot_pitch(edit_stance(remembered, read.joints,
                                                                   contacts),
                                                       result, slice(start, end)),

@@ -135,6 +135,37 @@ def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before, move
         assert original.frame_range[0] == low                     # the original is as it was
 
 
+@pytest.mark.parametrize("before", [False, True])
+def test_extend_checks_its_feet_against_the_floor_of_the_frames_it_continues(addon, before,
+                                                                            monkeypatch):
+    """Extend and Prepend warn of a new foot deeper than the kept animation's lowest foot,
+    as the in-between does (``pops_checked(kept_floor=...)``, whose warning
+    ``test_retarget_imported`` checks): the floor passed is that of the kept frames read,
+    the ``CONTEXT_SECONDS`` the model continues, as Blender plays them."""
+    import bpy
+    target, original = _animated_character(bpy, seconds=3.0)
+    low, high = (int(round(f)) for f in original.frame_range)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    margin = int(round(addon.operators.CONTEXT_SECONDS * fps))
+    context = np.arange(low, low + margin) if before else np.arange(high + 1 - margin, high + 1)
+    mapping, _, _ = addon.rig.bone_map_of(target)
+    feet = [target.pose.bones[mapping[HUMANML3D.names[j]]] for j in (7, 8, 10, 11)]
+    lowest = np.inf
+    for frame in context:
+        bpy.context.scene.frame_set(int(frame))
+        lowest = min(lowest, min((target.matrix_world @ b.head).z for b in feet))
+    seen = []
+    check = addon.operators.pops_checked
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("kept_floor"))
+        return check(*args, **kwargs)
+    monkeypatch.setattr(addon.operators, "pops_checked", spy)
+    bpy.context.scene.amd.extend_seconds = 1.0
+    assert bpy.ops.amd.extend(before=before, move_into_range=False) == {"FINISHED"}
+    assert len(seen) == 1 and seen[0] == pytest.approx(lowest, abs=1e-5)
+
+
 def test_edits_on_a_rigify_generated_rig(addon, rigify):  # noqa: F811
     import bpy
     target = _rigify(bpy, generate=True)

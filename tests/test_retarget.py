@@ -1206,6 +1206,36 @@ def test_a_grounded_toe_bends_up_where_the_heel_lifts_and_rides_on_a_raised_foot
     np.testing.assert_allclose(toe[free], foot[free], atol=1e-9)
 
 
+def test_an_edit_keeps_its_feet_off_the_kept_animations_floor(reference):
+    """``retarget(kept_floor=...)``: an edit continues its take on the take's ground, and
+    the model's new feet may land lower (an Extend's jump went 2.1 cm into a built-in
+    walk's floor, session 24). With the body 4 cm down on 20 frames, the feet stay within
+    ``BELOW_FLOOR_TOLERANCE`` of the kept floor; a floor under every foot changes
+    nothing."""
+    from runtime.motion.foot_cleanup import clean_motion
+    from runtime.retarget.retarget import BELOW_FLOOR_TOLERANCE, planted_legs
+    features, _ = reference
+    _, joints, report = clean_motion(features)
+    dipped = joints.astype(np.float64)
+    floor = float(dipped[:, [7, 8, 10, 11], 1].min())       # HumanML3D's up is Blender's z
+    dipped[60:80, :, 1] -= 0.04
+    rest, mapping = _rig(_tpose_heads())
+    weights = planted_legs(report.planted)
+    feet = [mapping[j] for j in (7, 8, 10, 11)]
+
+    def lowest(**kw):
+        result = retarget(dipped, rest, mapping, in_rig_space=True, planted=weights, **kw)
+        return result, result.heads[:, feet, 2].min()
+    plain, sunk = lowest()
+    assert sunk < floor - 0.03
+    _, guarded = lowest(kept_floor=floor)
+    assert guarded > floor - BELOW_FLOOR_TOLERANCE - 1e-3
+    under, _ = lowest(kept_floor=floor - 1.0)
+    np.testing.assert_array_equal(under.rotations, plain.rotations)
+    nan, _ = lowest(kept_floor=float("nan"))
+    np.testing.assert_array_equal(nan.rotations, plain.rotations)
+
+
 def test_sunk_feet_are_measured_against_the_kept_animations_lowest_foot():
     from runtime.retarget.retarget import sunk_feet_problems
     kept = 0.05                                               # the take's feet stand 5 cm up

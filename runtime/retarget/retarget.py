@@ -967,7 +967,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
              guides: dict[int, np.ndarray] | None = None,
              planted: np.ndarray | None = None, reach: np.ndarray | None = None,
              held: dict[int, np.ndarray] | None = None, foot_pitch=None,
-             fps: float = FPS) -> Retargeted:
+             fps: float = FPS, kept_floor: float | None = None) -> Retargeted:
     """Pose ``rest`` to follow HumanML3D joints (T, 22, 3) in metres.
 
     ``joint_bones`` maps joint index -> bone index. ``root_motion`` "HIPS" moves the
@@ -992,7 +992,11 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
     relations to their parents (T, 3, 3) as the take has them (``held_relations``), which
     they keep instead of the reference pose's. ``foot_pitch`` (2,): radians each foot
     stands pitched more than the motion's (an edit's ``foot_pitch_offsets``), added to the
-    generated feet's pitch.
+    generated feet's pitch. ``kept_floor`` (with ``in_rig_space`` and ``planted``): the
+    world height of the kept animation's lowest foot joint (``RigWindow.kept_floor``), an
+    edit's floor: no foot's place goes below it, and a foot the rig would put more than
+    ``BELOW_FLOOR_TOLERANCE`` under it is solved up onto it like a planted one (None or
+    NaN: the generated clip's own lowest foot, as without an edit).
     """
     missing = missing_joints(joint_bones)
     if missing:
@@ -1034,6 +1038,12 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         raise ValueError(f"reach must be {joints.shape}, got {np.shape(reach)}")
     reach_world = world_joints.copy() if reach is None else \
         to_blender(np.asarray(reach, np.float64)) * scale + shift
+    guard = in_rig_space and kept_floor is not None and bool(np.isfinite(kept_floor))
+    if guard:
+        # An edit continues its take on the take's ground: the model's new feet may land
+        # lower (an Extend's jump, 2.1 cm into a built-in walk's floor, session 24).
+        feet = list(FOOT_JOINTS)
+        reach_world[:, feet, 2] = np.maximum(reach_world[:, feet, 2], kept_floor)
     reach_local = rest.to_armature(reach_world)                                  # (T, 22, 3)
 
     deltas = joint_deltas(local, rest, joint_bones, guides, foot_pitch)
@@ -1064,6 +1074,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         # the rig's go, and no floor offset follows to undo a shift (the built-in
         # character's in-between feet went 3-5 cm below the generated ones).
         on_ground = np.zeros_like(planted) if in_rig_space else planted
+        # (Against the places as guarded: with a kept floor, no lower than it.)
         planted = np.maximum(planted, planted_legs(below_generated_floor(
             rest, joint_bones, heads, reach_world, BELOW_FLOOR_TOLERANCE * scale)))
         down = rest.armature_direction([0.0, 0.0, -1.0])                     # per world unit

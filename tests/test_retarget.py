@@ -1009,6 +1009,19 @@ def test_a_leg_too_short_to_reach_its_planted_foot_brings_the_hips_down(referenc
 
 
 
+def _right_knee_on_a_longer_rig(joints, weights, frames):
+    """``joints`` retargeted onto a rig whose legs are 6 % longer, its feet planted by
+    ``weights``: the rig's 22 joints (T, 22, 3) and, on ``frames``, its right knee's offset
+    square to the hip-to-ankle line (how far and which way it bends)."""
+    hip, knee, ankle = 2, 5, 8
+    rest, mapping = _rig(_tpose_with_legs(1.06, 1.06))
+    result = retarget(joints, rest, mapping, planted=weights)
+    rig = result.heads[:, [mapping[j] for j in range(22)]]
+    offset = rig[frames, knee] - rig[frames, hip]
+    along = _unit_rows(rig[frames, ankle] - rig[frames, hip])
+    return rig, offset - (offset * along).sum(-1, keepdims=True) * along
+
+
 def test_a_straight_generated_leg_bends_the_same_way_on_a_longer_rig(reference):
     """Where the generated leg is straight (the clean-up stretches a landing leg to its
     target) a rig whose leg is longer must bend its knee to reach the planted foot. The
@@ -1028,12 +1041,7 @@ def test_a_straight_generated_leg_bends_the_same_way_on_a_longer_rig(reference):
     line = joints[frames, ankle] - joints[frames, hip]
     share = np.linalg.norm(joints[frames, knee] - joints[frames, hip], axis=-1) / np.linalg.norm(line, axis=-1)
     joints[frames, knee] = joints[frames, hip] + share[:, None] * line      # straight, same ankle
-    rest, mapping = _rig(_tpose_with_legs(1.06, 1.06))
-    result = retarget(joints, rest, mapping, planted=weights)
-    rig = result.heads[:, [mapping[j] for j in range(22)]]
-    offset = rig[frames, knee] - rig[frames, hip]
-    along = _unit_rows(rig[frames, ankle] - rig[frames, hip])
-    offset = offset - (offset * along).sum(-1, keepdims=True) * along
+    rig, offset = _right_knee_on_a_longer_rig(joints, weights, frames)
     foot = _unit_rows(rig[frames, toe] - rig[frames, ankle])
     assert (np.linalg.norm(offset, axis=-1) > 0.02).all()          # it does bend to reach
     assert ((_unit_rows(offset) * foot).sum(-1) > 0.5).all()        # towards the toes
@@ -1166,12 +1174,7 @@ def test_a_straight_leg_on_a_pointed_foot_bends_its_knee_forward_on_a_longer_rig
     foot = np.linalg.norm(joints[frames, toe] - joints[frames, ankle], axis=-1)
     joints[frames, toe] = joints[frames, ankle] + foot[:, None] * _unit_rows(
         line - 0.03 * front)                               # pointed, a hair behind the leg
-    rest, mapping = _rig(_tpose_with_legs(1.06, 1.06))
-    result = retarget(joints, rest, mapping, planted=weights)
-    rig = result.heads[:, [mapping[j] for j in range(22)]]
-    offset = rig[frames, knee] - rig[frames, hip]
-    along = _unit_rows(rig[frames, ankle] - rig[frames, hip])
-    offset = offset - (offset * along).sum(-1, keepdims=True) * along
+    _, offset = _right_knee_on_a_longer_rig(joints, weights, frames)
     assert (np.linalg.norm(offset, axis=-1) > 0.02).all()          # it does bend to reach
     assert ((_unit_rows(offset) * to_blender(front)).sum(-1) > 0.5).all()   # forward
 

@@ -1038,8 +1038,8 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         raise ValueError(f"reach must be {joints.shape}, got {np.shape(reach)}")
     reach_world = world_joints.copy() if reach is None else \
         to_blender(np.asarray(reach, np.float64)) * scale + shift
-    guard = in_rig_space and kept_floor is not None and bool(np.isfinite(kept_floor))
-    if guard:
+    on_kept_floor = in_rig_space and kept_floor is not None and bool(np.isfinite(kept_floor))
+    if on_kept_floor:
         # An edit continues its take on the take's ground: the model's new feet may land
         # lower (an Extend's jump, 2.1 cm into a built-in walk's floor, session 24).
         feet = list(FOOT_JOINTS)
@@ -1074,7 +1074,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         # the rig's go, and no floor offset follows to undo a shift (the built-in
         # character's in-between feet went 3-5 cm below the generated ones).
         on_ground = np.zeros_like(planted) if in_rig_space else planted
-        # (Against the places as guarded: with a kept floor, no lower than it.)
+        # (Against the places as moved onto a kept floor: no lower than it.)
         planted = np.maximum(planted, planted_legs(below_generated_floor(
             rest, joint_bones, heads, reach_world, BELOW_FLOOR_TOLERANCE * scale)))
         down = rest.armature_direction([0.0, 0.0, -1.0])                     # per world unit

@@ -36,6 +36,13 @@ def _swinging_forearm(collapse: bool) -> np.ndarray:
     return joints
 
 
+def _tpose_rig():
+    """A rig whose reference pose is ``_tpose`` in Blender's axes, one bone per joint."""
+    from runtime.retarget.retarget import RigRest, to_blender
+    return RigRest(tuple(HUMANML3D.names), tuple(HUMANML3D.parents), to_blender(_tpose(1)[0]),
+                   np.broadcast_to(np.eye(3), (22, 3, 3)).copy(), tuple(False for _ in range(22)))
+
+
 def _turns(joints: np.ndarray) -> np.ndarray:
     d = joints[:, WRIST] - joints[:, ELBOW]
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
@@ -86,14 +93,24 @@ def test_what_hangs_below_a_mended_bone_moves_with_it():
 
 def test_the_retarget_and_the_bvh_play_the_mended_forearm(tmp_path):
     from runtime.data.motion_bvh import read_motion_bvh, write_motion_bvh
-    from runtime.retarget.retarget import RigRest, retarget
+    from runtime.retarget.retarget import retarget
     joints = _swinging_forearm(collapse=True)
-    heads = _tpose(1)[0]
-    rest = RigRest(tuple(HUMANML3D.names), tuple(HUMANML3D.parents),
-                   heads @ np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]).T,  # Blender axes
-                   np.broadcast_to(np.eye(3), (22, 3, 3)).copy(), tuple(False for _ in range(22)))
-    result = retarget(joints, rest, {j: j for j in range(22)})
+    result = retarget(joints, _tpose_rig(), {j: j for j in range(22)})
     assert _turns(result.heads).max() < 2.0               # the rig's forearm swings, no flip
     path = tmp_path / "motion.bvh"
     write_motion_bvh(path, joints)
     assert _turns(read_motion_bvh(path)).max() < 2.0
+
+
+def test_the_rig_benchmark_replays_a_call_with_the_rules_off_and_on():
+    """``benchmarks/rig_retargets.py`` switches the knee-front push and the mending off by
+    replacing two helpers of the retarget module for "neither", and puts them back."""
+    from runtime.retarget import retarget as module
+    from support import load_benchmark
+    bench = load_benchmark("rig_retargets")
+    calls = [((_swinging_forearm(collapse=True), _tpose_rig(), {j: j for j in range(22)}), {})]
+    front, mended = module._front, module.mended_directions
+    off = bench.accelerations(module, calls, "neither")
+    on = bench.accelerations(module, calls, "both")
+    assert (module._front, module.mended_directions) == (front, mended)
+    assert on["arms"][0].max() < 0.5 * off["arms"][0].max()

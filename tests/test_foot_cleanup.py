@@ -517,6 +517,9 @@ def test_a_foot_pointing_along_a_straight_leg_leaves_the_knee_bend_to_the_body_f
     assert (bend_direction(hip, knee, ankle, line, pointed, thigh)[:, 2] < -0.99).all()
     assert (bend_direction(hip, knee, ankle, line, pointed, thigh, front=front)[:, 2]
             > 0.99).all()
+    half = 0.15 * np.array([[0.0, -np.sqrt(1 - 0.25 ** 2), -0.25]] * 2)   # trusted half-way,
+    ahead = bend_direction(hip, knee, ankle, line, half, thigh, front=front)  # straight back
+    np.testing.assert_allclose(ahead, [[0.0, 0.0, 1.0]] * 2, atol=1e-9)      # the front decides
     standing = np.array([[0.0, -0.05, 0.15]] * 2)             # the foot well off the leg
     back = -front                                             # (the front cannot overrule it)
     np.testing.assert_array_equal(

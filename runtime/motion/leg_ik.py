@@ -79,7 +79,11 @@ def bend_direction(hip, knee, ankle, line, pole_hint, thigh, *,
             np.linalg.norm(pole_hint, axis=-1), 1e-12)
         trust = np.clip(off_line / FOOT_HINT_TRUSTED, 0.0, 1.0)
         trust = (trust * trust * (3.0 - 2.0 * trust))[:, None]
-        hint = _unit(trust * hint + (1.0 - trust) * _unit(_square_to(front, along)))
+        ahead = _unit(_square_to(front, along))
+        blend = trust * hint + (1.0 - trust) * ahead
+        # (Half-trusted toes pointing exactly behind cancel the front: the front decides.)
+        hint = np.where(np.linalg.norm(blend, axis=-1, keepdims=True) < 1e-6, ahead,
+                        _unit(blend))
     bend = bend + push[:, None] * hint
     v = _square_to(bend, line)
     weak = np.linalg.norm(v, axis=-1) < 1e-6

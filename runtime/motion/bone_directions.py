@@ -27,7 +27,9 @@ SHORT = 0.3
 LONG = 0.8
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray) -> np.ndarray:
+    """Vectors (..., 3) scaled to length 1 (a zero vector stays zero): the motion layer's
+    one home for it (the clean-up and the leg IK use it too)."""
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
@@ -43,7 +45,7 @@ def slerp_directions(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     wb = np.where(ok, np.sin(w * angle) / safe, w)
     wb = np.where(cos < -1 + 1e-9, 0.0, wb)
     wa = np.where(cos < -1 + 1e-9, 1.0, wa)
-    return _unit(wa[:, None] * a + wb[:, None] * b)
+    return unit(wa[:, None] * a + wb[:, None] * b)
 
 
 def trusted_share(lengths: np.ndarray) -> np.ndarray:
@@ -89,7 +91,7 @@ def mended_directions(joints: np.ndarray, skeleton: Skeleton = HUMANML3D) -> np.
         moved = np.zeros_like(bone)
         short = share < 1.0
         if short.any():
-            own = _unit(bone)
+            own = unit(bone)
             around = _from_neighbours(own, ~short)[short]
             direction = slerp_directions(around, own[short], share[short])
             moved[short] = direction * lengths[short, j - 1, None] - bone[short]

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .bone_directions import slerp_directions
+from .bone_directions import slerp_directions, unit as _unit
 from .leg_ik import (SOFT_REACH, bend_direction, facing, heel_height, heel_kept,
                      heel_lifted, soft_extension, soft_start)
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG, UP_AXIS
@@ -201,10 +201,6 @@ def covering_ease(need: np.ndarray, radius: int) -> np.ndarray:
     kernel = _smoothstep(1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0))
     widened = maximum_filter1d(need, 2 * radius + 1, mode="nearest")
     return np.convolve(np.pad(widened, radius, mode="edge"), kernel / kernel.sum(), "valid")
-
-
-def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
 def _check_joints(joints) -> np.ndarray:

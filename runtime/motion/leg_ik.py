@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .bone_directions import unit as _unit
 from .skeleton import HEEL_BACK, STANDING_FOOT_PITCH
 
 # Share of the thigh's length by which the knee is pushed towards the toes before its
@@ -33,10 +34,6 @@ KNEE_FORWARD_BIAS = 0.05
 FOOT_HINT_TRUSTED = 0.5
 # Share of thigh + shin past which a free leg stretches softly (``soft_extension``).
 SOFT_REACH = 0.98
-
-
-def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
 def _square_to(v: np.ndarray, axis: np.ndarray) -> np.ndarray:

@@ -128,19 +128,14 @@ def join_borders(window, first, last, quats, locs, border, span: int):
         locs[i0] += 0.5 * (start_l + end_l)
     else:
         span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
-        fade, lift = _fade_curves(span)                                      # (span,) each
-        start_dq, start_dl = _rate_mismatch((q_a, l_a), (q_b, l_b), quats[i0 + 1],
-                                            locs[i0 + 1], start_q, start_l, span)
-        end_dq, end_dl = _rate_mismatch((q_d, l_d), (q_c, l_c), quats[i1 - 1],
-                                        locs[i1 - 1], end_q, end_l, span)
-        quats[i0:i0 + span] = _turned(fade[:, None, None] * start_q + lift[:, None, None]
-                                      * start_dq, quats[i0:i0 + span])
-        locs[i0:i0 + span] += fade[:, None, None] * start_l + lift[:, None, None] * start_dl
-        quats[i1 - span + 1:i1 + 1] = _turned(fade[::-1, None, None] * end_q
-                                              + lift[::-1, None, None] * end_dq,
-                                              quats[i1 - span + 1:i1 + 1])
-        locs[i1 - span + 1:i1 + 1] += fade[::-1, None, None] * end_l \
-            + lift[::-1, None, None] * end_dl
+        start = _join_offsets(start_q, start_l, _rate_mismatch(
+            (q_a, l_a), (q_b, l_b), quats[i0 + 1], locs[i0 + 1], start_q, start_l, span), span)
+        end = _join_offsets(end_q, end_l, _rate_mismatch(
+            (q_d, l_d), (q_c, l_c), quats[i1 - 1], locs[i1 - 1], end_q, end_l, span), span)
+        quats[i0:i0 + span] = _turned(start[0], quats[i0:i0 + span])
+        locs[i0:i0 + span] += start[1]
+        quats[i1 - span + 1:i1 + 1] = _turned(end[0][::-1], quats[i1 - span + 1:i1 + 1])
+        locs[i1 - span + 1:i1 + 1] += end[1][::-1]
     quats = _continuous(quats, q_b, np.arange(i0, len(quats)))
     return _meet_the_end_key(quats, border[2][0], i0, i1), locs    # the kept key's own sign
 
@@ -177,12 +172,9 @@ def join_one_side(quats, locs, near, far, span: int, at_end: bool):
     q2 = _same_hemisphere(q2, q1)
     dq, dl = _offset(_unit(2 * q1 - q2), quats[i]), 2 * l1 - l2 - locs[i]
     span = max(1, min(span, len(quats)))
-    fade, lift = _fade_curves(span)                                          # 1 -> 0; 0 -> 0
-    rate_q, rate_l = (_rate_mismatch((q2, l2), (q1, l1), quats[inner], locs[inner], dq, dl,
-                                     span)
-                      if len(quats) > 1 else (np.zeros_like(dq), np.zeros_like(dl)))
-    offsets_q = fade[:, None, None] * dq + lift[:, None, None] * rate_q      # (span, K, 3)
-    offsets_l = fade[:, None, None] * dl + lift[:, None, None] * rate_l
+    rates = (_rate_mismatch((q2, l2), (q1, l1), quats[inner], locs[inner], dq, dl, span)
+             if len(quats) > 1 else (np.zeros_like(dq), np.zeros_like(dl)))
+    offsets_q, offsets_l = _join_offsets(dq, dl, rates, span)               # (span, K, 3) each
     if at_end:
         quats[-span:] = _turned(offsets_q[::-1], quats[-span:])
         locs[-span:] += offsets_l[::-1]
@@ -203,6 +195,15 @@ def _fade_curves(span: int) -> tuple[np.ndarray, np.ndarray]:
     ``lift`` a rate of 1 a frame at the border to 0 (value 0 at both ends)."""
     x = np.arange(span) / span
     return 1.0 - _smoothstep(x), span * x * (1 - x) ** 2
+
+
+def _join_offsets(offset_q, offset_l, rates, span: int):
+    """The offsets (span, K, 3) a join adds on the frames from the border in: the border's
+    rotation-vector and location offsets (K, 3) faded out, plus the kept animation's
+    ``rates`` (``_rate_mismatch``) fading in and out (``_fade_curves``)."""
+    fade, lift = (c[:, None, None] for c in _fade_curves(span))               # (span, 1, 1)
+    rate_q, rate_l = rates
+    return fade * offset_q + lift * rate_q, fade * offset_l + lift * rate_l
 
 
 # Rotation offsets a frame apart differ by more than this only where the short way round

@@ -170,6 +170,11 @@ class RigRest:
         return np.linalg.solve(self.matrix_world[:3, :3], np.asarray(world, np.float64))
 
     @property
+    def up(self) -> np.ndarray:
+        """The world's up (z) in armature space, unit length (3,)."""
+        return _unit(self.armature_direction([0.0, 0.0, 1.0]))
+
+    @property
     def object_scale(self) -> float:
         return float(abs(np.linalg.det(self.matrix_world[:3, :3])) ** (1 / 3))
 
@@ -387,7 +392,7 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     (``foot_pitch_offsets``)."""
     guides = guides or {}
     pitch = _foot_pitches(foot_pitch)
-    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))
+    up = rest.up
     children = directing_children(rest, joint_bones)
     frames = len(joints)
     deltas: dict[int, np.ndarray] = {}
@@ -510,7 +515,7 @@ def _grounded_toe(inherited: np.ndarray, rest: RigRest, joint_bones: dict[int, i
     by as much of the difference as the ball of the foot is grounded (``TOE_GROUNDED``,
     ``TOE_FREE``; ``joints`` (T, 22, 3) in armature space). A bone that stands steeper
     than ``TOE_REFERENCE_PITCH_LIMIT`` in the reference pose rides on the foot."""
-    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))                     # armature space
+    up = rest.up                                                             # armature space
     along = _unit(rest.reference_orientations[joint_bones[toe]][:, 1])       # the bone's Y axis
     if abs(along @ up) > np.sin(np.radians(TOE_REFERENCE_PITCH_LIMIT)):
         return np.array(inherited)
@@ -592,7 +597,7 @@ def leg_goals(joints: np.ndarray, heads: np.ndarray, rest: RigRest,
     (2,): the radians each foot stands pitched more than the motion's
     (``foot_pitch_offsets``): a planted toe's ankle then sits at that pitch."""
     pitch = _foot_pitches(foot_pitch)
-    up = _unit(rest.armature_direction([0.0, 0.0, 1.0]))
+    up = rest.up
     legs = [(hip, knee, ankle, toe) for hip, knee, ankle, toe in (LEFT_LEG + (10,), RIGHT_LEG + (11,))
             if all(j in joint_bones for j in (hip, knee, ankle))]
     offset = np.zeros(3)
@@ -731,8 +736,7 @@ def _front(rest: RigRest, joint_bones: dict[int, int], heads: np.ndarray):
     left, right = LEFT_LEG[0], RIGHT_LEG[0]
     if left not in joint_bones or right not in joint_bones:
         return None
-    front = facing(heads[:, joint_bones[left]], heads[:, joint_bones[right]],
-                   _unit(rest.armature_direction([0.0, 0.0, 1.0])))
+    front = facing(heads[:, joint_bones[left]], heads[:, joint_bones[right]], rest.up)
     return -front if np.linalg.det(rest.matrix_world[:3, :3]) < 0 else front
 
 

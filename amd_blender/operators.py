@@ -19,7 +19,7 @@ import numpy as np
 import bpy
 
 from . import actions, dependencies, jobs, keyframes, preferences, rig
-from ..runtime.motion.skeleton import FPS, PELVIS
+from ..runtime.motion.skeleton import FOOT_JOINTS, FPS, PELVIS
 from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
@@ -687,7 +687,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
 
     def work(job):
         from ..runtime.motion.foot_cleanup import motion_contacts
-        from ..runtime.retarget.range_edit import position_join
+        from ..runtime.retarget.range_edit import legs_joined_to_the_rig, position_join
         from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
@@ -712,13 +712,22 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         planted = feet_to_reach(result, model_times(len(window), solve.fps)) * (
             (window >= first) & (window <= last))[:, None]
         reach, _ = placement.on_the_floor(reach, planted, written_joints)
-        return result, retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
-                                guides=guides, planted=planted, reach=reach, held=held,
-                                kept_floor=read.kept_floor,
-                                foot_pitch=foot_pitch(edit_stance(remembered, read.joints,
-                                                                  contacts),
-                                                      result, slice(start, end)),
-                                fps=solve.fps)
+        pitch = foot_pitch(edit_stance(remembered, read.joints, contacts), result,
+                           slice(start, end))
+
+        def solved(joints, reach, planted):
+            return retarget(joints, solve.rest, solve.joint_bones, in_rig_space=True,
+                            guides=guides, planted=planted, reach=reach, held=held,
+                            kept_floor=read.kept_floor, foot_pitch=pitch, fps=solve.fps)
+        retargeted = solved(joints, reach, planted)
+        if {PELVIS, *FOOT_JOINTS} <= set(written_joints):
+            # The hips and feet join the rig's own kept ones in position (the model's
+            # reproduction of the kept frames stands a few cm off them), then the rest.
+            bones = [solve.joint_bones[j] for j in read.mapped]
+            landed = solve.rest.to_world(retargeted.heads[:, bones])
+            retargeted = solved(*legs_joined_to_the_rig(read, landed, joints, reach, planted,
+                                                        *borders))
+        return result, retargeted
 
     def apply(context, output):
         result, retargeted = output

@@ -461,6 +461,34 @@ def test_inbetween_keeps_keys_outside_and_joins_smoothly(addon):
             np.testing.assert_array_equal(a, b)
 
 
+def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
+    """A jump in-betweened into the built-in character's walk, at the add-on's default
+    settings: the rotation joins alone swung the left toe 4 cm down into the kept floor at
+    the end border (3.1 cm under the walk's lowest foot, frame 77, reported as a warning),
+    because the model's reproduction of the kept frames stood up to 8 cm off the rig's own
+    keys. The hips and feet now join the rig's own in position first
+    (``range_edit.legs_joined_to_the_rig``)."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    scene, target = bpy.context.scene, bpy.context.scene.amd.target
+    settings = scene.amd
+    settings.prompt, settings.seconds, settings.seed = "a person walks forward", 6.0, 3
+    scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(target)
+    feet = [mapping[HUMANML3D.names[j]] for j in (7, 8, 10, 11)]
+    frames = np.arange(1, scene.frame_end + 1)
+    kept = (frames < 40) | (frames > 80)
+    floor = _heads(bpy, target, feet, frames[kept])[..., 2].min()
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
+    settings.prompt, settings.range_source, settings.seed = "a person jumps", "PREVIEW", 0
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    # a warning stays in the panel's notices (an Info report goes to the status bar)
+    assert "WARNING" not in [level for level, _ in addon.jobs.last_notices], addon.jobs.last_notices
+    lowest = _heads(bpy, target, feet, frames[~kept])[..., 2].min()
+    assert lowest > floor - 0.005, (lowest, floor)
+
+
 def test_upper_body_edit_keeps_the_lower_body_bit_exact(addon):
     import bpy
     target, original = _animated_character(bpy)

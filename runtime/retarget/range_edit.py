@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.features import extract_features, recover_joints
-from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, UP_AXIS, to_humanml3d
+from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS, to_humanml3d
 from .retarget import complete_joints, resample
 
 
@@ -24,6 +24,9 @@ class RigWindow:
     joints: np.ndarray       # (T, 22, 3) the rig's joints (world place), for the fit back
     kept_floor: float        # world height of the lowest mapped foot joint outside the range
                              # on the frames read (NaN: none), the edit's floor
+    mapped: tuple[int, ...] = ()          # the HumanML3D joints the rig has bones for
+    scene_heads: np.ndarray | None = None  # (F, K, 3) their bones' world heads on ``frames``
+                                           # (Blender axes), K in ``mapped`` order
 
 
 def window_frames(first: int, last: int, low: int, high: int, fps: float,
@@ -61,7 +64,7 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
     kept = (frames < first) | (frames > last)
     kept_floor = float(heads[kept][:, feet, 2].min()) if feet and kept.any() else float("nan")
     return RigWindow(frames, features, start, end, canonical, at_model_rate[:len(features)],
-                     kept_floor)
+                     kept_floor, tuple(joints), np.asarray(heads, np.float64))
 
 
 def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
@@ -97,6 +100,44 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
         offsets[i1 - span + 1:i1 + 1] += fade[::-1] * (continued(i1 + 1, i1 + 2, joints[i1])
                                                        - joints[i1])
     return offsets
+
+
+def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, joints: np.ndarray,
+                           reach: np.ndarray, planted: np.ndarray, i0: int, i1: int,
+                           span: int):
+    """A second retarget's ``joints``, ``reach`` and ``planted`` (``retarget``'s, on the
+    window's scene frames; the range is ``i0..i1``) that join an in-between's hips and
+    feet to the rig's own kept ones in position. ``landed`` (F, K, 3): the mapped bones'
+    world heads (Blender axes, ``window.mapped`` order) as the first retarget posed them.
+
+    ``position_join`` joins the new joints to the kept motion as the model reproduced it,
+    up to 8 cm off the rig's own keys (a built-in walk's ankle, session 25); the rotation
+    joins (``join_borders``) then closed that gap bone by bone, and a leg's blended
+    rotations swung its toe 4 cm down, 3 cm under the kept floor. Here the gap between
+    the rig's kept heads and the first pass's, continued across each border and faded over
+    ``span`` frames inside (``position_join`` on the rig's own bones, so a BVH rig whose
+    joints stand elsewhere than HumanML3D's is compared with itself), moves the body with
+    its hips and the feet with their own: the legs reach those ankles (planted 1) and aim
+    the feet at those toes (a planted toe would set the ankle from the rig's stance pitch
+    again, 5 cm lower on a CMU rig). So they start where the kept feet continue, never
+    under the kept floor (``retarget(kept_floor=...)``), and the rotation joins have
+    little left to blend. Unchanged without hips or all four foot joints mapped."""
+    mapped = list(window.mapped)
+    if window.scene_heads is None or not {PELVIS, *FOOT_JOINTS} <= set(mapped):
+        return joints, reach, planted
+    new, kept = to_humanml3d(landed), to_humanml3d(window.scene_heads)        # (F, K, 3)
+    offsets = position_join(new, kept, i0, i1, span)                          # (F, K, 3)
+    body = offsets[:, mapped.index(PELVIS)][:, None]                          # (F, 1, 3)
+    joints, reach, planted = joints + body, reach + body, np.array(planted, np.float64)
+    span = max(1, min(span, (i1 - i0 + 2) // 2))                  # as position_join clamps it
+    joined = np.zeros(len(joints), bool)
+    joined[i0:i0 + span] = i0 >= 1
+    joined[max(i1 - span + 1, 0):i1 + 1] |= i1 + 1 < len(joints)
+    for column, j in enumerate(FOOT_JOINTS):                  # l_ankle, l_toe, r_ankle, r_toe
+        k = mapped.index(j)
+        reach[joined, j] = new[joined, k] + offsets[joined, k]
+        planted[joined, column] = 1.0 if column % 2 == 0 else 0.0
+    return joints, reach, planted
 
 
 def join_borders(window, first, last, quats, locs, border, span: int):

@@ -19,7 +19,7 @@ import numpy as np
 import bpy
 
 from . import actions, dependencies, jobs, keyframes, preferences, rig
-from ..runtime.motion.skeleton import FOOT_JOINTS, FPS, PELVIS
+from ..runtime.motion.skeleton import FPS, LOWER_BODY_JOINTS, PELVIS
 from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
@@ -688,7 +688,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
     def work(job):
         from ..runtime.motion.foot_cleanup import motion_contacts
         from ..runtime.retarget.range_edit import legs_joined_to_the_rig, position_join
-        from ..runtime.retarget.retarget import fit_take_placement, resample, retarget
+        from ..runtime.retarget.retarget import OBJECT, fit_take_placement, resample, retarget
         decided = _decided(job, request, model)
         pipeline = _loader(job, model.checkpoint, model.database, None)()
         if custom:
@@ -720,13 +720,17 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                             guides=guides, planted=planted, reach=reach, held=held,
                             kept_floor=read.kept_floor, foot_pitch=pitch, fps=solve.fps)
         retargeted = solved(joints, reach, planted)
-        if {PELVIS, *FOOT_JOINTS} <= set(written_joints):
+        legs = set(LOWER_BODY_JOINTS) & set(solve.joint_bones)
+        if legs <= set(written_joints) and OBJECT not in retargeted.moved:
             # The hips and feet join the rig's own kept ones in position (the model's
             # reproduction of the kept frames stands a few cm off them), then the rest.
+            # Only where every leg bone is written: the second pass solves them all.
             bones = [solve.joint_bones[j] for j in read.mapped]
             landed = solve.rest.to_world(retargeted.heads[:, bones])
-            retargeted = solved(*legs_joined_to_the_rig(read, landed, joints, reach, planted,
-                                                        *borders))
+            dropped = (np.zeros(len(window)) if retargeted.hips_drop is None
+                       else retargeted.hips_drop)
+            retargeted = solved(*legs_joined_to_the_rig(read, landed, dropped, joints, reach,
+                                                        planted, *borders))
         return result, retargeted
 
     def apply(context, output):

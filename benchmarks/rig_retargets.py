@@ -15,7 +15,13 @@ and "both" (today's). Printed, per variant and joint group (legs: knees, ankles,
 arms: elbows, wrists): the joint-frames whose acceleration (scene rate, motion metres)
 passes 15 and 25 cm/frame², the worst, and the calls worse than "neither" by more than
 2 cm/frame². The retarget's output is measured, before the add-on's joins and key
-writing; the operators' own checks (pops, sunk feet) are what the tests pin.
+writing; the operators' own checks (pops, sunk feet) are what the tests pin. An
+In-between's second retarget (session 25: its hips and feet joined to the rig's own kept
+ones over the join frames, ``range_edit.legs_joined_to_the_rig``) is left out: it differs
+from the first on those frames (and where the hips' drop eases next to them), and there
+its output meets the rig's own keys on purpose, not the context frames around it (the
+model's reproduction of the kept ones, never written), so measured here it would read as
+a jump at each border that Blender never plays.
 """
 from __future__ import annotations
 
@@ -89,7 +95,9 @@ def recorded_calls(generate_seeds: int, edit_seeds: int) -> tuple[list, object]:
             for seed in range(edit_seeds):
                 target.animation_data.action = walk
                 settings.prompt, settings.range_source, settings.seed = prompt, "PREVIEW", seed
+                made = len(calls)
                 bpy.ops.amd.inbetween()
+                del calls[made + 1:]        # its second pass: see the module's docstring
     finally:
         module.retarget = real
     return calls, module

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, rest_offsets, to_blender, to_humanml3d
+from runtime.motion.skeleton import (CONTACT_JOINTS, FPS, HUMANML3D, rest_offsets, to_blender,
+                                     to_humanml3d)
 from runtime.retarget.range_edit import (join_borders, legs_joined_to_the_rig, position_join,
                                          rig_window, window_frames)
 
@@ -218,35 +219,46 @@ def test_an_inbetweens_hips_and_feet_join_the_rigs_own_kept_ones():
     """``legs_joined_to_the_rig``: where the first retarget put the kept frames 4 cm off
     the rig's own keys (the model's reproduction of them), the second pass's feet start
     at the rig's kept feet continued across each border, the body moves with the hips'
-    offset, the legs reach those ankles and aim at those toes; inside, nothing changes."""
+    offset (not counting the first pass's hips drop), the legs reach those ankles and aim
+    at those toes; elsewhere nothing changes."""
     frames, span = np.arange(40), 5
     walk = np.repeat(_standing()[None], len(frames), axis=0)
     walk[:, :, 2] += 0.05 * frames[:, None]                        # forward at 5 cm a frame
     rig = to_blender(walk)                                          # (F, 22, 3) the rig's heads
     read = rig_window(rig, list(range(22)), frames, 20.0, 10, 29)
-    landed = rig + [0.0, 0.04, 0.0]                                 # the first pass: 4 cm off
-    joints, reach = to_humanml3d(landed), to_humanml3d(landed)
-    planted = np.zeros((len(frames), 4))
+    joints = to_humanml3d(rig + [0.0, 0.04, 0.0])                   # the first pass's, 4 cm off
+    reach = joints.copy()
+    landed = rig + [0.0, 0.04, 0.0]                                 # where it posed the rig,
+    dropped = np.full(len(frames), 0.02)
+    landed[:, 0, 2] -= dropped                                      # its hips 2 cm down
+    planted = np.tile([0.2, 0.6, 0.3, 0.7], (len(frames), 1))      # l/r ankle, l/r toe columns
     i0, i1 = 10, 29
-    j2, r2, p2 = legs_joined_to_the_rig(read, landed, joints, reach, planted, i0, i1, span)
-    feet = list(FOOT_JOINTS)
+    j2, r2, p2 = legs_joined_to_the_rig(read, landed, dropped, joints, reach, planted,
+                                        i0, i1, span)
+    feet = list(CONTACT_JOINTS)
     kept = to_humanml3d(rig)
     np.testing.assert_allclose(r2[i0, feet], 2 * kept[i0 - 1, feet] - kept[i0 - 2, feet], atol=1e-9)
     np.testing.assert_allclose(r2[i1, feet], 2 * kept[i1 + 1, feet] - kept[i1 + 2, feet], atol=1e-9)
+    # the hips where the rig's continue, the first pass's drop not counted as a gap (the
+    # second retarget drops them as far as its own legs need)
     np.testing.assert_allclose(j2[i0, 0], 2 * kept[i0 - 1, 0] - kept[i0 - 2, 0], atol=1e-9)
     # the whole body moves with its hips (bone directions unchanged)
     np.testing.assert_allclose(j2[i0] - joints[i0], np.broadcast_to(j2[i0, 0] - joints[i0, 0], (22, 3)))
     # the legs reach the ankles (planted) and aim the feet at the toes (a planted toe would
-    # set the ankle from the rig's stance pitch again)
+    # set the ankle from the rig's stance pitch again); planted's columns are CONTACT_JOINTS'
     joined = np.r_[i0:i0 + span, i1 - span + 1:i1 + 1]
-    assert (p2[joined][:, [0, 2]] == 1).all() and (p2[joined][:, [1, 3]] == 0).all()
-    assert (p2[i0 + span:i1 - span + 1] == 0).all() and (p2[:i0] == 0).all() and (p2[i1 + 1:] == 0).all()
-    np.testing.assert_array_equal(j2[i0 + span:i1 - span + 1], joints[i0 + span:i1 - span + 1])
-    np.testing.assert_array_equal(r2[:i0], reach[:i0])
+    np.testing.assert_array_equal(p2[joined], np.tile([1.0, 0.0, 1.0, 0.0], (len(joined), 1)))
+    rest = np.setdiff1d(frames, joined)
+    np.testing.assert_array_equal(p2[rest], planted[rest])
+    np.testing.assert_array_equal(j2[rest], joints[rest])
+    np.testing.assert_array_equal(r2[rest], reach[rest])
+    # a range shorter than both joins: each fades over half of it, as position_join's do
+    short = legs_joined_to_the_rig(read, landed, dropped, joints, reach, planted, 10, 15, span)[2]
+    assert (short[10:16, [0, 2]] == 1).all() and (short[16:, [0, 2]] == planted[16:, [0, 2]]).all()
     # no hips or a foot joint missing on the rig: nothing to join by
     for missing in (0, 11):
         kept_joints = [j for j in range(22) if j != missing]
         partial = rig_window(rig[:, kept_joints], kept_joints, frames, 20.0, 10, 29)
-        same = legs_joined_to_the_rig(partial, landed[:, kept_joints], joints, reach, planted,
-                                      i0, i1, span)
+        same = legs_joined_to_the_rig(partial, landed[:, kept_joints], dropped, joints, reach,
+                                      planted, i0, i1, span)
         assert same[0] is joints and same[1] is reach and same[2] is planted

@@ -9,7 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.features import extract_features, recover_joints
-from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS, to_humanml3d
+from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS,
+                               to_humanml3d)
 from .retarget import complete_joints, resample
 
 
@@ -67,12 +68,28 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
                      kept_floor, tuple(joints), np.asarray(heads, np.float64))
 
 
+def _join_span(span: int, i0: int, i1: int) -> int:
+    """The frames each border's join fades over inside the range ``i0..i1``: ``span``, at
+    most half the range (the two fades must not stack up), at least one."""
+    return max(1, min(span, (i1 - i0 + 2) // 2))
+
+
+def joined_frames(frames: int, i0: int, i1: int, span: int) -> np.ndarray:
+    """(frames,) True on the range's frames a position join moves: ``_join_span`` frames
+    inside each border that has a kept frame beyond it."""
+    span, joined = _join_span(span, i0, i1), np.zeros(frames, bool)
+    joined[i0:i0 + span] = i0 >= 1
+    joined[i1 - span + 1:i1 + 1] |= i1 + 1 < frames
+    return joined
+
+
 def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
                   span: int) -> np.ndarray:
     """Offsets (F, J, 3) that join the new joint positions ``joints`` (F, J, 3) of frames
-    ``i0..i1`` (inclusive) to ``kept`` (F, J, 3, the same frames and space; the add-on
-    passes the window's joints themselves, whose frames outside the range are the kept
-    motion as the model reproduced it) at both ends, before they are retargeted: at each
+    ``i0..i1`` (inclusive) to ``kept`` (F, J, 3, the same frames and space: the window's
+    joints themselves, whose frames outside the range are the kept motion as the model
+    reproduced it, before they are retargeted; or the rig's own bone heads against the
+    retargeted ones, ``legs_joined_to_the_rig``) at both ends: at each
     border the new joints start where the kept ones, continued at their velocity, would
     be (never lower than the lower of the kept and the new joint; HumanML3D axes, y up),
     and the difference fades out (smoothstep) over ``span`` frames inside. Positions, not
@@ -81,10 +98,9 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
     rotation joins alone (``join_borders``) swung feet up to 7 cm through a built-in walk's
     floor at in-betweens' ends (session 23); they then join what is left."""
     offsets = np.zeros_like(joints, dtype=np.float64)
-    length = i1 - i0 + 1
-    if length < 1:
+    if i1 < i0:
         return offsets
-    span = max(1, min(span, (length + 1) // 2))
+    span = _join_span(span, i0, i1)
     fade = _fade_curves(span)[0][:, None, None]                              # (span, 1, 1)
 
     def continued(near: int, far: int, new: np.ndarray) -> np.ndarray:
@@ -102,13 +118,15 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
     return offsets
 
 
-def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, joints: np.ndarray,
-                           reach: np.ndarray, planted: np.ndarray, i0: int, i1: int,
-                           span: int):
+def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.ndarray,
+                           joints: np.ndarray, reach: np.ndarray, planted: np.ndarray,
+                           i0: int, i1: int, span: int):
     """A second retarget's ``joints``, ``reach`` and ``planted`` (``retarget``'s, on the
     window's scene frames; the range is ``i0..i1``) that join an in-between's hips and
     feet to the rig's own kept ones in position. ``landed`` (F, K, 3): the mapped bones'
-    world heads (Blender axes, ``window.mapped`` order) as the first retarget posed them.
+    world heads (Blender axes, ``window.mapped`` order) as the first retarget posed them,
+    its hips ``dropped`` (F,) world units lower (``Retargeted.hips_drop``; the second
+    retarget drops them as far as its own legs need).
 
     ``position_join`` joins the new joints to the kept motion as the model reproduced it,
     up to 8 cm off the rig's own keys (a built-in walk's ankle, session 25); the rotation
@@ -121,22 +139,23 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, joints: np.nda
     the feet at those toes (a planted toe would set the ankle from the rig's stance pitch
     again, 5 cm lower on a CMU rig). So they start where the kept feet continue, never
     under the kept floor (``retarget(kept_floor=...)``), and the rotation joins have
-    little left to blend. Unchanged without hips or all four foot joints mapped."""
+    little left to blend. A foot planted across a border slides from the kept place to
+    the new one over the join, as the rotation joins slid it. Unchanged without the hips
+    and all four foot joints mapped."""
     mapped = list(window.mapped)
-    if window.scene_heads is None or not {PELVIS, *FOOT_JOINTS} <= set(mapped):
+    if window.scene_heads is None or not {PELVIS, *CONTACT_JOINTS} <= set(mapped):
         return joints, reach, planted
-    new, kept = to_humanml3d(landed), to_humanml3d(window.scene_heads)        # (F, K, 3)
-    offsets = position_join(new, kept, i0, i1, span)                          # (F, K, 3)
+    new = to_humanml3d(landed)                                                # (F, K, 3)
+    new[:, mapped.index(PELVIS), UP_AXIS] += dropped        # where the first pass's hips were
+    offsets = position_join(new, to_humanml3d(window.scene_heads), i0, i1, span)
     body = offsets[:, mapped.index(PELVIS)][:, None]                          # (F, 1, 3)
     joints, reach, planted = joints + body, reach + body, np.array(planted, np.float64)
-    span = max(1, min(span, (i1 - i0 + 2) // 2))                  # as position_join clamps it
-    joined = np.zeros(len(joints), bool)
-    joined[i0:i0 + span] = i0 >= 1
-    joined[max(i1 - span + 1, 0):i1 + 1] |= i1 + 1 < len(joints)
-    for column, j in enumerate(FOOT_JOINTS):                  # l_ankle, l_toe, r_ankle, r_toe
+    joined = joined_frames(len(joints), i0, i1, span)
+    for j in CONTACT_JOINTS:
         k = mapped.index(j)
         reach[joined, j] = new[joined, k] + offsets[joined, k]
-        planted[joined, column] = 1.0 if column % 2 == 0 else 0.0
+    planted[np.ix_(joined, [0, 2])] = 1.0        # planted's columns: l_ankle, l_toe, r_ankle, r_toe
+    planted[np.ix_(joined, [1, 3])] = 0.0
     return joints, reach, planted
 
 
@@ -168,7 +187,7 @@ def join_borders(window, first, last, quats, locs, border, span: int):
         quats[i0] = _turned(0.5 * (start_q + end_q), quats[i0])
         locs[i0] += 0.5 * (start_l + end_l)
     else:
-        span = max(1, min(span, (length + 1) // 2))  # the two fades must not stack up
+        span = _join_span(span, i0, i1)
         start = _join_offsets(start_q, start_l, _rate_mismatch(
             (q_a, l_a), (q_b, l_b), quats[i0 + 1], locs[i0 + 1], start_q, start_l, span), span)
         end = _join_offsets(end_q, end_l, _rate_mismatch(

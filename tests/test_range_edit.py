@@ -262,3 +262,28 @@ def test_an_inbetweens_hips_and_feet_join_the_rigs_own_kept_ones():
         same = legs_joined_to_the_rig(partial, landed[:, kept_joints], dropped, joints, reach,
                                       planted, i0, i1, span)
         assert same[0] is joints and same[1] is reach and same[2] is planted
+
+
+def test_a_position_join_with_rates_leaves_the_border_at_the_kept_velocity():
+    """``position_join(with_rates=True)``: a joint the kept animation holds still, which the
+    new frames move at 10 cm a frame, starts still at each border and speeds up over the
+    join (without rates it moves off at the new speed in the border's frame: the hitch at
+    an in-between's end); it meets the new path at the span's end, and a foot the rate
+    would pull down stays above the lower of the kept and the new joint."""
+    frames, span, i0, i1 = 40, 8, 10, 29
+    kept = np.zeros((frames, 2, 3))
+    kept[:, 1, 1] = 0.05                                  # a foot standing 5 cm up
+    new = kept.copy()
+    t = np.arange(frames, dtype=np.float64)
+    new[i0:i1 + 1, 0, 2] = 0.1 * (t[i0:i1 + 1] - 19.5)    # moving through the range
+    new[i0:i1 + 1, 1, 1] = 0.05 + 0.01 * (t[i0:i1 + 1] - i0)   # rising away from the start
+    plain = new + position_join(new, kept, i0, i1, span)
+    rated = new + position_join(new, kept, i0, i1, span, with_rates=True)
+    for joined in (plain, rated):                         # both start where the kept continue
+        assert joined[i0, 0, 2] == pytest.approx(0.0) and joined[i1, 0, 2] == pytest.approx(0.0)
+    step = lambda joined, a, b: abs(joined[b, 0, 2] - joined[a, 0, 2])     # noqa: E731
+    assert step(plain, i0, i0 + 1) > 0.05 and step(plain, i1 - 1, i1) > 0.05
+    assert step(rated, i0, i0 + 1) < 0.03 and step(rated, i1 - 1, i1) < 0.03
+    np.testing.assert_allclose(rated[i0 + span:i1 - span + 1], new[i0 + span:i1 - span + 1])
+    # the foot's rising start would be continued at the kept foot's rest: never below 5 cm
+    assert rated[i0:i1 + 1, 1, 1].min() >= 0.05 - 1e-12

@@ -84,7 +84,7 @@ def joined_frames(frames: int, i0: int, i1: int, span: int) -> np.ndarray:
 
 
 def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
-                  span: int) -> np.ndarray:
+                  span: int, *, with_rates: bool = False) -> np.ndarray:
     """Offsets (F, J, 3) that join the new joint positions ``joints`` (F, J, 3) of frames
     ``i0..i1`` (inclusive) to ``kept`` (F, J, 3, the same frames and space: the window's
     joints themselves, whose frames outside the range are the kept motion as the model
@@ -96,12 +96,19 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
     bone rotations: a foot that
     stands above the floor in both stays above it in every blend of the two, where the
     rotation joins alone (``join_borders``) swung feet up to 7 cm through a built-in walk's
-    floor at in-betweens' ends (session 23); they then join what is left."""
+    floor at in-betweens' ends (session 23); they then join what is left.
+
+    ``with_rates``: the joints also leave the border at the kept ones' velocity (Bollo's
+    inertialization, as ``join_borders`` does for rotations, but whole: the rotations'
+    rate that would first grow the offset swung feet through the floor, while a position
+    that swings past both curves is held above the lower of the kept joint and the new),
+    so a foot the kept animation holds still starts still and speeds up over the join
+    instead of in the border's frame."""
     offsets = np.zeros_like(joints, dtype=np.float64)
     if i1 < i0:
         return offsets
     span = _join_span(span, i0, i1)
-    fade = _fade_curves(span)[0][:, None, None]                              # (span, 1, 1)
+    fade, lift = (c[:, None, None] for c in _fade_curves(span))               # (span, 1, 1)
 
     def continued(near: int, far: int, new: np.ndarray) -> np.ndarray:
         # Not lower than the lower of the kept and the new joint: a kept foot coming down
@@ -110,11 +117,21 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
         ahead[:, UP_AXIS] = np.maximum(ahead[:, UP_AXIS], np.minimum(kept[near, :, UP_AXIS],
                                                                     new[:, UP_AXIS]))
         return ahead
+
+    def join_at(near: int, far: int, border: int, inner: int, frames: slice, order: slice):
+        offset = fade[order] * (continued(near, far, joints[border]) - joints[border])
+        if with_rates and 0 <= far < len(kept) and inner != border:
+            rate = (kept[near] - kept[far]) - (joints[inner] - joints[border])       # (J, 3)
+            offset = offset + lift[order] * rate
+            low = np.minimum(joints[frames, :, UP_AXIS], kept[near, :, UP_AXIS])  # (span, J)
+            offset[..., UP_AXIS] = np.maximum(offset[..., UP_AXIS],
+                                              low - joints[frames, :, UP_AXIS])
+        offsets[frames] += offset
     if i0 >= 1:
-        offsets[i0:i0 + span] += fade * (continued(i0 - 1, i0 - 2, joints[i0]) - joints[i0])
+        join_at(i0 - 1, i0 - 2, i0, min(i0 + 1, i1), slice(i0, i0 + span), slice(None))
     if i1 + 1 < len(kept):
-        offsets[i1 - span + 1:i1 + 1] += fade[::-1] * (continued(i1 + 1, i1 + 2, joints[i1])
-                                                       - joints[i1])
+        join_at(i1 + 1, i1 + 2, i1, max(i1 - 1, i0), slice(i1 - span + 1, i1 + 1),
+                slice(None, None, -1))
     return offsets
 
 
@@ -131,23 +148,26 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.nd
     ``position_join`` joins the new joints to the kept motion as the model reproduced it,
     up to 8 cm off the rig's own keys (a built-in walk's ankle, session 25); the rotation
     joins (``join_borders``) then closed that gap bone by bone, and a leg's blended
-    rotations swung its toe 4 cm down, 3 cm under the kept floor. Here the gap between
-    the rig's kept heads and the first pass's, continued across each border and faded over
-    ``span`` frames inside (``position_join`` on the rig's own bones, so a BVH rig whose
-    joints stand elsewhere than HumanML3D's is compared with itself), moves the body with
-    its hips and the feet with their own: the legs reach those ankles (planted 1) and aim
-    the feet at those toes (a planted toe would set the ankle from the rig's stance pitch
-    again, 5 cm lower on a CMU rig). So they start where the kept feet continue, never
-    under the kept floor (``retarget(kept_floor=...)``), and the rotation joins have
-    little left to blend. A foot planted across a border slides from the kept place to
-    the new one over the join, as the rotation joins slid it. Unchanged without the hips
-    and all four foot joints mapped."""
+    rotations swung its toe 4 cm down, 3 cm under the kept floor, while the new feet
+    rushed onto the kept places and stopped in the border's frame. Here the gap between
+    the rig's kept heads and the first pass's, continued across each border at the kept
+    joints' rate and faded over ``span`` frames inside (``position_join(with_rates=True)``
+    on the rig's own bones, so a BVH rig whose joints stand elsewhere than HumanML3D's is
+    compared with itself), moves the body with its hips and the feet with their own: the
+    legs reach those ankles (planted 1) and aim the feet at those toes (a planted toe
+    would set the ankle from the rig's stance pitch again, 5 cm lower on a CMU rig). So
+    they start where and as fast as the kept feet go on, their places no lower than the
+    kept floor (``retarget(kept_floor=...)``), and the rotation joins have little left to
+    blend. A foot planted across a border slides from the kept place to the new one over
+    the join, as the rotation joins slid it. Unchanged without the hips and all four
+    foot joints mapped."""
     mapped = list(window.mapped)
     if window.scene_heads is None or not {PELVIS, *CONTACT_JOINTS} <= set(mapped):
         return joints, reach, planted
     new = to_humanml3d(landed)                                                # (F, K, 3)
     new[:, mapped.index(PELVIS), UP_AXIS] += dropped        # where the first pass's hips were
-    offsets = position_join(new, to_humanml3d(window.scene_heads), i0, i1, span)
+    offsets = position_join(new, to_humanml3d(window.scene_heads), i0, i1, span,
+                            with_rates=True)
     body = offsets[:, mapped.index(PELVIS)][:, None]                          # (F, 1, 3)
     joints, reach, planted = joints + body, reach + body, np.array(planted, np.float64)
     joined = joined_frames(len(joints), i0, i1, span)

@@ -540,11 +540,14 @@ def pops_checked(context, solve: _Solve, outcome, frames, joints, kept_floor=Non
     (``RigWindow.kept_floor``, read before the edit); a foot of ``frames`` going below it
     is named too (``retarget.sunk_feet_problems``: an in-between's join swung a foot 10 cm
     through a built-in walk's floor, session 23)."""
-    from ..runtime.retarget.retarget import pop_problems, sunk_feet_problems
+    from ..runtime.retarget.retarget import (pop_problems, sunk_feet_problems,
+                                             world_units_per_metre)
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     problems = pop_problems(landed, solve.rest, solve.joint_bones, joints=joints, frames=frames)
     if kept_floor is not None:
-        problems += sunk_feet_problems(landed, kept_floor, solve.joint_bones, frames)
+        problems += sunk_feet_problems(landed, kept_floor, solve.joint_bones, frames,
+                                       joints=joints, metre=world_units_per_metre(
+                                           solve.rest, solve.joint_bones))
     return with_problems(outcome, problems)
 
 
@@ -553,7 +556,7 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     """``message``, or a warning naming what did not land right: the written animation is
     played back by Blender and measured (``runtime.retarget.retarget.landing_problems``;
     ``pops`` False: not its pop check, which the caller makes over more frames)."""
-    from ..runtime.retarget.retarget import landing_problems
+    from ..runtime.retarget.retarget import landing_problems, world_units_per_metre
     landed = rig.landed_joints(context, solve.target, solve.rest, solve.joint_bones, frames)
     target = retargeted.target[:len(frames)]
     # Legs solved onto planted feet (retarget(planted=...)) leave the generated directions
@@ -564,7 +567,8 @@ def _checked(context, solve: _Solve, retargeted, frames, message: str, *, joints
     problems = landing_problems(landed, target, solve.rest, solve.joint_bones,
                                 floor=solve.floor if floor else None, path=path, joints=joints,
                                 legs_solved=None if solved is None else solved[:len(frames)],
-                                frames=frames, foot_pitch=retargeted.foot_pitch, pops=pops)
+                                frames=frames, foot_pitch=retargeted.foot_pitch, pops=pops,
+                                metre=world_units_per_metre(solve.rest, solve.joint_bones))
     return with_problems(message, problems)
 
 

@@ -1253,3 +1253,42 @@ def test_sunk_feet_are_measured_against_the_kept_animations_lowest_foot():
     no_feet = {j: j for j in range(22) if j not in (7, 8, 10, 11)}
     assert sunk_feet_problems(landed, kept, no_feet, [10, 11, 12, 13]) == []
     assert sunk_feet_problems(landed, float("nan"), feet, [10, 11, 12, 13]) == []
+    # only the written feet count (Edit Upper Body keeps them: a take's own dip is not
+    # the edit's)
+    upper = [j for j in range(22) if j not in (0, 1, 2, 4, 5, 7, 8, 10, 11)]
+    assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13], joints=upper) == []
+    assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13], joints=[7]) != []
+
+
+def test_the_checks_measure_in_the_characters_metres_on_a_rig_not_built_in_metres():
+    """A BVH imported at Blender's default scale stands about 24 units tall: 2 units of
+    dip were read as 200 "cm" and 0.06 units (under 1 cm of the character) as 6 cm. The
+    checks measure in motion metres (``world_units_per_metre``, from the rig's legs)."""
+    from runtime.retarget.retarget import (landing_problems, sunk_feet_problems,
+                                           world_units_per_metre)
+    rest, mapping = _rig(_tpose_heads())
+    assert world_units_per_metre(rest, mapping) == pytest.approx(1.0, abs=1e-6)
+    big, _ = _rig(_tpose_heads() * 14.0)                            # 14 units a metre
+    metre = world_units_per_metre(big, mapping)
+    assert metre == pytest.approx(14.0, rel=1e-6)
+    # the object's scale counts (the same rig as an armature of 2 units a metre, object 7x)
+    scaled = _transformed(big, np.diag([7.0, 7.0, 7.0, 1.0]))
+    assert world_units_per_metre(scaled, mapping) == pytest.approx(14.0, rel=1e-6)
+    legs_only = {j: b for j, b in mapping.items() if j not in (2, 5, 8)}
+    assert world_units_per_metre(rest, legs_only) == 1.0            # a leg without bones
+    tall, _ = _rig(_tpose_heads() * 1.5)                            # a giant, in metres
+    assert world_units_per_metre(tall, mapping) == 1.0
+    landed = np.full((4, 22, 3), 0.05 * metre)
+    landed[1, 7, 2] = 0.0                                           # 5 cm of the character
+    assert sunk_feet_problems(landed, 0.05 * metre, mapping, [1, 2, 3, 4], metre=metre) == [
+        "a foot goes 5.0 cm below the kept animation's lowest foot (frame 2)"]
+    landed[1, 7, 2] = 0.04 * metre                                  # 1 cm: within tolerance
+    assert sunk_feet_problems(landed, 0.05 * metre, mapping, [1, 2, 3, 4], metre=metre) == []
+    assert sunk_feet_problems(landed, 0.05 * metre, mapping, [1, 2, 3, 4]) != []  # in units
+    pose = np.repeat(big.to_world(big.reference_heads)[None], 3, axis=0)      # (3, 22, 3)
+    lifted = pose + [0.0, 0.0, 0.01 * metre]                        # 1 cm up: within tolerance
+    assert landing_problems(lifted, lifted, big, mapping, floor=float(pose[..., 2].min()),
+                            metre=metre) == []
+    assert landing_problems(lifted + [0.0, 0.0, 0.02 * metre], lifted, big, mapping,
+                            floor=float(pose[..., 2].min()), path=False, metre=metre) == [
+        "the lowest foot is 3.0 cm above the floor (z = %g)" % float(pose[..., 2].min())]

@@ -695,6 +695,28 @@ def test_the_pop_check_names_a_bone_that_pops_on_the_frames_it_is_given(addon, e
     assert addon.operators.pops_checked(bpy.context, solve, "done", frames[:10], None) == "done"
 
 
+def test_an_upper_body_edit_on_a_take_imported_at_blenders_default_scale_says_nothing_of_feet(
+        addon, extracted_sources):
+    """A CMU BVH imported as Blender's importer imports it (global scale 1: the rig stands
+    24 units tall) and its upper body edited: the legs are kept bit for bit, yet the edit
+    warned of "a foot 5.2 cm below the kept animation's lowest foot", from the take's own
+    dip inside the range measured in units as if they were metres (QA, session 25). Feet
+    the edit does not write are not its to check, and the checks measure in the
+    character's metres (``retarget.world_units_per_metre``)."""
+    import bpy
+    key, rel, _ = FAMILIES["cmu-31"]
+    assert bpy.ops.import_anim.bvh(filepath=str(extracted_sources[key] / rel)) == {"FINISHED"}
+    obj = bpy.context.object
+    assert obj.dimensions.z > 20                                    # not metres
+    settings, scene = bpy.context.scene.amd, bpy.context.scene
+    settings.target, settings.prompt, settings.seed = obj, "a person waves with both hands", 3
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 497, 537
+    assert bpy.ops.amd.edit_upper_body() == {"FINISHED"}
+    said = " ".join(line for _level, line in addon.jobs.last_notices)
+    assert "below the kept animation" not in said, said
+
+
 def test_the_edit_check_names_a_foot_that_goes_below_the_kept_animations_floor(
         addon, extracted_sources, walk):
     """``operators.pops_checked(kept_floor=...)``: an edit's floor is its take's, and its joins

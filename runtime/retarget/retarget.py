@@ -367,6 +367,26 @@ def _rest_joints(rest: RigRest, joint_bones: dict[int, int]) -> np.ndarray:
     return points
 
 
+def world_units_per_metre(rest: RigRest, joint_bones: dict[int, int]) -> float:
+    """World units a metre is on this rig, for the checks' distances: its legs in the
+    reference pose (in the world, object scale included) against HumanML3D's template
+    legs, as ``retarget`` scales a motion onto it. A BVH imported at Blender's default
+    scale stands 24 units tall, so the checks' centimetres were 7 of the character's each
+    (a kept foot read 5.2 "cm" under an edit's floor). A rig within a factor of two of
+    that is built in metres (a child, a giant, Bandai's shorter legs): 1, so the figures
+    are the scene's own centimetres; 1 too where a leg has no bones."""
+    if not all(j in joint_bones for j in LEFT_LEG + RIGHT_LEG):
+        return 1.0
+    world = rest.to_world(rest.reference_heads)
+    points = np.zeros((HUMANML3D.num_joints, 3))
+    for j, b in joint_bones.items():
+        points[j] = world[b]
+    lengths = np.asarray(HUMANML3D.bone_lengths)
+    template = float(np.mean([lengths[list(leg[1:])].sum() for leg in (LEFT_LEG, RIGHT_LEG)]))
+    ratio = max(_leg_length(points), 1e-9) / template
+    return 1.0 if 0.5 <= ratio <= 2.0 else ratio
+
+
 def directing_children(rest: RigRest, joint_bones: dict[int, int]) -> dict[int, list[int]]:
     """Per mapped joint, the mapped children whose reference head is far enough from the
     joint's to mark a direction (co-located ones mark none)."""
@@ -1180,7 +1200,8 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
                      joint_bones: dict[int, int], *, floor: float | None = 0.0,
                      path: bool = True, joints=None,
                      legs_solved: np.ndarray | None = None,
-                     frames=None, foot_pitch=None, pops: bool = True) -> list[str]:
+                     frames=None, foot_pitch=None, pops: bool = True,
+                     metre: float = 1.0) -> list[str]:
     """What did not come out right, in words (empty: all checks pass).
 
     ``landed`` (T, 22, 3): world heads of the mapped joints' bones as Blender evaluated
@@ -1197,7 +1218,8 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     ``pop_problems``; solved legs too), named by ``frames`` (the scene frame of each row of
     ``landed``) where given (not with ``pops`` False). ``foot_pitch``
     (``Retargeted.foot_pitch``): the feet are checked against the generated ones pitched
-    so."""
+    so. ``metre``: world units per motion metre (``world_units_per_metre``), in which the
+    distances are measured and said."""
     mapped = sorted(joint_bones)
     landed = np.asarray(landed, np.float64)
     if not np.isfinite(landed[:, mapped]).all():
@@ -1205,12 +1227,12 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
     problems = []
     if floor is not None:
         feet = [j for j in FOOT_JOINTS if j in joint_bones]
-        error = landed[:, feet, 2].min() - floor
+        error = (landed[:, feet, 2].min() - floor) / metre
         if abs(error) > FLOOR_TOLERANCE:
             problems.append(f"the lowest foot is {abs(error) * 100:.1f} cm "
                             f"{'above' if error > 0 else 'below'} the floor (z = {floor:g})")
     if path:
-        off = np.linalg.norm(landed[:, PELVIS] - target[:, PELVIS], axis=-1).max()
+        off = np.linalg.norm(landed[:, PELVIS] - target[:, PELVIS], axis=-1).max() / metre
         if off > FLOOR_TOLERANCE:
             problems.append(f"the hips are up to {off * 100:.1f} cm off the generated path")
     drawn = _trunk_drawn_by_rig(landed, target, joint_bones, joints)
@@ -1241,17 +1263,20 @@ def landing_problems(landed: np.ndarray, target: np.ndarray, rest: RigRest,
 
 
 def sunk_feet_problems(landed: np.ndarray, floor: float, joint_bones: dict[int, int],
-                       frames) -> list[str]:
+                       frames, *, joints=None, metre: float = 1.0) -> list[str]:
     """In words, where the written feet of ``landed`` (T, 22, 3; world heads as Blender
     plays them on scene ``frames``) go more than ``FLOOR_TOLERANCE`` below ``floor``, the
     world height of the kept animation's lowest foot around them (``RigWindow.kept_floor``;
     NaN: no check): an edit's floor is its take's, and its joins blend bone rotations,
-    which can swing a foot through it."""
-    feet = [j for j in FOOT_JOINTS if j in joint_bones]
+    which can swing a foot through it. Written: of ``joints`` only, when given (Edit Upper
+    Body keeps the feet, and a take's own foot dipping inside the range is not the
+    edit's); ``metre``: world units per motion metre (``world_units_per_metre``)."""
+    written = set(joint_bones if joints is None else joints)
+    feet = [j for j in FOOT_JOINTS if j in joint_bones and j in written]
     if not feet or not np.isfinite(floor):
         return []
     lowest = np.asarray(landed, np.float64)[:, feet, 2].min(axis=1)            # (T,)
-    depth = floor - lowest.min()
+    depth = (floor - lowest.min()) / metre
     if depth <= FLOOR_TOLERANCE:
         return []
     frame = frames[int(lowest.argmin())]

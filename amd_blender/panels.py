@@ -65,7 +65,7 @@ class AMD_PT_variations(gui._SidebarPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(settings, "variations")
         row.operator("amd.generate_variations", text="Generate", icon="PLAY")
-        ghosts = ghosts_of(settings.target.name) if settings.target is not None else []
+        ghosts = ghosts_of(settings.target) if settings.target is not None else []
         if not ghosts:
             return
         box = layout.box()

@@ -16,14 +16,19 @@ from . import keyframes, rig
 from . import operators as ops
 from ..runtime.motion.skeleton import FPS
 
-TAG = "amd_variation_of"        # ghost object -> the target's name
+TAG = "amd_variation_of"        # ghost object -> the target object itself
 INDEX = "amd_variation"         # ghost object -> 1-based candidate number
 COLLECTION = "AMD Variations"
 
 
-def ghosts_of(target_name: str) -> list:
-    """The target's ghost objects, by candidate number."""
-    found = [o for o in bpy.data.objects if o.get(TAG) == target_name]
+def ghosts_of(target) -> list:
+    """The ghost objects of the ``target`` object, by candidate number. Their tag points at
+    the target itself: by its name, renaming the target lost them (Keep and Discard said
+    no variations were shown while they stood in the viewport, and they stayed in the
+    file; QA, session 25). A ghost from a file of before then carries the name."""
+    def of_target(tag) -> bool:
+        return tag == target if isinstance(tag, bpy.types.ID) else tag == target.name
+    found = [o for o in bpy.data.objects if TAG in o and of_target(o[TAG])]
     return sorted(found, key=lambda o: o.get(INDEX, 0))
 
 
@@ -46,9 +51,10 @@ def _retarget_ghost(ghost, target) -> None:
                     t.id = ghost
 
 
-def remove_ghosts(target_name: str, keep=None) -> None:
-    """Delete the ghosts, their actions (all but ``keep``) and an empty ghost collection."""
-    for ghost in ghosts_of(target_name):
+def remove_ghosts(target, keep=None) -> None:
+    """Delete the ghosts of ``target``, their actions (all but ``keep``) and an empty ghost
+    collection."""
+    for ghost in ghosts_of(target):
         action = ghost.animation_data.action if ghost.animation_data else None
         bpy.data.objects.remove(ghost)
         if action is not None and action != keep and action.users == 0:
@@ -68,7 +74,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
         request = ops._request(context)
         settings = context.scene.amd
         target = ops._target(context)
-        if ghosts_of(target.name):
+        if ghosts_of(target):
             raise ops.UserError(f"{target.name!r} already shows variations: Keep one or "
                                 "Discard them first")
         solve = ops._solve_inputs(context, target)
@@ -117,7 +123,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                     # limbs' switches as the keys need them
                     ghost = target.copy()
                     ghost.name = f"{target.name} Variation {i}"
-                    ghost[TAG], ghost[INDEX] = target.name, i
+                    ghost[TAG], ghost[INDEX] = target, i
                     ghost.display_type = "WIRE"
                     ghost.delta_location = (spacing * i, 0.0, 0.0)
                     collection.objects.link(ghost)
@@ -155,14 +161,14 @@ class AMD_OT_keep_variation(bpy.types.Operator):
 
     def execute(self, context) -> set[str]:
         target = context.scene.amd.target
-        ghosts = {g.get(INDEX): g for g in ghosts_of(target.name)} if target else {}
+        ghosts = {g.get(INDEX): g for g in ghosts_of(target)} if target else {}
         if self.index not in ghosts:
             ops.say(self, "ERROR", f"No variation {self.index} is shown"
                     + (f" for {target.name!r}" if target else ""))
             return {"CANCELLED"}
         chosen = ghosts[self.index].animation_data.action
         previous = rig_actions.current_action(target)
-        remove_ghosts(target.name, keep=chosen)
+        remove_ghosts(target, keep=chosen)
         if rig.rigify_switches(target):
             rig.prepare_rigify(target)
         keyframes.assign_action(target, chosen)
@@ -181,10 +187,10 @@ class AMD_OT_discard_variations(bpy.types.Operator):
 
     def execute(self, context) -> set[str]:
         target = context.scene.amd.target
-        if target is None or not ghosts_of(target.name):
+        if target is None or not ghosts_of(target):
             ops.say(self, "ERROR", "No variations are shown")
             return {"CANCELLED"}
-        remove_ghosts(target.name)
+        remove_ghosts(target)
         ops.say(self, "INFO", f"Variations of {target.name!r} discarded")
         return {"FINISHED"}
 

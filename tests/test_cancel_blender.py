@@ -78,4 +78,4 @@ def test_cancel_leaves_the_scene_unchanged(addon, name):
         for a, b in zip(after[key], value):
             np.testing.assert_array_equal(a, b, err_msg=str(key))
     assert addon.jobs.current() is None
-    assert not addon.variations.ghosts_of(target.name)
+    assert not addon.variations.ghosts_of(target)

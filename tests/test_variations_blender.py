@@ -29,7 +29,7 @@ def test_keep_one_and_nothing_else_is_left(addon):
     before = _data(bpy)
     assert _variations(bpy, target) == {"FINISHED"}
     assert target.animation_data is None or target.animation_data.action is None  # untouched
-    ghosts = addon.variations.ghosts_of(target.name)
+    ghosts = addon.variations.ghosts_of(target)
     assert [g.get("amd_variation") for g in ghosts] == [1, 2, 3]
     assert all(g.data == target.data for g in ghosts)              # no new armature data
     actions = [g.animation_data.action for g in ghosts]
@@ -58,7 +58,7 @@ def test_keep_one_and_nothing_else_is_left(addon):
     for fc in addon.keyframes.fcurves_for(target.animation_data.action, target):
         np.testing.assert_array_equal([k.co[1] for k in fc.keyframe_points], keys[fc.data_path, fc.array_index])
     assert all(a.users > 0 for a in bpy.data.actions)               # no orphan
-    assert not addon.variations.ghosts_of(target.name)
+    assert not addon.variations.ghosts_of(target)
 
 
 def test_discard_leaves_the_file_as_it_was(addon):
@@ -102,7 +102,37 @@ def test_one_undo_step_and_bad_input(addon):
     bpy.ops.ed.undo_push(message="variations")
     bpy.ops.ed.undo()
     assert _data(bpy) == before
-    assert not addon.variations.ghosts_of(name)
+    assert not addon.variations.ghosts_of(bpy.context.scene.amd.target)
+
+
+@pytest.mark.parametrize("then", ["keep", "discard"])
+def test_renaming_the_target_keeps_its_variations_its_own(addon, then):
+    """An animator tidying the outliner renames the target while its variations are
+    shown: Keep and Discard still find them (the ghosts' tag points at the target, not at
+    its name), and nothing is left in the file (QA, session 25: "No variation 1 is shown
+    for 'Hero'", the ghosts and their actions stranded)."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    target = bpy.context.scene.amd.target
+    before = _data(bpy)
+    assert _variations(bpy, target, count=2) == {"FINISHED"}
+    target.name = "Hero"
+    assert [g.get("amd_variation") for g in addon.variations.ghosts_of(target)] == [1, 2]
+    if then == "keep":
+        assert bpy.ops.amd.keep_variation(index=1) == {"FINISHED"}
+        assert target.animation_data.action is not None
+    else:
+        assert bpy.ops.amd.discard_variations() == {"FINISHED"}
+    after = _data(bpy)
+    before["objects"] = {"Hero" if n == "AMD Character" else n for n in before["objects"]}
+    assert {k: v for k, v in after.items() if k != "actions"} == {
+        k: v for k, v in before.items() if k != "actions"}
+    assert len(after["actions"] - before["actions"]) == (then == "keep")
+    # a ghost saved before the tag pointed at the target carries its name
+    ghost = target.copy()
+    bpy.context.scene.collection.objects.link(ghost)
+    ghost["amd_variation_of"], ghost["amd_variation"] = "Hero", 1
+    assert addon.variations.ghosts_of(target) == [ghost]
 
 
 def test_variations_of_a_rigify_rig(addon, rigify):  # noqa: F811
@@ -110,7 +140,7 @@ def test_variations_of_a_rigify_rig(addon, rigify):  # noqa: F811
     target = _rigify(bpy, generate=True)
     before = _data(bpy)
     assert _variations(bpy, target, count=2) == {"FINISHED"}
-    ghosts = addon.variations.ghosts_of(target.name)
+    ghosts = addon.variations.ghosts_of(target)
     for ghost in ghosts:     # the copy's constraints follow its own bones, not the target's
         targets = {c.target for b in ghost.pose.bones for c in b.constraints
                    if getattr(c, "target", None) is not None}

@@ -290,6 +290,52 @@ def write_channels(action: bpy.types.Action, obj: bpy.types.Object,
         _write_span(fcurve, frames, values, code)
 
 
+def held_around(action: bpy.types.Action, obj: bpy.types.Object, channels: Iterable[Channel],
+                first: int, last: int) -> tuple[list[Channel], list[tuple[int, int]]]:
+    """``channels`` (new keys on frames ``first..last``) with keys added on the whole frames
+    between the range and each curve's nearest old key on either side, at the values the
+    curve has there now, so those frames play as before; and the spans so keyed.
+
+    Blender interpolates between a kept key and the range's first new key: on pose-to-pose
+    blocking (keys at 40 and 100, an in-between of 50..80) frames 41-49 and 81-99 took the
+    new motion's ends, bone heads moving up to 10 cm outside the range asked for (QA,
+    session 25). A channel with no curve yet holds the value it has now at ``first - 1``
+    and ``last + 1``."""
+    out, spans = [], set()
+    for channel in channels:
+        fcurve = _fcurve(action, obj, channel.data_path, channel.index)
+        before, after = _held_frames(fcurve, first, last)
+        if fcurve is not None:
+            held_before = [fcurve.evaluate(f) for f in before]
+            held_after = [fcurve.evaluate(f) for f in after]
+        else:
+            value = float(obj.path_resolve(channel.data_path)[channel.index])
+            held_before, held_after = [value] * len(before), [value] * len(after)
+        for frames in (before, after):
+            if len(frames):
+                spans.add((int(frames[0]), int(frames[-1])))
+        out.append(Channel(channel.data_path, channel.index, channel.group,
+                           np.r_[before, channel.frames, after],
+                           np.r_[held_before, channel.values, held_after]))
+    return out, sorted(spans)
+
+
+def _held_frames(fcurve, first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
+    """Whole frames (each (n,)) from the curve's last key before ``first`` and up to its
+    first key after ``last``, neither included (no curve: just ``first - 1``, ``last + 1``)."""
+    if fcurve is None:
+        return np.array([first - 1.0]), np.array([last + 1.0])
+    keys = np.zeros(2 * len(fcurve.keyframe_points))
+    fcurve.keyframe_points.foreach_get("co", keys)
+    x = keys[0::2]
+    earlier, later = x[x < first], x[x > last]
+    before = (np.arange(np.floor(earlier.max()) + 1, first, dtype=np.float64) if len(earlier)
+              else np.zeros(0))
+    after = (np.arange(last + 1, np.ceil(later.min()), dtype=np.float64) if len(later)
+             else np.zeros(0))
+    return before, after
+
+
 def _fcurve(action, obj, data_path: str, index: int):
     fcurves = fcurves_for(action, obj)
     return None if fcurves is None else fcurves.find(data_path, index=index)

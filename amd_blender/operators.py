@@ -758,15 +758,18 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                 quats, locs = actions.channel_values(context, solve, in_range, written, frames)
                 quats, locs = join_borders(window[inside], first, last, quats, locs, border,
                                            int(round(JOIN_SECONDS * solve.fps)))
-                keyframes.write_channels(copy, target, rig.channels_for(
+                # Keys far apart around the range would interpolate into the new ones.
+                channels, holds = keyframes.held_around(copy, target, rig.channels_for(
                     target, solve.rest, written, frames, quats, locs, retargeted.moved,
-                    previous_eulers=eulers))
+                    previous_eulers=eulers), first, last)
+                keyframes.write_channels(copy, target, channels)
         except ValueError as error:   # non-finite values: nothing is written
             raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         actions.keep_previous(action)
         _remember_scripts(context, result, request, (last - first + 1) / solve.fps)
         message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
-                   f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+                   f"{copy.name!r} ({len(written)} bones; the original action is kept)"
+                   + _held_note(holds))
         # The joins blend towards the kept keys by design: check the frames between them,
         # and for pops the whole range and the kept frame on either side, its feet against
         # the kept animation's floor.
@@ -782,6 +785,26 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                                                                min(last + 1, high) + 1),
                             written_joints, kept_floor=read.kept_floor)
     return Plan(label, work, apply)
+
+
+def _held_note(held: list[tuple[int, int]]) -> str:
+    """What an edit says of the kept frames it keyed to hold (``keyframes.held_around``)."""
+    if not held:
+        return ""
+    spans = ", ".join(f"{a}..{b}" if b > a else f"{a}" for a, b in _merged(held))
+    return (f"; frames {spans} between the range and the keys around it were keyed as they "
+            "played, so they play as before")
+
+
+def _merged(spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """Overlapping or touching (first, last) spans as one each, in order."""
+    out: list[list[int]] = []
+    for a, b in sorted(spans):
+        if out and a <= out[-1][1] + 1:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
 
 
 class AMD_OT_inbetween(_GenerationOperator, bpy.types.Operator):

@@ -496,6 +496,41 @@ def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
     assert accel(path).max() < 0.16, accel(path).max()
 
 
+def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_they_played(
+        addon, capfd):
+    """Pose-to-pose blocking: every bone keyed at 1, 40 and 100 only, then an in-between of
+    50..80. Blender interpolates between a kept key and the range's first new key, so
+    frames 41-49 and 81-99 took the new motion's ends (bone heads up to 10 cm off, while
+    the report said only the range was regenerated: QA, session 25). Those frames are now
+    keyed as they played, and the report says so; the hips' location, which had no curve,
+    holds its value beside the range."""
+    import bpy
+    from mathutils import Quaternion
+    bpy.ops.amd.create_armature()
+    settings, scene = bpy.context.scene.amd, bpy.context.scene
+    target = settings.target
+    _settings(bpy, target, prompt="a person jumps")
+    target.animation_data_create()
+    target.animation_data.action = bpy.data.actions.new("Blocking")
+    for frame, angle in ((1, 0.0), (40, 0.6), (100, -0.4)):
+        for bone in target.pose.bones:
+            bone.rotation_mode = "QUATERNION"
+            bone.rotation_quaternion = Quaternion((1, 0, 0), angle)
+            bone.keyframe_insert("rotation_quaternion", frame=frame)
+    names = [b.name for b in target.pose.bones]
+    outside = np.r_[30:50, 81:100]
+    before = _heads(bpy, target, names, outside)
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 50, 80
+    settings.range_source = "PREVIEW"
+    capfd.readouterr()
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    said = capfd.readouterr().out
+    assert "frames 41..49, 81..99 between the range and the keys around it were keyed" in said
+    np.testing.assert_allclose(_heads(bpy, target, names, outside), before, atol=1e-5)
+    inside = _heads(bpy, target, names, np.r_[55:76])                # the range did change
+    assert np.abs(inside - before[15]).max() > 0.05                    # (against frame 45)
+
+
 def test_upper_body_edit_keeps_the_lower_body_bit_exact(addon):
     import bpy
     target, original = _animated_character(bpy)

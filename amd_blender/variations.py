@@ -91,7 +91,8 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
             results = pipeline.generate_variations(decided, count, on_step=job.step)
             out = []
             for r in results:
-                joints = resample(r.joints, FPS, solve.fps)
+                joints = resample(r.joints, FPS, solve.fps,
+                                  ops.scene_frames(len(r.joints), solve.fps))
                 out.append(retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,

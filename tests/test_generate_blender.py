@@ -531,6 +531,34 @@ def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_th
     assert np.abs(inside - before[15]).max() > 0.05                    # (against frame 45)
 
 
+@pytest.mark.parametrize("fps", [24, 30, 60])
+def test_generate_lasts_the_duration_at_any_frame_rate_and_the_scene_plays_it_all(
+        addon, fps, capfd):
+    """3 s at 60 fps gave 178 frames (resampling spanned first to last model frame) and
+    at 30 fps 89, said as "(3.0 s)"; and a motion past the scene's end stopped playing
+    there unsaid (QA, session 25). 3 s is 3 x fps frames now, and the scene's end moves to
+    the motion's last frame, said in the report."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = fps, 1.0
+    scene.frame_start, scene.frame_end = 1, 50
+    settings = _settings(bpy, scene.amd.target, seconds=3.0)
+    scene.frame_set(1)
+    capfd.readouterr()
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    said = capfd.readouterr().out
+    assert f"Generated {3 * fps} frames (3.0 s)" in said, said
+    assert scene.frame_end == 3 * fps
+    assert f"the scene's end frame moved from 50 to {3 * fps}" in said
+    first, last = settings.target.animation_data.action.frame_range
+    assert (first, last) == (1, 3 * fps)
+    scene.frame_end = 1000                                    # long enough: left as it is
+    capfd.readouterr()
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    assert scene.frame_end == 1000 and "end frame moved" not in capfd.readouterr().out
+
+
 def test_upper_body_edit_keeps_the_lower_body_bit_exact(addon):
     import bpy
     target, original = _animated_character(bpy)

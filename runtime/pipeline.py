@@ -86,7 +86,8 @@ class GenerationRequest:
             raise ValueError(f"the duration must be within (0, {MAX_SECONDS:g}] seconds, "
                              f"got {self.seconds:g}")
         if round(self.seconds * FPS) < 2:
-            raise ValueError("the duration is shorter than two frames")
+            raise ValueError(f"the duration is shorter than two of the model's frames: ask "
+                             f"for at least {2 / FPS:g} s")
         if self.timing is not None:
             check_spans(self.timing, self.seconds)
             span_frames(self.timing, int(round(self.seconds * FPS)), FPS)

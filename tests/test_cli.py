@@ -73,6 +73,7 @@ def test_decompose_command(capsys):
     (["generate", "walk", "--guidance", "-1"], "guidance scale"),
     (["generate", "walk", "--seconds", "0"], "duration"),
     (["generate", "walk", "--seconds", "1000"], "duration"),
+    (["generate", "walk", "--seconds", "0.04"], "ask for at least 0.1 s"),
     (["generate", "x" * 2500], "characters"),
 ])
 def test_bad_inputs_are_one_line(checkpoint, tmp_path, capsys, argv, message):

@@ -82,6 +82,23 @@ def test_custom_joints_and_the_upper_body_preset(addon):
             np.testing.assert_array_equal(a, b)
 
 
+def test_the_shortest_extend_by_the_panel_allows_works_both_ways(addon):
+    """Extend By went down to 0.05 s, one frame at 20 fps: Prepend failed ("the duration is
+    shorter than two frames") and Extend wrote a single frame (QA, session 25). The
+    field's least is the model's two frames, as Duration's, and both edits add them."""
+    import bpy
+    target, original = _animated_character(bpy, seconds=3.0)
+    settings = bpy.context.scene.amd
+    settings.extend_seconds = 0.01
+    assert settings.extend_seconds == pytest.approx(0.1)             # clamped by the field
+    low, high = (int(f) for f in original.frame_range)
+    for before in (False, True):
+        target.animation_data.action = original
+        assert bpy.ops.amd.extend(before=before, move_into_range=True) == {"FINISHED"}
+        first, last = (int(f) for f in target.animation_data.action.frame_range)
+        assert (last - first) - (high - low) >= 2, (before, first, last, low, high)
+
+
 @pytest.mark.parametrize("before, move", [(False, True), (True, True), (True, False)])
 def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before, move, capfd):
     import bpy

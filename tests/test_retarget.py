@@ -822,6 +822,44 @@ def test_an_edit_keeps_an_unmapped_roots_turn_as_the_take_has_it(reference):
     assert not np.allclose(kept.rotations[:, hips], plain.rotations[:, hips], atol=1e-3)
 
 
+def test_a_bone_aims_its_child_through_the_unmapped_bones_an_edit_holds_bent(reference):
+    """Character Creator's neck reaches its head through an unmapped second neck bone,
+    which an edit holds as the take bends it (``held_relations``). Aimed by the reference
+    pose's offset, the head landed 13° off the generated neck on every edit of a 007_03
+    take (QA, session 25): the neck now turns so that the head, where the bent bone puts
+    it, lies along the generated neck-to-head line."""
+    _, joints = reference
+    base, _ = _rig(_tpose_heads())
+    # a bone "neck2" between neck (12) and head (15), halfway up, unmapped: bone 15
+    shift = lambda b: b if b < 15 else b + 1                              # noqa: E731
+    names = base.names[:15] + ("neck2",) + base.names[15:]
+    parents = [shift(p) if p >= 0 else p for p in base.parents]
+    parents = parents[:15] + [12] + parents[15:]
+    parents[16] = 15                                                      # head hangs from it
+    heads = np.vstack([base.heads[:15], 0.5 * (base.heads[12] + base.heads[15]),
+                       base.heads[15:]])
+    orient = np.concatenate([base.orientations[:15], base.orientations[12][None],
+                             base.orientations[15:]])
+    rest = RigRest(names, tuple(parents), heads, orient, tuple(False for _ in names))
+    mapping = {j: shift(j) for j in range(22)}
+    neck, head = mapping[12], mapping[15]
+    frames = len(joints)
+    placed = joints * 1.0 + [0.0, 0.0, 0.5]
+    bend = Rotation.from_euler("x", 35, degrees=True).as_matrix()
+    held = {15: np.broadcast_to(bend, (frames, 3, 3))}
+    aimed = retarget(placed, rest, mapping, in_rig_space=True, held=held)
+    wanted = to_blender(placed[:, 15] - placed[:, 12])                     # (T, 3) world
+    landed = aimed.heads[:, head] - aimed.heads[:, neck]
+    cos = (landed * wanted).sum(-1) / np.linalg.norm(landed, axis=-1) / np.linalg.norm(wanted, axis=-1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.01
+    fk = _blender_fk(rest, aimed.rotations, aimed.locations)
+    np.testing.assert_allclose(fk, aimed.heads, atol=1e-9)       # the channels give that pose
+    unaimed = retarget(placed, rest, mapping, in_rig_space=True)          # rest relation: on it
+    landed = unaimed.heads[:, head] - unaimed.heads[:, neck]
+    cos = (landed * wanted).sum(-1) / np.linalg.norm(landed, axis=-1) / np.linalg.norm(wanted, axis=-1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.01
+
+
 def test_a_twist_step_keeps_the_whole_frames_turn_within_the_swing_plus_the_extra():
     """A frame's shortest arc by ``change`` then a twist by ``twist_step`` about the bone
     turns it by exactly ``change + extra``; a still bone twists by ``extra`` alone, and a

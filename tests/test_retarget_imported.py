@@ -717,6 +717,30 @@ def test_an_upper_body_edit_on_a_take_imported_at_blenders_default_scale_says_no
     assert "below the kept animation" not in said, said
 
 
+def test_edits_on_a_character_creator_take_aim_the_head_through_its_bent_second_neck_bone(
+        addon, extracted_sources):
+    """Character Creator's neck reaches its head through CC_Base_NeckTwist02, which the
+    map leaves out and an edit holds as the take bends it: every In-between and Edit Upper
+    Body of 007_03 warned "bones off the generated direction: neck 13°" (QA, session 25),
+    a warning on every edit that teaches the user to ignore warnings. The neck now aims
+    the head where the bent bone puts it (``retarget._held_offset``)."""
+    import bpy
+    obj = _import(bpy, extracted_sources, "cc-100")
+    assert bpy.ops.amd.detect_bones() == {"FINISHED"}
+    settings, scene = bpy.context.scene.amd, bpy.context.scene
+    settings.prompt, settings.seed, settings.range_source = "a person jumps", 0, "PREVIEW"
+    take = obj.animation_data.action
+    low, high = (int(f) for f in take.frame_range)
+    middle = (low + high) // 2
+    scene.use_preview_range = True
+    scene.frame_preview_start, scene.frame_preview_end = middle, middle + 40
+    for edit in (bpy.ops.amd.inbetween, bpy.ops.amd.edit_upper_body):
+        obj.animation_data.action = take
+        assert edit() == {"FINISHED"}
+        said = " ".join(line for _level, line in addon.jobs.last_notices)
+        assert "off the generated direction" not in said, said
+
+
 def test_the_edit_check_names_a_foot_that_goes_below_the_kept_animations_floor(
         addon, extracted_sources, walk):
     """``operators.pops_checked(kept_floor=...)``: an edit's floor is its take's, and its joins

@@ -398,7 +398,8 @@ def directing_children(rest: RigRest, joint_bones: dict[int, int]) -> dict[int, 
 
 def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
                  guides: dict[int, np.ndarray] | None = None,
-                 foot_pitch=None) -> dict[int, np.ndarray]:
+                 foot_pitch=None, held: dict[int, np.ndarray] | None = None
+                 ) -> dict[int, np.ndarray]:
     """Delta rotation (T, 3, 3) from the reference pose of every mapped joint's bone, for
     positions (T, 22, 3) already in the rig's armature space.
 
@@ -409,7 +410,9 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
     hinge axis the rig's reference pose, or the guiding animation, has
     (``runtime.retarget.hinges``); forearms and shins then only bend from there.
     ``foot_pitch`` (2,): radians added to the left and right foot's pitch
-    (``foot_pitch_offsets``)."""
+    (``foot_pitch_offsets``). ``held``: the unmapped bones' relations an edit keeps
+    (``held_relations``); a single-child bone whose child hangs from it through such bones
+    aims that child's head, where they put it, at the generated joint (``_held_offset``)."""
     guides = guides or {}
     pitch = _foot_pitches(foot_pitch)
     up = rest.up
@@ -457,7 +460,9 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
                                           current[:, 0], pull=LOWER_TWIST_STEP)
         elif len(kids) == 1:
             base = guide.get(j, inherited)
-            predicted = base @ (heads[joint_bones[kids[0]]] - head)            # (T, 3)
+            offset = _held_offset(rest, joint_bones[j], joint_bones[kids[0]], held or {})
+            predicted = (base @ offset if offset.ndim == 1
+                         else np.einsum("tij,tj->ti", base, offset))            # (T, 3)
             swing = _shortest_arc(predicted, current[:, 0]) @ base
             target = weight = None
             if j in bending:             # an upper arm or thigh: its twist from the bend plane
@@ -473,6 +478,32 @@ def joint_deltas(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int],
         if not np.isfinite(deltas[j]).all():     # e.g. an all-zero Kabsch input: keep the parent's
             deltas[j] = np.where(np.isfinite(deltas[j]), deltas[j], np.array(inherited))
     return deltas
+
+
+def _held_offset(rest: RigRest, bone: int, child: int, held: dict[int, np.ndarray]):
+    """The offset (3,, or (T, 3) where ``held`` turns a bone between) from ``bone``'s head
+    to ``child``'s, reference pose, armature space, with the unmapped bones between them
+    in the relations ``held`` gives them. Character Creator's neck reaches its head through
+    an unmapped second neck bone the take bends: aimed by the reference pose's offset, every
+    edit of a 007_03 take put the head 13° off the generated neck (QA, session 25)."""
+    heads, ref = rest.reference_heads, rest.reference_orientations
+    chain = [child]
+    while rest.parents[chain[-1]] not in (bone, -1):
+        chain.append(rest.parents[chain[-1]])
+    chain = chain[::-1]                                   # the bones between, then the child
+    if rest.parents[chain[0]] != bone or not any(b in held for b in chain[:-1]):
+        return heads[child] - heads[bone]
+    # Walk down in the bone's own frame: each head sits at its parent's local offset.
+    relation = np.eye(3)                                  # the parent's orientation, own frame
+    offset, parent = np.zeros(3), bone
+    for b in chain:
+        local = ref[parent].T @ (heads[b] - heads[parent])           # in the parent's frame
+        offset = offset + np.einsum("...ij,j->...i", relation, local)
+        if b != child:
+            turn = held[b] if b in held else ref[parent].T @ ref[b]
+            relation = relation @ turn
+        parent = b
+    return np.einsum("ij,...j->...i", ref[bone], offset)
 
 
 def stance_pitch(joints: np.ndarray, contacts: np.ndarray) -> np.ndarray:
@@ -1070,7 +1101,7 @@ def retarget(joints: np.ndarray, rest: RigRest, joint_bones: dict[int, int], *,
         reach_world[:, feet, 2] = np.maximum(reach_world[:, feet, 2], kept_floor)
     reach_local = rest.to_armature(reach_world)                                  # (T, 22, 3)
 
-    deltas = joint_deltas(local, rest, joint_bones, guides, foot_pitch)
+    deltas = joint_deltas(local, rest, joint_bones, guides, foot_pitch, held)
     bone_joint = {b: j for j, b in joint_bones.items()}
 
     def orient(deltas):

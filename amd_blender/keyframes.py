@@ -299,15 +299,16 @@ def held_around(action: bpy.types.Action, obj: bpy.types.Object, channels: Itera
     Blender interpolates between a kept key and the range's first new key: on pose-to-pose
     blocking (keys at 40 and 100, an in-between of 50..80) frames 41-49 and 81-99 took the
     new motion's ends, bone heads moving up to 10 cm outside the range asked for (QA,
-    session 25). A channel with no curve yet holds the value it has now at ``first - 1``
-    and ``last + 1``."""
+    session 25). A side with no old key (a hips location keyed once at frame 1), or a
+    channel with no curve yet, holds the value it has now at ``first - 1`` / ``last + 1``
+    (constant extrapolation then carries it on). The curve is read without its F-modifiers,
+    which go on applying on top of the keys."""
     out, spans = [], set()
     for channel in channels:
         fcurve = _fcurve(action, obj, channel.data_path, channel.index)
         before, after = _held_frames(fcurve, first, last)
         if fcurve is not None:
-            held_before = [fcurve.evaluate(f) for f in before]
-            held_after = [fcurve.evaluate(f) for f in after]
+            held_before, held_after = _keyed_values(fcurve, before), _keyed_values(fcurve, after)
         else:
             value = float(obj.path_resolve(channel.data_path)[channel.index])
             held_before, held_after = [value] * len(before), [value] * len(after)
@@ -322,7 +323,8 @@ def held_around(action: bpy.types.Action, obj: bpy.types.Object, channels: Itera
 
 def _held_frames(fcurve, first: int, last: int) -> tuple[np.ndarray, np.ndarray]:
     """Whole frames (each (n,)) from the curve's last key before ``first`` and up to its
-    first key after ``last``, neither included (no curve: just ``first - 1``, ``last + 1``)."""
+    first key after ``last``, neither included; ``first - 1`` / ``last + 1`` where there is
+    no key on that side (or no curve)."""
     if fcurve is None:
         return np.array([first - 1.0]), np.array([last + 1.0])
     keys = np.zeros(2 * len(fcurve.keyframe_points))
@@ -330,10 +332,23 @@ def _held_frames(fcurve, first: int, last: int) -> tuple[np.ndarray, np.ndarray]
     x = keys[0::2]
     earlier, later = x[x < first], x[x > last]
     before = (np.arange(np.floor(earlier.max()) + 1, first, dtype=np.float64) if len(earlier)
-              else np.zeros(0))
+              else np.array([first - 1.0]))
     after = (np.arange(last + 1, np.ceil(later.min()), dtype=np.float64) if len(later)
-             else np.zeros(0))
+             else np.array([last + 1.0]))
     return before, after
+
+
+def _keyed_values(fcurve, frames: np.ndarray) -> list[float]:
+    """The curve's keyed values on ``frames``, its F-modifiers muted while it is read (a
+    hold key holds the keys' value; the modifiers still apply on top)."""
+    muted = [m.mute for m in fcurve.modifiers]
+    for m in fcurve.modifiers:
+        m.mute = True
+    try:
+        return [fcurve.evaluate(float(f)) for f in frames]
+    finally:
+        for m, was in zip(fcurve.modifiers, muted):
+            m.mute = was
 
 
 def _fcurve(action, obj, data_path: str, index: int):

@@ -450,8 +450,8 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
             decided = _decided(job, request, model)
             pipeline = _loader(job, model.checkpoint, model.database, None)()
             result = pipeline.generate(decided, on_step=job.step)
-            joints = resample(result.joints, FPS, solve.fps, scene_frames(len(result.joints),
-                                                                          solve.fps))
+            joints = resample(result.joints, FPS, solve.fps,
+                              scene_frame_count(len(result.joints), solve.fps))
             return result, retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
@@ -473,11 +473,11 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                             f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
                             f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
                             f"action {action.name!r}; {retargeted.carrier}{hint}"
-                            + scene_grown(context.scene, start + frames - 1))
+                            + scene_grown(context.scene, start, start + frames - 1))
         return Plan("Generate", work, apply)
 
 
-def scene_frames(model_frames: int, fps: float) -> int:
+def scene_frame_count(model_frames: int, fps: float) -> int:
     """Scene frames for a motion of ``model_frames`` at the model's rate: as long in time
     (each frame a 1/fps slot), the last pose held where the rates do not divide. Joint
     resampling's default spans first to last frame, which came out 1-2 frames short of
@@ -485,13 +485,20 @@ def scene_frames(model_frames: int, fps: float) -> int:
     return max(int(round(model_frames * fps / FPS)), 1)
 
 
-def scene_grown(scene, last: int) -> str:
-    """Grow ``scene``'s frame range to end at ``last`` at least, and say so (empty: it
+def scene_grown(scene, first: int, last: int) -> str:
+    """Grow ``scene``'s frame range to take in ``first..last``, and say so (empty: it
     already did): a Generate longer than the scene stopped playing at its end unsaid."""
-    if last <= scene.frame_end:
+    said = []
+    if first < scene.frame_start:
+        said.append(f"start frame moved from {scene.frame_start} to {first}")
+        scene.frame_start = first
+    if last > scene.frame_end:
+        said.append(f"end frame moved from {scene.frame_end} to {last}")
+        scene.frame_end = last
+    if not said:
         return ""
-    previous, scene.frame_end = scene.frame_end, last
-    return f"; the scene's end frame moved from {previous} to {last} to play it all"
+    preview = " (the preview range still limits playback)" if scene.use_preview_range else ""
+    return f"; the scene's {' and '.join(said)} to play it all{preview}"
 
 
 def model_times(frames: int, fps: float) -> np.ndarray:

@@ -11,7 +11,7 @@ import bpy
 
 # torch-free: the defaults the command line and the evaluation use too
 from ..runtime.model.sampling_config import SamplingConfig
-from ..runtime.motion.skeleton import FPS
+from ..runtime.motion.skeleton import MIN_SECONDS
 
 _DEFAULT = SamplingConfig()
 
@@ -96,7 +96,7 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
         soft_max=10.0)
     seconds: bpy.props.FloatProperty(
         name="Duration", description="Length of the generated motion", default=6.0,
-        min=2.0 / FPS, max=120.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
+        min=MIN_SECONDS, max=120.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
     seed: bpy.props.IntProperty(
         name="Seed", description="Same seed and settings give the same motion", default=0,
         min=0)
@@ -154,7 +154,7 @@ class AMD_PG_settings(bpy.types.PropertyGroup):
         name="Extend By", description="How much new motion Extend and Prepend add",
         # at least two of the model's frames, as Duration: at 0.05 s Prepend failed and
         # Extend wrote one frame (QA, session 25)
-        default=2.0, min=2.0 / FPS, max=8.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
+        default=2.0, min=MIN_SECONDS, max=8.0, subtype="TIME_ABSOLUTE", unit="TIME_ABSOLUTE")
     variations: bpy.props.IntProperty(
         name="Variations", description="How many candidates Generate Variations makes "
         "(in one sampling run), shown side by side", default=3, min=2, max=8)

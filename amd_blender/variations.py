@@ -92,7 +92,7 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
             out = []
             for r in results:
                 joints = resample(r.joints, FPS, solve.fps,
-                                  ops.scene_frames(len(r.joints), solve.fps))
+                                  ops.scene_frame_count(len(r.joints), solve.fps))
                 out.append(retarget(joints, solve.rest, solve.joint_bones,
                                     root_motion=root_motion, root_bone=solve.root_bone,
                                     floor=solve.floor, fps=solve.fps,
@@ -145,8 +145,10 @@ class AMD_OT_generate_variations(ops._GenerationOperator, bpy.types.Operator):
                 if was_fake is not None:
                     previous[0].use_fake_user = was_fake
             ops._remember_scripts(context, results[0], request, request.seconds)
+            frames = len(retargeted[0].rotations)
             return (f"{count} variations of {request.prompt or '(no prompt)'!r} beside "
-                    f"{target.name!r}: Keep one (Variations panel) or Discard them")
+                    f"{target.name!r}: Keep one (Variations panel) or Discard them"
+                    + ops.scene_grown(context.scene, start, start + frames - 1))
         return ops.Plan("Variations", work, apply)
 
 

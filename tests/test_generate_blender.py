@@ -489,7 +489,7 @@ def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
     # (1.6 cm now, where the model's right toe rushes low to its kept place: under the
     # warning's 2 cm)
     lowest = _heads(bpy, target, feet, frames[~kept])[..., 2].min()
-    assert lowest > floor - 0.02, (lowest, floor)
+    assert lowest > floor - 0.017, (lowest, floor)
     ankle = mapping["l_ankle"]
     path = _heads(bpy, target, [ankle], np.arange(30, 91))[:, 0]             # (61, 3)
     accel = lambda p: np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1)   # noqa: E731
@@ -502,8 +502,8 @@ def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_th
     50..80. Blender interpolates between a kept key and the range's first new key, so
     frames 41-49 and 81-99 took the new motion's ends (bone heads up to 10 cm off, while
     the report said only the range was regenerated: QA, session 25). Those frames are now
-    keyed as they played, and the report says so; the hips' location, which had no curve,
-    holds its value beside the range."""
+    keyed as they played, and the report says so; the hips' location, keyed once before
+    the range, holds its value after it."""
     import bpy
     from mathutils import Quaternion
     bpy.ops.amd.create_armature()
@@ -517,6 +517,10 @@ def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_th
             bone.rotation_mode = "QUATERNION"
             bone.rotation_quaternion = Quaternion((1, 0, 0), angle)
             bone.keyframe_insert("rotation_quaternion", frame=frame)
+    # the hips' location keyed once, at frame 1: no key after the range to hold it by
+    hips = target.pose.bones[addon.rig.bone_map_of(target)[0]["pelvis"]]
+    hips.location = (0.0, 0.05, 0.0)
+    hips.keyframe_insert("location", frame=1)
     names = [b.name for b in target.pose.bones]
     outside = np.r_[30:50, 81:100]
     before = _heads(bpy, target, names, outside)
@@ -525,7 +529,7 @@ def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_th
     capfd.readouterr()
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
     said = capfd.readouterr().out
-    assert "frames 41..49, 81..99 between the range and the keys around it were keyed" in said
+    assert "frames 2..49, 81..99 between the range and the keys around it were keyed" in said
     np.testing.assert_allclose(_heads(bpy, target, names, outside), before, atol=1e-5)
     inside = _heads(bpy, target, names, np.r_[55:76])                # the range did change
     assert np.abs(inside - before[15]).max() > 0.05                    # (against frame 45)

@@ -272,11 +272,11 @@ def test_a_position_join_with_rates_leaves_the_border_at_the_kept_velocity():
     would pull down stays above the lower of the kept and the new joint."""
     frames, span, i0, i1 = 40, 8, 10, 29
     kept = np.zeros((frames, 2, 3))
-    kept[:, 1, 1] = 0.05                                  # a foot standing 5 cm up
-    new = kept.copy()
     t = np.arange(frames, dtype=np.float64)
+    kept[:, 1, 1] = 0.05 + 0.02 * np.maximum(i0 - t, 0)  # a foot coming down to 5 cm at i0
+    new = kept.copy()
     new[i0:i1 + 1, 0, 2] = 0.1 * (t[i0:i1 + 1] - 19.5)    # moving through the range
-    new[i0:i1 + 1, 1, 1] = 0.05 + 0.01 * (t[i0:i1 + 1] - i0)   # rising away from the start
+    new[i0:i1 + 1, 1, 1] = 0.05                           # the new foot flat at 5 cm
     plain = new + position_join(new, kept, i0, i1, span)
     rated = new + position_join(new, kept, i0, i1, span, with_rates=True)
     for joined in (plain, rated):                         # both start where the kept continue
@@ -285,5 +285,5 @@ def test_a_position_join_with_rates_leaves_the_border_at_the_kept_velocity():
     assert step(plain, i0, i0 + 1) > 0.05 and step(plain, i1 - 1, i1) > 0.05
     assert step(rated, i0, i0 + 1) < 0.03 and step(rated, i1 - 1, i1) < 0.03
     np.testing.assert_allclose(rated[i0 + span:i1 - span + 1], new[i0 + span:i1 - span + 1])
-    # the foot's rising start would be continued at the kept foot's rest: never below 5 cm
+    # the kept foot's descent, continued, would take the new one under its 5 cm: held there
     assert rated[i0:i1 + 1, 1, 1].min() >= 0.05 - 1e-12

@@ -1296,6 +1296,7 @@ def test_sunk_feet_are_measured_against_the_kept_animations_lowest_foot():
     upper = [j for j in range(22) if j not in (0, 1, 2, 4, 5, 7, 8, 10, 11)]
     assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13], joints=upper) == []
     assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13], joints=[7]) != []
+    assert sunk_feet_problems(landed, kept, feet, [10, 11, 12, 13], joints=[0]) != []  # hips
 
 
 def test_the_checks_measure_in_the_characters_metres_on_a_rig_not_built_in_metres():
@@ -1312,8 +1313,8 @@ def test_the_checks_measure_in_the_characters_metres_on_a_rig_not_built_in_metre
     # the object's scale counts (the same rig as an armature of 2 units a metre, object 7x)
     scaled = _transformed(big, np.diag([7.0, 7.0, 7.0, 1.0]))
     assert world_units_per_metre(scaled, mapping) == pytest.approx(14.0, rel=1e-6)
-    legs_only = {j: b for j, b in mapping.items() if j not in (2, 5, 8)}
-    assert world_units_per_metre(rest, legs_only) == 1.0            # a leg without bones
+    no_right_leg = {j: b for j, b in mapping.items() if j not in (2, 5, 8)}
+    assert world_units_per_metre(rest, no_right_leg) == 1.0         # a leg without bones
     tall, _ = _rig(_tpose_heads() * 1.5)                            # a giant, in metres
     assert world_units_per_metre(tall, mapping) == 1.0
     landed = np.full((4, 22, 3), 0.05 * metre)

@@ -371,10 +371,11 @@ def world_units_per_metre(rest: RigRest, joint_bones: dict[int, int]) -> float:
     """World units a metre is on this rig, for the checks' distances: its legs in the
     reference pose (in the world, object scale included) against HumanML3D's template
     legs, as ``retarget`` scales a motion onto it. A BVH imported at Blender's default
-    scale stands 24 units tall, so the checks' centimetres were 7 of the character's each
-    (a kept foot read 5.2 "cm" under an edit's floor). A rig within a factor of two of
-    that is built in metres (a child, a giant, Bandai's shorter legs): 1, so the figures
-    are the scene's own centimetres; 1 too where a leg has no bones."""
+    scale stands 24 units tall (14 units a metre), so each centimetre the checks said was
+    a fourteenth of one of the character's (a kept foot read 5.2 "cm" under an edit's
+    floor). A rig within a factor of two of that is taken as built in metres (a child, a
+    giant, Bandai's shorter legs): 1, so the figures are the scene's own centimetres, as
+    an animator measures them; 1 too where a leg has no bones."""
     if not all(j in joint_bones for j in LEFT_LEG + RIGHT_LEG):
         return 1.0
     world = rest.to_world(rest.reference_heads)
@@ -1299,11 +1300,12 @@ def sunk_feet_problems(landed: np.ndarray, floor: float, joint_bones: dict[int, 
     plays them on scene ``frames``) go more than ``FLOOR_TOLERANCE`` below ``floor``, the
     world height of the kept animation's lowest foot around them (``RigWindow.kept_floor``;
     NaN: no check): an edit's floor is its take's, and its joins blend bone rotations,
-    which can swing a foot through it. Written: of ``joints`` only, when given (Edit Upper
-    Body keeps the feet, and a take's own foot dipping inside the range is not the
-    edit's); ``metre``: world units per motion metre (``world_units_per_metre``)."""
+    which can swing a foot through it. Written: moved by ``joints`` only, when given (a
+    foot or a joint above it on its chain from the pelvis: Edit Upper Body keeps the feet,
+    and a take's own foot dipping inside the range is not the edit's); ``metre``: world
+    units per motion metre (``world_units_per_metre``)."""
     written = set(joint_bones if joints is None else joints)
-    feet = [j for j in FOOT_JOINTS if j in joint_bones and j in written]
+    feet = [j for j in FOOT_JOINTS if j in joint_bones and written & set(_path_to(j))]
     if not feet or not np.isfinite(floor):
         return []
     lowest = np.asarray(landed, np.float64)[:, feet, 2].min(axis=1)            # (T,)

@@ -73,7 +73,7 @@ def compare(checkpoints: list[str], evaluator_path: str, dataset: str, database:
     plot_trajectories(rows, out / "trajectories.png")
     document = {"checkpoints": dict(zip(labels, checkpoints)), "evaluator": evaluator_path,
                 "dataset": dataset, "database": database, "split": split,
-                "config": {"repeats": config.repeats, "texts": config.texts,
+                "config": {"repeats": config.repeats, "texts": config.drawn_texts,
                            "steps": config.steps, "sampler": config.sampler,
                            "lam": config.lam,
                            "guidance": config.guidance, "seed": config.seed},

@@ -260,13 +260,25 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     notice = vocabulary_notice(result.references)
     if notice:
         notice += "; `python -m runtime vocabulary` lists the actions it knows"
-    summary = {"prompt": prompt, "scripts": result.scripts, "lambda": args.lam,
-               "guidance": args.guidance, "steps": args.steps, "seed": args.seed,
+    # What ran, so that two files tell their runs apart (the mode was not said, a full
+    # DDPM run said "steps": 7 as asked, and an edit left out what it edited: QA, session 25).
+    no_prompt = getattr(args, "no_prompt", False)
+    sampling = SamplingConfig(steps=args.steps, mode=args.mode)
+    edit = {name: str(getattr(args, key)) if key == "motion" else getattr(args, key)
+            for name, key in (("source", "motion"), ("start", "start"), ("end", "end"),
+                              ("joints", "joints"), ("before", "before"))
+            if getattr(args, key, None) is not None}
+    summary = {"prompt": prompt, "scripts": result.scripts,
+               "lambda": 0.0 if no_prompt else args.lam,     # no prompt: the canonical branch
+               "guidance": args.guidance, "sampler": sampling.sampler_name, "mode": args.mode,
+               # full DDPM takes every step of the training schedule, whatever --steps says
+               "steps": None if args.mode == "ddpm" else args.steps, "seed": args.seed,
+               "edit": edit or None,
                "frames": len(result.features), "reference_branch_rate": result.branch_rate,
                "checkpoint": str(args.checkpoint), "database": _shown_database(args),
                "references": [dict(r.__dict__, close=r.close) for r in result.references],
                "notice": notice, "foot_cleanup": _cleanup_summary(result.foot_cleanup),
-               "no_prompt": getattr(args, "no_prompt", False),
+               "no_prompt": no_prompt,
                "variation": getattr(args, "variation", None), "timing": _timing_summary(args),
                # Without a timing: each script on its equal share (True) or every frame on
                # the whole prompt (--whole-prompt).
@@ -586,7 +598,9 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--dataset", default=str(DEFAULT_DATASET))
     tr.add_argument("--database", default=str(DEFAULT_DATABASE) if DEFAULT_DATABASE.is_dir() else None)
     tr.add_argument("--out", default=str(DEFAULT_RUN))
-    tr.add_argument("--steps", type=int, default=20000)
+    tr.add_argument("--steps", type=int, default=20000,
+                    help="the run's total steps, counting those a --init checkpoint or a "
+                         "resumed run has already (default: %(default)s)")
     tr.add_argument("--batch-size", type=int, default=32)
     tr.add_argument("--lr", type=float, default=1e-4)
     tr.add_argument("--warmup", type=int, default=500, help="learning-rate warm-up steps")

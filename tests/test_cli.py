@@ -47,6 +47,9 @@ def test_generate_writes_everything(checkpoint, tmp_path, capsys):
     assert gif[:6] in (b"GIF89a", b"GIF87a") and len(gif) > 1000
     summary = json.loads((out / "generation.json").read_text())
     assert summary["lambda"] == 0.3 and summary["frames"] == 40
+    # what ran, so that two files tell their runs apart (QA, session 25)
+    assert (summary["sampler"], summary["mode"], summary["steps"]) == (
+        "DPM-Solver++(2M)", "dpm++", 3) and summary["edit"] is None
 
 
 def test_inbetween_and_edit_commands(checkpoint, tmp_path):

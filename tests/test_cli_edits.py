@@ -45,6 +45,8 @@ def test_edit_joints_keeps_the_other_joints(checkpoint, motion, tmp_path):
     assert main(["edit", str(motion), "wave", "--start", "10", "--end", "30",
                  "--joints", "left_arm, head", *_args(checkpoint, out)]) == 0
     edited, original = np.load(out / "features.npy"), np.load(motion)
+    assert json.loads((out / "generation.json").read_text())["edit"] == {
+        "source": str(motion), "start": 10, "end": 30, "joints": "left_arm, head"}
     kept = np.setdiff1d(np.arange(263), columns_of(parse_joints("left_arm,head"),
                                                    HUMANML3D_LAYOUT))
     np.testing.assert_array_equal(edited[:, kept], original[:, kept])
@@ -91,6 +93,7 @@ def test_no_prompt(checkpoint, tmp_path):
     assert main(["generate", "--no-prompt", "--seconds", "1", *_args(checkpoint, out)]) == 0
     summary = json.loads((out / "generation.json").read_text())
     assert summary["no_prompt"] and summary["scripts"] == []
+    assert summary["lambda"] == 0.0                       # the canonical branch alone ran
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -173,3 +173,12 @@ def test_the_whole_prompt_method_is_the_papers_conditioning(tiny_world):
     run = Evaluation(AMDPipeline.from_paths(checkpoint), evaluator, root, config, progress=False)
     figures = run.run_split("complex", methods=(WHOLE,))[WHOLE]["summary"]
     assert np.isfinite(figures["fid"]["mean"])
+
+
+def test_the_texts_a_run_draws_are_at_least_one_r_precision_batch():
+    """A comparison asked for 4 texts drew 32 (R-Precision ranks among batches of 32) and
+    recorded 4 (QA, session 25): ``drawn_texts`` is the one home of what is drawn."""
+    from runtime.evaluation.metrics import R_PRECISION_BATCH
+    from runtime.evaluation.report import EvaluationConfig
+    assert EvaluationConfig.quick(texts=4).drawn_texts == R_PRECISION_BATCH == 32
+    assert EvaluationConfig.quick(texts=64).drawn_texts == 64

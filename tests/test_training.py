@@ -259,6 +259,15 @@ def test_a_run_from_shipped_weights_resumes_exactly_with_the_same_command(tiny_d
                     progress=False, resume=True)
     assert stopped.steps == 6 and resumed.steps == 9
     assert resumed.losses == straight.losses[2:]
+    # --steps is the total: asked for no more than a run has, it says so (it trained
+    # nothing and printed where its checkpoint was: QA, session 25)
+    with pytest.raises(ValueError, match=r"run's total and the run it resumes is at step 9"):
+        train(_config(tiny_dataset, tmp_path / "c", steps=9, **init), progress=False,
+              resume=True)
+    with pytest.raises(ValueError, match=r"the --init checkpoint is at step 4 already: ask "
+                                         r"for more than 4 \(e\.g\. 7\)"):
+        train(_config(tiny_dataset, tmp_path / "d", steps=3, **init), progress=False,
+              resume=True)
 
 
 def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):

@@ -96,7 +96,11 @@ def euclidean_distance_matrix(a, b) -> np.ndarray:
     return np.sqrt(np.maximum(squared, 0.0))             # (N, M)
 
 
-def r_precision(text_emb, motion_emb, *, batch_size: int = 32, top_k: int = 3,
+# Guo et al.'s R-Precision ranks each text among batches of this many.
+R_PRECISION_BATCH = 32
+
+
+def r_precision(text_emb, motion_emb, *, batch_size: int = R_PRECISION_BATCH, top_k: int = 3,
                 rng: np.random.Generator | None = None) -> np.ndarray:
     """Top-1..top-k retrieval accuracy of each text's matched motion, shape (top_k,).
 

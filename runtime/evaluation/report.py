@@ -68,6 +68,13 @@ class EvaluationConfig:
     x0_timesteps: tuple[int, ...] = CHECK_TIMESTEPS
     trajectory_prompts: tuple[str, ...] = TRAJECTORY_PROMPTS
 
+    @property
+    def drawn_texts(self) -> int:
+        """Texts each repeat draws: ``texts``, and at least one R-Precision batch
+        (``metrics.r_precision``'s 32). The one home of that floor: a comparison asked for 4
+        recorded 4 while it drew 32 (QA, session 25)."""
+        return max(metrics.R_PRECISION_BATCH, self.texts)
+
     @classmethod
     def quick(cls, **overrides) -> "EvaluationConfig":
         return replace(cls(), **overrides)
@@ -209,7 +216,7 @@ class Evaluation:
             runs, runs_feet = [], []
             for repeat in range(self.config.repeats):
                 seed = self.config.seed + 1000 * repeat
-                records, real = self._draw(data, max(32, self.config.texts),
+                records, real = self._draw(data, self.config.drawn_texts,
                                            np.random.default_rng(seed))
                 motions = real if method == "real" else self._generate(
                     method, records, [len(m) for m in real], seed)
@@ -251,7 +258,7 @@ class Evaluation:
             runs = []
             for repeat in range(self.config.sweep_repeats):
                 seed = self.config.seed + 1000 * repeat
-                records, real = self._draw(data, max(32, self.config.texts),
+                records, real = self._draw(data, self.config.drawn_texts,
                                            np.random.default_rng(seed))
                 motions = self._generate("amd", records, [len(m) for m in real], seed, lam)
                 emb = self.evaluator.embed_motions(motions)

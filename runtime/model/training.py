@@ -460,6 +460,12 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     if resuming:
         start, earlier_seconds, earlier_cpu, loaded_at = _load_training_state(
             state_dir, model, ema, optimizer, device)
+    if start >= config.steps:
+        # --steps counts the run's whole length: asked for "2000 more" from the 28,250-step
+        # model, a run trained nothing and said where its checkpoint was (QA, session 25).
+        whence = "the --init checkpoint" if initial is not None else "the run it resumes"
+        raise ValueError(f"--steps is the run's total and {whence} is at step {start} "
+                         f"already: ask for more than {start} (e.g. {start + config.steps})")
     trainable: nn.Module = model
     if world > 1:
         trainable = nn.parallel.DistributedDataParallel(

@@ -103,6 +103,9 @@ def _build_db(args) -> int:
 def _query_db(args) -> int:
     from .retrieval.database import MotionDatabase
     database = MotionDatabase.load(args.database)
+    empty = [repr(script) for script in args.scripts if not script.strip()]
+    if empty:   # an empty script matched rows by nothing (QA, session 25)
+        raise ValueError(f"empty script {', '.join(empty)}: give the actions to look up")
     for script, hits in zip(args.scripts, database.query(args.scripts, k=args.k)):
         print(f'"{script}"')
         for rank, hit in enumerate(hits, 1):
@@ -511,14 +514,17 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no retrieval database: the reference branch gets no motion")
     default = SamplingConfig()
     parser.add_argument("--lambda", dest="lam", type=float, default=default.lam,
-                        help="probability of the reference branch per step (λ)")
+                        help="probability of the reference branch per step (λ; default: "
+                             "%(default)s)")
     parser.add_argument("--guidance", type=float, default=default.guidance,
-                        help="guidance scale s")
+                        help="guidance scale s (default: %(default)s)")
     parser.add_argument("--steps", type=int, default=default.steps,
-                        help="denoising steps of the sampler (--mode)")
+                        help="denoising steps of the sampler (--mode; default: %(default)s)")
     parser.add_argument("--mode", default=default.mode, choices=list(SAMPLING_MODES),
-                        help="sampler: DDIM, DPM-Solver++(2M) or full DDPM")
-    parser.add_argument("--seed", type=int, default=default.seed)
+                        help="sampler: DDIM, DPM-Solver++(2M) or full DDPM (default: "
+                             "%(default)s)")
+    parser.add_argument("--seed", type=int, default=default.seed,
+                        help="noise seed (default: %(default)s)")
     parser.add_argument("--out", default=str(ROOT / "build" / "generated"))
     parser.add_argument("--no-preview", action="store_true")
     parser.add_argument("--no-foot-cleanup", action="store_true",

@@ -276,3 +276,24 @@ def test_train_takes_the_loss_weights_it_is_given(tmp_path, monkeypatch, extra, 
     assert seen["losses"].foot_contact == (default.foot_contact if foot is None else foot)
     assert seen["losses"].bone_length == (default.bone_length if bone is None else bone)
     assert seen["losses"].x0 == default.x0 and seen["losses"].joints == default.joints
+
+
+def test_query_db_refuses_an_empty_script(capsys):
+    """``query-db ""`` listed rows matched by nothing (QA, session 25)."""
+    from runtime.defaults import DEFAULT_DATABASE
+    assert main(["query-db", "--database", str(DEFAULT_DATABASE), "walk", " "]) == 2
+    assert "empty script ' '" in capsys.readouterr().err
+
+
+def test_generate_help_shows_the_sampling_defaults(capsys):
+    """A researcher reading ``generate --help`` sees λ, s, steps, sampler and seed's
+    defaults (QA, session 25: none were shown)."""
+    from runtime.model.sampling_config import SamplingConfig
+    with pytest.raises(SystemExit):
+        main(["generate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    default = SamplingConfig()
+    for shown in (f"(λ; default: {default.lam})", f"s (default: {default.guidance})",
+                  f"default: {default.steps})", f"(default: {default.mode})",
+                  f"(default: {default.seed})"):
+        assert shown in text, shown

@@ -82,7 +82,8 @@ class EvaluationConfig:
     @classmethod
     def full(cls, **overrides) -> "EvaluationConfig":
         """The paper's counts (Guo et al.'s protocol): 20 repeats, Diversity over 300 pairs,
-        Multimodality over 100 texts x 30 generations x 10 pairs, 50 DDIM steps."""
+        Multimodality over 100 texts x 30 generations x 10 pairs, 50 steps of the default
+        sampler (``sampler``: DPM-Solver++(2M))."""
         base = cls(mode="full", repeats=20, texts=EVERY_TEXT, mm_texts=100, mm_generations=30,
                    mm_pairs=10, diversity_pairs=300, steps=50, sweep_repeats=3)
         return replace(base, **overrides)

@@ -32,8 +32,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="amd-bench-"))
 
-from runtime.motion.skeleton import HUMANML3D  # noqa: E402
-
 JOINTS = ("l_knee", "r_knee", "l_ankle", "r_ankle", "l_foot", "r_foot", "l_wrist", "r_wrist",
           "pelvis")
 FEET = [JOINTS.index(n) for n in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
@@ -44,18 +42,11 @@ BORDER = 4                                      # frames either side of a border
 
 
 def enabled_addon():
-    """The installed add-on's range_edit module, after building and enabling the zip."""
-    import bpy
-    import addon_utils  # (Blender's: importable once bpy is)
-
-    from support import ADDON_MODULE, build_extension
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    zip_path = build_extension(Path(tempfile.mkdtemp(prefix="amd-zip-")))
-    assert bpy.ops.extensions.package_install_files(
-        filepath=str(zip_path), repo="user_default", enable_on_install=False) == {"FINISHED"}
-    addon_utils.enable(ADDON_MODULE, default_set=True)
-    return (importlib.import_module(ADDON_MODULE + ".runtime.retarget.range_edit"),
-            importlib.import_module(ADDON_MODULE + ".amd_blender.rig"))
+    """The installed add-on's range_edit and rig modules, after building and enabling it."""
+    from support import install_and_enable
+    module = install_and_enable()
+    return (importlib.import_module(module + ".runtime.retarget.range_edit"),
+            importlib.import_module(module + ".amd_blender.rig"))
 
 
 def played(obj, names, frames) -> np.ndarray:

@@ -57,15 +57,9 @@ def recorded_calls(generate_seeds: int, edit_seeds: int) -> tuple[list, object]:
     """The (args, kwargs) of every retarget call the operators make, and the installed
     add-on's retarget module."""
     import bpy
-    import addon_utils  # (Blender's: importable once bpy is)
 
-    from support import ADDON_MODULE, build_extension
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    zip_path = build_extension(Path(tempfile.mkdtemp(prefix="amd-zip-")))
-    assert bpy.ops.extensions.package_install_files(
-        filepath=str(zip_path), repo="user_default", enable_on_install=False) == {"FINISHED"}
-    addon_utils.enable(ADDON_MODULE, default_set=True)
-    module = importlib.import_module(ADDON_MODULE + ".runtime.retarget.retarget")
+    from support import install_and_enable
+    module = importlib.import_module(install_and_enable() + ".runtime.retarget.retarget")
     calls, real = [], module.retarget
 
     def recording(*args, **kwargs):

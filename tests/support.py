@@ -32,6 +32,22 @@ def build_extension(out_dir: Path) -> Path:
     return zips[0]
 
 
+def install_and_enable():
+    """For the benchmarks that drive the real add-on outside pytest: factory settings, the
+    extension built, installed into the user repository and enabled (as the ``addon``
+    fixture does); returns the installed add-on's module prefix."""
+    import tempfile
+
+    import addon_utils  # (Blender's: importable once bpy is)
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    zip_path = build_extension(Path(tempfile.mkdtemp(prefix="amd-zip-")))
+    assert bpy.ops.extensions.package_install_files(
+        filepath=str(zip_path), repo="user_default", enable_on_install=False) == {"FINISHED"}
+    addon_utils.enable(ADDON_MODULE, default_set=True)
+    return ADDON_MODULE
+
+
 @contextlib.contextmanager
 def loopback_server(handler):
     """An HTTP server on 127.0.0.1 (a free port) in a thread, for the LLM client's tests:

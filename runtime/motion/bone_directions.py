@@ -33,6 +33,12 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """``x`` clipped to [0, 1] and eased (3x² - 2x³): the motion layer's one ease curve."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
 def slerp_directions(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Unit vectors (T, 3) ``w (T,)`` of the way from unit ``a`` to unit ``b`` along the
     great circle (``a`` where they are opposite: no circle to take)."""
@@ -52,8 +58,7 @@ def trusted_share(lengths: np.ndarray) -> np.ndarray:
     """(T,) how much a bone's direction is its own on each frame, from its lengths (T,):
     1 from ``LONG`` of its median length, 0 below ``SHORT``."""
     ratio = lengths / max(float(np.median(lengths)), 1e-12)
-    x = np.clip((ratio - SHORT) / (LONG - SHORT), 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return smoothstep((ratio - SHORT) / (LONG - SHORT))
 
 
 def _from_neighbours(directions: np.ndarray, trusted: np.ndarray) -> np.ndarray:

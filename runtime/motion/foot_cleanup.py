@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from .bone_directions import slerp_directions, unit as _unit
+from .bone_directions import slerp_directions, smoothstep as _smoothstep, unit as _unit
 from .leg_ik import (SOFT_REACH, bend_direction, facing, heel_height, heel_kept,
                      heel_lifted, soft_extension, soft_start)
 from .skeleton import CONTACT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS, RIGHT_LEG, UP_AXIS
@@ -176,11 +176,6 @@ class FootCleanup:
     pelvis_drop: np.ndarray          # (T,) metres the body came down
     runs: int                        # contact runs locked
     unreached: float                 # metres: largest miss of a planted toe (else ankle)
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def _hermite_slopes(t: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bone_directions import unit as _unit
+from .bone_directions import smoothstep, unit as _unit
 from .skeleton import HEEL_BACK, STANDING_FOOT_PITCH
 
 # Share of the thigh's length by which the knee is pushed towards the toes before its
@@ -67,15 +67,13 @@ def bend_direction(hip, knee, ankle, line, pole_hint, thigh, *,
     bend = _square_to(knee - hip, along)                                       # (T, 3)
     push = KNEE_FORWARD_BIAS * np.asarray(thigh, np.float64)                   # (T,)
     if keep_bent:
-        x = np.clip(np.linalg.norm(bend, axis=-1) / push, 0.0, 1.0)
-        push = push * (1.0 - x * x * (3.0 - 2.0 * x))
+        push = push * (1.0 - smoothstep(np.linalg.norm(bend, axis=-1) / push))
     aside = _square_to(pole_hint, along)
     hint = _unit(aside)
     if front is not None:
         off_line = np.linalg.norm(aside, axis=-1) / np.maximum(
             np.linalg.norm(pole_hint, axis=-1), 1e-12)
-        trust = np.clip(off_line / FOOT_HINT_TRUSTED, 0.0, 1.0)
-        trust = (trust * trust * (3.0 - 2.0 * trust))[:, None]
+        trust = smoothstep(off_line / FOOT_HINT_TRUSTED)[:, None]
         ahead = _unit(_square_to(front, along))
         blend = trust * hint + (1.0 - trust) * ahead
         # (Half-trusted toes pointing exactly behind cancel the front: the front decides.)

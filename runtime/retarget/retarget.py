@@ -378,10 +378,7 @@ def world_units_per_metre(rest: RigRest, joint_bones: dict[int, int]) -> float:
     an animator measures them; 1 too where a leg has no bones."""
     if not all(j in joint_bones for j in LEFT_LEG + RIGHT_LEG):
         return 1.0
-    world = rest.to_world(rest.reference_heads)
-    points = np.zeros((HUMANML3D.num_joints, 3))
-    for j, b in joint_bones.items():
-        points[j] = world[b]
+    points = rest.to_world(_rest_joints(rest, joint_bones))       # the legs' are all mapped
     lengths = np.asarray(HUMANML3D.bone_lengths)
     template = float(np.mean([lengths[list(leg[1:])].sum() for leg in (LEFT_LEG, RIGHT_LEG)]))
     ratio = max(_leg_length(points), 1e-9) / template

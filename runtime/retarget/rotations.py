@@ -3,10 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def unit(v: np.ndarray) -> np.ndarray:
-    """``v`` (..., 3) scaled to length 1 (a zero vector stays zero)."""
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+from ..motion.bone_directions import unit   # noqa: F401  (the retarget's modules take it here)
 
 
 def axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

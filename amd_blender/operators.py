@@ -19,7 +19,7 @@ import numpy as np
 import bpy
 
 from . import actions, dependencies, jobs, keyframes, preferences, rig
-from ..runtime.motion.skeleton import FPS, LOWER_BODY_JOINTS, PELVIS
+from ..runtime.motion.skeleton import CONTACT_JOINTS, FPS, LOWER_BODY_JOINTS, PELVIS
 from .properties import generation_request
 
 CONTEXT_SECONDS = 2.0          # kept animation on each side of an edited range the model sees
@@ -751,7 +751,8 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                             kept_floor=read.kept_floor, foot_pitch=pitch, fps=solve.fps)
         retargeted = solved(joints, reach, planted)
         legs = set(LOWER_BODY_JOINTS) & set(solve.joint_bones)
-        if legs <= set(written_joints) and OBJECT not in retargeted.moved:
+        joinable = {PELVIS, *CONTACT_JOINTS} <= set(solve.joint_bones)   # else nothing to join
+        if joinable and legs <= set(written_joints) and OBJECT not in retargeted.moved:
             # The hips and feet join the rig's own kept ones in position (the model's
             # reproduction of the kept frames stands a few cm off them), then the rest.
             # Only where every leg bone is written: the second pass solves them all.

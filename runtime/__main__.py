@@ -15,7 +15,8 @@ from pathlib import Path
 
 from . import defaults
 from .defaults import DEFAULT_EVALUATOR
-from .model.sampling_config import SAMPLING_MODES, SamplingConfig   # torch-free: a cheap import
+from .model.sampling_config import (SAMPLER_NAMES, SAMPLING_MODES,  # torch-free: a cheap import
+                                    SamplingConfig)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -266,14 +267,14 @@ def _write_outputs(result, out: Path, prompt: str, args) -> None:
     # What ran, so that two files tell their runs apart (the mode was not said, a full
     # DDPM run said "steps": 7 as asked, and an edit left out what it edited: QA, session 25).
     no_prompt = getattr(args, "no_prompt", False)
-    sampling = SamplingConfig(steps=args.steps, mode=args.mode)
-    edit = {name: str(getattr(args, key)) if key == "motion" else getattr(args, key)
-            for name, key in (("source", "motion"), ("start", "start"), ("end", "end"),
-                              ("joints", "joints"), ("before", "before"))
-            if getattr(args, key, None) is not None}
+    edit = {name: getattr(args, key) for name, key in (
+        ("source", "motion"), ("start", "start"), ("end", "end"), ("joints", "joints"),
+        ("before", "before")) if getattr(args, key, None) is not None}
+    if "source" in edit:
+        edit["source"] = str(edit["source"])
     summary = {"prompt": prompt, "scripts": result.scripts,
                "lambda": 0.0 if no_prompt else args.lam,     # no prompt: the canonical branch
-               "guidance": args.guidance, "sampler": sampling.sampler_name, "mode": args.mode,
+               "guidance": args.guidance, "sampler": SAMPLER_NAMES[args.mode], "mode": args.mode,
                # full DDPM takes every step of the training schedule, whatever --steps says
                "steps": None if args.mode == "ddpm" else args.steps, "seed": args.seed,
                "edit": edit or None,

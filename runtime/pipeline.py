@@ -32,7 +32,7 @@ import torch
 from .model.checkpoint import Checkpoint, load_checkpoint
 from .model.editing import inbetween_mask, keep_known, match_root_path, upper_body_mask
 from .motion.features import FeatureLayout, recover_joints
-from .motion.skeleton import FPS, MIN_SECONDS
+from .motion.skeleton import FPS, MIN_FRAMES, MIN_SECONDS
 from .motion.foot_cleanup import FootCleanup, FootCleanupConfig, clean_motion, editable_frames
 from .model.guidance import Conditioning, stack_conditioning
 from .model.inpainting import SkeletonColumns
@@ -85,7 +85,7 @@ class GenerationRequest:
         if not 0 < self.seconds <= MAX_SECONDS:
             raise ValueError(f"the duration must be within (0, {MAX_SECONDS:g}] seconds, "
                              f"got {self.seconds:g}")
-        if round(self.seconds * FPS) < round(MIN_SECONDS * FPS):
+        if round(self.seconds * FPS) < MIN_FRAMES:
             raise ValueError(f"the duration is shorter than two of the model's frames: ask "
                              f"for at least {MIN_SECONDS:g} s")
         if self.timing is not None:

@@ -14,7 +14,8 @@ import numpy as np
 # HumanML3D's frame rate: every motion in runtime (joints, features, the model's window,
 # caption time spans in texts/ID.txt) is sampled at it.
 FPS = 20.0
-MIN_SECONDS = 2 / FPS      # the shortest motion: two frames (one velocity)
+MIN_FRAMES = 2             # the shortest motion: two frames (one velocity)
+MIN_SECONDS = MIN_FRAMES / FPS
 UP_AXIS = 1              # HumanML3D is Y-up: the height of a joint is its [..., 1]
 
 

@@ -440,12 +440,16 @@ def _evaluate(args) -> int:
     if not (evaluator_dir / "config.json").is_file():
         raise FileNotFoundError(f"no evaluator at {evaluator_dir} (train one with "
                                 "`python -m runtime evaluator train`)")
-    pipeline = _pipeline(args)
     # --steps given: that many steps of the sampler (--mode); not given: the evaluation
-    # mode's own (quick 10, full 50)
-    steps = {} if args.steps is None else {"steps": args.steps}
+    # mode's own (quick: the generation default, full: 50)
+    counts = {name: value for name, value in (("steps", args.steps), ("repeats", args.repeats))
+              if value is not None}
+    if counts.get("repeats", 2) < 2:
+        raise ValueError(f"--repeats must be at least 2 (an interval needs two runs), got "
+                         f"{args.repeats}")
+    pipeline = _pipeline(args)
     config = (EvaluationConfig.full if args.full else EvaluationConfig.quick)(
-        seed=args.seed, lam=args.lam, guidance=args.guidance, sampler=args.mode, **steps)
+        seed=args.seed, lam=args.lam, guidance=args.guidance, sampler=args.mode, **counts)
     document = evaluate(pipeline, load_evaluator(evaluator_dir), args.dataset, args.out, config,
                         checkpoint=str(args.checkpoint), evaluator_path=str(evaluator_dir),
                         progress=True)
@@ -700,6 +704,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="evaluator folder (default: the shipped assets/evaluator)")
     ev.add_argument("--dataset", default=str(DEFAULT_DATASET))
     ev.add_argument("--full", action="store_true", help="the paper's counts (slow)")
+    ev.add_argument("--repeats", type=int, default=None,
+                    help="text draws per figure (quick 5, full 20); the 95%% interval is "
+                         "Student's t over them")
     _sampling_arguments(ev)
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"), steps=None)
 

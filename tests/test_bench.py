@@ -84,7 +84,9 @@ def test_fid_over_several_draws_pairs_each_draws_change_on_its_own_texts(bench_w
         fids = three[label]["fids"]
         assert len(fids) == 3 and len(set(fids)) == 3            # each draw its own texts
         assert three[label]["fid"] == pytest.approx(np.mean(fids))
-        assert three[label]["interval"] == pytest.approx(1.96 * np.std(fids) / np.sqrt(3))
+        # Student's t over the 3 draws: t(2) at 97.5 % is 4.3027
+        assert three[label]["interval"] == pytest.approx(
+            4.302652729749462 * np.std(fids, ddof=1) / np.sqrt(3), rel=1e-9)
         assert fids[0] == pytest.approx(one[label]["fid"])       # draw 0 is the single draw
         assert one[label]["interval"] == 0.0
     change = np.asarray(three["default"]["fids"]) / np.asarray(three["ddpm"]["fids"]) - 1

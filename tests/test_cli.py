@@ -216,14 +216,16 @@ def test_export_model_ships_half_precision_weights_with_the_learning_curve(check
     assert not (tmp_path / "x").exists()
 
 
-@pytest.mark.parametrize("extra,steps,sampler", [
-    ([], 10, "dpm++"), (["--steps", "50", "--mode", "ddim"], 50, "ddim"),
-    (["--full"], 50, "dpm++"), (["--full", "--steps", "20"], 20, "dpm++")])
+@pytest.mark.parametrize("extra,steps,sampler,repeats", [
+    ([], 20, "dpm++", 5), (["--steps", "50", "--mode", "ddim"], 50, "ddim", 5),
+    (["--full"], 50, "dpm++", 20), (["--full", "--steps", "20", "--repeats", "3"], 20, "dpm++", 3)])
 def test_evaluate_takes_the_steps_it_is_given(checkpoint, tmp_path, monkeypatch, extra, steps,
-                                              sampler):
-    """``evaluate --steps N --mode M`` samples with N steps of sampler M (default: the
-    default sampler); without --steps the evaluation mode's own count (quick 10, full 50). The evaluation itself is replaced by a recorder: only the
-    configuration the command builds is under test here (the report has its own tests)."""
+                                              sampler, repeats):
+    """``evaluate --steps N --mode M --repeats R`` samples with N steps of sampler M (default:
+    the default sampler) over R text draws; without --steps quick mode takes the generation
+    default (SamplingConfig.steps, 20: the figures a user's motion gets) and full mode the
+    paper's 50. The evaluation itself is replaced by a recorder: only the configuration the
+    command builds is under test here (the report has its own tests)."""
     import runtime.evaluation.report as report
     seen = {}
 
@@ -235,7 +237,17 @@ def test_evaluate_takes_the_steps_it_is_given(checkpoint, tmp_path, monkeypatch,
     assert main(["evaluate", "--checkpoint", str(checkpoint), "--no-references",
                  "--out", str(tmp_path), *extra]) == 0
     assert (seen["config"].steps, seen["config"].sampler) == (steps, sampler)
+    assert seen["config"].repeats == repeats
     assert seen["config"].mode == ("full" if "--full" in extra else "quick")
+
+
+def test_evaluate_refuses_a_single_repeat(checkpoint, tmp_path, capsys):
+    """One draw has no interval: a clear one-line error before anything loads."""
+    assert main(["evaluate", "--checkpoint", str(checkpoint), "--no-references",
+                 "--out", str(tmp_path), "--repeats", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--repeats must be at least 2" in err and "Traceback" not in err
+    assert not (tmp_path / "report.md").exists()
 
 
 def test_the_sampling_flags_default_to_the_runtime_defaults():

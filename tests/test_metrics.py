@@ -9,6 +9,7 @@ from runtime.evaluation import metrics
 
 from runtime.evaluation.metrics import (FOOT_JOINTS, SKATING_SPEED, acceleration,
                                          activation_statistics, confidence_interval, diversity,
+                                         field_to_t_factor,
                                          euclidean_distance_matrix, fid, floating,
                                          floor_penetration, foot_skating_ratio, frechet_distance,
                                          jerk, matching_score, multimodality, physical_metrics,
@@ -203,17 +204,30 @@ def test_multimodality_needs_more_generations_than_pairs_and_three_dimensions():
 
 # --- confidence interval -----------------------------------------------------------------
 
-def test_confidence_interval_is_the_fields_1_96_std_over_sqrt_n():
+def test_confidence_interval_is_students_t_with_the_sample_std():
+    # three runs: t(2) at 97.5 % is 4.302652729911275, s (ddof=1) of 1, 2, 3 is 1
     mean, half_width = confidence_interval([1.0, 2.0, 3.0])
     assert mean == 2.0
-    assert half_width == pytest.approx(1.96 * math.sqrt(2 / 3) / math.sqrt(3), rel=1e-12)
+    assert half_width == pytest.approx(4.302652729911275 / math.sqrt(3), rel=1e-9)
+
+
+def test_two_runs_give_a_far_wider_interval_than_the_fields_convention():
+    values = [1.0, 3.0]
+    _, half_width = confidence_interval(values)
+    field = 1.96 * np.std(values) / math.sqrt(2)          # T2M's get_metric_statistics
+    # t(1) at 97.5 % is 12.706; s of 1, 3 is √2, over √2 runs: 1
+    assert half_width == pytest.approx(12.706204736174698, rel=1e-9)
+    assert half_width / field == pytest.approx(field_to_t_factor(2), rel=1e-9)
+    assert field_to_t_factor(2) > 9.0
+    assert field_to_t_factor(20) == pytest.approx(1.10, abs=0.01)
+    with pytest.raises(ValueError, match="at least 2"):
+        field_to_t_factor(1)
 
 
 def test_confidence_interval_of_one_run_and_other_levels():
     assert confidence_interval([5.0]) == (5.0, 0.0)
     _, half_width = confidence_interval([1.0, 2.0, 3.0], confidence=0.99)
-    assert half_width == pytest.approx(2.5758293035489 * math.sqrt(2 / 3) / math.sqrt(3),
-                                       rel=1e-9)
+    assert half_width == pytest.approx(9.924843200918272 / math.sqrt(3), rel=1e-9)
     with pytest.raises(ValueError, match="confidence"):
         confidence_interval([1.0, 2.0], confidence=95)
 

@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 from scipy import linalg
-from scipy.stats import norm
+from scipy.stats import t as student_t
 
 from ..motion.leg_ik import heel_height
 from ..motion.skeleton import FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS
@@ -44,7 +44,6 @@ POP_SPEED = 900.0
 
 _UP_AXIS = UP_AXIS
 _GROUND_AXES = (0, 2)     # the horizontal (xz) plane
-_FIELD_Z_95 = 1.96        # T2M's get_metric_statistics hard-codes this two-decimal quantile
 
 
 # --- input checks ------------------------------------------------------------------------
@@ -229,17 +228,33 @@ def multimodality(emb, *, pairs: int = 10, rng: np.random.Generator) -> float:
 
 
 def confidence_interval(values, confidence: float = 0.95) -> tuple[float, float]:
-    """(mean, half-width) of a metric over repeated evaluation runs.
+    """(mean, half-width) of a metric over ``n`` repeated evaluation runs: Student's t
+    interval, ``t(n-1) * s / sqrt(n)`` with the sample standard deviation (ddof=1).
 
     The field's convention (T2M's ``get_metric_statistics``, reported as "mean ± x" in MDM,
-    T2M-GPT and MoMask) is ``z * std / sqrt(n)`` with the population std (ddof=0) and z = 1.96
-    at 95 %; other levels use the exact normal quantile. One run gives a half-width of 0.
+    T2M-GPT and MoMask) is ``1.96 * std / sqrt(n)`` with the population std (ddof=0). At the
+    field's 20 repeats the two differ by 10 %, but quick mode and the benchmarks run 2-5
+    repeats, where the normal quantile and ddof=0 claim far more certainty than the runs hold:
+    the t-interval is 9.2x wider at n = 2, 2.7x at 3, 1.9x at 4, 1.6x at 5
+    (``field_to_t_factor`` converts a half-width reported the field's way). Figures up to
+    session 25 were reported the field's way. One run gives a half-width of 0: no interval.
     """
     values = _finite_array("values", np.ravel(values), 1)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    z = _FIELD_Z_95 if confidence == 0.95 else float(norm.ppf(0.5 + confidence / 2.0))
-    return float(values.mean()), float(z * values.std() / np.sqrt(values.size))
+    n = values.size
+    if n == 1:
+        return float(values[0]), 0.0
+    quantile = float(student_t.ppf(0.5 + confidence / 2.0, df=n - 1))
+    return float(values.mean()), float(quantile * values.std(ddof=1) / np.sqrt(n))
+
+
+def field_to_t_factor(n: int) -> float:
+    """How much wider the 95 % t-interval of ``n`` runs is than the field's 1.96·σ/√n
+    (population σ) on the same runs: multiply a half-width reported the field's way by it."""
+    if n < 2:
+        raise ValueError(f"an interval needs at least 2 runs, got {n}")
+    return float(student_t.ppf(0.975, df=n - 1) * np.sqrt(n / (n - 1)) / 1.96)
 
 
 # --- physical plausibility ---------------------------------------------------------------

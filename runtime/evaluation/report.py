@@ -5,7 +5,8 @@ default λ and s; λ = 0 (the canonical branch alone, an MDM-like baseline) and 
 (no decomposition: the prompt is its own single script); NTDS (no reference motions); a
 retrieval-only baseline (the database motion whose caption is nearest the prompt, no
 diffusion). Every figure is repeated ``repeats`` times over freshly drawn texts and
-reported as mean ± the 95% interval (1.96 σ / √n, the field's convention). Then a λ sweep
+reported as mean ± the 95% interval (Student's t over the repeats, ``metrics.confidence_interval``;
+wider than the field's 1.96 σ/√n at the few repeats of quick mode). Then a λ sweep
 from 0 to 1 with FID and Multimodality, drawn like the paper's trade-off figure.
 
 Beside the paper's figures, the measures that see what an animator sees (issue 10): mean
@@ -48,13 +49,15 @@ EVERY_TEXT = 1_000_000  # more than any split holds: every caption of the split
 @dataclass(frozen=True)
 class EvaluationConfig:
     mode: str = "quick"
-    repeats: int = 2
+    # 5 repeats: at 2 (quick mode until session 25) the 95 % t-interval is 12.7 standard
+    # errors wide each side and no two rows could be told apart; at 5 it is 2.8.
+    repeats: int = 5
     texts: int = 32                 # texts per repeat (R-Precision needs batches of 32)
     mm_texts: int = 4               # Multimodality: texts ...
     mm_generations: int = 6         # ... generations per text ...
     mm_pairs: int = 3               # ... and pairs per text
     diversity_pairs: int = 16
-    steps: int = 10
+    steps: int = SamplingConfig.steps        # the figures a user's generation gets
     sampler: str = SamplingConfig.mode      # SamplingConfig's mode: ddim, dpm++ or ddpm
     eta: float = SamplingConfig.eta         # DDIM's noise share (0: deterministic)
     lam: float = SamplingConfig.lam
@@ -410,7 +413,8 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
              f"steps, Multimodality {config.mm_texts} texts × {config.mm_generations} "
              f"generations × {config.mm_pairs} pairs, Diversity {config.diversity_pairs} pairs",
              f"- wall time: {seconds:.0f} s", "",
-             "Figures are mean ± 95% interval over the repeats (1.96 σ/√n).", ""]
+             "Figures are mean ± 95% interval over the repeats (Student's t, n − 1 degrees of "
+             "freedom).", ""]
     for split, result in results.items():
         lines += [f"## {split}", "", markdown_table(result, config), "",
                   f"### {split}: physical plausibility with and without the foot clean-up", "",

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import defaults
@@ -354,16 +355,27 @@ def _vocabulary(args) -> int:
     return 0
 
 
+@contextmanager
 def _progress():
+    """``on_step`` for the pipeline, drawing a denoising bar from the first step on, and
+    closing it however the block ends: an error raised before sampling (a bad script, a
+    missing database) printed its line after an empty bar, on the bar's line (QA, session 25).
+    """
     from tqdm import tqdm
-    bar = tqdm(total=0, desc="denoising", unit="step")
+    bars = []
 
     def on_step(step, total, _x0):
-        bar.total = total
-        bar.update(step + 1 - bar.n)
+        if not bars:
+            bars.append(tqdm(total=total, desc="denoising", unit="step"))
+        bars[0].total = total
+        bars[0].update(step + 1 - bars[0].n)
         return True
 
-    return bar, on_step
+    try:
+        yield on_step
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 def _generate(args) -> int:
@@ -373,9 +385,8 @@ def _generate(args) -> int:
     pipeline = _pipeline(args)
     if args.variations != 1:
         return _variations(args, request, pipeline, prompt)
-    bar, on_step = _progress()
-    result = pipeline.generate(request, on_step=on_step)
-    bar.close()
+    with _progress() as on_step:
+        result = pipeline.generate(request, on_step=on_step)
     _write_outputs(result, Path(args.out), prompt, args)
     return 0
 
@@ -384,9 +395,8 @@ def _variations(args, request, pipeline, prompt: str) -> int:
     import argparse
     from .model.variations import check_variations
     check_variations(request, args.variations)
-    bar, on_step = _progress()
-    results = pipeline.generate_variations(request, args.variations, on_step=on_step)
-    bar.close()
+    with _progress() as on_step:
+        results = pipeline.generate_variations(request, args.variations, on_step=on_step)
     for i, result in enumerate(results, 1):
         print(f"variation {i} of {len(results)}:")
         recorded = argparse.Namespace(**vars(args), variation=i)  # generation.json says which
@@ -405,14 +415,13 @@ def _edit_command(args, upper_body: bool) -> int:
     from dataclasses import replace
     from .motion.skeleton import FPS
     request = replace(_request(args, prompt), seconds=len(features) / FPS)
-    bar, on_step = _progress()
     edit = pipeline.edit_upper_body if upper_body else pipeline.inbetween
-    if joints is not None:
-        result = pipeline.edit_joints(features, args.start, args.end, joints, request,
-                                      on_step=on_step)
-    else:
-        result = edit(features, args.start, args.end, request, on_step=on_step)
-    bar.close()
+    with _progress() as on_step:
+        if joints is not None:
+            result = pipeline.edit_joints(features, args.start, args.end, joints, request,
+                                          on_step=on_step)
+        else:
+            result = edit(features, args.start, args.end, request, on_step=on_step)
     _write_outputs(result, Path(args.out), prompt, args)
     return 0
 
@@ -426,9 +435,8 @@ def _extend(args) -> int:
     request.validate()
     pipeline = _pipeline(args)
     extension_window(features, int(round(request.seconds * FPS)), pipeline.window, args.before)
-    bar, on_step = _progress()
-    result = pipeline.extend(features, request, before=args.before, on_step=on_step)
-    bar.close()
+    with _progress() as on_step:
+        result = pipeline.extend(features, request, before=args.before, on_step=on_step)
     _write_outputs(result, Path(args.out), prompt, args)
     return 0
 

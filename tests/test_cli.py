@@ -52,7 +52,7 @@ def test_generate_writes_everything(checkpoint, tmp_path, capsys):
         "DPM-Solver++(2M)", "dpm++", 3) and summary["edit"] is None
 
 
-def test_inbetween_and_edit_commands(checkpoint, tmp_path):
+def test_inbetween_and_edit_commands(checkpoint, tmp_path, capsys):
     out = tmp_path / "gen"
     assert main(["generate", "walk", "--seconds", "2", "--no-preview", *_args(checkpoint, out)]) == 0
     motion = out / "features.npy"
@@ -63,6 +63,13 @@ def test_inbetween_and_edit_commands(checkpoint, tmp_path):
         assert code == 0
         edited, original = np.load(target / "features.npy"), np.load(motion)
         np.testing.assert_array_equal(edited[:10], original[:10])
+    # a range past the motion fails before sampling: the error line alone, no empty
+    # denoising bar before it on the same line (QA, session 25)
+    capsys.readouterr()
+    assert main(["inbetween", str(motion), "jump", "--start", "50", "--end", "70",
+                 "--no-preview", *_args(checkpoint, tmp_path / "past")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "denoising" not in err, err
 
 
 def test_decompose_command(capsys):

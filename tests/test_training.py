@@ -282,9 +282,12 @@ def test_text_embeddings_are_cached_on_disk_under_a_hash_of_the_texts(tmp_path):
             return shared_encoder().encode(texts)
 
     texts = ["walk forward", "wave with the right hand"]
-    first = cached_embeddings(tmp_path, texts, Counting())
-    again = cached_embeddings(tmp_path, texts, Counting())
+    heard = []
+    first = cached_embeddings(tmp_path, texts, Counting(), heard.append)
+    again = cached_embeddings(tmp_path, texts, Counting(), heard.append)
     assert Counting.calls == 1 and np.array_equal(first, again)
+    # one line before the encoding the cache did not spare, none when it did
+    assert len(heard) == 1 and "encoding 2 captions and scripts" in heard[0]
     assert np.allclose(first, shared_encoder().encode(texts))
     cached_embeddings(tmp_path, texts + ["bow"], Counting())     # other texts, other file
     assert Counting.calls == 2 and len(list((tmp_path / "text_embeddings").iterdir())) == 2

@@ -125,10 +125,13 @@ def decomposed_scripts(dataset: MotionDataset) -> dict[str, tuple[str, ...]]:
     return {c: tuple(cached[c]) for c in missing}
 
 
-def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
+def cached_embeddings(root: Path, texts: list[str], encoder,
+                      say: Callable[[str], None] | None = None) -> np.ndarray:
     """MiniLM embeddings of ``texts`` (N, 384), kept on disk beside the dataset (or in
     AMD_CACHE when it is read-only) under a hash of the texts: encoding the ~30,000 captions
-    and scripts of a training set takes minutes on 2 cores, at every start or resume."""
+    and scripts of a training set takes minutes on 2 cores, at every start or resume.
+    ``say`` hears one line before an encoding that the cache did not spare (a first run sat
+    silent for minutes before its progress bar, QA session 25)."""
     import hashlib
     from ..data.sources import cache_dir
     key = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:20] + ".npy"
@@ -138,6 +141,9 @@ def cached_embeddings(root: Path, texts: list[str], encoder) -> np.ndarray:
             vectors = np.load(path)
             if vectors.shape == (len(texts), 384):
                 return vectors
+    if say is not None:
+        say(f"[train] encoding {len(texts):,} captions and scripts with MiniLM, once: "
+            f"cached for later runs (a few minutes on 2 cores)")
     vectors = encoder.encode(texts)
     for path in candidates:
         try:
@@ -171,12 +177,12 @@ class Batches:
     """Turns dataset entries into padded tensors with text embeddings and references."""
 
     def __init__(self, dataset: MotionDataset, reference_fn: ReferenceFn | None,
-                 max_scripts: int, subset=None):
+                 max_scripts: int, subset=None, say: Callable[[str], None] | None = None):
         self.dataset, self.reference_fn, self.max_scripts = dataset, reference_fn, max_scripts
         self.decomposed = decomposed_scripts(dataset)
         ordered = conditioning_texts(dataset, max_scripts, subset, self.decomposed)
         self.embedding = dict(zip(ordered, cached_embeddings(dataset.root, ordered,
-                                                             shared_encoder())))
+                                                             shared_encoder(), say)))
 
     def scripts_of(self, index: int) -> tuple[str, ...]:
         return _scripts_of(self.dataset.entries[index][2], self.decomposed, self.max_scripts)
@@ -440,7 +446,6 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.lr,
                                   weight_decay=config.weight_decay)
     schedule = DiffusionSchedule(config.schedule)
-    batches = Batches(dataset, reference_fn, model_config.max_scripts)
     mean = torch.as_tensor(dataset.normalizer.mean, device=device)
     std = torch.as_tensor(dataset.normalizer.std, device=device)
 
@@ -466,6 +471,9 @@ def train(config: TrainConfig, reference_fn: ReferenceFn | None = None, *,
         whence = "the --init checkpoint" if initial is not None else "the run it resumes"
         raise ValueError(f"--steps is the run's total and {whence} is at step {start} "
                          f"already: ask for more than {start} (e.g. {start + config.steps})")
+    # After the --steps check: a first run encodes ~30,000 texts here for minutes.
+    batches = Batches(dataset, reference_fn, model_config.max_scripts,
+                      say=print if progress and rank == 0 else None)
     trainable: nn.Module = model
     if world > 1:
         trainable = nn.parallel.DistributedDataParallel(

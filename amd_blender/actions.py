@@ -30,6 +30,25 @@ def remembered_stance(action):
     return True, None if stance is None else np.asarray(stance, np.float64)
 
 
+# An edited copy -> JSON [the name of the action the chain of edits started from, the name
+# the edit gave the copy]: a second edit names its copy from that start, not from the
+# first edit's name ("Walk In-between Upper Body Extend Prepend" after four edits).
+EDITED = "amd_edited"
+
+
+def name_edited_copy(copy, source, label: str) -> None:
+    """Name ``copy`` (an edit of ``source``) "<start> <label>": <start> is the action the
+    edits began from, unless the animator renamed ``source`` since, whose name then counts
+    as the start. Blender adds ".001" where the name is taken."""
+    start = source.name
+    if EDITED in source:
+        first, given = json.loads(source[EDITED])
+        if source.name == given:
+            start = first
+    copy.name = f"{start} {label}"
+    copy[EDITED] = json.dumps([start, copy.name])
+
+
 def current_action(target):
     """(action, slot): slot is None before Blender 4.4's layered actions."""
     data = target.animation_data

@@ -126,7 +126,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
         target = solve.resolve(context)
         previous = actions.current_action(target)
         copy = previous[0].copy()
-        copy.name = f"{previous[0].name} {label}"
+        actions.name_edited_copy(copy, previous[0], label)
         try:
             keyframes.assign_action(target, copy, slot=actions.same_slot(copy, previous[1]))
             quats, locs = actions.channel_values(context, solve, retargeted, written, frames)

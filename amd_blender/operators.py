@@ -771,7 +771,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         previous = actions.current_action(target)
         action = previous[0]
         copy = action.copy()
-        copy.name = f"{action.name} {label}"
+        actions.name_edited_copy(copy, action, label)
         try:
             with actions.put_back_on_error(target, previous, copy):
                 keyframes.assign_action(target, copy, slot=actions.same_slot(copy, previous[1]))

@@ -843,8 +843,19 @@ def test_generate_and_edits_run_in_pose_mode(addon):
     assert target.animation_data.action.name.startswith("AMD a person walks")
     scene = bpy.context.scene
     scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 12, 30
+    generated = target.animation_data.action.name
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
-    assert target.animation_data.action.name.endswith("In-between")
+    assert target.animation_data.action.name == f"{generated} In-between"
+    # a chain of edits names each copy from where it started, with the latest edit's label
+    # ("... In-between Upper Body Extend Prepend" grew with every edit: QA, session 25)
+    assert bpy.ops.amd.edit_upper_body() == {"FINISHED"}
+    assert target.animation_data.action.name == f"{generated} Upper Body"
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert target.animation_data.action.name == f"{generated} In-between.001"
+    # renamed by the animator: the new name is where the chain starts
+    target.animation_data.action.name = "Mine"
+    assert bpy.ops.amd.edit_upper_body() == {"FINISHED"}
+    assert target.animation_data.action.name == "Mine Upper Body"
     bpy.ops.object.mode_set(mode="EDIT")
     assert not bpy.ops.amd.generate.poll()
     bpy.ops.object.mode_set(mode="OBJECT")

@@ -22,7 +22,8 @@ is larger); ``--keep-heels off,on`` one row each way (``FootCleanupConfig.keep_h
 a column with how deep the heels go below the floor (``metrics.heel_depth``: each motion's
 deepest, the mean over motions) and one with the share of the feet's frames that the
 clean-up turned to face more than 90° away from the generated feet (``feet_turned_back``);
-``--trim-ends off,on`` one row each way (``FootCleanupConfig.trim_moving_ends``), and columns
+``--trim-ends off,on`` one row each way (``FootCleanupConfig.trim_moving_ends``);
+``--stretch-peak off,on`` one row each way (``FootCleanupConfig.stretch_peak``); and columns
 with each motion's fastest foot joint (``fastest_foot``) and its largest knee, ankle or toe
 acceleration (``peak_leg_acceleration``), means over motions: a swing squeezed between two
 locks, a foot slammed onto its place or a knee snapped straight for a frame read there; and
@@ -157,6 +158,8 @@ def main() -> None:
                         help="comma list of on/off (FootCleanupConfig.keep_heels), rows for each")
     parser.add_argument("--trim-ends", default="on",
                         help="comma list of on/off (FootCleanupConfig.trim_moving_ends), rows for each")
+    parser.add_argument("--stretch-peak", default="on",
+                        help="comma list of on/off (FootCleanupConfig.stretch_peak), rows for each")
     parser.add_argument("--evaluator", default=None, help="evaluator folder: FID as well")
     parser.add_argument("--texts", type=int, default=64, help="texts per repeat for FID")
     parser.add_argument("--repeats", type=int, default=2)
@@ -178,19 +181,24 @@ def main() -> None:
     caps = [float(c) for c in args.max_pelvis_drop.split(",")]
     heels = [h.strip() == "on" for h in args.keep_heels.split(",")]
     trims = [t.strip() == "on" for t in args.trim_ends.split(",")]
-    variants = [(cap, keep, trim) for cap in caps for keep in heels for trim in trims]
+    peaks = [p.strip() == "on" for p in args.stretch_peak.split(",")]
+    variants = [(cap, keep, trim, peak) for cap in caps for keep in heels for trim in trims
+                for peak in peaks]
     print("| motions | clean-up | " + " | ".join(label for _, label in COLUMNS)
           + " | runs | pelvis down cm (mean) | max drop cm | planted miss cm (max) | ms / motion |")
     print("|---" * (len(COLUMNS) + 7) + "|")
     for name, motions in sets:
-        for i, (cap, keep, trim) in enumerate(variants):
+        for i, (cap, keep, trim, peak) in enumerate(variants):
             # (the places as the default's, or as the cap allows where it is larger)
             config = FootCleanupConfig(max_pelvis_drop=cap, keep_heels=keep,
                                        trim_moving_ends=trim,
-                                       lock_reach=max(cap, FootCleanupConfig().lock_reach))
+                                       lock_reach=max(cap, FootCleanupConfig().lock_reach),
+                                       stretch_peak=FootCleanupConfig().stretch_peak if peak
+                                       else None)
             before, after, did = figures(motions, config)
             label = (f"on, drop ≤ {cap * 100:g} cm" + ("" if keep else ", heels not kept")
-                     + ("" if trim else ", moving ends locked"))
+                     + ("" if trim else ", moving ends locked")
+                     + ("" if peak else ", stretch peaks kept"))
             rows = ((("off", before),) if i == 0 else ()) + ((label, after),)
             for flag, row in rows:
                 cells = " | ".join(f"{row[k]:.2e}" if k == "bone_length_change" else

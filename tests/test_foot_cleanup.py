@@ -179,6 +179,57 @@ def test_leg_snaps_count_a_leg_straightened_for_one_frame_only():
     assert leg_snaps(snapped) == 0.0
 
 
+def test_a_leg_stretched_for_one_frame_comes_back_to_its_neighbours_stretch():
+    """``_stretch_peaks_lowered``: the straightened frame's ankle comes back along the hip's
+    line to ``margin`` past its neighbours' stretch, the bones keep their lengths, the knee
+    bends on its own side, a held toe keeps its place (the heel lifts about it) and a free
+    one moves with the ankle; frames that may not change are left alone."""
+    from runtime.motion.foot_cleanup import _stretch_peaks_lowered
+    frames, margin = 40, 0.005
+    bent = _standing(frames, slide=0.0, knee=np.linspace(0.5, 0.3, frames))
+    straight = _standing(frames, slide=0.0, knee=np.full(frames, 0.05))
+    snapped = bent.copy()
+    snapped[20, [4, 7, 10]] = bent[20, 1] + straight[20, [4, 7, 10]] - straight[20, 1]
+    leg = snapped[:, [1, 4, 7, 10]]                                 # left hip, knee, ankle, toe
+    thigh = np.linalg.norm(leg[:, 1] - leg[:, 0], axis=-1)
+    shin = np.linalg.norm(leg[:, 2] - leg[:, 1], axis=-1)
+    stretch = lambda hip, ankle, at: (np.linalg.norm(ankle - hip, axis=-1)  # noqa: E731
+                                      / (thigh[at] + shin[at]))
+    before = stretch(leg[:, 0], leg[:, 2], slice(None))
+    assert before[20] - max(before[19], before[21]) > 0.015         # the flick: 1.9 %
+    wanted = max(before[19], before[21]) + margin
+    foot = np.linalg.norm(leg[20, 3] - leg[20, 2])
+    for held in (np.ones(frames, bool), np.zeros(frames, bool)):
+        at, new = _stretch_peaks_lowered(leg, thigh, shin, held, margin, np.ones(frames))
+        assert at.tolist() == [20]
+        assert stretch(leg[20, 0], new[0, 1], 20) == pytest.approx(wanted, abs=1e-9)
+        assert np.linalg.norm(new[0, 0] - leg[20, 0]) == pytest.approx(thigh[20], abs=1e-9)
+        assert np.linalg.norm(new[0, 1] - new[0, 0]) == pytest.approx(shin[20], abs=1e-9)
+        assert np.linalg.norm(new[0, 2] - new[0, 1]) == pytest.approx(foot, abs=1e-9)
+        assert (new[0, 0] - leg[20, 0])[2] * (leg[20, 1] - leg[20, 0])[2] > 0   # knee forward
+        if held[20]:   # the held toe stays, the heel lifting about it
+            np.testing.assert_allclose(new[0, 2], leg[20, 3], atol=1e-12)
+            assert new[0, 1][1] > leg[20, 2][1]
+        else:          # a free foot moves with its ankle
+            np.testing.assert_allclose(new[0, 2] - leg[20, 3], new[0, 1] - leg[20, 2],
+                                       atol=1e-12)
+    editable = np.ones(frames)
+    editable[20] = 0.0
+    assert _stretch_peaks_lowered(leg, thigh, shin, held, margin, editable) is None
+
+
+def test_the_clean_up_leaves_no_leg_straightened_for_one_frame(reference):
+    """On the HumanML3D reference clip the clean-up's held toes straightened a leg for one
+    frame 0.35 times a second (the clip's own legs 0.12): with the stretch peaks limited,
+    none; without (``stretch_peak=None``), as before."""
+    features, _ = reference
+    limited = recover_joints(clean_motion(features)[0].astype(np.float64))
+    kept = recover_joints(clean_motion(features, FootCleanupConfig(stretch_peak=None))[0]
+                          .astype(np.float64))
+    assert leg_snaps(kept) > 0.2 and leg_snaps(limited) == 0.0
+    assert metrics.foot_skating_ratio(limited) <= metrics.foot_skating_ratio(kept) + 0.01
+
+
 def test_model_contacts_are_agreed_with_height_and_speed():
     joints = _standing(30)
     channels = np.zeros((30, 4))

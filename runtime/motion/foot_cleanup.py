@@ -146,6 +146,14 @@ class FootCleanupConfig:
     # held-out captions of the 26,250-step model). Only a free or swinging foot stretches
     # softly; a planted one is reached exactly. 1 turns it off.
     soft_reach: float = SOFT_REACH
+    # Share of thigh + shin a cleaned leg may stretch past both neighbouring frames: where
+    # it stretches further for one frame the ankle comes back towards the hip to that (the
+    # knee flicking straight and back, ``leg_snaps``). Held toes put it there: a toe held
+    # while the generated foot slides on 10-20 cm stretches the leg up to its release, a
+    # foot eased onto its place straightens the leg in the landing frame only. 0.64 flicks
+    # a second over 20 prompts' cleaned motions against 0.11 raw and 0.10 for real takes
+    # (session 24); None: not limited.
+    stretch_peak: float | None = 0.005
 
     def validate(self) -> None:
         if not 0.0 < self.contact_probability < 1.0:
@@ -166,6 +174,8 @@ class FootCleanupConfig:
             raise ValueError(f"reach must be in (0.5, 1], got {self.reach}")
         if not 0.5 < self.soft_reach <= 1.0:
             raise ValueError(f"soft_reach must be in (0.5, 1], got {self.soft_reach}")
+        if self.stretch_peak is not None and not 0.0 <= self.stretch_peak <= 0.1:
+            raise ValueError(f"stretch_peak must be in [0, 0.1] or None, got {self.stretch_peak}")
 
 
 @dataclass
@@ -592,7 +602,49 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         held = planted[m, 2 * side] | planted[m, 2 * side + 1]
         unreached = max(unreached, float(miss[held].max(initial=0.0)))
         out[m, knee], out[m, ankle], out[m, toe] = new_knee, new_ankle, new_toe
+        if config.stretch_peak is not None:
+            # only where the clean-up moved the leg: the model's own flicks are its own
+            lowered = _stretch_peaks_lowered(out[:, [hip, knee, ankle, toe]], thigh, shin,
+                                             planted[:, 2 * side + 1], config.stretch_peak,
+                                             np.where(m, editable, 0.0))
+            if lowered is not None:
+                at, new = lowered
+                out[at, knee], out[at, ankle], out[at, toe] = new[:, 0], new[:, 1], new[:, 2]
+                toe_held = planted[at, 2 * side + 1]
+                unreached = max(unreached, float(np.linalg.norm(
+                    new[toe_held, 2] - toe_goal[at][toe_held], axis=-1).max(initial=0.0)))
     return FootCleanup(out, contacts, planted, drop, runs, unreached)
+
+
+def _stretch_peaks_lowered(leg: np.ndarray, thigh: np.ndarray, shin: np.ndarray,
+                           toe_held: np.ndarray, margin: float, editable: np.ndarray):
+    """Frames where the leg ``leg (T, 4, 3)`` (hip, knee, ankle, toe) stretches more than
+    ``margin`` of its length past both neighbouring frames, and their new (knee, ankle,
+    toe) (K, 3, 3): the ankle comes back along the hip's line to that stretch (times
+    ``editable``), the knee bending in its own plane; a held toe keeps its place (the heel
+    lifts about it, ``leg_ik.heel_lifted``), a free one moves with the ankle. None where
+    there is none.
+    Lowering a frame leaves it at or above both neighbours, so none becomes a new peak."""
+    hip, knee, ankle, toe = (leg[:, i] for i in range(4))
+    length = thigh + shin                                                       # (T,)
+    dist = np.linalg.norm(ankle - hip, axis=-1)
+    stretch = dist / length
+    over = stretch[1:-1] - np.maximum(stretch[:-2], stretch[2:]) - margin      # (T-2,)
+    at = np.flatnonzero((over > 0) & (editable[1:-1] > 0)) + 1
+    if not len(at):
+        return None
+    shorter = dist[at] - editable[at] * over[at - 1] * length[at]
+    target = hip[at] + shorter[:, None] * _unit(ankle[at] - hip[at])
+    # A held toe stays: the ankle goes to the nearest place at the foot's length from it
+    # that is that far from the hip (the heel lifts a little, as at a toe-off).
+    held = toe_held[at]
+    foot = np.linalg.norm(toe[at] - ankle[at], axis=-1)                          # (K,)
+    lifted = heel_lifted(ankle[at], toe[at], foot, hip[at], shorter, held.astype(np.float64))
+    target = np.where(held[:, None], lifted, target)
+    new_knee, new_ankle = _two_bone_ik(hip[at], knee[at], ankle[at], target,
+                                       toe[at] - ankle[at], thigh[at], shin[at])
+    new_toe = np.where(held[:, None], toe[at], toe[at] + (new_ankle - ankle[at]))
+    return at, np.stack([new_knee, new_ankle, new_toe], axis=1)
 
 
 def replace_positions(features: np.ndarray, joints: np.ndarray, changed: np.ndarray,

@@ -768,6 +768,27 @@ def test_the_benchmark_prints_a_row_with_and_without_kept_heels(monkeypatch, cap
     assert loose > kept + 0.5 and kept <= off + 0.05
 
 
+def test_the_benchmark_prints_a_row_with_and_without_the_stretch_limit(monkeypatch, capsys,
+                                                                        reference):
+    """``benchmarks/foot_cleanup.py --stretch-peak off,on`` cleans the same motions both
+    ways: on the reference clip the limit takes the leg snaps the held toes made away."""
+    from support import load_benchmark
+    bench = load_benchmark("foot_cleanup")
+    features, _ = reference
+    monkeypatch.setattr(bench, "real_motions", lambda limit: [("reference", [features])])
+    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
+                                     "--stretch-peak", "off,on"])
+    bench.main()
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if line.startswith("| motions"))
+    column = header.split(" | ").index("leg snaps /s")
+    rows = [line.split(" | ") for line in out.splitlines() if line.startswith("| reference")]
+    assert [r[1] for r in rows] == ["off", "on, drop ≤ 2 cm, stretch peaks kept",
+                                    "on, drop ≤ 2 cm"]
+    raw, kept, limited = (float(r[column]) for r in rows)
+    assert kept > raw and limited == 0.0
+
+
 def test_a_foot_keeps_facing_forward_while_its_toe_swings_and_its_ankle_lands():
     """The toe and the ankle ease towards their own places on their own schedules: here the
     toe swings between two locks (frames 0-9 and 22-39) while the ankle's own lock starts

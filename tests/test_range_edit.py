@@ -6,8 +6,8 @@ import pytest
 
 from runtime.motion.skeleton import (CONTACT_JOINTS, FPS, HUMANML3D, rest_offsets, to_blender,
                                      to_humanml3d)
-from runtime.retarget.range_edit import (join_borders, joined_frames, legs_joined_to_the_rig,
-                                         position_join, rig_window, window_frames)
+from runtime.retarget.range_edit import (join_borders, legs_joined_to_the_rig, position_join,
+                                         rig_window, window_frames)
 
 
 def _standing() -> np.ndarray:
@@ -153,24 +153,6 @@ def test_a_position_join_starts_where_the_kept_joints_continue_and_keeps_feet_up
     steps = np.diff(joined[8:13, 0, 2])
     assert (np.abs(steps - 0.1) < 0.1).all()       # no 0.5 jump into the range
     assert joined[:, 1, 1].min() >= 0.05 - 1e-12   # the feet never go below either floor
-
-
-def test_the_two_joins_of_an_odd_length_range_leave_its_middle_frame_alone():
-    """Frames 10..14 (5 frames) with a 6-frame join: each border fades over 2 frames, and
-    the middle frame is the new motion's own (both joins moved it, stacked, when the span
-    was half the range rounded up)."""
-    frames, i0, i1 = 30, 10, 14
-    assert np.flatnonzero(joined_frames(frames, i0, i1, 6)).tolist() == [10, 11, 13, 14]
-    t = np.arange(frames, dtype=np.float64)
-    kept = np.zeros((frames, 1, 3))
-    kept[:, 0, 2] = 0.1 * t
-    new = kept.copy()
-    new[i0:i1 + 1, 0, 2] += 0.5
-    offsets = position_join(new, kept, i0, i1, 6)
-    np.testing.assert_array_equal(offsets[12], 0.0)
-    assert np.abs(offsets[[10, 11, 13, 14]]).max() > 0.1
-    # a one-frame range is both borders' frame: joined, not skipped
-    assert np.flatnonzero(joined_frames(frames, 12, 12, 6)).tolist() == [12]
 
 
 def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():

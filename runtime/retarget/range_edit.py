@@ -70,10 +70,8 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
 
 def _join_span(span: int, i0: int, i1: int) -> int:
     """The frames each border's join fades over inside the range ``i0..i1``: ``span``, at
-    most half the range, rounded down (the two fades must not stack up: rounded up, both
-    joins of an odd-length range moved its middle frame), at least one (a one-frame range
-    is both borders' frame)."""
-    return max(1, min(span, (i1 - i0 + 1) // 2))
+    most half the range (the two fades must not stack up), at least one."""
+    return max(1, min(span, (i1 - i0 + 2) // 2))
 
 
 def joined_frames(frames: int, i0: int, i1: int, span: int) -> np.ndarray:

@@ -155,6 +155,22 @@ def test_a_position_join_starts_where_the_kept_joints_continue_and_keeps_feet_up
     assert joined[:, 1, 1].min() >= 0.05 - 1e-12   # the feet never go below either floor
 
 
+@pytest.mark.parametrize("length", [1, 2, 3])
+def test_a_short_range_joined_at_both_ends_takes_a_shared_offset_whole(length):
+    """New frames standing 0.5 beside a still kept motion, over 1-3 frames: every new
+    frame comes back by the whole 0.5, none by twice that (a one-frame range took both
+    joins' whole offsets) and none left out (a 3-frame range's middle frame stood 0.5
+    off between two joined ones)."""
+    frames, i0 = 20, 8
+    i1 = i0 + length - 1
+    kept = np.zeros((frames, 1, 3))
+    new = kept.copy()
+    new[i0:i1 + 1, 0, 0] = 0.5
+    offsets = position_join(new, kept, i0, i1, 6)
+    np.testing.assert_allclose(offsets[i0:i1 + 1, 0, 0], -0.5, atol=1e-12)
+    assert not offsets[:i0].any() and not offsets[i1 + 1:].any()
+
+
 def test_joins_turn_new_quaternions_to_the_kept_keys_hemisphere():
     window = np.arange(0, 20)
     q = np.array([0.9, 0.1, 0.3, 0.3]) / np.linalg.norm([0.9, 0.1, 0.3, 0.3])

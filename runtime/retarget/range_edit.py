@@ -70,7 +70,10 @@ def rig_window(heads: np.ndarray, joints: list[int], frames: np.ndarray, fps: fl
 
 def _join_span(span: int, i0: int, i1: int) -> int:
     """The frames each border's join fades over inside the range ``i0..i1``: ``span``, at
-    most half the range (the two fades must not stack up), at least one."""
+    most half the range rounded up, at least one. Both fades of an odd-length range reach
+    its middle frame (at half their weight each over 3 frames, a quarter over 5), which
+    blends the two borders' offsets there (rounded down, a 3-frame range joined at both
+    ends left its middle frame unmoved between two moved ones)."""
     return max(1, min(span, (i1 - i0 + 2) // 2))
 
 
@@ -132,6 +135,10 @@ def position_join(joints: np.ndarray, kept: np.ndarray, i0: int, i1: int,
     if i1 + 1 < len(kept):
         join_at(i1 + 1, i1 + 2, i1, max(i1 - 1, i0), slice(i1 - span + 1, i1 + 1),
                 slice(None, None, -1))
+        if i1 == i0 and i0 >= 1:
+            # one frame between kept ones: halfway between both continuations, as
+            # join_borders does (each join's whole offset on it went twice as far)
+            offsets[i0] *= 0.5
     return offsets
 
 

@@ -39,14 +39,23 @@ EDITED = "amd_edited"
 def name_edited_copy(copy, source, label: str) -> None:
     """Name ``copy`` (an edit of ``source``) "<start> <label>": <start> is the action the
     edits began from, unless the animator renamed ``source`` since, whose name then counts
-    as the start. Blender adds ".001" where the name is taken."""
+    as the start. Blender adds ".001" where the name is taken; <start> is shortened so that
+    the label and that suffix still fit Blender's name length."""
     start = source.name
-    if EDITED in source:
-        first, given = json.loads(source[EDITED])
-        if source.name == given:
-            start = first
+    try:
+        first, given = json.loads(source[EDITED]) if EDITED in source else (None, None)
+    except (TypeError, ValueError):        # not ours to read: the name as it stands
+        first, given = None, None
+    if first is not None and source.name == given:
+        start = str(first)
+    room = _NAME_BYTES - len(f" {label}.001".encode())
+    start = start.encode()[:room].decode("utf-8", "ignore").rstrip()
     copy.name = f"{start} {label}"
     copy[EDITED] = json.dumps([start, copy.name])
+
+
+# Bytes an ID name holds: 63 before Blender 5.0, 255 since.
+_NAME_BYTES = 255 if bpy.app.version >= (5, 0, 0) else 63
 
 
 def current_action(target):

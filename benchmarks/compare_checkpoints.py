@@ -2,7 +2,7 @@
 checkpoint alone gives its baseline figures.
 
     python benchmarks/compare_checkpoints.py A [B] [--evaluator assets/evaluator] \
-        [--dataset build/dataset] [--database assets/default_database] [--repeats 2] \
+        [--dataset build/dataset] [--database assets/default_database] [--repeats 5] \
         [--texts 64] [--guidance 2.5] [--out build/compare]
 
 Prints R-Precision, FID, MM-Dist, Diversity, Multimodality, the physical figures and
@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runtime.defaults import DEFAULT_DATABASE, DEFAULT_EVALUATOR  # noqa: E402
 from runtime.evaluation.report import (Evaluation, EvaluationConfig,  # noqa: E402
-                                       trajectory_sampling, x0_table)
+                                       figure_cell, trajectory_sampling, x0_table)
 from runtime.evaluation.evaluator import load_evaluator  # noqa: E402
 from runtime.pipeline import AMDPipeline  # noqa: E402
 from runtime.model.sampling_config import SAMPLING_MODES  # noqa: E402
@@ -104,7 +104,7 @@ def figures_table(summaries: dict) -> str:
         cells = []
         for key in KEYS:
             figure = summary.get(key)
-            cells.append("–" if figure is None else f"{figure['mean']:.3f} ± {figure['ci95']:.3f}")
+            cells.append("–" if figure is None else figure_cell(figure))
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -118,9 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--database", default=str(DEFAULT_DATABASE),
                         help="retrieval database folder ('' for none)")
     parser.add_argument("--split", default="test")
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=EvaluationConfig.repeats,
+                        help="text draws, each its own texts and seeds (default: %(default)s, "
+                             "the report's); the ± is Student's t over them")
     parser.add_argument("--texts", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=EvaluationConfig.steps,
+                        help="sampler steps (default: %(default)s, the generation's)")
     parser.add_argument("--sampler", default=EvaluationConfig.sampler,
                         choices=list(SAMPLING_MODES),
                         help="ddim, dpm++ or ddpm (default: the default setting's)")

@@ -56,6 +56,34 @@ def test_two_checkpoints_side_by_side(tiny_world, tmp_path, capsys):
     assert (out / "trajectories.png").stat().st_size > 20_000
 
 
+def test_one_draw_reads_as_one_run_not_as_an_interval_of_zero():
+    """``--repeats 1`` has no interval: its cells say so, as the report's do."""
+    compare = _benchmark()
+    table = compare.figures_table({"m": {"fid": {"mean": 1.5, "ci95": 0.0, "n": 1}},
+                                   "n": {"fid": {"mean": 1.5, "ci95": 0.2, "n": 3}}})
+    assert "1.500 (1 run)" in table and "1.500 ± 0.200" in table and "± 0.000" not in table
+
+
+def test_the_defaults_are_the_reports(monkeypatch):
+    """Steps and repeats start where the evaluation report's do (it compared at 10 steps,
+    which no generation uses, over 2 draws, where a t-interval is 12.7 standard errors)."""
+    import argparse
+    from runtime.evaluation.report import EvaluationConfig
+    from runtime.model.sampling_config import SamplingConfig
+    compare = _benchmark()
+    original, seen = argparse.ArgumentParser.parse_args, {}
+
+    def parsed_then_stop(self, argv=None, namespace=None):
+        seen.update(vars(original(self, argv, namespace)))
+        raise SystemExit(0)
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", parsed_then_stop)
+    with pytest.raises(SystemExit):
+        compare.main(["somewhere"])
+    assert (seen["steps"], seen["repeats"]) == (SamplingConfig.steps, EvaluationConfig.repeats)
+    with pytest.raises(ValueError, match="repeats must be at least 1"):
+        EvaluationConfig.quick(repeats=0)
+
+
 def test_labels_stay_distinct():
     compare = _benchmark()
     assert compare.labels_for(["a/model", "b/other"]) == ["model", "other"]

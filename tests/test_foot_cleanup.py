@@ -218,6 +218,21 @@ def test_a_leg_stretched_for_one_frame_comes_back_to_its_neighbours_stretch():
     assert _stretch_peaks_lowered(leg, thigh, shin, held, margin, editable) is None
 
 
+def test_the_stretch_limit_never_moves_a_planted_ankle():
+    """A heel strike holds its place: the whole figure lifted 3 cm for one frame over a
+    planted left ankle straightens that leg for the frame, and the limit leaves it so
+    (lowering it took the ankle 2.5 cm off its lock, a review finding)."""
+    joints = _standing(40, slide=0.0)
+    joints[20] += [0.0, 0.03, 0.0]
+    channels = np.zeros((40, 4))
+    channels[:, 0] = 1.0                                    # the left ankle only
+    limited = clean_feet(joints, channels)
+    kept = clean_feet(joints, channels, FootCleanupConfig(stretch_peak=None))
+    assert limited.planted[20, 0]
+    np.testing.assert_array_equal(limited.joints[:, L_ANKLE], kept.joints[:, L_ANKLE])
+    assert np.ptp(limited.joints[:, L_ANKLE], axis=0).max() < 1e-3
+
+
 def test_the_clean_up_leaves_no_leg_straightened_for_one_frame(reference):
     """On the HumanML3D reference clip the clean-up's held toes straightened a leg for one
     frame 0.35 times a second (the clip's own legs 0.12): with the stretch peaks limited,

@@ -802,6 +802,27 @@ def test_an_action_the_model_may_not_know_is_a_warning_not_success(addon, capfd)
     assert "Info: Generated" in out and "Warning" not in out
 
 
+def test_an_edited_copys_name_keeps_its_label_within_blenders_name_length(addon):
+    """A long action name is shortened so the edit's label and Blender's ".001" still fit
+    (63 bytes before Blender 5.0, 255 since); a property that is not the add-on's own
+    makes the name as it stands the start."""
+    import bpy
+    actions = addon.actions
+    limit = 255 if bpy.app.version >= (5, 0, 0) else 63
+    source = bpy.data.actions.new("é" * 200)               # 2 bytes a letter: Blender cuts it
+    for _ in range(2):
+        copy = source.copy()
+        actions.name_edited_copy(copy, source, "Upper Body")
+        assert copy.name.startswith("é") and copy.name.split(".")[0].endswith(" Upper Body")
+        assert len(copy.name.encode()) <= limit
+    source[actions.EDITED] = "not json"
+    odd = bpy.data.actions.new("Walk")
+    odd[actions.EDITED] = "[1, 2, 3]"
+    copy = odd.copy()
+    actions.name_edited_copy(copy, odd, "Extend")
+    assert copy.name == "Walk Extend"
+
+
 def test_panel_warnings_turn_a_report_into_a_warning(addon):
     """``operators.with_panel_warnings``: only warnings count, and a warning report stays
     as it is."""

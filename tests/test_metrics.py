@@ -205,10 +205,10 @@ def test_multimodality_needs_more_generations_than_pairs_and_three_dimensions():
 # --- confidence interval -----------------------------------------------------------------
 
 def test_confidence_interval_is_students_t_with_the_sample_std():
-    # three runs: t(2) at 97.5 % is 4.302652729911275, s (ddof=1) of 1, 2, 3 is 1
+    # three runs: t(2) at 97.5 % is 4.302652729749462, s (ddof=1) of 1, 2, 3 is 1
     mean, half_width = confidence_interval([1.0, 2.0, 3.0])
     assert mean == 2.0
-    assert half_width == pytest.approx(4.302652729911275 / math.sqrt(3), rel=1e-9)
+    assert half_width == pytest.approx(4.302652729749462 / math.sqrt(3), rel=1e-9)
 
 
 def test_two_runs_give_a_far_wider_interval_than_the_fields_convention():

@@ -71,6 +71,11 @@ class EvaluationConfig:
     x0_timesteps: tuple[int, ...] = CHECK_TIMESTEPS
     trajectory_prompts: tuple[str, ...] = TRAJECTORY_PROMPTS
 
+    def __post_init__(self):
+        for name in ("repeats", "texts", "steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+
     @property
     def drawn_texts(self) -> int:
         """Texts each repeat draws: ``texts``, and at least one R-Precision batch
@@ -305,7 +310,8 @@ PHYSICAL_COLUMNS = (("foot_skating", "Skate ↓"), ("floor_penetration", "Penetr
                     ("foot_acceleration", "Foot acc. m/s² ↓"), ("fid", "FID ↓"))
 
 
-def _cell(figure: dict) -> str:
+def figure_cell(figure: dict) -> str:
+    """A summary figure as a table cell: "mean ± 95% interval", or "(1 run)" with none."""
     if not np.isfinite(figure["mean"]):
         return "–"
     if figure.get("n", 2) < 2:
@@ -323,7 +329,7 @@ def markdown_table(results: dict, config: EvaluationConfig, columns=COLUMNS,
             continue
         label = LABELS[method].format(lam=config.lam, guidance=config.guidance)
         summary = results[method]["summary"]
-        rows.append(f"| {label} | " + " | ".join(_cell(_scaled(summary[k], k)) if k in summary
+        rows.append(f"| {label} | " + " | ".join(figure_cell(_scaled(summary[k], k)) if k in summary
                                                  else "–" for k, _ in columns) + " |")
     return "\n".join(rows)
 
@@ -422,7 +428,7 @@ def evaluate(pipeline: AMDPipeline, evaluator, dataset_root: str | Path, out_dir
                   "Bone Δ: the largest change of any bone's length on any frame.", "",
                   physical_table(result, config), ""]
     lines += ["## λ sweep", "", "| λ | FID | Multimodality |", "|---|---|---|"]
-    lines += [f"| {k} | {_cell(v['fid'])} | {_cell(v['multimodality'])} |" for k, v in sweep.items()]
+    lines += [f"| {k} | {figure_cell(v['fid'])} | {figure_cell(v['multimodality'])} |" for k, v in sweep.items()]
     lines += ["", "![λ sweep](lambda_sweep.png)", "",
               "## x0 reconstruction error (normalised features)", "",
               f"{config.x0_motions} held-out test motions (fixed draw and noise), noised to t "

@@ -152,7 +152,8 @@ class FootCleanupConfig:
     # while the generated foot slides on 10-20 cm stretches the leg up to its release, a
     # foot eased onto its place straightens the leg in the landing frame only. 0.64 flicks
     # a second over 20 prompts' cleaned motions against 0.11 raw and 0.10 for real takes
-    # (session 24); None: not limited.
+    # (sessions 23-25; limited since session 26); None: not limited. Never off a planted
+    # ankle.
     stretch_peak: float | None = 0.005
 
     def validate(self) -> None:
@@ -603,27 +604,29 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
         unreached = max(unreached, float(miss[held].max(initial=0.0)))
         out[m, knee], out[m, ankle], out[m, toe] = new_knee, new_ankle, new_toe
         if config.stretch_peak is not None:
-            # only where the clean-up moved the leg: the model's own flicks are its own
-            lowered = _stretch_peaks_lowered(out[:, [hip, knee, ankle, toe]], thigh, shin,
-                                             planted[:, 2 * side + 1], config.stretch_peak,
-                                             np.where(m, editable, 0.0))
+            # Only where the clean-up moved the leg (the model's own flicks are its own),
+            # and never off a planted ankle (a heel strike holds its place).
+            lowered = _stretch_peaks_lowered(
+                out[:, [hip, knee, ankle, toe]], thigh, shin, planted[:, 2 * side + 1],
+                config.stretch_peak, np.where(m & ~planted[:, 2 * side], editable, 0.0),
+                front)
             if lowered is not None:
                 at, new = lowered
                 out[at, knee], out[at, ankle], out[at, toe] = new[:, 0], new[:, 1], new[:, 2]
-                toe_held = planted[at, 2 * side + 1]
-                unreached = max(unreached, float(np.linalg.norm(
-                    new[toe_held, 2] - toe_goal[at][toe_held], axis=-1).max(initial=0.0)))
     return FootCleanup(out, contacts, planted, drop, runs, unreached)
 
 
 def _stretch_peaks_lowered(leg: np.ndarray, thigh: np.ndarray, shin: np.ndarray,
-                           toe_held: np.ndarray, margin: float, editable: np.ndarray):
+                           toe_held: np.ndarray, margin: float, editable: np.ndarray,
+                           front: np.ndarray | None = None):
     """Frames where the leg ``leg (T, 4, 3)`` (hip, knee, ankle, toe) stretches more than
     ``margin`` of its length past both neighbouring frames, and their new (knee, ankle,
     toe) (K, 3, 3): the ankle comes back along the hip's line to that stretch (times
-    ``editable``), the knee bending in its own plane; a held toe keeps its place (the heel
-    lifts about it, ``leg_ik.heel_lifted``), a free one moves with the ankle. None where
-    there is none.
+    ``editable``), the knee bending in its own plane (``front`` (T, 3): the body's, for a
+    foot along the leg, as in ``clean_feet``); a held toe keeps its place (the heel lifts
+    about it, ``leg_ik.heel_lifted``), a free one moves with the ankle. Where a held toe
+    lies along the leg (a pointed foot) the heel cannot lift far enough and the leg comes
+    back only as far as the foot's length allows. None where there is none.
     Lowering a frame leaves it at or above both neighbours, so none becomes a new peak."""
     hip, knee, ankle, toe = (leg[:, i] for i in range(4))
     length = thigh + shin                                                       # (T,)
@@ -642,7 +645,8 @@ def _stretch_peaks_lowered(leg: np.ndarray, thigh: np.ndarray, shin: np.ndarray,
     lifted = heel_lifted(ankle[at], toe[at], foot, hip[at], shorter, held.astype(np.float64))
     target = np.where(held[:, None], lifted, target)
     new_knee, new_ankle = _two_bone_ik(hip[at], knee[at], ankle[at], target,
-                                       toe[at] - ankle[at], thigh[at], shin[at])
+                                       toe[at] - ankle[at], thigh[at], shin[at],
+                                       front=None if front is None else front[at])
     new_toe = np.where(held[:, None], toe[at], toe[at] + (new_ankle - ankle[at]))
     return at, np.stack([new_knee, new_ankle, new_toe], axis=1)
 

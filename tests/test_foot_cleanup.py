@@ -763,23 +763,30 @@ def test_a_toe_pulled_onto_its_place_does_not_take_the_heel_through_the_floor():
     assert bone_length_change(joints, kept.joints) < 1e-6
 
 
+def _benchmark_rows(monkeypatch, capsys, name, motion, flags, column):
+    """``benchmarks/foot_cleanup.py`` run on ``motion`` alone with ``flags``: each row's
+    clean-up label and its figure in ``column``."""
+    from support import load_benchmark
+    bench = load_benchmark("foot_cleanup")
+    monkeypatch.setattr(bench, "real_motions", lambda limit: [(name, [motion])])
+    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
+                                     *flags])
+    bench.main()
+    out = capsys.readouterr().out
+    header = next(line for line in out.splitlines() if line.startswith("| motions"))
+    at = header.split(" | ").index(column)
+    rows = [line.split(" | ") for line in out.splitlines() if line.startswith(f"| {name}")]
+    return [r[1] for r in rows], [float(r[at]) for r in rows]
+
+
 def test_the_benchmark_prints_a_row_with_and_without_kept_heels(monkeypatch, capsys):
     """``benchmarks/foot_cleanup.py --keep-heels off,on`` cleans the same motions both ways
     and says how deep the heels went (here the flattening foot above, whose toe the
     clean-up pulls down onto its place)."""
-    from support import load_benchmark
-    bench = load_benchmark("foot_cleanup")
-    motion = extract_features(_flattening_foot(41))
-    monkeypatch.setattr(bench, "real_motions", lambda limit: [("flattening foot", [motion])])
-    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
-                                     "--keep-heels", "off,on"])
-    bench.main()
-    out = capsys.readouterr().out
-    header = next(line for line in out.splitlines() if line.startswith("| motions"))
-    column = header.split(" | ").index("heel below floor cm")
-    rows = [line.split(" | ") for line in out.splitlines() if line.startswith("| flattening foot")]
-    assert [r[1] for r in rows] == ["off", "on, drop ≤ 2 cm, heels not kept", "on, drop ≤ 2 cm"]
-    off, loose, kept = (float(r[column]) for r in rows)
+    labels, (off, loose, kept) = _benchmark_rows(
+        monkeypatch, capsys, "flattening foot", extract_features(_flattening_foot(41)),
+        ["--keep-heels", "off,on"], "heel below floor cm")
+    assert labels == ["off", "on, drop ≤ 2 cm, heels not kept", "on, drop ≤ 2 cm"]
     assert loose > kept + 0.5 and kept <= off + 0.05
 
 
@@ -787,20 +794,10 @@ def test_the_benchmark_prints_a_row_with_and_without_the_stretch_limit(monkeypat
                                                                         reference):
     """``benchmarks/foot_cleanup.py --stretch-peak off,on`` cleans the same motions both
     ways: on the reference clip the limit takes the leg snaps the held toes made away."""
-    from support import load_benchmark
-    bench = load_benchmark("foot_cleanup")
-    features, _ = reference
-    monkeypatch.setattr(bench, "real_motions", lambda limit: [("reference", [features])])
-    monkeypatch.setattr("sys.argv", ["foot_cleanup.py", "--prompts", "0", "--test-prompts", "0",
-                                     "--stretch-peak", "off,on"])
-    bench.main()
-    out = capsys.readouterr().out
-    header = next(line for line in out.splitlines() if line.startswith("| motions"))
-    column = header.split(" | ").index("leg snaps /s")
-    rows = [line.split(" | ") for line in out.splitlines() if line.startswith("| reference")]
-    assert [r[1] for r in rows] == ["off", "on, drop ≤ 2 cm, stretch peaks kept",
-                                    "on, drop ≤ 2 cm"]
-    raw, kept, limited = (float(r[column]) for r in rows)
+    labels, (raw, kept, limited) = _benchmark_rows(
+        monkeypatch, capsys, "reference", reference[0], ["--stretch-peak", "off,on"],
+        "leg snaps /s")
+    assert labels == ["off", "on, drop ≤ 2 cm, stretch peaks kept", "on, drop ≤ 2 cm"]
     assert kept > raw and limited == 0.0
 
 

@@ -517,7 +517,7 @@ def _bench(args) -> int:
     return 0
 
 
-def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
+def _sampling_arguments(parser: argparse.ArgumentParser, steps_help: str | None = None) -> None:
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT),
                         help="model folder (default: the shipped assets/default_model)")
     parser.add_argument("--database", default=None,
@@ -532,7 +532,8 @@ def _sampling_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--guidance", type=float, default=default.guidance,
                         help="guidance scale s (default: %(default)s)")
     parser.add_argument("--steps", type=int, default=default.steps,
-                        help="denoising steps of the sampler (--mode; default: %(default)s)")
+                        help=steps_help or "denoising steps of the sampler (--mode; default: "
+                                           "%(default)s)")
     parser.add_argument("--mode", default=default.mode, choices=list(SAMPLING_MODES),
                         help="sampler: DDIM, DPM-Solver++(2M) or full DDPM (default: "
                              "%(default)s)")
@@ -715,7 +716,9 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--repeats", type=int, default=None,
                     help="text draws per figure (quick 5, full 20); the 95%% interval is "
                          "Student's t over them")
-    _sampling_arguments(ev)
+    # (the quick and full counts here are EvaluationConfig's; a test holds them equal)
+    _sampling_arguments(ev, steps_help="denoising steps of the sampler (--mode; default: "
+                        f"quick mode the generation's {SamplingConfig.steps}, --full 50)")
     ev.set_defaults(run=_evaluate, out=str(ROOT / "build" / "evaluation"), steps=None)
 
     evaluator = commands.add_parser("evaluator", help="Guo et al.'s text-motion evaluator")

@@ -248,6 +248,19 @@ def test_evaluate_takes_the_steps_it_is_given(checkpoint, tmp_path, monkeypatch,
     assert seen["config"].mode == ("full" if "--full" in extra else "quick")
 
 
+def test_evaluates_help_gives_the_configs_counts(capsys):
+    """``evaluate --help`` states quick and full mode's steps and repeats as
+    EvaluationConfig has them (it said "default: None" for --steps)."""
+    from runtime.evaluation.report import EvaluationConfig
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    quick, full = EvaluationConfig.quick(), EvaluationConfig.full()
+    assert f"quick mode the generation's {quick.steps}, --full {full.steps}" in text
+    assert f"(quick {quick.repeats}, full {full.repeats})" in text
+    assert "default: None" not in text
+
+
 def test_evaluate_refuses_a_single_repeat(checkpoint, tmp_path, capsys):
     """One draw has no interval: a clear one-line error before anything loads."""
     assert main(["evaluate", "--checkpoint", str(checkpoint), "--no-references",

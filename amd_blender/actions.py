@@ -48,7 +48,7 @@ def name_edited_copy(copy, source, label: str) -> None:
         first, given = None, None
     if first is not None and source.name == given:
         start = str(first)
-    room = _NAME_BYTES - len(f" {label}.001".encode())
+    room = max(0, _NAME_BYTES - len(f" {label}.001".encode()))
     start = start.encode()[:room].decode("utf-8", "ignore").rstrip()
     copy.name = f"{start} {label}"
     copy[EDITED] = json.dumps([start, copy.name])

@@ -233,7 +233,7 @@ def confidence_interval(values, confidence: float = 0.95) -> tuple[float, float]
 
     The field's convention (T2M's ``get_metric_statistics``, reported as "mean ± x" in MDM,
     T2M-GPT and MoMask) is ``1.96 * std / sqrt(n)`` with the population std (ddof=0). At the
-    field's 20 repeats the two differ by 10 %, but quick mode and the benchmarks run 2-5
+    field's 20 repeats that is about 9 % narrower, but quick mode and the benchmarks run 2-5
     repeats, where the normal quantile and ddof=0 claim far more certainty than the runs hold:
     the t-interval is 9.2x wider at n = 2, 2.7x at 3, 1.9x at 4, 1.6x at 5
     (``field_to_t_factor`` converts a half-width reported the field's way). Figures up to

@@ -82,6 +82,11 @@ def test_empty_input_is_refused_clearly(text):
 def test_punctuation_only_and_non_text_are_refused():
     with pytest.raises(ValueError, match="without words"):
         split_actions(" ... , ")
+    # letters of another script: say what the model reads (QA: Chinese and Russian
+    # prompts were told they had no words)
+    for prompt in ("一个人向前走", "человек идёт вперёд"):
+        with pytest.raises(ValueError, match="no English words.*describe the motion in English"):
+            split_actions(prompt)
     with pytest.raises(TypeError, match="must be a str"):
         decompose(None)
 

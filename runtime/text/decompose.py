@@ -589,6 +589,9 @@ def split_actions(text: str) -> list[str]:
     """The offline splitter: scripts in time order, simultaneous ones joined by " + "."""
     words = _tokenize(_check_text(text))
     if not any(w not in _SENTENCE_ENDS and w != "," for w in words):
+        if any(c.isalpha() for c in text):     # letters, but none the splitter reads
+            raise ValueError(f"the prompt has no English words ({text!r}): the text model "
+                             "and its actions are English; describe the motion in English")
         raise ValueError(f"cannot decompose a caption without words: {text!r}")
     groups: list[list[str]] = []
     tail: list[list[str]] = []     # fronted "before ..." clauses: they happen last

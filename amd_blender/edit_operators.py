@@ -148,11 +148,13 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
         if offset:
             keyframes.shift_keys(copy, target, offset)
         start, end = first + offset, last + offset
-        scene.frame_start = min(scene.frame_start, start)
-        # A moved take's last key moves with it, and stays in the scene if it was.
-        scene.frame_end = max(scene.frame_end, end, high + offset if offset else end)
+        # A moved take's last key moves with it, and stays in the scene if it was; the
+        # scene grows to play it all, and says so (as Generate does).
+        grown = ops.scene_grown(scene, max(start, 0),     # (no scene starts before frame 0)
+                                max(end, high + offset if offset else end))
         message = (f"{label}: frames {start}..{end} of {target.name!r} generated into action "
-                   f"{copy.name!r} ({len(written)} bones; the original action is kept)")
+                   f"{copy.name!r} ({len(written)} bones; the original action is kept)"
+                   + grown)
         if offset:
             message += (f"; the new action starts {offset} frames later than the original, "
                         f"at frame {start}, because no scene can start before frame 0")

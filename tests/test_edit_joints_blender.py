@@ -107,6 +107,7 @@ def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before, move
     fps = scene.render.fps / scene.render.fps_base
     low, high = (int(round(f)) for f in original.frame_range)
     start_before = scene.frame_start
+    scene.frame_end = high              # the take fills the scene: new frames grow it
     old = _curves(addon, original, target)
     scene.amd.prompt, scene.amd.extend_seconds = "a person jumps", 1.5
     assert bpy.ops.amd.extend(before=before, move_into_range=move) == {"FINISHED"}
@@ -147,6 +148,11 @@ def test_extend_and_prepend_keep_every_key_and_join_smoothly(addon, before, move
     assert ("WARNING" in levels) == (hidden and not move), addon.jobs.last_notices
     if hidden and not move:
         assert f"frames {low - added}..-1 lie before frame 0" in report
+    # and says so, as Generate does (Extend grew it silently: QA, session 26)
+    grown_to = high + (offset if before else added)
+    if grown_to > high:
+        assert f"end frame moved from {high} to {grown_to}" in report, report
+    assert "moved from 1 to -" not in report
     if hidden and move:
         assert f"starts {offset} frames later than the original, at frame {start_before}" in report
         assert original.frame_range[0] == low                     # the original is as it was

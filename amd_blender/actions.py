@@ -34,6 +34,8 @@ def remembered_stance(action):
 # the edit gave the copy]: a second edit names its copy from that start, not from the
 # first edit's name ("Walk In-between Upper Body Extend Prepend" after four edits).
 EDITED = "amd_edited"
+# Bytes an ID name holds: 63 before Blender 5.0, 255 since.
+_NAME_BYTES = 255 if bpy.app.version >= (5, 0, 0) else 63
 
 
 def name_edited_copy(copy, source, label: str) -> None:
@@ -52,10 +54,6 @@ def name_edited_copy(copy, source, label: str) -> None:
     start = start.encode()[:room].decode("utf-8", "ignore").rstrip()
     copy.name = f"{start} {label}"
     copy[EDITED] = json.dumps([start, copy.name])
-
-
-# Bytes an ID name holds: 63 before Blender 5.0, 255 since.
-_NAME_BYTES = 255 if bpy.app.version >= (5, 0, 0) else 63
 
 
 def current_action(target):

@@ -150,8 +150,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
         start, end = first + offset, last + offset
         # A moved take's last key moves with it, and stays in the scene if it was; the
         # scene grows to play it all, and says so (as Generate does).
-        grown = ops.scene_grown(scene, max(start, 0),     # (no scene starts before frame 0)
-                                max(end, high + offset if offset else end))
+        grown = ops.scene_grown(scene, start, max(end, high + offset if offset else end))
         message = (f"{label}: frames {start}..{end} of {target.name!r} generated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)"
                    + grown)

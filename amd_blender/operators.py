@@ -487,7 +487,9 @@ def scene_frame_count(model_frames: int, fps: float) -> int:
 
 def scene_grown(scene, first: int, last: int) -> str:
     """Grow ``scene``'s frame range to take in ``first..last``, and say so (empty: it
-    already did): a Generate longer than the scene stopped playing at its end unsaid."""
+    already did): a Generate longer than the scene stopped playing at its end unsaid. No
+    scene starts before frame 0 (a Prepend left before it is warned of by its caller)."""
+    first = max(first, 0)
     said = []
     if first < scene.frame_start:
         said.append(f"start frame moved from {scene.frame_start} to {first}")

@@ -49,31 +49,22 @@ def enabled_addon():
             importlib.import_module(module + ".amd_blender.rig"))
 
 
-def played(obj, names, frames) -> np.ndarray:
-    """World heads (F, K, 3) of bones ``names`` as Blender plays ``frames``."""
-    import bpy
-    out = []
-    for f in frames:
-        bpy.context.scene.frame_set(int(f))
-        out.append([tuple(obj.matrix_world @ obj.pose.bones[n].head) for n in names])
-    return np.array(out)
-
-
 def measured(obj, names, take, first, last, low, high, prompt, seed,
              context: int | None) -> tuple[float, float]:
     """(deepest foot below the kept floor, worst border acceleration) of one in-between of
     ``first..last``, in world cm (every rig here is built in metres); the kept floor is
     the kept frames' lowest foot within ``context`` frames of the range (None: all)."""
     import bpy
+    from test_retarget_imported import _played     # world heads as Blender plays them
     scene, settings = bpy.context.scene, bpy.context.scene.amd
     frames = np.arange(low, high + 1)
     obj.animation_data.action = take
-    before = played(obj, names, frames)
+    before = _played(bpy, obj, names, frames)[0]
     scene.use_preview_range = True
     scene.frame_preview_start, scene.frame_preview_end = first, last
     settings.prompt, settings.seed, settings.range_source = prompt, seed, "PREVIEW"
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
-    after = played(obj, names, frames)
+    after = _played(bpy, obj, names, frames)[0]
     obj.animation_data.action = take
     kept = (frames < first) | (frames > last)
     around = kept if context is None else kept & (frames >= first - context) & (

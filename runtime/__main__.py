@@ -362,19 +362,19 @@ def _progress():
     missing database) printed its line after an empty bar, on the bar's line (QA, session 25).
     """
     from tqdm import tqdm
-    bars = []
+    bar = None
 
     def on_step(step, total, _x0):
-        if not bars:
-            bars.append(tqdm(total=total, desc="denoising", unit="step"))
-        bars[0].total = total
-        bars[0].update(step + 1 - bars[0].n)
+        nonlocal bar
+        bar = bar or tqdm(total=total, desc="denoising", unit="step")
+        bar.total = total
+        bar.update(step + 1 - bar.n)
         return True
 
     try:
         yield on_step
     finally:
-        for bar in bars:
+        if bar is not None:
             bar.close()
 
 
@@ -452,7 +452,7 @@ def _evaluate(args) -> int:
     # mode's own (quick: the generation default, full: 50)
     counts = {name: value for name, value in (("steps", args.steps), ("repeats", args.repeats))
               if value is not None}
-    if counts.get("repeats", 2) < 2:
+    if args.repeats is not None and args.repeats < 2:
         raise ValueError(f"--repeats must be at least 2 (an interval needs two runs), got "
                          f"{args.repeats}")
     pipeline = _pipeline(args)

@@ -200,7 +200,7 @@ def test_a_leg_stretched_for_one_frame_comes_back_to_its_neighbours_stretch():
     wanted = max(before[19], before[21]) + margin
     foot = np.linalg.norm(leg[20, 3] - leg[20, 2])
     for held in (np.ones(frames, bool), np.zeros(frames, bool)):
-        at, new = _stretch_peaks_lowered(leg, thigh, shin, held, margin, np.ones(frames))
+        at, new = _stretch_peaks_lowered(leg, held, margin, np.ones(frames))
         assert at.tolist() == [20]
         assert stretch(leg[20, 0], new[0, 1], 20) == pytest.approx(wanted, abs=1e-9)
         assert np.linalg.norm(new[0, 0] - leg[20, 0]) == pytest.approx(thigh[20], abs=1e-9)
@@ -215,7 +215,7 @@ def test_a_leg_stretched_for_one_frame_comes_back_to_its_neighbours_stretch():
                                        atol=1e-12)
     editable = np.ones(frames)
     editable[20] = 0.0
-    assert _stretch_peaks_lowered(leg, thigh, shin, held, margin, editable) is None
+    assert _stretch_peaks_lowered(leg, held, margin, editable) is None
 
 
 def test_the_stretch_limit_never_moves_a_planted_ankle():

@@ -607,18 +607,16 @@ def clean_feet(joints, channels=None, config: FootCleanupConfig = FootCleanupCon
             # Only where the clean-up moved the leg (the model's own flicks are its own),
             # and never off a planted ankle (a heel strike holds its place).
             lowered = _stretch_peaks_lowered(
-                out[:, [hip, knee, ankle, toe]], thigh, shin, planted[:, 2 * side + 1],
-                config.stretch_peak, np.where(m & ~planted[:, 2 * side], editable, 0.0),
-                front)
+                out[:, [hip, knee, ankle, toe]], planted[:, 2 * side + 1], config.stretch_peak,
+                np.where(m & ~planted[:, 2 * side], editable, 0.0), front)
             if lowered is not None:
                 at, new = lowered
                 out[at, knee], out[at, ankle], out[at, toe] = new[:, 0], new[:, 1], new[:, 2]
     return FootCleanup(out, contacts, planted, drop, runs, unreached)
 
 
-def _stretch_peaks_lowered(leg: np.ndarray, thigh: np.ndarray, shin: np.ndarray,
-                           toe_held: np.ndarray, margin: float, editable: np.ndarray,
-                           front: np.ndarray | None = None):
+def _stretch_peaks_lowered(leg: np.ndarray, toe_held: np.ndarray, margin: float,
+                           editable: np.ndarray, front: np.ndarray | None = None):
     """Frames where the leg ``leg (T, 4, 3)`` (hip, knee, ankle, toe) stretches more than
     ``margin`` of its length past both neighbouring frames, and their new (knee, ankle,
     toe) (K, 3, 3): the ankle comes back along the hip's line to that stretch (times
@@ -629,10 +627,9 @@ def _stretch_peaks_lowered(leg: np.ndarray, thigh: np.ndarray, shin: np.ndarray,
     back only as far as the foot's length allows. None where there is none.
     Lowering a frame leaves it at or above both neighbours, so none becomes a new peak."""
     hip, knee, ankle, toe = (leg[:, i] for i in range(4))
-    length = thigh + shin                                                       # (T,)
-    dist = np.linalg.norm(ankle - hip, axis=-1)
-    stretch = dist / length
-    over = stretch[1:-1] - np.maximum(stretch[:-2], stretch[2:]) - margin      # (T-2,)
+    dist, thigh, shin = _leg_lengths(hip, knee, ankle)                          # (T,) each
+    length = thigh + shin
+    over = _over_both_neighbours(dist / length) - margin                       # (T-2,)
     at = np.flatnonzero((over > 0) & (editable[1:-1] > 0)) + 1
     if not len(at):
         return None
@@ -786,8 +783,19 @@ def leg_snaps(joints, *, fps: float = FPS, threshold: float = 0.01) -> float:
         raise ValueError("leg snaps need at least 3 frames")
     count = 0
     for hip, knee, ankle, _ in LEGS:
-        length = (np.linalg.norm(joints[:, knee] - joints[:, hip], axis=-1)
-                  + np.linalg.norm(joints[:, ankle] - joints[:, knee], axis=-1))
-        stretch = np.linalg.norm(joints[:, ankle] - joints[:, hip], axis=-1) / length  # (T,)
-        count += int((stretch[1:-1] - np.maximum(stretch[:-2], stretch[2:]) > threshold).sum())
+        dist, thigh, shin = _leg_lengths(joints[:, hip], joints[:, knee], joints[:, ankle])
+        count += int((_over_both_neighbours(dist / (thigh + shin)) > threshold).sum())
     return count * fps / len(joints)
+
+
+def _leg_lengths(hip, knee, ankle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(hip-to-ankle distance, thigh, shin), each (T,): a leg's stretch is the first over
+    the sum of the others (``leg_snaps`` counts its flicks, ``_stretch_peaks_lowered``
+    takes them out)."""
+    return (np.linalg.norm(ankle - hip, axis=-1), np.linalg.norm(knee - hip, axis=-1),
+            np.linalg.norm(ankle - knee, axis=-1))
+
+
+def _over_both_neighbours(x: np.ndarray) -> np.ndarray:
+    """(T-2,): how far each inner frame of ``x`` (T,) stands above both its neighbours."""
+    return x[1:-1] - np.maximum(x[:-2], x[2:])

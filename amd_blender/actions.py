@@ -3,6 +3,7 @@ putting things back when writing fails, so a failed apply leaves the scene as it
 from __future__ import annotations
 
 import json
+import re
 from contextlib import contextmanager
 
 import numpy as np
@@ -36,14 +37,18 @@ def remembered_stance(action):
 EDITED = "amd_edited"
 # Bytes an ID name holds: 63 before Blender 5.0, 255 since.
 _NAME_BYTES = 255 if bpy.app.version >= (5, 0, 0) else 63
+# The ".001" Blender appends to a name that is taken.
+_BLENDER_SUFFIX = re.compile(r"\.\d{3,}$")
 
 
 def name_edited_copy(copy, source, label: str) -> None:
     """Name ``copy`` (an edit of ``source``) "<start> <label>": <start> is the action the
     edits began from, unless the animator renamed ``source`` since, whose name then counts
-    as the start. Blender adds ".001" where the name is taken; <start> is shortened so that
-    the label and that suffix still fit Blender's name length."""
-    start = source.name
+    as the start, without a ".001" Blender gave it (a second Generate's edit was
+    "AMD a person walks forward.001 In-between"). Blender adds ".001" where the name is
+    taken; <start> is shortened so that the label and that suffix still fit Blender's name
+    length."""
+    start = _BLENDER_SUFFIX.sub("", source.name)
     try:
         first, given = json.loads(source[EDITED]) if EDITED in source else (None, None)
     except (TypeError, ValueError):        # not ours to read: the name as it stands
@@ -81,6 +86,15 @@ def keep_previous(action) -> None:
     """An action the user had on the target stays in the file after we replace it."""
     if action is not None and not action.use_fake_user and action.users <= 1:
         action.use_fake_user = True
+
+
+def keep_in_file(action) -> None:
+    """An action Generate or an edit wrote (once written: ``put_back`` removes a failed one
+    by its users) stays in the file until the animator deletes it. Without a fake user, a
+    try the animator switched away from to retry from the original had no users left and
+    Blender dropped it on save (QA, session 26), while the action it had replaced was
+    kept."""
+    action.use_fake_user = True
 
 
 def put_back(target, previous, action, switches) -> None:

@@ -142,6 +142,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
             actions.put_back(target, previous, copy, {})
             raise
         actions.keep_previous(previous[0])
+        actions.keep_in_file(copy)
         ops._remember_scripts(context, result, request, len(frames) / fps)
         scene = context.scene
         offset = later_into_the_scene(first, scene.frame_start) if move_into_range else 0

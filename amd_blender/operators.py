@@ -467,6 +467,7 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                                                   _action_name(request.prompt), start, stance)
             except ValueError as error:   # non-finite values: nothing was written
                 raise UserError(str(error)) from None
+            actions.keep_in_file(action)
             frames = len(retargeted.rotations)
             _remember_scripts(context, result, request, frames / solve.fps)
             return _checked(context, solve, retargeted, start + np.arange(frames),
@@ -795,6 +796,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         except ValueError as error:   # non-finite values: nothing is written
             raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         actions.keep_previous(action)
+        actions.keep_in_file(copy)
         _remember_scripts(context, result, request, (last - first + 1) / solve.fps)
         message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)"

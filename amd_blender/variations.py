@@ -176,6 +176,7 @@ class AMD_OT_keep_variation(bpy.types.Operator):
             rig.prepare_rigify(target)
         keyframes.assign_action(target, chosen)
         rig_actions.keep_previous(previous[0])
+        rig_actions.keep_in_file(chosen)
         chosen.name = chosen.name.replace(f" (variation {self.index})", "")
         ops.say(self, "INFO", f"Kept variation {self.index} on {target.name!r} as action "
                 f"{chosen.name!r}")

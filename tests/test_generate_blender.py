@@ -243,7 +243,21 @@ def test_generate_keeps_the_users_action(addon):
              for k in fc.keyframe_points]
     assert after == before
     assert bpy.ops.amd.generate() == {"FINISHED"}   # a second run: a second, new action
-    assert len([a for a in bpy.data.actions if a.name.startswith("AMD a person walks")]) == 2
+    tries = [a for a in bpy.data.actions if a.name.startswith("AMD a person walks")]
+    assert len(tries) == 2
+    second = target.animation_data.action
+    assert second.name.endswith(".001")
+    scene = bpy.context.scene
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 12, 30
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    # the edit is named from the try without Blender's ".001" in the middle
+    assert target.animation_data.action.name == "AMD a person walks forward In-between"
+    # back to the animator's own action to try again: every try stays in the file (Blender
+    # drops actions without users on save, as orphans_purge does here; the tries had none)
+    addon.keyframes.assign_action(target, mine)
+    bpy.data.orphans_purge(do_recursive=True)
+    assert {a.name for a in bpy.data.actions} >= {t.name for t in tries} | {
+        "AMD a person walks forward In-between", "My Walk"}
 
 
 def test_generate_onto_a_mixamo_rig(addon):

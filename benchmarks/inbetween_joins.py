@@ -1,5 +1,6 @@
 """How an in-between meets the kept animation as Blender plays it, with the session-25 leg
-join (``range_edit.legs_joined_to_the_rig``) off and on, side by side on the same calls.
+join (``range_edit.legs_joined_to_the_rig``) off, on without holding planted feet (session
+25's), and on (today's), side by side on the same calls.
 
     .venv/bin/python benchmarks/inbetween_joins.py [--seeds 3]
 
@@ -10,11 +11,14 @@ on takes imported with Blender's BVH importer from ../shared (Bandai walk, CMU 1
 Character Creator 002_01) 49 frames mid-take ("turns around", "jumps", "walks forward");
 each prompt with seeds 0..N-1. "off" replaces the installed ``legs_joined_to_the_rig``
 with one that changes nothing (the session-24 in-between: one retarget, the rotation
-joins alone), "on" is today's. Printed per rig: the deepest mapped foot joint below the
-kept animation's lowest (on the imported takes, of the kept frames within 2 s at 24 fps of
-the range; cm, mean and worst over the in-betweens; the add-on warns past 2 cm) and the
-largest joint acceleration within 4 frames of a border (cm/frame², median and worst), and
-how many in-betweens are smoother or rougher by over 1 cm/frame² than with the join off.
+joins alone), "no hold" leaves out its hold of feet planted across a border
+(``range_edit._held_across`` finds none: session 25's join), "on" is today's. Printed per
+rig: the deepest mapped foot joint below the kept animation's lowest (on the imported
+takes, of the kept frames within 2 s at 24 fps of the range; cm, mean and worst over the
+in-betweens; the add-on warns past 2 cm), the largest joint acceleration within 4 frames
+of a border (cm/frame², median and worst), how many in-betweens are smoother or rougher
+by over 1 cm/frame² than with the join off, and how far a toe planted across a border
+travels (``planted_travel``: median and worst over those contacts, cm).
 """
 from __future__ import annotations
 
@@ -49,11 +53,40 @@ def enabled_addon():
             importlib.import_module(module + ".amd_blender.rig"))
 
 
+def planted_travel(held_across, kept_contacts, joined: dict, played: np.ndarray,
+                   frames: np.ndarray) -> list:
+    """Horizontal travel (world cm) of each toe planted across a border (``held_across``,
+    the add-on's ``range_edit._held_across``, on the rig's own contacts ``kept_contacts``
+    and the new motion's planted weights): over the kept frame next to the border and the
+    contact's frames up to the new motion's first lift of that foot, as Blender plays them
+    (``played`` (F, K, 3) on scene ``frames``, ``JOINTS`` order). ``joined``: what the
+    leg join was given (its window, planted weights and borders; empty: not called). A
+    foot on the ground should travel nothing; the join's fade slid such toes 10-20 cm in
+    7 frames (QA, session 26)."""
+    if not joined:
+        return []
+    window, planted, i0, i1, span = (joined[k] for k in ("window", "planted", "i0", "i1",
+                                                         "span"))
+    kept = kept_contacts(window)                                              # (F, 4)
+    travels = []
+    for side, toe in enumerate((JOINTS.index("l_foot"), JOINTS.index("r_foot"))):
+        columns = [2 * side, 2 * side + 1]
+        for contact, _fade, near in held_across(kept[:, columns].any(-1),
+                                                planted[:, columns].max(-1), i0, i1, span):
+            at = np.searchsorted(frames, np.sort(window.frames[np.r_[near, contact]]))
+            travels.append(100 * np.linalg.norm(np.diff(played[at, toe, :2], axis=0),
+                                                axis=-1).sum())
+    return travels
+
+
 def measured(obj, names, take, first, last, low, high, prompt, seed,
-             context: int | None) -> tuple[float, float]:
-    """(deepest foot below the kept floor, worst border acceleration) of one in-between of
-    ``first..last``, in world cm (every rig here is built in metres); the kept floor is
-    the kept frames' lowest foot within ``context`` frames of the range (None: all)."""
+             context: int | None, range_edit, held_across, joined: dict
+             ) -> tuple[float, float, list]:
+    """(deepest foot below the kept floor, worst border acceleration, planted toes'
+    travels) of one in-between of ``first..last``, in world cm (every rig here is built in
+    metres); the kept floor is the kept frames' lowest foot within ``context`` frames of
+    the range (None: all). ``joined`` is filled by the leg join's spy (``main``)."""
+    joined.clear()
     import bpy
     from test_retarget_imported import _played     # world heads as Blender plays them
     scene, settings = bpy.context.scene, bpy.context.scene.amd
@@ -74,7 +107,8 @@ def measured(obj, names, take, first, last, low, high, prompt, seed,
     accel = np.linalg.norm(after[2:] - 2 * after[1:-1] + after[:-2], axis=-1)   # (F-2, K)
     centre = frames[1:-1]
     near = (np.abs(centre - first) <= BORDER) | (np.abs(centre - last) <= BORDER)
-    return 100 * deepest, 100 * accel[near].max()
+    return (100 * deepest, 100 * accel[near].max(),
+            planted_travel(held_across, range_edit._kept_contacts, joined, after, frames))
 
 
 def main() -> None:
@@ -85,11 +119,20 @@ def main() -> None:
     from runtime.data.sources import extract_archives
     from test_retarget_imported import FAMILIES
     range_edit, rig = enabled_addon()
-    joined = range_edit.legs_joined_to_the_rig
+    joined, held = range_edit.legs_joined_to_the_rig, range_edit._held_across
+    given = {}                                # what the leg join was last given
 
     def unchanged(window, landed, dropped, joints, reach, planted, i0, i1, span):
         return joints, reach, planted
-    figures = {}                              # (rig, variant) -> [(deepest, border)]
+
+    def spying(join):
+        def spy(window, landed, dropped, joints, reach, planted, i0, i1, span):
+            given.update(window=window, planted=np.array(planted), i0=i0, i1=i1, span=span)
+            return join(window, landed, dropped, joints, reach, planted, i0, i1, span)
+        return spy
+    variants = (("off", unchanged, held), ("no hold", joined, lambda *_: []),
+                ("on", joined, held))
+    figures = {}                              # (rig, variant) -> [(deepest, border, travels)]
     rigs = ["built-in", *TAKES]
     sources = extract_archives(ROOT.parent / "shared" / "data")
     for name in rigs:
@@ -122,24 +165,29 @@ def main() -> None:
             first, last, prompts, context = middle - 24, middle + 24, IMPORTED, 48
         mapping, _, _ = rig.bone_map_of(obj)
         names = [mapping[n] for n in JOINTS]
-        for variant, join in (("off", unchanged), ("on", joined)):
-            range_edit.legs_joined_to_the_rig = join
+        for variant, join, holds in variants:
+            range_edit.legs_joined_to_the_rig, range_edit._held_across = spying(join), holds
             figures[name, variant] = [measured(obj, names, take, first, last, low, high,
-                                               prompt, seed, context)
+                                               prompt, seed, context, range_edit, held,
+                                               given)
                                       for prompt in prompts for seed in range(args.seeds)]
-        range_edit.legs_joined_to_the_rig = joined
+        range_edit.legs_joined_to_the_rig, range_edit._held_across = joined, held
         print(f"{name}: {len(figures[name, 'on'])} in-betweens each way", flush=True)
     print("\n| rig | leg join | deepest foot below kept floor, mean / worst (cm) | "
-          "border acceleration, median / worst (cm/frame²) | smoother / rougher by > 1 |")
-    print("|---|---|---|---|---|")
+          "border acceleration, median / worst (cm/frame²) | smoother / rougher by > 1 | "
+          "planted toe's travel across a border, median / worst (cm; contacts) |")
+    print("|---|---|---|---|---|---|")
     for name in rigs:
-        off = np.array(figures[name, "off"])
-        for variant in ("off", "on"):
-            x = np.array(figures[name, variant])
+        off = np.array([row[:2] for row in figures[name, "off"]])
+        for variant, _, _ in variants:
+            x = np.array([row[:2] for row in figures[name, variant]])
+            travel = np.array([t for row in figures[name, variant] for t in row[2]])
             change = x[:, 1] - off[:, 1]
+            moved = (f"{np.median(travel):.1f} / {travel.max():.1f} ({len(travel)})"
+                     if len(travel) else "- (0)")
             print(f"| {name} | {variant} | {x[:, 0].mean():.2f} / {x[:, 0].max():.1f} | "
                   f"{np.median(x[:, 1]):.1f} / {x[:, 1].max():.1f} | "
-                  f"{int((change < -1).sum())} / {int((change > 1).sum())} |")
+                  f"{int((change < -1).sum())} / {int((change > 1).sum())} | {moved} |")
 
 
 if __name__ == "__main__":

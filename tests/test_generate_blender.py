@@ -510,6 +510,32 @@ def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
     assert accel(path).max() < 0.16, accel(path).max()
 
 
+def test_an_inbetween_keeps_a_foot_planted_across_its_border_on_the_kept_place(addon):
+    """A walk in-betweened into the built-in character's walk (frames 40-80, seed 1): the
+    walk has both feet down at frame 39 and the new motion plants them from frame 40 to
+    frame 48, but 10-20 cm from the kept places; the join's fade slid both toes there
+    over frames 41-47 (24 cm the right toe, 22 the left: QA, session 26). They now stay
+    on the kept places until the new motion lifts them
+    (``range_edit.legs_joined_to_the_rig``)."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    scene, target = bpy.context.scene, bpy.context.scene.amd.target
+    settings = scene.amd
+    settings.prompt, settings.seconds, settings.seed = "a person walks forward", 6.0, 3
+    scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    mapping, _, _ = addon.rig.bone_map_of(target)
+    toes = [mapping["l_foot"], mapping["r_foot"]]
+    travel = lambda p: np.linalg.norm(np.diff(p[..., :2], axis=0), axis=-1).sum(0)  # noqa: E731
+    kept = _heads(bpy, target, toes, np.arange(38, 40))
+    assert travel(kept).max() < 0.01, travel(kept)        # both feet down on the kept side
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 80
+    settings.range_source, settings.seed = "PREVIEW", 1
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    held = _heads(bpy, target, toes, np.arange(39, 49))                      # (10, 2, 3)
+    assert travel(held).max() < 0.02, travel(held)
+
+
 def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_they_played(
         addon, capfd):
     """Pose-to-pose blocking: every bone keyed at 1, 40 and 100 only, then an in-between of

@@ -6,8 +6,9 @@ import pytest
 
 from runtime.motion.skeleton import (CONTACT_JOINTS, FPS, HUMANML3D, rest_offsets, to_blender,
                                      to_humanml3d)
-from runtime.retarget.range_edit import (join_borders, legs_joined_to_the_rig, position_join,
-                                         rig_window, window_frames)
+from runtime.retarget.range_edit import (REACH_SLACK, _held_across, join_borders,
+                                         legs_joined_to_the_rig, position_join, rig_window,
+                                         window_frames)
 
 
 def _standing() -> np.ndarray:
@@ -278,6 +279,103 @@ def test_an_inbetweens_hips_and_feet_join_the_rigs_own_kept_ones():
         same = legs_joined_to_the_rig(partial, landed[:, kept_joints], dropped, joints, reach,
                                       planted, i0, i1, span)
         assert same[0] is joints and same[1] is reach and same[2] is planted
+
+
+def test_a_foot_planted_across_a_border_holds_its_kept_place_until_the_new_motion_lifts_it():
+    """``legs_joined_to_the_rig``: the rig stands still (both feet in contact on the kept
+    frames); the new motion puts both feet down 15 cm ahead from the range's start and
+    plants the right one on frames 10-21 (easing in over the first two). The right toe
+    stays on its kept place while the new motion keeps it planted, and the offset fades
+    over the next ``span`` frames of its swing; the left foot, never fully planted there,
+    is joined as before (the fade slid a planted toe 10-20 cm in 7 frames on a built-in
+    walk: QA, session 26). A held foot comes no further from its hip than the leg
+    reaches; a contact that reaches the other border's join is joined as before."""
+    frames, span, i0, i1 = np.arange(60), 5, 10, 49
+    stand = np.repeat(_standing()[None], len(frames), axis=0)
+    rig = to_blender(stand)                                                  # (F, 22, 3)
+    read = rig_window(rig, list(range(22)), frames, 20.0, i0, i1)
+    ahead = stand.copy()
+    ahead[:, list(CONTACT_JOINTS), 2] += 0.15                  # the feet 15 cm ahead, not the hips
+    joints, landed, dropped = ahead.copy(), to_blender(ahead), np.zeros(len(frames))
+    planted = np.zeros((len(frames), 4))
+    planted[i0:i0 + 12, 2:] = 1.0                                            # the right foot
+    planted[i0, 2:], planted[i0 + 1, 2:] = 0.3, 0.8
+    planted[i0:i0 + 12, :2] = 0.5                                            # the left: eased only
+    _, reach, p2 = legs_joined_to_the_rig(read, landed, dropped, joints, joints.copy(),
+                                          planted, i0, i1, span)
+    toe = HUMANML3D.feet_right[1]
+    kept_toe = stand[0, toe]
+    np.testing.assert_allclose(reach[i0:i0 + 12, toe], np.broadcast_to(kept_toe, (12, 3)),
+                               atol=1e-9)
+    fade = reach[i0 + 12:i0 + 12 + span, toe, 2] - ahead[0, toe, 2]          # forward offset
+    assert (np.diff(fade) > 0).all() and -0.15 < fade[0] < 0 and fade[-1] > -0.15 * 0.2
+    np.testing.assert_allclose(reach[i0 + 12 + span:i1 - span, toe], ahead[0, toe][None]
+                               .repeat(i1 - span - i0 - 12 - span, 0), atol=1e-9)
+    # the legs reach the joined ankles and aim at the toes over the join; past it the
+    # planted flags (and heights) stay the first pass's
+    assert (p2[i0:i0 + span, 2] == 1).all() and (p2[i0:i0 + span, 3] == 0).all()
+    np.testing.assert_array_equal(p2[i0 + span:i1 - span + 1], planted[i0 + span:i1 - span + 1])
+    # the left foot: the join's fade from the kept place to the new one over span frames
+    left = HUMANML3D.feet_left[1]
+    np.testing.assert_allclose(reach[i0 + span:i1 - span, left], ahead[0, left][None]
+                               .repeat(i1 - 2 * span - i0, 0), atol=1e-9)
+    # the new right foot turned 30° about its toe: held, it turns about the kept toe from
+    # the kept foot's way at the border to the new one's over the join (the ankle on the
+    # kept toe plus the new foot's way jumped a heel a few cm in the border's frame)
+    ankle, c, n = HUMANML3D.feet_right[0], np.cos(np.pi / 6), np.sin(np.pi / 6)
+    turned = ahead.copy()
+    way = stand[0, ankle] - stand[0, toe]
+    turned[:, ankle] = turned[:, toe] + [c * way[0] + n * way[2], way[1], -n * way[0] + c * way[2]]
+    r_turn = legs_joined_to_the_rig(read, to_blender(turned), dropped, turned, turned.copy(),
+                                    planted, i0, i1, span)[1]
+    floor = [0, 2]
+    np.testing.assert_allclose(r_turn[i0, ankle, floor], stand[0, ankle, floor], atol=1e-9)
+    np.testing.assert_allclose(r_turn[i0 + span, ankle, floor],
+                               (kept_toe + turned[0, ankle] - turned[0, toe])[floor], atol=1e-9)
+    np.testing.assert_allclose(r_turn[i0:i0 + 12, toe, floor],
+                               np.broadcast_to(kept_toe[floor], (12, 2)), atol=1e-9)
+    # the whole body 60 cm ahead: once the hips, faded onto the new ones, are further from
+    # the kept place than the leg reaches, the held foot follows them only as far as that
+    # takes (held further, the retarget dropped the hips for it, and the other foot went
+    # under the floor); it fades onto the new one after the contact as before
+    far = stand + [0.0, 0.0, 0.6]
+    j_far, r_far, _ = legs_joined_to_the_rig(read, to_blender(far), dropped, far, far.copy(),
+                                             planted, i0, i1, span)
+    hip = 2
+    leg = np.linalg.norm(stand[0, hip] - stand[0, 5]) + np.linalg.norm(stand[0, 5] - stand[0, ankle])
+    hold = slice(i0, i0 + 12)
+    reached = np.linalg.norm(r_far[hold, ankle] - to_humanml3d(to_blender(far))[hold, hip]
+                             - (j_far[hold, 0] - far[hold, 0]), axis=-1)
+    assert (reached <= (1 + REACH_SLACK) * leg + 1e-9).all()
+    assert np.isclose(reached[-1], (1 + REACH_SLACK) * leg)      # pulled in by the end
+    assert (r_far[hold, toe, 2] < far[0, toe, 2] - 0.1).all()    # still well behind the new
+    np.testing.assert_allclose(r_far[i0 + 12 + span:i1 - span, toe], far[0, toe][None]
+                               .repeat(i1 - 2 * span - i0 - 12, 0), atol=1e-9)
+    # planted from border to border: neither kept place can be held, joined as before
+    planted[:, 2:] = 1.0
+    through = legs_joined_to_the_rig(read, landed, dropped, joints, joints.copy(), planted,
+                                     i0, i1, span)[1]
+    np.testing.assert_allclose(through[i0 + span:i1 - span + 1, toe],
+                               ahead[0, toe][None].repeat(i1 - 2 * span - i0 + 1, 0), atol=1e-9)
+
+
+def test_a_foot_is_held_at_the_end_border_too_and_never_by_both_borders_at_once():
+    """``_held_across``: a contact into the end border holds from the border back to the
+    new motion's lift, fading before it, the kept frame after the range its place; the
+    kept frame not in contact holds nothing; a lift shorter than the fade between two
+    held contacts keeps the start's only (the end's fade ran back over its hold)."""
+    kept, span, i0, i1 = np.ones(60, bool), 5, 10, 49
+    planted = np.zeros(60)
+    planted[38:50] = 1.0
+    ((hold, fade, near),) = _held_across(kept, planted, i0, i1, span)
+    assert hold.tolist() == list(range(49, 37, -1)) and fade.tolist() == [37, 36, 35, 34, 33]
+    assert near == 50
+    kept[50] = False
+    assert _held_across(kept, planted, i0, i1, span) == []
+    kept[50] = True
+    planted[10:22], planted[25:50] = 1.0, 1.0                      # lifted on 22-24 only
+    ((hold, fade, near),) = _held_across(kept, planted, i0, i1, span)
+    assert near == 9 and hold.tolist() == list(range(10, 22))
 
 
 def test_a_position_join_with_rates_leaves_the_border_at_the_kept_velocity():

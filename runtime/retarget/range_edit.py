@@ -165,25 +165,140 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.nd
     would set the ankle from the rig's stance pitch again, 5 cm lower on a CMU rig). So
     they start where and as fast as the kept feet go on, their places no lower than the
     kept floor (``retarget(kept_floor=...)``), and the rotation joins have little left to
-    blend. A foot planted across a border slides from the kept place to the new one over
-    the join, as the rotation joins slid it. Unchanged without the hips and all four
-    foot joints mapped."""
+    blend. A foot planted across a border (``_held_across``) stays on the kept place for
+    as long as the new motion keeps it planted, and the join's offset fades over its next
+    swing instead: over the join, the new motion's own feet stood 10-20 cm from the kept
+    ones (the network's first frames put the feet down elsewhere) and the fade slid both
+    planted toes that far in 7 frames on a built-in walk's in-between (QA, session 26);
+    the held foot comes no further from its hip than the leg reaches
+    (``_pulled_into_reach``). Unchanged
+    without the hips and all four foot joints mapped."""
     mapped = list(window.mapped)
     if window.scene_heads is None or not {PELVIS, *CONTACT_JOINTS} <= set(mapped):
         return joints, reach, planted
     new = to_humanml3d(landed)                                                # (F, K, 3)
     new[:, mapped.index(PELVIS), UP_AXIS] += dropped        # where the first pass's hips were
-    offsets = position_join(new, to_humanml3d(window.scene_heads), i0, i1, span,
-                            with_rates=True)
+    rig_heads = to_humanml3d(window.scene_heads)                              # (F, K, 3)
+    offsets = position_join(new, rig_heads, i0, i1, span, with_rates=True)
     body = offsets[:, mapped.index(PELVIS)][:, None]                          # (F, 1, 3)
     joints, reach, planted = joints + body, reach + body, np.array(planted, np.float64)
     joined = joined_frames(len(joints), i0, i1, span)
-    for j in CONTACT_JOINTS:
-        k = mapped.index(j)
-        reach[joined, j] = new[joined, k] + offsets[joined, k]
-    planted[np.ix_(joined, [0, 2])] = 1.0        # planted's columns: l_ankle, l_toe, r_ankle, r_toe
-    planted[np.ix_(joined, [1, 3])] = 0.0
+    kept_contacts = _kept_contacts(window)                                    # (F, 4)
+    along = [axis for axis in range(3) if axis != UP_AXIS]                   # the floor's axes
+    for side, foot in enumerate((HUMANML3D.feet_left, HUMANML3D.feet_right)):
+        columns = [2 * side, 2 * side + 1]       # planted's: l_ankle, l_toe, r_ankle, r_toe
+        k_ankle, k_toe = (mapped.index(j) for j in foot)
+        moved = offsets[:, [k_ankle, k_toe]].copy()                           # (F, 2, 3)
+        # Along the floor, the held foot's offsets (ankle, toe) and how much of the join's
+        # own is left (none while held, fading back in after). Past the join the legs
+        # reach the model's own places (``reach``) moved by them: the heights and planted
+        # flags there stay the first pass's (forced onto the rig's ankle heads, a CMU
+        # rig's ankle went 6 cm under the floor).
+        along_floor = np.zeros((len(joints), 2, 3))                           # (F, 2, 3)
+        join_left = np.ones(len(joints))                                      # (F,)
+        for hold, fade, near in _held_across(kept_contacts[:, columns].any(-1),
+                                             planted[:, columns].max(-1), i0, i1, span):
+            # the toe on its kept place, no further from the hip than the leg reaches
+            # (``_pulled_into_reach``); the foot turns about it from the kept foot's way
+            # to the new one's over the join, as the join turned it before
+            held = rig_heads[near, k_toe] - new[hold, k_toe]                  # (n, 3)
+            held[:, UP_AXIS] = 0.0
+            held += _pulled_into_reach(mapped, rig_heads, new + body,
+                                       new[hold, k_ankle] + held, hold, foot[0])
+            along_floor[hold] = held[:, None]
+            turning = hold[:span]
+            kept_way = rig_heads[near, k_ankle] - rig_heads[near, k_toe]          # (3,)
+            new_way = new[turning, k_ankle] - new[turning, k_toe]                 # (t, 3)
+            turn = _fade_curves(span)[0][:len(turning), None] * (kept_way - new_way)
+            turn[:, UP_AXIS] = 0.0
+            along_floor[turning, 0] += turn
+            weight = _fade_curves(len(fade) + 1)[0][1:]                       # (m,)
+            along_floor[fade] = weight[:, None, None] * along_floor[hold[-1]]
+            join_left[hold], join_left[fade] = 0.0, 1.0 - weight
+        moved[..., along] *= join_left[:, None, None]
+        moved += along_floor
+        for k, (joint, head) in enumerate(zip(foot, (k_ankle, k_toe))):
+            reach[joined, joint] = new[joined, head] + moved[joined, k]
+            reach[~joined, joint] += along_floor[~joined, k]
+        planted[joined, columns[0]], planted[joined, columns[1]] = 1.0, 0.0
     return joints, reach, planted
+
+
+def _pulled_into_reach(mapped: list, rig_heads: np.ndarray, hips_at: np.ndarray,
+                       ankles: np.ndarray, frames: np.ndarray, ankle: int) -> np.ndarray:
+    """(n, 3): how far to move the held ``ankles`` (n, 3) of ``ankle`` (a HumanML3D joint)
+    on ``frames`` along the floor toward the hip, as the second pass places it (``hips_at`` (F, K, 3), the
+    mapped heads in ``mapped`` order), so the leg reaches them: the rig's thigh and shin
+    (``rig_heads`` (F, K, 3); without a knee bone, the longest hip-to-ankle distance the
+    window shows) and ``REACH_SLACK`` of that more. Held further off, a Bandai take's foot
+    went 3.5 cm under its floor (the retarget drops the hips for a leg that falls short);
+    pulled in, the foot follows the hips as little as they need. Nothing where the rig
+    has no hip bone."""
+    side = 0 if ankle == HUMANML3D.feet_left[0] else 1
+    hip, knee = (1, 2)[side], (4, 5)[side]
+    if hip not in mapped:
+        return np.zeros_like(ankles)
+    k_hip, k_ankle = mapped.index(hip), mapped.index(ankle)
+    if knee in mapped:
+        k_knee = mapped.index(knee)
+        leg = (np.linalg.norm(rig_heads[:, k_hip] - rig_heads[:, k_knee], axis=-1)
+               + np.linalg.norm(rig_heads[:, k_knee] - rig_heads[:, k_ankle], axis=-1)).max()
+    else:
+        leg = np.linalg.norm(rig_heads[:, k_hip] - rig_heads[:, k_ankle], axis=-1).max()
+    away = ankles - hips_at[frames, k_hip]                                    # (n, 3)
+    height = away[:, UP_AXIS].copy()                                          # (n,)
+    away[:, UP_AXIS] = 0.0                  # along the floor: the heights stay as they are
+    flat = np.linalg.norm(away, axis=-1, keepdims=True)                      # (n, 1)
+    limit = np.sqrt(np.maximum(((1.0 + REACH_SLACK) * leg) ** 2 - height ** 2, 0.0))[:, None]
+    return away * (np.minimum(flat, limit) / np.maximum(flat, 1e-9) - 1.0)
+
+
+# Of a leg's thigh and shin, how much further a held ankle may be from its hip: past the
+# join the held toe is what the leg reaches (``planted``), the heel lifting about it. On the
+# suite's in-betweens, 2.5 % (the clean-up's ``max_pelvis_drop``, 2 cm of a 0.8-m leg)
+# pulled a built-in walk's held toe 11 cm along the floor and 8 % 3.8 cm; without a limit a
+# Bandai take's foot went 3.5 cm under its floor.
+REACH_SLACK = 0.12
+
+
+def _kept_contacts(window: RigWindow) -> np.ndarray:
+    """(F, 4) bool: the rig's own contacts (``motion_contacts`` of the window's features, as
+    the clean-up finds them) on the window's scene frames, each from its nearest model
+    frame."""
+    from ..motion.foot_cleanup import motion_contacts
+    contacts = motion_contacts(window.features)                               # (T, 4)
+    scene = len(window.frames)
+    nearest = np.rint(np.arange(scene) * len(contacts) / max(scene - 1, 1)).astype(int)
+    return contacts[np.clip(nearest, 0, len(contacts) - 1)]
+
+
+def _held_across(kept: np.ndarray, planted: np.ndarray, i0: int, i1: int, span: int):
+    """For one foot, each border of the range ``i0..i1`` across which it stays planted:
+    (frames the foot holds the kept place, frames after them over which the offset fades,
+    the kept frame next to the border). ``kept (F,)``: the rig's own contact of the foot;
+    ``planted (F,)``: the new motion's eased planted weight. A foot holds where the kept
+    frame next to the border has it in contact and the new motion plants it from the
+    border on (its weight above 0 there, fully planted within ``span`` frames), until the
+    new motion first lifts it (the weight drops from 1); the fade then takes up to
+    ``span`` frames of the swing. A contact that reaches the other border's join holds at
+    neither (both kept places cannot be kept) and is joined as before."""
+    found = []
+    for near, border, step in ((i0 - 1, i0, 1), (i1 + 1, i1, -1)):
+        if not 0 <= near < len(kept) or not kept[near] or planted[border] <= 0:
+            continue
+        inside = np.arange(border, i1 + 1) if step > 0 else np.arange(border, i0 - 1, -1)
+        full = np.flatnonzero(planted[inside] >= 1.0 - 1e-6)
+        if not len(full) or full[0] > span:
+            continue
+        lifted = np.flatnonzero(planted[inside[full[0]:]] < 1.0 - 1e-6)
+        if not len(lifted) or full[0] + lifted[0] + span > len(inside) - span:
+            continue
+        end = full[0] + lifted[0]
+        hold, fade = inside[:end], inside[end:end + span]
+        if found and np.intersect1d(np.r_[hold, fade], np.r_[found[0][0], found[0][1]]).size:
+            continue       # a lift shorter than the fade: the start's hold is kept whole
+        found.append((hold, fade, near))
+    return found
 
 
 def join_borders(window, first, last, quats, locs, border, span: int):

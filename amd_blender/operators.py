@@ -805,6 +805,7 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         # and for pops the whole range and the kept frame on either side, its feet against
         # the kept animation's floor.
         span = int(round(JOIN_SECONDS * solve.fps))
+        message = with_problems(message, short_range_problems(last - first + 1, span))
         core = np.nonzero(inside & (window >= first + span) & (window <= last - span))[0]
         if len(core):
             checked = replace(retargeted, target=retargeted.target[core],
@@ -816,6 +817,19 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                                                                min(last + 1, high) + 1),
                             written_joints, kept_floor=read.kept_floor)
     return Plan(label, work, apply)
+
+
+def short_range_problems(frames: int, span: int) -> list[str]:
+    """In words, that an edited range of ``frames`` is shorter than its two joins of
+    ``span`` frames each: they then blend every frame towards the kept animation, so the
+    prompt hardly shows (a built-in walk's 5-frame in-betweens came out the same for
+    "walks", "jumps" and "waves"), and they can jerk the feet (the left foot's
+    acceleration 30.6 cm/frame² on one, the walk's own at most 7.6; QA, session 26)."""
+    if frames >= 2 * span:
+        return []
+    return [f"its {frames} frames are fewer than its two joins' {2 * span}, so the prompt "
+            f"hardly shows and the feet may jerk; {2 * span} frames or more give the model "
+            f"room"]
 
 
 def _held_note(held: list[tuple[int, int]]) -> str:

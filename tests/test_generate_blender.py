@@ -536,6 +536,26 @@ def test_an_inbetween_keeps_a_foot_planted_across_its_border_on_the_kept_place(a
     assert travel(held).max() < 0.02, travel(held)
 
 
+def test_an_inbetween_shorter_than_its_joins_is_a_warning(addon):
+    """Five frames between kept ones on a walk: the two 7-frame joins (0.3 s at 24 fps)
+    blend every frame, so the prompt hardly shows and the feet may jerk (30.6 cm/frame²
+    against the walk's 7.6); reported as plain success before (QA, session 26). Fourteen
+    frames are not."""
+    import bpy
+    bpy.ops.amd.create_armature()
+    scene, target = bpy.context.scene, bpy.context.scene.amd.target
+    _settings(bpy, target, seconds=4.0)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    scene.use_preview_range, scene.frame_preview_start, scene.frame_preview_end = True, 40, 44
+    scene.amd.range_source = "PREVIEW"
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    ((level, line),) = [n for n in addon.jobs.last_notices if n[0] == "WARNING"]
+    assert "its 5 frames are fewer than its two joins' 14" in line, line
+    scene.frame_preview_end = 53
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert not any("fewer than its two joins" in line for _, line in addon.jobs.last_notices)
+
+
 def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_they_played(
         addon, capfd):
     """Pose-to-pose blocking: every bone keyed at 1, 40 and 100 only, then an in-between of

@@ -142,7 +142,6 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
             actions.put_back(target, previous, copy, {})
             raise
         actions.keep_previous(previous[0])
-        actions.keep_in_file(copy)
         ops._remember_scripts(context, result, request, len(frames) / fps)
         scene = context.scene
         offset = later_into_the_scene(first, scene.frame_start) if move_into_range else 0
@@ -171,6 +170,7 @@ def _extend_plan(context, before: bool, move_into_range: bool = True) -> ops.Pla
         joined = np.append(frames, frames[-1] + 1) if before else np.insert(frames, 0, frames[0] - 1)
         message = ops.pops_checked(context, solve, message, joined + offset, mapped,
                                    kept_floor=read.kept_floor)
+        actions.keep_in_file(copy)                # last: a step that raised leaves it unkept
         return _before_the_scene(message, start)
     return ops.Plan(label, work, apply)
 

@@ -467,14 +467,15 @@ class AMD_OT_generate(_GenerationOperator, bpy.types.Operator):
                                                   _action_name(request.prompt), start, stance)
             except ValueError as error:   # non-finite values: nothing was written
                 raise UserError(str(error)) from None
-            actions.keep_in_file(action)
             frames = len(retargeted.rotations)
             _remember_scripts(context, result, request, frames / solve.fps)
-            return _checked(context, solve, retargeted, start + np.arange(frames),
-                            f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
-                            f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
-                            f"action {action.name!r}; {retargeted.carrier}{hint}"
-                            + scene_grown(context.scene, start, start + frames - 1))
+            outcome = _checked(context, solve, retargeted, start + np.arange(frames),
+                               f"Generated {frames} frames ({frames / solve.fps:.1f} s) from "
+                               f"{len(result.scripts)} script(s) onto {solve.target.name!r} as "
+                               f"action {action.name!r}; {retargeted.carrier}{hint}"
+                               + scene_grown(context.scene, start, start + frames - 1))
+            actions.keep_in_file(action)          # last: a step that raised leaves it unkept
+            return outcome
         return Plan("Generate", work, apply)
 
 
@@ -796,7 +797,6 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
         except ValueError as error:   # non-finite values: nothing is written
             raise UserError(f"{label} cannot retarget onto {target.name!r}: {error}") from None
         actions.keep_previous(action)
-        actions.keep_in_file(copy)
         _remember_scripts(context, result, request, (last - first + 1) / solve.fps)
         message = (f"{label}: frames {first}..{last} of {target.name!r} regenerated into action "
                    f"{copy.name!r} ({len(written)} bones; the original action is kept)"
@@ -813,22 +813,25 @@ def _edit_plan(context, label: str, upper_body: bool, joints=None) -> Plan:
                               else retargeted.legs_solved[core])
             message = _checked(context, solve, checked, window[core], message, floor=False,
                                path=edits_root(edited), joints=written_joints, pops=False)
-        return pops_checked(context, solve, message, np.arange(max(first - 1, low),
-                                                               min(last + 1, high) + 1),
-                            written_joints, kept_floor=read.kept_floor)
+        outcome = pops_checked(context, solve, message, np.arange(max(first - 1, low),
+                                                                  min(last + 1, high) + 1),
+                               written_joints, kept_floor=read.kept_floor)
+        actions.keep_in_file(copy)                # last: a step that raised leaves it unkept
+        return outcome
     return Plan(label, work, apply)
 
 
 def short_range_problems(frames: int, span: int) -> list[str]:
-    """In words, that an edited range of ``frames`` is shorter than its two joins of
+    """In words, that an edited range of ``frames`` is no longer than its two joins of
     ``span`` frames each: they then blend every frame towards the kept animation, so the
     prompt hardly shows (a built-in walk's 5-frame in-betweens came out the same for
     "walks", "jumps" and "waves"), and they can jerk the feet (the left foot's
     acceleration 30.6 cm/frame² on one, the walk's own at most 7.6; QA, session 26)."""
-    if frames >= 2 * span:
+    if frames > 2 * span:
         return []
-    return [f"its {frames} frames are fewer than its two joins' {2 * span}, so the prompt "
-            f"hardly shows and the feet may jerk; {2 * span} frames or more give the model "
+    return [f"the range's {frames} frames are no more than its two joins' {2 * span} "
+            f"({JOIN_SECONDS:g} s each), which blend every frame, so the prompt hardly shows "
+            f"and the joins may jerk: a range of {2 * span + 1} frames or more gives the model "
             f"room"]
 
 

@@ -61,7 +61,7 @@ def planted_travel(held_across, kept_contacts, joined: dict, played: np.ndarray,
     contact's frames up to the new motion's first lift of that foot, as Blender plays them
     (``played`` (F, K, 3) on scene ``frames``, ``JOINTS`` order). ``joined``: what the
     leg join was given (its window, planted weights and borders; empty: not called). A
-    foot on the ground should travel nothing; the join's fade slid such toes 10-20 cm in
+    foot on the ground should travel nothing; the join's fade slid such toes 10-25 cm in
     7 frames (QA, session 26)."""
     if not joined:
         return []

@@ -475,6 +475,18 @@ def test_inbetween_keeps_keys_outside_and_joins_smoothly(addon):
             np.testing.assert_array_equal(a, b)
 
 
+def _walking_character(bpy):
+    """(scene, target, settings): the built-in character with a 6-s generated walk (seed
+    3) from frame 1, the take the in-between tests edit."""
+    bpy.ops.amd.create_armature()
+    scene, target = bpy.context.scene, bpy.context.scene.amd.target
+    settings = scene.amd
+    settings.prompt, settings.seconds, settings.seed = "a person walks forward", 6.0, 3
+    scene.frame_set(1)
+    assert bpy.ops.amd.generate() == {"FINISHED"}
+    return scene, target, settings
+
+
 def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
     """A jump in-betweened into the built-in character's walk, at the add-on's default
     settings: the rotation joins alone swung the left toe 4 cm down into the kept floor at
@@ -484,12 +496,7 @@ def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
     velocity (``range_edit.legs_joined_to_the_rig``), and the border's hitch is gone: the
     left ankle's acceleration there 19.0 cm/frame², the kept walk's own at most 10.9."""
     import bpy
-    bpy.ops.amd.create_armature()
-    scene, target = bpy.context.scene, bpy.context.scene.amd.target
-    settings = scene.amd
-    settings.prompt, settings.seconds, settings.seed = "a person walks forward", 6.0, 3
-    scene.frame_set(1)
-    assert bpy.ops.amd.generate() == {"FINISHED"}
+    scene, target, settings = _walking_character(bpy)
     mapping, _, _ = addon.rig.bone_map_of(target)
     feet = [mapping[HUMANML3D.names[j]] for j in (7, 8, 10, 11)]
     frames = np.arange(1, scene.frame_end + 1)
@@ -513,17 +520,12 @@ def test_an_inbetween_into_a_walk_keeps_its_feet_on_the_walks_floor(addon):
 def test_an_inbetween_keeps_a_foot_planted_across_its_border_on_the_kept_place(addon):
     """A walk in-betweened into the built-in character's walk (frames 40-80, seed 1): the
     walk has both feet down at frame 39 and the new motion plants them from frame 40 to
-    frame 48, but 10-20 cm from the kept places; the join's fade slid both toes there
+    frame 48, but 10-25 cm from the kept places; the join's fade slid both toes there
     over frames 41-47 (24 cm the right toe, 22 the left: QA, session 26). They now stay
     on the kept places until the new motion lifts them
     (``range_edit.legs_joined_to_the_rig``)."""
     import bpy
-    bpy.ops.amd.create_armature()
-    scene, target = bpy.context.scene, bpy.context.scene.amd.target
-    settings = scene.amd
-    settings.prompt, settings.seconds, settings.seed = "a person walks forward", 6.0, 3
-    scene.frame_set(1)
-    assert bpy.ops.amd.generate() == {"FINISHED"}
+    scene, target, settings = _walking_character(bpy)
     mapping, _, _ = addon.rig.bone_map_of(target)
     toes = [mapping["l_foot"], mapping["r_foot"]]
     travel = lambda p: np.linalg.norm(np.diff(p[..., :2], axis=0), axis=-1).sum(0)  # noqa: E731
@@ -536,10 +538,10 @@ def test_an_inbetween_keeps_a_foot_planted_across_its_border_on_the_kept_place(a
     assert travel(held).max() < 0.02, travel(held)
 
 
-def test_an_inbetween_shorter_than_its_joins_is_a_warning(addon):
+def test_an_inbetween_no_longer_than_its_joins_is_a_warning(addon):
     """Five frames between kept ones on a walk: the two 7-frame joins (0.3 s at 24 fps)
     blend every frame, so the prompt hardly shows and the feet may jerk (30.6 cm/frame²
-    against the walk's 7.6); reported as plain success before (QA, session 26). Fourteen
+    against the walk's 7.6); reported as plain success before (QA, session 26). Fifteen
     frames are not."""
     import bpy
     bpy.ops.amd.create_armature()
@@ -550,10 +552,13 @@ def test_an_inbetween_shorter_than_its_joins_is_a_warning(addon):
     scene.amd.range_source = "PREVIEW"
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
     ((level, line),) = [n for n in addon.jobs.last_notices if n[0] == "WARNING"]
-    assert "its 5 frames are fewer than its two joins' 14" in line, line
-    scene.frame_preview_end = 53
+    assert "the range's 5 frames are no more than its two joins' 14 (0.3 s each)" in line, line
+    scene.frame_preview_end = 53                                   # 14 frames: still blended
     assert bpy.ops.amd.inbetween() == {"FINISHED"}
-    assert not any("fewer than its two joins" in line for _, line in addon.jobs.last_notices)
+    assert any("its two joins' 14" in line for _, line in addon.jobs.last_notices)
+    scene.frame_preview_end = 54
+    assert bpy.ops.amd.inbetween() == {"FINISHED"}
+    assert not any("its two joins" in line for _, line in addon.jobs.last_notices)
 
 
 def test_an_inbetween_on_blocking_keys_leaves_the_frames_outside_the_range_as_they_played(

@@ -287,7 +287,7 @@ def test_a_foot_planted_across_a_border_holds_its_kept_place_until_the_new_motio
     plants the right one on frames 10-21 (easing in over the first two). The right toe
     stays on its kept place while the new motion keeps it planted, and the offset fades
     over the next ``span`` frames of its swing; the left foot, never fully planted there,
-    is joined as before (the fade slid a planted toe 10-20 cm in 7 frames on a built-in
+    is joined as before (the fade slid a planted toe 10-25 cm in 7 frames on a built-in
     walk: QA, session 26). A held foot comes no further from its hip than the leg
     reaches; a contact that reaches the other border's join is joined as before."""
     frames, span, i0, i1 = np.arange(60), 5, 10, 49
@@ -363,7 +363,8 @@ def test_a_foot_is_held_at_the_end_border_too_and_never_by_both_borders_at_once(
     """``_held_across``: a contact into the end border holds from the border back to the
     new motion's lift, fading before it, the kept frame after the range its place; the
     kept frame not in contact holds nothing; a lift shorter than the fade between two
-    held contacts keeps the start's only (the end's fade ran back over its hold)."""
+    held contacts keeps the start's only (the end's fade ran back over its hold), and
+    the start's fade ends where the foot is fully down again."""
     kept, span, i0, i1 = np.ones(60, bool), 5, 10, 49
     planted = np.zeros(60)
     planted[38:50] = 1.0
@@ -376,6 +377,7 @@ def test_a_foot_is_held_at_the_end_border_too_and_never_by_both_borders_at_once(
     planted[10:22], planted[25:50] = 1.0, 1.0                      # lifted on 22-24 only
     ((hold, fade, near),) = _held_across(kept, planted, i0, i1, span)
     assert near == 9 and hold.tolist() == list(range(10, 22))
+    assert fade.tolist() == [22, 23, 24]        # over the swing only, not into the stance
 
 
 def test_a_position_join_with_rates_leaves_the_border_at_the_kept_velocity():

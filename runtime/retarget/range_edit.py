@@ -9,9 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..motion.features import extract_features, recover_joints
-from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HUMANML3D, PELVIS, UP_AXIS,
-                               to_humanml3d)
+from ..motion.skeleton import (CONTACT_JOINTS, FOOT_JOINTS, FPS, HUMANML3D, LEFT_LEG, PELVIS,
+                               RIGHT_LEG, UP_AXIS, to_humanml3d)
 from .retarget import complete_joints, resample
+
+# The two axes along the floor (HumanML3D's, y up).
+ALONG_THE_FLOOR = [axis for axis in range(3) if axis != UP_AXIS]
 
 
 @dataclass(frozen=True)
@@ -167,12 +170,12 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.nd
     kept floor (``retarget(kept_floor=...)``), and the rotation joins have little left to
     blend. A foot planted across a border (``_held_across``) stays on the kept place for
     as long as the new motion keeps it planted, and the join's offset fades over its next
-    swing instead: over the join, the new motion's own feet stood 10-20 cm from the kept
+    swing instead: over the join, the new motion's own feet stood 10-25 cm from the kept
     ones (the network's first frames put the feet down elsewhere) and the fade slid both
     planted toes that far in 7 frames on a built-in walk's in-between (QA, session 26);
     the held foot comes no further from its hip than the leg reaches
-    (``_pulled_into_reach``). Unchanged
-    without the hips and all four foot joints mapped."""
+    (``_pulled_into_reach``). Unchanged without the hips and all four foot joints
+    mapped."""
     mapped = list(window.mapped)
     if window.scene_heads is None or not {PELVIS, *CONTACT_JOINTS} <= set(mapped):
         return joints, reach, planted
@@ -184,38 +187,37 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.nd
     joints, reach, planted = joints + body, reach + body, np.array(planted, np.float64)
     joined = joined_frames(len(joints), i0, i1, span)
     kept_contacts = _kept_contacts(window)                                    # (F, 4)
-    along = [axis for axis in range(3) if axis != UP_AXIS]                   # the floor's axes
     for side, foot in enumerate((HUMANML3D.feet_left, HUMANML3D.feet_right)):
         columns = [2 * side, 2 * side + 1]       # planted's: l_ankle, l_toe, r_ankle, r_toe
         k_ankle, k_toe = (mapped.index(j) for j in foot)
         moved = offsets[:, [k_ankle, k_toe]].copy()                           # (F, 2, 3)
         # Along the floor, the held foot's offsets (ankle, toe) and how much of the join's
         # own is left (none while held, fading back in after). Past the join the legs
-        # reach the model's own places (``reach``) moved by them: the heights and planted
-        # flags there stay the first pass's (forced onto the rig's ankle heads, a CMU
-        # rig's ankle went 6 cm under the floor).
+        # reach the model's own places (``reach``) moved by them, measured on the first
+        # pass's heads (which stood on those places where it planted the foot); the
+        # heights and planted flags there stay the first pass's (forcing the legs onto
+        # the rig's ankle heads there put a CMU rig's ankle 6 cm under the floor).
         along_floor = np.zeros((len(joints), 2, 3))                           # (F, 2, 3)
         join_left = np.ones(len(joints))                                      # (F,)
         for hold, fade, near in _held_across(kept_contacts[:, columns].any(-1),
                                              planted[:, columns].max(-1), i0, i1, span):
-            # the toe on its kept place, no further from the hip than the leg reaches
-            # (``_pulled_into_reach``); the foot turns about it from the kept foot's way
-            # to the new one's over the join, as the join turned it before
+            # the toe on its kept place, no further from the hip (as the first pass dropped
+            # the hips: the second drops them as far as its own legs need) than the leg
+            # reaches (``_pulled_into_reach``); the foot turns about it from the kept
+            # foot's way to the new one's over the join, as the join turned it before
             held = rig_heads[near, k_toe] - new[hold, k_toe]                  # (n, 3)
             held[:, UP_AXIS] = 0.0
             held += _pulled_into_reach(mapped, rig_heads, new + body,
-                                       new[hold, k_ankle] + held, hold, foot[0])
+                                       new[hold, k_ankle] + held, hold, side)
             along_floor[hold] = held[:, None]
             turning = hold[:span]
-            kept_way = rig_heads[near, k_ankle] - rig_heads[near, k_toe]          # (3,)
-            new_way = new[turning, k_ankle] - new[turning, k_toe]                 # (t, 3)
-            turn = _fade_curves(span)[0][:len(turning), None] * (kept_way - new_way)
-            turn[:, UP_AXIS] = 0.0
-            along_floor[turning, 0] += turn
+            along_floor[turning, 0] += _turned_about_the_toe(
+                rig_heads[near, k_ankle] - rig_heads[near, k_toe],
+                new[turning, k_ankle] - new[turning, k_toe], span)
             weight = _fade_curves(len(fade) + 1)[0][1:]                       # (m,)
             along_floor[fade] = weight[:, None, None] * along_floor[hold[-1]]
             join_left[hold], join_left[fade] = 0.0, 1.0 - weight
-        moved[..., along] *= join_left[:, None, None]
+        moved[..., ALONG_THE_FLOOR] *= join_left[:, None, None]
         moved += along_floor
         for k, (joint, head) in enumerate(zip(foot, (k_ankle, k_toe))):
             reach[joined, joint] = new[joined, head] + moved[joined, k]
@@ -224,18 +226,25 @@ def legs_joined_to_the_rig(window: RigWindow, landed: np.ndarray, dropped: np.nd
     return joints, reach, planted
 
 
+# Of a leg's thigh and shin, how much further a held ankle may be from its hip: past the
+# join the held toe is what the leg reaches (``planted``), the heel lifting about it. On the
+# suite's in-betweens, 2.5 % (the clean-up's ``max_pelvis_drop``, 2 cm of a 0.8-m leg)
+# pulled a built-in walk's held toe 11 cm along the floor and 8 % 3.8 cm; without a limit a
+# Bandai take's foot went 3.5 cm under its floor.
+REACH_SLACK = 0.12
+
+
 def _pulled_into_reach(mapped: list, rig_heads: np.ndarray, hips_at: np.ndarray,
-                       ankles: np.ndarray, frames: np.ndarray, ankle: int) -> np.ndarray:
-    """(n, 3): how far to move the held ``ankles`` (n, 3) of ``ankle`` (a HumanML3D joint)
-    on ``frames`` along the floor toward the hip, as the second pass places it (``hips_at`` (F, K, 3), the
-    mapped heads in ``mapped`` order), so the leg reaches them: the rig's thigh and shin
-    (``rig_heads`` (F, K, 3); without a knee bone, the longest hip-to-ankle distance the
-    window shows) and ``REACH_SLACK`` of that more. Held further off, a Bandai take's foot
+                       ankles: np.ndarray, frames: np.ndarray, side: int) -> np.ndarray:
+    """(n, 3): how far to move the held ``ankles`` (n, 3) of the leg on ``side`` (0 left,
+    1 right) on ``frames`` along the floor toward its hip, as the second pass places it
+    (``hips_at`` (F, K, 3), the mapped heads in ``mapped`` order), so the leg reaches them:
+    the rig's thigh and shin (``rig_heads`` (F, K, 3); without a knee bone, the longest
+    hip-to-ankle distance the window shows) and ``REACH_SLACK`` of that more. Held further off, a Bandai take's foot
     went 3.5 cm under its floor (the retarget drops the hips for a leg that falls short);
     pulled in, the foot follows the hips as little as they need. Nothing where the rig
     has no hip bone."""
-    side = 0 if ankle == HUMANML3D.feet_left[0] else 1
-    hip, knee = (1, 2)[side], (4, 5)[side]
+    hip, knee, ankle = (LEFT_LEG, RIGHT_LEG)[side]
     if hip not in mapped:
         return np.zeros_like(ankles)
     k_hip, k_ankle = mapped.index(hip), mapped.index(ankle)
@@ -249,16 +258,30 @@ def _pulled_into_reach(mapped: list, rig_heads: np.ndarray, hips_at: np.ndarray,
     height = away[:, UP_AXIS].copy()                                          # (n,)
     away[:, UP_AXIS] = 0.0                  # along the floor: the heights stay as they are
     flat = np.linalg.norm(away, axis=-1, keepdims=True)                      # (n, 1)
-    limit = np.sqrt(np.maximum(((1.0 + REACH_SLACK) * leg) ** 2 - height ** 2, 0.0))[:, None]
+    limit = np.sqrt(np.maximum(((1.0 + REACH_SLACK) * leg) ** 2 - height ** 2,
+                               0.0))[:, None]                                 # (n, 1)
     return away * (np.minimum(flat, limit) / np.maximum(flat, 1e-9) - 1.0)
 
 
-# Of a leg's thigh and shin, how much further a held ankle may be from its hip: past the
-# join the held toe is what the leg reaches (``planted``), the heel lifting about it. On the
-# suite's in-betweens, 2.5 % (the clean-up's ``max_pelvis_drop``, 2 cm of a 0.8-m leg)
-# pulled a built-in walk's held toe 11 cm along the floor and 8 % 3.8 cm; without a limit a
-# Bandai take's foot went 3.5 cm under its floor.
-REACH_SLACK = 0.12
+def _turned_about_the_toe(kept_way: np.ndarray, new_ways: np.ndarray, span: int) -> np.ndarray:
+    """(t, 3): what to add to a held ankle's offset along the floor on the first t frames
+    of a hold (t <= ``span``) so the foot, held at its toe, points the kept foot's way
+    (``kept_way`` (3,), toe to ankle) at the border and the new motion's (``new_ways``
+    (t, 3)) after the join's fade (``_fade_curves``): on the kept toe plus the new foot's
+    way, the heel jumped a few cm in the border's frame. The way turns, its length along
+    the floor easing from the kept foot's to the new one's (blended straight, a 60° turn
+    shortened the foot to 0.87)."""
+    along = ALONG_THE_FLOOR
+    fade = _fade_curves(span)[0][:len(new_ways), None]                        # (t, 1)
+    kept, new = kept_way[along], new_ways[:, along]                           # (2,), (t, 2)
+    blended = fade * kept + (1.0 - fade) * new                                # (t, 2)
+    length = fade * np.linalg.norm(kept) + (1.0 - fade) * np.linalg.norm(new, axis=-1,
+                                                                          keepdims=True)
+    turned = np.zeros((len(new_ways), 3))                                     # (t, 3)
+    turned[:, along] = (blended * length / np.maximum(np.linalg.norm(blended, axis=-1,
+                                                                     keepdims=True), 1e-9)
+                        - new)
+    return turned
 
 
 def _kept_contacts(window: RigWindow) -> np.ndarray:
@@ -279,9 +302,10 @@ def _held_across(kept: np.ndarray, planted: np.ndarray, i0: int, i1: int, span: 
     ``planted (F,)``: the new motion's eased planted weight. A foot holds where the kept
     frame next to the border has it in contact and the new motion plants it from the
     border on (its weight above 0 there, fully planted within ``span`` frames), until the
-    new motion first lifts it (the weight drops from 1); the fade then takes up to
-    ``span`` frames of the swing. A contact that reaches the other border's join holds at
-    neither (both kept places cannot be kept) and is joined as before."""
+    new motion first lifts it (the weight drops from 1); the fade then takes the next
+    ``span`` frames of the swing, or its frames before the foot is fully down again. A contact the new motion never lifts, or whose fade would
+    reach the range's last ``span`` frames (the other border's join), is not held; nor is
+    the end border's where it would overlap the start's."""
     found = []
     for near, border, step in ((i0 - 1, i0, 1), (i1 + 1, i1, -1)):
         if not 0 <= near < len(kept) or not kept[near] or planted[border] <= 0:
@@ -294,7 +318,11 @@ def _held_across(kept: np.ndarray, planted: np.ndarray, i0: int, i1: int, span: 
         if not len(lifted) or full[0] + lifted[0] + span > len(inside) - span:
             continue
         end = full[0] + lifted[0]
-        hold, fade = inside[:end], inside[end:end + span]
+        # the fade ends before the foot is fully down again (at least 2 frames): run on
+        # into the next stance, it slid a toe 5.0, 3.6 and 1.4 cm after a short step
+        # (QA, session 27)
+        again = np.flatnonzero(planted[inside[end:end + span]] >= 1.0 - 1e-6)
+        hold, fade = inside[:end], inside[end:end + (max(again[0], 2) if len(again) else span)]
         if found and np.intersect1d(np.r_[hold, fade], np.r_[found[0][0], found[0][1]]).size:
             continue       # a lift shorter than the fade: the start's hold is kept whole
         found.append((hold, fade, near))

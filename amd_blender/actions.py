@@ -44,11 +44,14 @@ _BLENDER_SUFFIX = re.compile(r"\.\d{3,}$")
 def name_edited_copy(copy, source, label: str) -> None:
     """Name ``copy`` (an edit of ``source``) "<start> <label>": <start> is the action the
     edits began from, unless the animator renamed ``source`` since, whose name then counts
-    as the start, without a ".001" Blender gave it (a second Generate's edit was
-    "AMD a person walks forward.001 In-between"). Blender adds ".001" where the name is
+    as the start, without a ".001" Blender gave it because the name was taken (a second
+    Generate's edit was "AMD a person walks forward.001 In-between"). Blender adds ".001" where the name is
     taken; <start> is shortened so that the label and that suffix still fit Blender's name
     length."""
-    start = _BLENDER_SUFFIX.sub("", source.name)
+    start = source.name
+    if (unsuffixed := _BLENDER_SUFFIX.sub("", start)) != start and unsuffixed in bpy.data.actions:
+        start = unsuffixed            # Blender's ".001": the name was taken (an animator's
+                                      # own "Take.120" with no "Take" beside it stays)
     try:
         first, given = json.loads(source[EDITED]) if EDITED in source else (None, None)
     except (TypeError, ValueError):        # not ours to read: the name as it stands

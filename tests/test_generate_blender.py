@@ -886,6 +886,11 @@ def test_an_edited_copys_name_keeps_its_label_within_blenders_name_length(addon)
     copy = odd.copy()
     actions.name_edited_copy(copy, odd, "Extend")
     assert copy.name == "Walk Extend"
+    # a number of the animator's own (no "Take" beside it to have made Blender add it)
+    own = bpy.data.actions.new("Take.120")
+    copy = own.copy()
+    actions.name_edited_copy(copy, own, "Extend")
+    assert copy.name == "Take.120 Extend"
 
 
 def test_panel_warnings_turn_a_report_into_a_warning(addon):

@@ -45,9 +45,9 @@ def name_edited_copy(copy, source, label: str) -> None:
     """Name ``copy`` (an edit of ``source``) "<start> <label>": <start> is the action the
     edits began from, unless the animator renamed ``source`` since, whose name then counts
     as the start, without a ".001" Blender gave it because the name was taken (a second
-    Generate's edit was "AMD a person walks forward.001 In-between"). Blender adds ".001" where the name is
-    taken; <start> is shortened so that the label and that suffix still fit Blender's name
-    length."""
+    Generate's edit was "AMD a person walks forward.001 In-between"). Blender adds ".001"
+    where the name is taken; <start> is shortened so that the label and that suffix still
+    fit Blender's name length."""
     start = source.name
     if (unsuffixed := _BLENDER_SUFFIX.sub("", start)) != start and unsuffixed in bpy.data.actions:
         start = unsuffixed            # Blender's ".001": the name was taken (an animator's

@@ -119,7 +119,7 @@ def main() -> None:
     from runtime.data.sources import extract_archives
     from test_retarget_imported import FAMILIES
     range_edit, rig = enabled_addon()
-    joined, held = range_edit.legs_joined_to_the_rig, range_edit._held_across
+    leg_join, held_across = range_edit.legs_joined_to_the_rig, range_edit._held_across
     given = {}                                # what the leg join was last given
 
     def unchanged(window, landed, dropped, joints, reach, planted, i0, i1, span):
@@ -130,8 +130,8 @@ def main() -> None:
             given.update(window=window, planted=np.array(planted), i0=i0, i1=i1, span=span)
             return join(window, landed, dropped, joints, reach, planted, i0, i1, span)
         return spy
-    variants = (("off", unchanged, held), ("no hold", joined, lambda *_: []),
-                ("on", joined, held))
+    variants = (("off", unchanged, held_across), ("no hold", leg_join, lambda *_: []),
+                ("on", leg_join, held_across))
     figures = {}                              # (rig, variant) -> [(deepest, border, travels)]
     rigs = ["built-in", *TAKES]
     sources = extract_archives(ROOT.parent / "shared" / "data")
@@ -168,10 +168,10 @@ def main() -> None:
         for variant, join, holds in variants:
             range_edit.legs_joined_to_the_rig, range_edit._held_across = spying(join), holds
             figures[name, variant] = [measured(obj, names, take, first, last, low, high,
-                                               prompt, seed, context, range_edit, held,
-                                               given)
+                                               prompt, seed, context, range_edit,
+                                               held_across, given)
                                       for prompt in prompts for seed in range(args.seeds)]
-        range_edit.legs_joined_to_the_rig, range_edit._held_across = joined, held
+        range_edit.legs_joined_to_the_rig, range_edit._held_across = leg_join, held_across
         print(f"{name}: {len(figures[name, 'on'])} in-betweens each way", flush=True)
     print("\n| rig | leg join | deepest foot below kept floor, mean / worst (cm) | "
           "border acceleration, median / worst (cm/frame²) | smoother / rougher by > 1 | "

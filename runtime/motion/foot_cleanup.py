@@ -627,7 +627,7 @@ def _stretch_peaks_lowered(leg: np.ndarray, toe_held: np.ndarray, margin: float,
     back only as far as the foot's length allows. None where there is none.
     Lowering a frame leaves it at or above both neighbours, so none becomes a new peak."""
     hip, knee, ankle, toe = (leg[:, i] for i in range(4))
-    dist, thigh, shin = _leg_lengths(hip, knee, ankle)                          # (T,) each
+    dist, thigh, shin = leg_lengths(hip, knee, ankle)                          # (T,) each
     length = thigh + shin
     over = _over_both_neighbours(dist / length) - margin                       # (T-2,)
     at = np.flatnonzero((over > 0) & (editable[1:-1] > 0)) + 1
@@ -783,15 +783,16 @@ def leg_snaps(joints, *, fps: float = FPS, threshold: float = 0.01) -> float:
         raise ValueError("leg snaps need at least 3 frames")
     count = 0
     for hip, knee, ankle, _ in LEGS:
-        dist, thigh, shin = _leg_lengths(joints[:, hip], joints[:, knee], joints[:, ankle])
+        dist, thigh, shin = leg_lengths(joints[:, hip], joints[:, knee], joints[:, ankle])
         count += int((_over_both_neighbours(dist / (thigh + shin)) > threshold).sum())
     return count * fps / len(joints)
 
 
-def _leg_lengths(hip, knee, ankle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def leg_lengths(hip, knee, ankle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(hip-to-ankle distance, thigh, shin), each (T,): a leg's stretch is the first over
     the sum of the others (``leg_snaps`` counts its flicks, ``_stretch_peaks_lowered``
-    takes them out)."""
+    takes them out; an in-between's held foot stays within the thigh and shin,
+    ``range_edit._pulled_into_reach``)."""
     return (np.linalg.norm(ankle - hip, axis=-1), np.linalg.norm(knee - hip, axis=-1),
             np.linalg.norm(ankle - knee, axis=-1))
 

@@ -240,18 +240,18 @@ def _pulled_into_reach(mapped: list, rig_heads: np.ndarray, hips_at: np.ndarray,
     1 right) on ``frames`` along the floor toward its hip, as the second pass places it
     (``hips_at`` (F, K, 3), the mapped heads in ``mapped`` order), so the leg reaches them:
     the rig's thigh and shin (``rig_heads`` (F, K, 3); without a knee bone, the longest
-    hip-to-ankle distance the window shows) and ``REACH_SLACK`` of that more. Held further off, a Bandai take's foot
-    went 3.5 cm under its floor (the retarget drops the hips for a leg that falls short);
-    pulled in, the foot follows the hips as little as they need. Nothing where the rig
-    has no hip bone."""
+    hip-to-ankle distance the window shows) and ``REACH_SLACK`` of that more. Held further
+    off, a Bandai take's foot went 3.5 cm under its floor (the retarget drops the hips for
+    a leg that falls short); pulled in, the foot follows the hips as little as they need.
+    Nothing where the rig has no hip bone."""
     hip, knee, ankle = (LEFT_LEG, RIGHT_LEG)[side]
     if hip not in mapped:
         return np.zeros_like(ankles)
     k_hip, k_ankle = mapped.index(hip), mapped.index(ankle)
     if knee in mapped:
-        k_knee = mapped.index(knee)
-        leg = (np.linalg.norm(rig_heads[:, k_hip] - rig_heads[:, k_knee], axis=-1)
-               + np.linalg.norm(rig_heads[:, k_knee] - rig_heads[:, k_ankle], axis=-1)).max()
+        from ..motion.foot_cleanup import leg_lengths
+        _, thigh, shin = leg_lengths(*(rig_heads[:, mapped.index(j)] for j in (hip, knee, ankle)))
+        leg = (thigh + shin).max()
     else:
         leg = np.linalg.norm(rig_heads[:, k_hip] - rig_heads[:, k_ankle], axis=-1).max()
     away = ankles - hips_at[frames, k_hip]                                    # (n, 3)
